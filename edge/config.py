@@ -1,0 +1,193 @@
+"""One typed config tree (STYLE R3): defaults in code, override files in TOML, CLI overrides ``section.key=value``.
+
+Each stage's constructor takes only its own sub-config. Unknown keys and wrongly typed values are errors that
+name the file, the key, the value and what was expected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from edge.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class SourceConfig:
+    """Where insole samples come from."""
+
+    # serial:PORT | udp:PORT | udp:HOST:PORT | replay:FILE ; empty = the bundled recording.
+    url: str = ""
+    speed: float = 1.0  # replay/sim pacing: N x real time; 0 = as fast as possible
+    udp_timeout_s: float = 0.1  # socket poll period
+
+    def __post_init__(self) -> None:
+        _check(self.speed >= 0.0, "source.speed", self.speed, "a number >= 0 (0 = as fast as possible)")
+
+
+@dataclass(frozen=True)
+class SerialConfig:
+    """The firmware-bridge serial link (see firmware_bridge/PROTOCOL.md)."""
+
+    baud: int = 921600
+    sample_rate_hz: int = 100  # requested from the bridge at connect time
+    hello_timeout_s: float = 2.0  # wait for the bridge's hello before giving up on this attempt
+    reconnect_period_s: float = 0.25  # how often to retry opening a vanished port
+    read_chunk_bytes: int = 4096
+
+    def __post_init__(self) -> None:
+        _check(self.baud > 0, "serial.baud", self.baud, "a positive baud rate")
+        _check(1 <= self.sample_rate_hz <= 1000, "serial.sample_rate_hz", self.sample_rate_hz, "1..1000")
+
+
+@dataclass(frozen=True)
+class OrientationConfig:
+    """Per-foot AHRS and stance detection."""
+
+    gain: float = 0.5  # AHRS complementary gain (imufusion); lower trusts the gyro more
+    acceleration_rejection_deg: float = 10.0
+    recovery_trigger_period_s: float = 5.0
+    contact_force_n: float = 30.0  # stance when total force exceeds this (N)
+    stance_gyro_dps: float = 45.0  # ... and the foot rotates slower than this (zero-velocity update)
+    bias_time_constant_s: float = 2.0  # gyro-bias re-estimation while in stance
+    calibration_s: float = 1.0  # standing calibration length (both feet flat, facing forward)
+
+    def __post_init__(self) -> None:
+        _check(self.gain >= 0.0, "orientation.gain", self.gain, "a number >= 0")
+        _check(self.contact_force_n >= 0.0, "orientation.contact_force_n", self.contact_force_n, ">= 0")
+
+
+@dataclass(frozen=True)
+class WindowConfig:
+    """Alignment of both feet onto the model clock and the ring buffer of windows."""
+
+    rate_hz: float = 30.0  # model / output rate
+    window_frames: int = 60  # frames per model window
+    capacity_frames: int = 600  # ring-buffer capacity (bounded memory)
+    stale_after_s: float = 0.1  # a foot missing for this long (in the other foot's data time) is marked stale
+
+    def __post_init__(self) -> None:
+        _check(0.0 < self.rate_hz <= 200.0, "window.rate_hz", self.rate_hz, "0 < rate <= 200")
+        _check(self.window_frames >= 1, "window.window_frames", self.window_frames, ">= 1")
+        _check(
+            self.capacity_frames >= self.window_frames,
+            "window.capacity_frames",
+            self.capacity_frames,
+            f">= window.window_frames ({self.window_frames})",
+        )
+        _check(self.stale_after_s > 0.0, "window.stale_after_s", self.stale_after_s, "> 0")
+
+
+@dataclass(frozen=True)
+class OscConfig:
+    """OSC output of the creative /loco/... namespace."""
+
+    host: str = ""  # empty = no OSC output
+    port: int = 9000
+    telemetry: bool = False  # per-foot /loco/foot/... telemetry
+
+    def __post_init__(self) -> None:
+        _check(0 < self.port < 65536, "osc.port", self.port, "a UDP port 1..65535")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Run-level settings."""
+
+    duration_s: float = 0.0  # stop after this many seconds of data; 0 = until the source ends
+    status_period_s: float = 1.0  # one status line on stderr at most this often
+    log_level: str = "INFO"
+
+
+@dataclass(frozen=True)
+class EdgeConfig:
+    """The whole runtime configuration."""
+
+    source: SourceConfig = field(default_factory=SourceConfig)
+    serial: SerialConfig = field(default_factory=SerialConfig)
+    orientation: OrientationConfig = field(default_factory=OrientationConfig)
+    window: WindowConfig = field(default_factory=WindowConfig)
+    osc: OscConfig = field(default_factory=OscConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _check(ok: bool, key: str, value: object, expected: str) -> None:
+    if not ok:
+        raise ConfigError(f"config {key} = {value!r}: expected {expected}")
+
+
+def _coerce(key: str, value: Any, annotation: Any, origin: str) -> Any:
+    """Check one value against a field type; ints are accepted for floats, nothing else is converted."""
+    target = annotation if isinstance(annotation, type) else typing.get_origin(annotation) or annotation
+    if isinstance(annotation, types.UnionType):
+        target = tuple(a for a in annotation.__args__ if isinstance(a, type))
+    if target is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if target is bool and not isinstance(value, bool):
+        raise ConfigError(f"{origin}: {key} = {value!r}: expected true or false")
+    if isinstance(target, (type, tuple)) and not isinstance(value, target):
+        name = getattr(target, "__name__", str(target))
+        raise ConfigError(f"{origin}: {key} = {value!r}: expected a {name}")
+    return value
+
+
+def _apply(section_obj: Any, section: str, values: dict[str, Any], origin: str) -> Any:
+    hints = typing.get_type_hints(type(section_obj))
+    known = {f.name for f in dataclasses.fields(section_obj)}
+    changes = {}
+    for key, value in values.items():
+        if key not in known:
+            raise ConfigError(f"{origin}: unknown key {section}.{key} (known: {', '.join(sorted(known))})")
+        changes[key] = _coerce(f"{section}.{key}", value, hints[key], origin)
+    try:
+        return dataclasses.replace(section_obj, **changes)
+    except ConfigError as e:
+        raise ConfigError(f"{origin}: {e}") from e
+
+
+def merge(cfg: EdgeConfig, overrides: dict[str, Any], origin: str) -> EdgeConfig:
+    """Apply a nested ``{section: {key: value}}`` mapping; unknown sections/keys raise ConfigError."""
+    sections = {f.name for f in dataclasses.fields(cfg)}
+    changes = {}
+    for section, values in overrides.items():
+        if section not in sections or not isinstance(values, dict):
+            raise ConfigError(f"{origin}: unknown section [{section}] (known: {', '.join(sorted(sections))})")
+        changes[section] = _apply(getattr(cfg, section), section, values, origin)
+    return dataclasses.replace(cfg, **changes)
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> EdgeConfig:
+    """Defaults, then the TOML file at ``path`` (if given), then ``section.key=value`` overrides.
+
+    Raises:
+        ConfigError: unreadable file, TOML syntax error (with line), unknown key, wrong type or range.
+    """
+    cfg = EdgeConfig()
+    if path is not None:
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except OSError as e:
+            raise ConfigError(f"cannot read config file {p}: {e.strerror}") from e
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"config file {p}: {e}") from e
+        cfg = merge(cfg, data, str(p))
+    for item in overrides or []:
+        key, sep, raw = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not sep or not dot:
+            raise ConfigError(f"override {item!r}: expected section.key=value, e.g. window.rate_hz=30")
+        try:
+            value = tomllib.loads(f"v = {raw.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw.strip()  # bare strings need no quotes on the command line
+        cfg = merge(cfg, {section: {name: value}}, f"override {item!r}")
+    return cfg

@@ -1,0 +1,1 @@
+"""Training side of Step2Motion Edge (torch lives only here)."""
