@@ -25,6 +25,9 @@ class SourceConfig:
     url: str = ""
     speed: float = 1.0  # replay/sim pacing: N x real time; 0 = as fast as possible
     udp_timeout_s: float = 0.1  # socket poll period
+    # OpenGo's UDP timestamp unit is undocumented (MOTICON_FORMATS.md §2.1); receivers treat it as ms.
+    udp_time_scale_s: float = 0.001
+    udp_rate_hz: float = 100.0  # nominal stream rate, to number samples from their timestamps
 
     def __post_init__(self) -> None:
         _check(self.speed >= 0.0, "source.speed", self.speed, "a number >= 0 (0 = as fast as possible)")
@@ -55,11 +58,23 @@ class OrientationConfig:
     contact_force_n: float = 30.0  # stance when total force exceeds this (N)
     stance_gyro_dps: float = 45.0  # ... and the foot rotates slower than this (zero-velocity update)
     bias_time_constant_s: float = 2.0  # gyro-bias re-estimation while in stance
+    bias_threshold_dps: float = 3.0  # ... only from stance samples this close to the bias (rolls excluded)
+    heading_hold_dps: float = 5.0  # stance and |gyro| below this: yaw rate is residual bias, not integrated
     calibration_s: float = 1.0  # standing calibration length (both feet flat, facing forward)
+    auto_calibrate: bool = True  # calibrate on the first calibration_s of quiet standing on both feet
+    remove_mount_tilt: bool = True  # calibration also zeroes the sensor's tilt in the shoe (~11 deg)
+    sample_rate_hz: float = 100.0  # nominal rate for imufusion's sample-counted settings; dt is from t_s
+    max_gap_s: float = 0.25  # a longer dt is integrated as one nominal period (gyro unknown in the gap)
+    gyroscope_range_dps: float = 2000.0  # LSM6DSL full scale: beyond it imufusion re-converges
 
     def __post_init__(self) -> None:
         _check(self.gain >= 0.0, "orientation.gain", self.gain, "a number >= 0")
         _check(self.contact_force_n >= 0.0, "orientation.contact_force_n", self.contact_force_n, ">= 0")
+        tau_s, rate_hz = self.bias_time_constant_s, self.sample_rate_hz
+        _check(tau_s > 0.0, "orientation.bias_time_constant_s", tau_s, "> 0")
+        _check(0.0 < rate_hz <= 2000.0, "orientation.sample_rate_hz", rate_hz, "0 < rate <= 2000")
+        _check(self.max_gap_s > 0.0, "orientation.max_gap_s", self.max_gap_s, "> 0")
+        _check(self.calibration_s >= 0.0, "orientation.calibration_s", self.calibration_s, ">= 0")
 
 
 @dataclass(frozen=True)

@@ -183,3 +183,28 @@ class IngestHealth:
             "rejected": self.rejected,
             "reconnects": self.reconnects,
         }
+
+
+class SequenceTracker:
+    """Per-foot sequence bookkeeping shared by all sources: gaps count as lost, repeats/old as duplicates."""
+
+    def __init__(self, health: IngestHealth) -> None:
+        self.health = health
+        self._last: list[int | None] = [None, None]
+
+    def accept(self, sample: InsoleSample) -> bool:
+        """Count the sample; False when it repeats or precedes one already delivered (drop it)."""
+        i = sample.side.index
+        last = self._last[i]
+        if last is not None and sample.seq <= last:
+            self.health.duplicates[i] += 1
+            return False
+        if last is not None and sample.seq > last + 1:
+            self.health.lost[i] += sample.seq - last - 1
+        self._last[i] = sample.seq
+        self.health.samples[i] += 1
+        return True
+
+    def reset(self) -> None:
+        """Forget the history (after a reconnect the device restarts its counters)."""
+        self._last = [None, None]

@@ -67,9 +67,9 @@ def open_source(url: str, cfg: EdgeConfig) -> InsoleSource:
         from edge.sources.udp_source import UdpSource
 
         host, _, port = rest.rpartition(":")
-        if not port.isdigit() or not 0 < int(port) < 65536:
+        if not port.isdigit() or not 0 <= int(port) < 65536:  # 0 = any free port (tests)
             raise ConfigError(f"source {url!r}: expected udp:PORT or udp:HOST:PORT with a port 1..65535")
-        return UdpSource(host or "0.0.0.0", int(port), poll_s=cfg.source.udp_timeout_s)
+        return UdpSource(host or "0.0.0.0", int(port), cfg.source)
     if scheme == "serial":
         from edge.sources.serial_source import SerialSource
 

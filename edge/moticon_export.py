@@ -1,0 +1,361 @@
+"""Reader of Moticon OpenGo text exports (``.txt`` written by the OpenGo desktop software).
+
+Facts (MOTICON_FORMATS.md §1): tab-separated, ``# key: value`` header lines (``Start timestamp`` only in the
+newer "live" export), the last ``#`` line names the columns; ``time`` + 25 channels per foot, then optional
+``steps``, event ``label``/value pairs and ``COP velocity`` columns. Left and right share one time axis; a row
+may leave one side empty; the time step is sometimes 20 ms instead of 10 ms.
+
+Structural problems (no column line, missing core columns) raise :class:`FormatError`. Problems in single rows
+(unparsable numbers, a truncated row) never lose the rest of the file: the foot's cells on that row are
+skipped and a :class:`FormatWarning` names the file, the line and what was expected.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from edge.errors import FormatError
+from edge.samples import (
+    CHANNELS_PER_FOOT,
+    STEP_LEFT_HEEL_STRIKE,
+    STEP_LEFT_TOE_OFF,
+    InsoleFrame,
+    InsoleSample,
+    Side,
+    make_sample,
+)
+
+log = logging.getLogger(__name__)
+
+# Exact per-foot channel header text, in Step2Motion's per-foot order (the writer in training/ uses these too).
+_CHANNEL_SUFFIXES: tuple[str, ...] = (
+    *(f"pressure {i}[N/cm²]" for i in range(1, 17)),
+    "acceleration X[g]", "acceleration Y[g]", "acceleration Z[g]",
+    "angular X[dps]", "angular Y[dps]", "angular Z[dps]",
+    "total force[N]",
+    "center of pressure X[-0.5...+0.5]", "center of pressure Y[-0.5...+0.5]",
+)  # fmt: skip
+assert len(_CHANNEL_SUFFIXES) == CHANNELS_PER_FOOT
+
+
+def foot_columns(side: Side) -> tuple[str, ...]:
+    """The 25 exact column names of one foot, e.g. ``left pressure 1[N/cm²]``."""
+    prefix = "left " if side is Side.LEFT else "right "
+    return tuple(prefix + s for s in _CHANNEL_SUFFIXES)
+
+
+CORE_COLUMNS: tuple[str, ...] = ("time", *foot_columns(Side.LEFT), *foot_columns(Side.RIGHT))
+STEP_COLUMNS: tuple[str, str] = ("right steps[]", "left steps[]")
+_KNOWN_RATES_HZ = (10.0, 25.0, 50.0, 100.0, 200.0)
+
+
+@dataclass(frozen=True)
+class MoticonHeader:
+    """The ``# key: value`` lines. Keys not modelled here are kept verbatim in ``extra``."""
+
+    start_time: str | None = None  # "dd.mm.YYYY HH:MM:SS.fff"
+    start_timestamp_ms: int | None = None  # unix ms, newer "live" exports only
+    duration_s: float | None = None
+    left_serial: str | None = None
+    right_serial: str | None = None
+    insole_size: int | None = None
+    recording_type: str | None = None
+    name: str | None = None
+    notes: str | None = None
+    tag: str | None = None
+    extra: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class FormatWarning:
+    """A row-level problem: where, and what was expected."""
+
+    path: str
+    line: int  # 1-based line number in the file
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.path}:{self.line}: {self.message}"
+
+
+@dataclass(frozen=True)
+class StepEvent:
+    """A Moticon step event (codes 11/15 left heel strike/toe off, 21/25 right)."""
+
+    t_s: float
+    code: int
+
+    @property
+    def side(self) -> Side:
+        return Side.LEFT if self.code in (STEP_LEFT_HEEL_STRIKE, STEP_LEFT_TOE_OFF) else Side.RIGHT
+
+
+@dataclass(frozen=True)
+class RecordingEvent:
+    """A user/event-group marker from ``<Group> label[]`` + ``<Group>[]`` column pairs."""
+
+    t_s: float
+    group: str
+    label: str
+    value: float
+
+
+@dataclass
+class MoticonRecording:
+    """A parsed export.
+
+    Attributes:
+        frames: one :class:`InsoleFrame` per data row, in file order.
+        step_events: every non-empty ``steps`` cell.
+        events: every non-empty event-group cell.
+        extra_columns: other numeric columns (e.g. ``left COP velocity[1]``): name -> (rows,) float64, NaN empty.
+        rate_hz: nominal sample rate (from the median time step).
+    """
+
+    path: str
+    header: MoticonHeader
+    columns: list[str]
+    frames: list[InsoleFrame]
+    step_events: list[StepEvent]
+    events: list[RecordingEvent]
+    extra_columns: dict[str, np.ndarray]
+    warnings: list[FormatWarning]
+    rate_hz: float
+
+    def samples(self) -> list[InsoleSample]:
+        """All per-foot samples in time order (left before right on a shared row)."""
+        return [s for f in self.frames for s in f.samples()]
+
+    def foot_array(self, side: Side) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) times s and (N, 25) channels of one foot's present samples."""
+        rows = [(f.t_s, s.channels()) for f in self.frames if (s := (f.left if side is Side.LEFT else f.right))]
+        if not rows:
+            return np.zeros(0), np.zeros((0, CHANNELS_PER_FOOT), np.float32)
+        return np.array([r[0] for r in rows]), np.stack([r[1] for r in rows])
+
+
+def _parse_duration(text: str) -> float | None:
+    # "MM:SS.fff" (also tolerate "HH:MM:SS.fff")
+    try:
+        parts = [float(p) for p in text.strip().split(":")]
+    except ValueError:
+        return None
+    total = 0.0
+    for p in parts:
+        total = total * 60.0 + p
+    return total
+
+
+def _parse_header(items: dict[str, str]) -> MoticonHeader:
+    left = right = None
+    for part in items.get("Sensor insoles", "").split(","):
+        side, _, serial = part.strip().partition(" ")
+        if side.lower() == "left":
+            left = serial.strip() or None
+        elif side.lower() == "right":
+            right = serial.strip() or None
+    known = {"Start time", "Start timestamp", "Duration", "Sensor insoles", "Size", "Recording type"}
+    known |= {"Name", "Notes", "Tag"}
+    ts = items.get("Start timestamp", "").strip()
+    size = items.get("Size", "").strip()
+    return MoticonHeader(
+        start_time=items.get("Start time"),
+        start_timestamp_ms=int(ts) if ts.isdigit() else None,
+        duration_s=_parse_duration(items["Duration"]) if "Duration" in items else None,
+        left_serial=left,
+        right_serial=right,
+        insole_size=int(size) if size.isdigit() else None,
+        recording_type=items.get("Recording type"),
+        name=items.get("Name"),
+        notes=items.get("Notes"),
+        tag=items.get("Tag"),
+        extra={k: v for k, v in items.items() if k not in known},
+    )
+
+
+@dataclass
+class _Layout:
+    """Column indices resolved from the column line."""
+
+    time: int
+    feet: dict[Side, list[int]]
+    steps: list[int]
+    events: list[tuple[str, int, int]]  # (group, label column, value column)
+    extra: dict[str, int]
+
+
+def _resolve_columns(columns: list[str], path: str, line: int) -> _Layout:
+    index = {name: i for i, name in enumerate(columns)}
+    missing = [c for c in CORE_COLUMNS if c not in index]
+    if missing:
+        raise FormatError(
+            f"{path}:{line}: column line lacks {len(missing)} core column(s), first {missing[0]!r}; "
+            f"expected 'time' and 25 channels per foot as in an OpenGo text export"
+        )
+    used = set(CORE_COLUMNS)
+    steps = [index[c] for c in columns if c.endswith(" steps[]")]
+    used |= {c for c in columns if c.endswith(" steps[]")}
+    events = []
+    for c in columns:
+        if c.endswith(" label[]"):
+            group = c[: -len(" label[]")]
+            if f"{group}[]" in index:
+                events.append((group, index[c], index[f"{group}[]"]))
+                used |= {c, f"{group}[]"}
+    extra = {c: i for i, c in enumerate(columns) if c not in used and c}
+    return _Layout(
+        time=index["time"],
+        feet={s: [index[c] for c in foot_columns(s)] for s in Side},
+        steps=steps,
+        events=events,
+        extra=extra,
+    )
+
+
+def _float(cell: str) -> float | None:
+    try:
+        value = float(cell)
+    except ValueError:
+        return None
+    return value if math.isfinite(value) else None
+
+
+class _RowParser:
+    """Turns data rows into frames; keeps per-foot sequence numbers derived from the time axis."""
+
+    def __init__(self, layout: _Layout, path: str) -> None:
+        self.layout = layout
+        self.path = path
+        self.times: list[float] = []
+        self.rows: list[tuple[int, float, dict[Side, np.ndarray], int]] = []
+        self.step_events: list[StepEvent] = []
+        self.events: list[RecordingEvent] = []
+        self.extra: dict[str, list[float]] = {name: [] for name in layout.extra}
+        self.warnings: list[FormatWarning] = []
+
+    def warn(self, line: int, message: str) -> None:
+        self.warnings.append(FormatWarning(self.path, line, message))
+
+    def add(self, cells: list[str], line: int) -> None:
+        lay = self.layout
+        t_s = _float(cells[lay.time]) if lay.time < len(cells) else None
+        if t_s is None:
+            self.warn(line, f"row skipped: 'time' is {cells[lay.time]!r} (expected seconds)")
+            return
+        if self.times and t_s <= self.times[-1]:
+            self.warn(line, f"row skipped: time {t_s} s not after previous {self.times[-1]} s")
+            return
+        feet: dict[Side, np.ndarray] = {}
+        for side, idx in lay.feet.items():
+            raw = [cells[i] if i < len(cells) else "" for i in idx]
+            if all(c.strip() == "" for c in raw):
+                continue  # one-sided row: this foot has no data here (normal in exports)
+            values = [_float(c) for c in raw]
+            bad = [lay_i for lay_i, v in zip(idx, values, strict=True) if v is None]
+            if bad:
+                self.warn(line, f"{side.name.lower()} foot skipped: column {bad[0] + 1} is "
+                          f"{(cells[bad[0]] if bad[0] < len(cells) else '')!r} (expected a number)")
+                continue
+            feet[side] = np.array(values, dtype=np.float32)
+        step = 0
+        for i in lay.steps:
+            code = _float(cells[i]) if i < len(cells) and cells[i].strip() else None
+            if code is not None and code != 0:
+                step = int(code)
+                self.step_events.append(StepEvent(t_s, step))
+        for group, li, vi in lay.events:
+            label = cells[li].strip() if li < len(cells) else ""
+            value = _float(cells[vi]) if vi < len(cells) and cells[vi].strip() else None
+            if label or value is not None:
+                self.events.append(RecordingEvent(t_s, group, label, value if value is not None else math.nan))
+        for name, i in lay.extra.items():
+            v = _float(cells[i]) if i < len(cells) and cells[i].strip() else None
+            self.extra[name].append(math.nan if v is None else v)
+        self.times.append(t_s)
+        self.rows.append((line, t_s, feet, step))
+
+    def finish(self) -> tuple[list[InsoleFrame], float]:
+        dts = np.diff(np.array(self.times)) if len(self.times) > 1 else np.array([0.01])
+        dt = float(np.median(dts)) if dts.size else 0.01
+        rate_hz = 1.0 / dt if dt > 0 else 100.0
+        # Snap to the rates OpenGo records at (UnderPressure's parser does the same), so seq stays integral.
+        rate_hz = min(_KNOWN_RATES_HZ, key=lambda r: abs(r - rate_hz) / r) if rate_hz > 0 else 100.0
+        t0 = self.times[0] if self.times else 0.0
+        frames = []
+        for _line, t_s, feet, step in self.rows:
+            seq = int(round((t_s - t0) * rate_hz))  # sequence from the time axis: a 20 ms gap is one lost sample
+            made = {}
+            for side, values in feet.items():
+                code = step if step and StepEvent(t_s, step).side is side else 0
+                made[side] = make_sample(side, t_s, seq, values, code)
+            frames.append(InsoleFrame(t_s, made.get(Side.LEFT), made.get(Side.RIGHT)))
+        return frames, rate_hz
+
+
+def parse_moticon_lines(lines: Iterable[str], path: str = "<text>") -> MoticonRecording:
+    """Parse an export given as lines (the file reader and the fuzzer share this).
+
+    Raises:
+        FormatError: no column line, or core columns missing.
+    """
+    header_items: dict[str, str] = {}
+    columns: list[str] | None = None
+    header_line = 0
+    parser: _RowParser | None = None
+    for line_no, raw in enumerate(lines, start=1):
+        text = raw.rstrip("\r\n")
+        if parser is None:
+            if text.startswith("#"):
+                body = text[1:].strip()
+                key, sep, value = body.partition(":")
+                if "\t" in body or body.startswith("time"):
+                    columns, header_line = body.split("\t"), line_no
+                elif sep:
+                    header_items[key.strip()] = value.strip()
+                continue
+            if not text.strip():
+                continue
+            if columns is None:
+                raise FormatError(f"{path}:{line_no}: data before the column line; expected '# time<TAB>...'")
+            parser = _RowParser(_resolve_columns(columns, path, header_line), path)
+        if text.startswith("#") or not text.strip():
+            continue
+        parser.add(text.split("\t"), line_no)
+    if columns is None:
+        raise FormatError(f"{path}: no column line ('# time<TAB>left pressure 1[N/cm²]...') found")
+    if parser is None:
+        parser = _RowParser(_resolve_columns(columns, path, header_line), path)
+    frames, rate_hz = parser.finish()
+    for w in parser.warnings[:5]:
+        log.warning("%s", w)
+    if len(parser.warnings) > 5:
+        log.warning("%s: %d more row warnings", path, len(parser.warnings) - 5)
+    return MoticonRecording(
+        path=path,
+        header=_parse_header(header_items),
+        columns=columns,
+        frames=frames,
+        step_events=parser.step_events,
+        events=parser.events,
+        extra_columns={k: np.array(v) for k, v in parser.extra.items()},
+        warnings=parser.warnings,
+        rate_hz=rate_hz,
+    )
+
+
+def read_moticon_export(path: str | Path) -> MoticonRecording:
+    """Read an OpenGo text export from disk.
+
+    Raises:
+        FormatError: the file is not a text export (names the file and line).
+        OSError: the file cannot be read.
+    """
+    p = Path(path)
+    with p.open("r", encoding="utf-8", errors="replace", newline="") as f:
+        return parse_moticon_lines(f, str(p))

@@ -1,0 +1,239 @@
+"""Time alignment of both feet onto the model clock, and a bounded ring buffer of model windows.
+
+Each foot arrives at the sensor rate (100 Hz) with its own jitter, gaps and losses. :class:`FootAligner` linearly
+interpolates each foot onto a common grid ``t_k = t_0 + k / rate_hz`` and emits a frame as soon as both feet
+have data past ``t_k`` — or, when one foot is late or missing, once the other foot's data has run
+``stale_after_s`` past ``t_k``: the missing foot then holds its last values and is flagged stale. A silent foot
+therefore never blocks the other. Times are device times (data time), never the wall clock (STYLE R9).
+
+Per-foot vector layout (:data:`FOOT_VECTOR_SIZE` = 30), used by the telemetry sink and the model:
+    0:16  pressure, N/cm^2          16:19 linear acceleration, world frame, gravity removed, g
+    19:22 angular rate, foot frame, deg/s   22 total force, N   23:25 CoP, normalised
+    25:29 orientation quaternion (w, x, y, z), foot -> world   29 contact (0/1, interpolated then thresholded)
+The first 25 entries are Step2Motion's 25 per-foot model channels (IMU in world acceleration).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from edge.config import WindowConfig
+from edge.samples import Side
+
+FOOT_VECTOR_SIZE = 30
+MODEL_CHANNELS_PER_FOOT = 25
+SL_PRESSURE = slice(0, 16)
+SL_ACC_WORLD = slice(16, 19)
+SL_GYRO = slice(19, 22)
+IX_FORCE = 22
+SL_COP = slice(23, 25)
+SL_QUAT = slice(25, 29)
+IX_CONTACT = 29
+
+# A foot whose clock steps back by more than this is taken to have restarted (bridge reboot): re-anchor.
+CLOCK_RESET_S = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class AlignedFrame:
+    """Both feet on one model-clock tick.
+
+    Attributes:
+        index: frame number since the aligner started (0, 1, 2, ...).
+        t_s: device time of the tick, s.
+        feet: (2, 30) float32, left then right, layout in the module doc.
+        stale: (2,) bool, True where that foot had no data around t_s (values held from its last sample).
+    """
+
+    index: int
+    t_s: float
+    feet: np.ndarray
+    stale: np.ndarray
+
+    @property
+    def degraded(self) -> bool:
+        return bool(self.stale.any())
+
+
+class _FootTrack:
+    """The recent samples of one foot: enough to interpolate at the next tick."""
+
+    def __init__(self) -> None:
+        self.samples: deque[tuple[float, np.ndarray]] = deque()
+        self.last: tuple[float, np.ndarray] | None = None
+        self.dropped = 0  # out-of-order samples discarded
+
+    @property
+    def newest_t(self) -> float:
+        return self.samples[-1][0] if self.samples else (self.last[0] if self.last else -math.inf)
+
+    def push(self, t_s: float, vector: np.ndarray) -> None:
+        if t_s <= self.newest_t:
+            self.dropped += 1  # duplicates and reordering: the source already counted them, keep time monotonic
+            return
+        self.samples.append((t_s, vector))
+
+    def value_at(self, t_s: float, max_gap_s: float) -> np.ndarray | None:
+        """Interpolated vector at t_s; None when no samples less than ``max_gap_s`` apart bracket t_s.
+
+        Drops samples no longer needed.
+        """
+        while len(self.samples) >= 2 and self.samples[1][0] <= t_s:
+            self.last = self.samples.popleft()
+        if not self.samples:
+            return None
+        t1, v1 = self.samples[0]
+        if t1 >= t_s:
+            if self.last is None or t1 == t_s:
+                return v1.copy() if t1 == t_s else None
+            t0, v0 = self.last
+        elif len(self.samples) >= 2:
+            (t0, v0), (t1, v1) = self.samples[0], self.samples[1]
+        else:
+            return None
+        if t1 - t0 > max_gap_s:
+            return None  # inside a dropout: interpolating across it would invent data; the foot is stale
+        w = (t_s - t0) / (t1 - t0)
+        out = (v0 + w * (v1.astype(np.float64) - v0)).astype(np.float32)  # exact where v0 == v1
+        quat = out[SL_QUAT]
+        n = float(np.linalg.norm(quat))
+        # Quaternions 10 ms apart are close: normalised lerp equals slerp to well below sensor noise.
+        if n > 0:
+            out[SL_QUAT] = quat / n
+        out[IX_CONTACT] = 1.0 if out[IX_CONTACT] >= 0.5 else 0.0
+        return out
+
+    def hold(self) -> np.ndarray | None:
+        """The newest known vector (used while this foot is stale)."""
+        if self.samples:
+            return self.samples[-1][1].copy()
+        return self.last[1].copy() if self.last else None
+
+
+class FootAligner:
+    """Resamples both feet to ``cfg.rate_hz``; stateful, Fusion-shaped: ``push`` samples, get frames back."""
+
+    def __init__(self, cfg: WindowConfig) -> None:
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything, counters included."""
+        self._start_epoch()
+        self._index_offset = 0  # frame indices keep counting across clock resets
+        self.frames_emitted = 0
+        self.stale_frames = [0, 0]
+        self.clock_resets = 0
+
+    def _start_epoch(self) -> None:
+        self._tracks = [_FootTrack(), _FootTrack()]
+        self._t0: float | None = None
+        self._next_index = 0
+
+    def _tick(self, k: int) -> float:
+        assert self._t0 is not None
+        return self._t0 + k / self.cfg.rate_hz
+
+    def push(self, side: Side, t_s: float, vector: np.ndarray) -> list[AlignedFrame]:
+        """Add one foot sample (vector (30,), layout in the module doc); returns the frames now complete."""
+        if not math.isfinite(t_s):
+            return []
+        track = self._tracks[side.index]
+        if track.newest_t - t_s > CLOCK_RESET_S:
+            self._reanchor()
+        if self._t0 is None:
+            self._t0 = t_s
+        track.push(t_s, np.asarray(vector, dtype=np.float32))
+        return self._emit_ready()
+
+    def _reanchor(self) -> None:
+        # Device clock restarted (bridge reboot): start a new time base but keep counting frame indices.
+        self._index_offset += self._next_index
+        self._start_epoch()
+        self.clock_resets += 1
+
+    def _emit_ready(self) -> list[AlignedFrame]:
+        frames = []
+        newest = [t.newest_t for t in self._tracks]
+        while True:
+            t_k = self._tick(self._next_index)
+            have = [n >= t_k for n in newest]
+            late = [not have[i] and newest[1 - i] >= t_k + self.cfg.stale_after_s for i in (0, 1)]
+            if not all(h or s for h, s in zip(have, late, strict=True)):
+                return frames
+            frame = self._make_frame(t_k, late)
+            if frame is None:  # neither foot has ever produced data around t_k (cannot happen once both ran)
+                self._next_index += 1
+                continue
+            frames.append(frame)
+            self._next_index += 1
+
+    def _make_frame(self, t_k: float, late: list[bool]) -> AlignedFrame | None:
+        feet = np.zeros((2, FOOT_VECTOR_SIZE), dtype=np.float32)
+        feet[:, SL_QUAT.start] = 1.0  # identity orientation until a foot has been seen
+        stale = np.zeros(2, dtype=bool)
+        for i, track in enumerate(self._tracks):
+            value = None if late[i] else track.value_at(t_k, self.cfg.stale_after_s)
+            if value is None:
+                value = track.hold()
+                stale[i] = True
+            if value is not None:
+                feet[i] = value
+        if stale.all():
+            return None
+        for i in (0, 1):
+            self.stale_frames[i] += int(stale[i])
+        index = self._next_index + self._index_offset
+        self.frames_emitted += 1
+        return AlignedFrame(index=index, t_s=t_k, feet=feet, stale=stale)
+
+
+@dataclass(frozen=True, slots=True)
+class InsoleWindow:
+    """The newest ``window_frames`` aligned frames, oldest first.
+
+    Attributes:
+        t_s: (W,) float64 device times, s.
+        feet: (W, 2, 30) float32, per-foot vectors (layout in the module doc).
+        stale: (W, 2) bool.
+    """
+
+    t_s: np.ndarray
+    feet: np.ndarray
+    stale: np.ndarray
+
+    def model_channels(self) -> np.ndarray:
+        """(W, 50) float32: left then right, 25 channels each (Step2Motion's insole input)."""
+        return self.feet[:, :, :MODEL_CHANNELS_PER_FOOT].reshape(len(self.t_s), -1)
+
+
+class WindowBuffer:
+    """Bounded ring buffer of aligned frames (``cfg.capacity_frames``); memory never grows with run time."""
+
+    def __init__(self, cfg: WindowConfig) -> None:
+        self.cfg = cfg
+        cap = cfg.capacity_frames
+        self._t = np.zeros(cap, dtype=np.float64)
+        self._feet = np.zeros((cap, 2, FOOT_VECTOR_SIZE), dtype=np.float32)
+        self._stale = np.zeros((cap, 2), dtype=bool)
+        self._count = 0  # frames ever appended
+
+    def __len__(self) -> int:
+        return min(self._count, self.cfg.capacity_frames)
+
+    def append(self, frame: AlignedFrame) -> None:
+        i = self._count % self.cfg.capacity_frames
+        self._t[i], self._feet[i], self._stale[i] = frame.t_s, frame.feet, frame.stale
+        self._count += 1
+
+    def latest(self, frames: int | None = None) -> InsoleWindow | None:
+        """The newest ``frames`` (default ``cfg.window_frames``) frames, or None until that many arrived."""
+        n = self.cfg.window_frames if frames is None else frames
+        if n > len(self) or n <= 0:
+            return None
+        idx = (np.arange(self._count - n, self._count)) % self.cfg.capacity_frames
+        return InsoleWindow(t_s=self._t[idx].copy(), feet=self._feet[idx].copy(), stale=self._stale[idx].copy())

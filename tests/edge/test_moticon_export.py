@@ -1,0 +1,114 @@
+"""Reader of OpenGo text exports: real files, both header variants, extra columns, bad rows."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edge.errors import FormatError
+from edge.moticon_export import CORE_COLUMNS, parse_moticon_lines, read_moticon_export
+from edge.samples import STEP_EVENT_CODES, Side
+
+
+def _data_rows(path: Path) -> int:
+    return sum(1 for line in path.read_text(encoding="utf-8").splitlines() if line and not line.startswith("#"))
+
+
+def test_read_real_exports_counts_channels_and_steps(moticon_exports: list[Path]) -> None:
+    for path in moticon_exports:
+        rec = read_moticon_export(path)
+        assert len(rec.frames) == _data_rows(path), path
+        assert not rec.warnings, rec.warnings[:3]
+        assert rec.header.insole_size == 7 and rec.header.left_serial == "SN5968"
+        assert rec.rate_hz == 100.0
+        for frame in rec.frames:
+            for s in frame.samples():
+                assert s.channels().shape == (25,)
+        assert all(f.left is not None or f.right is not None for f in rec.frames)
+        # 50 channels per frame where both feet are present
+        both = [f for f in rec.frames if f.left and f.right]
+        assert np.concatenate([both[0].left.channels(), both[0].right.channels()]).shape == (50,)
+        # Step events recovered: every non-empty steps cell, on the matching foot's sample
+        raw_steps = 0
+        for line in path.read_text(encoding="utf-8").splitlines():
+            if line.startswith("#"):
+                continue
+            cells = line.split("\t")
+            raw_steps += sum(1 for c in cells[51:53] if c.strip())
+        assert len(rec.step_events) == raw_steps > 10
+        assert {e.code for e in rec.step_events} <= set(STEP_EVENT_CODES)
+        tagged = [s for s in rec.samples() if s.step_event]
+        assert all(s.side is (Side.LEFT if s.step_event < 20 else Side.RIGHT) for s in tagged)
+
+
+def test_read_real_export_one_sided_rows_and_gaps(moticon_exports: list[Path]) -> None:
+    rec = read_moticon_export(moticon_exports[0])  # 230927_102114: 63 rows without left data
+    no_left = sum(1 for f in rec.frames if f.left is None)
+    assert no_left == 63
+    t = np.array([f.t_s for f in rec.frames])
+    assert np.isclose(np.diff(t), 0.02).any()  # the 20 ms gaps of real files
+    left_seq = [s.seq for s in rec.samples() if s.side is Side.LEFT]
+    assert left_seq == sorted(left_seq) and len(set(left_seq)) == len(left_seq)
+
+
+def _header(start_timestamp: bool, extra_columns: list[str]) -> list[str]:
+    lines = []
+    if start_timestamp:
+        lines.append("# Start timestamp: 1695802874922")
+    lines += [
+        "# Start time: 27.09.2023 10:21:14.922",
+        "# Duration: 00:00.030",
+        "# Sensor insoles: Left SN1, Right SN2",
+        "# Size: 5",
+        "# Recording type: live",
+        "# Name: t",
+        "# Notes:",
+        "# Tag:",
+        "# " + "\t".join([*CORE_COLUMNS, *extra_columns]),
+    ]
+    return lines
+
+
+def _row(t: float, left: bool = True, right: bool = True, extra: list[str] | None = None) -> str:
+    foot = [f"{i * 0.25:.2f}" for i in range(16)] + ["0.1", "0.2", "0.98", "1.0", "2.0", "3.0", "500", "0.1", "0.2"]
+    empty = [""] * 25
+    return "\t".join([f"{t:.2f}", *(foot if left else empty), *(foot if right else empty), *(extra or [])])
+
+
+def test_parse_live_header_with_events_and_cop_velocity() -> None:
+    extra = ["right steps[]", "left steps[]", "Right Events label[]", "Right Events[]", "left COP velocity[1]"]
+    lines = _header(True, extra) + [
+        _row(0.00, extra=["", "11", "", "", "0.5"]),
+        _row(0.01, left=False, extra=["21", "", "kick", "3", ""]),
+        _row(0.03, extra=["", "", "", "", "0.7"]),
+    ]
+    rec = parse_moticon_lines(lines, "live.txt")
+    assert rec.header.start_timestamp_ms == 1695802874922
+    assert rec.header.insole_size == 5 and rec.header.recording_type == "live"
+    assert [e.code for e in rec.step_events] == [11, 21]
+    assert rec.frames[0].left.step_event == 11 and rec.frames[1].right.step_event == 21
+    assert rec.frames[1].left is None
+    assert rec.events[0].group == "Right Events" and rec.events[0].label == "kick" and rec.events[0].value == 3
+    np.testing.assert_allclose(rec.extra_columns["left COP velocity[1]"], [0.5, np.nan, 0.7])
+    assert [s.seq for s in rec.samples() if s.side is Side.RIGHT] == [0, 1, 3]  # 20 ms gap = one lost sample
+    assert not rec.warnings
+
+
+def test_parse_bad_row_warns_with_line_and_keeps_the_rest() -> None:
+    bad = _row(0.01).split("\t")
+    bad[5] = "x.y"
+    lines = _header(False, []) + [_row(0.00), "\t".join(bad), _row(0.02), "garbage", _row(0.03)]
+    rec = parse_moticon_lines(lines, "bad.txt")
+    assert len(rec.frames) == 4
+    assert rec.frames[1].left is None and rec.frames[1].right is not None
+    assert [w.line for w in rec.warnings] == [11, 13]
+    assert "bad.txt:11" in str(rec.warnings[0]) and "'x.y'" in str(rec.warnings[0])
+
+
+def test_parse_without_column_line_raises_format_error() -> None:
+    with pytest.raises(FormatError, match="nocols.txt:2: data before the column line"):
+        parse_moticon_lines(["# Start time: x", "0.00\t1"], "nocols.txt")
+    with pytest.raises(FormatError, match="core column"):
+        parse_moticon_lines(["# time\tleft pressure 1[N/cm²]", "0.00\t1"], "short.txt")

@@ -1,0 +1,97 @@
+"""Two-foot alignment onto the model clock and the bounded window ring buffer."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from edge.config import WindowConfig
+from edge.samples import Side
+from edge.window import FOOT_VECTOR_SIZE, IX_FORCE, SL_QUAT, FootAligner, WindowBuffer
+
+
+def _vec(force: float) -> np.ndarray:
+    v = np.zeros(FOOT_VECTOR_SIZE, np.float32)
+    v[IX_FORCE] = force
+    v[SL_QUAT.start] = 1.0
+    return v
+
+
+def _feed(aligner: FootAligner, events: list[tuple[Side, float, float]]) -> list:
+    frames = []
+    for side, t, f in events:
+        frames += aligner.push(side, t, _vec(f))
+    return frames
+
+
+def test_aligner_interpolates_linear_signal_exactly_at_30hz() -> None:
+    a = FootAligner(WindowConfig(rate_hz=30.0))
+    events = [(side, k / 100, 10.0 * k / 100 + (0 if side is Side.LEFT else 5)) for k in range(301) for side in Side]
+    frames = _feed(a, events)
+    assert len(frames) == 91  # 0 .. 3 s inclusive at 30 Hz
+    t = np.array([f.t_s for f in frames])
+    np.testing.assert_allclose(np.diff(t), 1 / 30, atol=1e-9)
+    np.testing.assert_allclose([f.feet[0, IX_FORCE] for f in frames], 10 * t, atol=1e-4)
+    np.testing.assert_allclose([f.feet[1, IX_FORCE] for f in frames], 10 * t + 5, atol=1e-4)
+    assert not any(f.degraded for f in frames)
+    assert [f.index for f in frames] == list(range(91))
+
+
+def test_aligner_silent_foot_never_blocks_the_other() -> None:
+    cfg = WindowConfig(rate_hz=30.0, stale_after_s=0.1)
+    a = FootAligner(cfg)
+    events = []
+    for k in range(500):
+        t = k / 100
+        events.append((Side.LEFT, t, 100.0))
+        if not 1.0 <= t < 3.0:  # right silent for 2 s
+            events.append((Side.RIGHT, t, 200.0))
+    frames = _feed(a, events)
+    assert len(frames) >= 148
+    stale = np.array([f.stale[1] for f in frames])
+    t = np.array([f.t_s for f in frames])
+    assert stale[(t > 1.05) & (t < 2.95)].all() and not stale[t < 0.95].any() and not stale[t > 3.05].any()
+    assert all(f.feet[1, IX_FORCE] == 200.0 for f in frames)  # held value while stale
+    # Latency of a frame never waits for the silent foot beyond stale_after_s (+ one sample).
+    assert a.stale_frames[1] == int(stale.sum())
+
+
+def test_aligner_clock_reset_reanchors_and_keeps_counting() -> None:
+    a = FootAligner(WindowConfig())
+    first = _feed(a, [(s, k / 100, 1.0) for k in range(200) for s in Side])
+    second = _feed(a, [(s, k / 100, 2.0) for k in range(100) for s in Side])  # device clock restarted at 0
+    assert a.clock_resets == 1
+    idx = [f.index for f in first + second]
+    assert idx == sorted(idx) and len(set(idx)) == len(idx)
+    assert second and all(f.feet[0, IX_FORCE] == 2.0 for f in second)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.sampled_from(list(Side)), st.one_of(st.floats(-5, 50), st.just(float("nan"))), st.floats(-1e3, 1e3)),
+        max_size=300,
+    )
+)
+def test_aligner_any_input_order_never_raises_and_times_increase(events: list) -> None:
+    a = FootAligner(WindowConfig())
+    frames = _feed(a, events)
+    t = [f.t_s for f in frames]
+    idx = [f.index for f in frames]
+    assert idx == sorted(set(idx))
+    assert all(np.isfinite(f.feet).all() for f in frames) or not frames
+    assert all(b > c for b, c in zip(t[1:], t[:-1], strict=False)) or a.clock_resets > 0
+
+
+def test_window_buffer_is_bounded_and_returns_newest_in_order() -> None:
+    cfg = WindowConfig(window_frames=4, capacity_frames=10)
+    a, buf = FootAligner(cfg), WindowBuffer(cfg)
+    assert buf.latest() is None
+    for f in _feed(a, [(s, k / 100, float(k)) for k in range(200) for s in Side]):
+        buf.append(f)
+    assert len(buf) == 10
+    w = buf.latest()
+    assert w is not None and w.feet.shape == (4, 2, FOOT_VECTOR_SIZE) and w.model_channels().shape == (4, 50)
+    assert np.all(np.diff(w.t_s) > 0)
+    assert buf.latest(11) is None

@@ -1,0 +1,307 @@
+"""BVH motion files: a reader for every channel/Euler order, vectorised forward kinematics, and a writer.
+
+A BVH rotation channel list ``Zrotation Yrotation Xrotation`` means R = Rz·Ry·Rx (intrinsic, in channel order);
+a joint's global transform is ``G_j = G_parent · T(offset_j + position channels) · R_j``. End Sites are kept as
+channel-less joints named ``"<parent>/End"`` so that their positions come out of FK like any other joint.
+Rotation matrices act on column vectors and are stored as ``(..., 3, 3)`` float64.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+_AXIS = {"X": 0, "Y": 1, "Z": 2}
+_CHANNEL_RE = re.compile(r"^([XYZ])(position|rotation)$")
+
+
+class BvhError(ValueError):
+    """A malformed BVH file: says which file, which line and what was expected."""
+
+    def __init__(self, source: str, line: int, message: str) -> None:
+        super().__init__(f"{source}:{line}: {message}")
+        self.source, self.line = source, line
+
+
+@dataclass(frozen=True)
+class BvhSkeleton:
+    """A BVH hierarchy, joints in file order (every parent precedes its children).
+
+    Attributes:
+        names: joint names; End Sites are ``"<parent>/End"``.
+        parents: parent index per joint, -1 for the root.
+        offsets: (J, 3) float64 offset from the parent, file units.
+        channels: per joint, channel names in file order (e.g. ``("Zrotation", "Yrotation", "Xrotation")``);
+            empty for End Sites.
+    """
+
+    names: tuple[str, ...]
+    parents: tuple[int, ...]
+    offsets: np.ndarray
+    channels: tuple[tuple[str, ...], ...]
+    first_column: tuple[int, ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        starts, n = [], 0
+        for ch in self.channels:
+            starts.append(n)
+            n += len(ch)
+        object.__setattr__(self, "first_column", tuple(starts))
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.names)
+
+    @property
+    def num_channels(self) -> int:
+        return sum(len(c) for c in self.channels)
+
+    def index(self, name: str) -> int:
+        """Index of joint ``name``; KeyError naming the available joints if absent."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"joint {name!r} not in skeleton {self.names}") from None
+
+
+@dataclass(frozen=True)
+class BvhMotion:
+    """A parsed BVH take.
+
+    Attributes:
+        skeleton: the hierarchy.
+        frame_time_s: seconds per frame.
+        values: (T, C) float64 channel values in file order (positions in file units, rotations in degrees).
+        source: file path or label, for messages.
+    """
+
+    skeleton: BvhSkeleton
+    frame_time_s: float
+    values: np.ndarray
+    source: str = ""
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.frame_time_s
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.values.shape[0])
+
+
+class _Tokens:
+    """Whitespace tokens of the HIERARCHY part, each with its 1-based line number."""
+
+    def __init__(self, lines: list[str], source: str) -> None:
+        self.items = [(tok, i + 1) for i, ln in enumerate(lines) for tok in ln.split()]
+        self.pos, self.source = 0, source
+
+    def next(self, expected: str) -> tuple[str, int]:
+        if self.pos >= len(self.items):
+            last = self.items[-1][1] if self.items else 1
+            raise BvhError(self.source, last, f"unexpected end of file, expected {expected}")
+        self.pos += 1
+        return self.items[self.pos - 1]
+
+    def expect(self, word: str) -> int:
+        tok, line = self.next(repr(word))
+        if tok != word:
+            raise BvhError(self.source, line, f"expected {word!r}, got {tok!r}")
+        return line
+
+    def floats(self, n: int, what: str) -> np.ndarray:
+        out = []
+        for _ in range(n):
+            tok, line = self.next(what)
+            try:
+                out.append(float(tok))
+            except ValueError:
+                raise BvhError(self.source, line, f"expected a number in {what}, got {tok!r}") from None
+        return np.asarray(out)
+
+
+def _parse_joint(tk: _Tokens, name: str, parent: int, out: dict[str, list]) -> None:
+    """Parse one ``{ OFFSET ... CHANNELS ... children }`` block (the ROOT/JOINT keyword and name are consumed)."""
+    tk.expect("{")
+    tk.expect("OFFSET")
+    index = len(out["names"])
+    out["names"].append(name)
+    out["parents"].append(parent)
+    out["offsets"].append(tk.floats(3, f"OFFSET of {name}"))
+    tk.expect("CHANNELS")
+    count_tok, line = tk.next("channel count")
+    if not count_tok.isdigit():
+        raise BvhError(tk.source, line, f"expected a channel count for {name}, got {count_tok!r}")
+    chans = tuple(tk.next(f"channel name of {name}")[0] for _ in range(int(count_tok)))
+    for ch in chans:
+        if not _CHANNEL_RE.match(ch):
+            raise BvhError(tk.source, line, f"unknown channel {ch!r} for {name} (expected e.g. Xrotation)")
+    out["channels"].append(chans)
+    while True:
+        tok, line = tk.next(f"JOINT, End Site or '}}' in {name}")
+        if tok == "}":
+            return
+        if tok == "JOINT":
+            child, _ = tk.next("joint name")
+            _parse_joint(tk, child, index, out)
+        elif tok == "End":
+            tk.expect("Site")
+            tk.expect("{")
+            tk.expect("OFFSET")
+            out["names"].append(f"{name}/End")
+            out["parents"].append(index)
+            out["offsets"].append(tk.floats(3, f"End Site OFFSET of {name}"))
+            out["channels"].append(())
+            tk.expect("}")
+        else:
+            raise BvhError(tk.source, line, f"expected JOINT, End Site or '}}' in {name}, got {tok!r}")
+
+
+def _header_value(line: str, key: str, source: str, line_no: int) -> str:
+    if not line.strip().startswith(key):
+        raise BvhError(source, line_no, f"expected '{key} <value>', got {line.strip()[:40]!r}")
+    return line.split(":", 1)[1].strip()
+
+
+def _parse_motion(lines: list[str], first: int, n_chan: int, source: str) -> tuple[float, np.ndarray]:
+    """Parse ``Frames:``/``Frame Time:`` at ``lines[first:]`` and the (T, C) value block after them."""
+    frames_txt = _header_value(lines[first] if first < len(lines) else "", "Frames:", source, first + 1)
+    time_txt = _header_value(lines[first + 1] if first + 1 < len(lines) else "", "Frame Time:", source, first + 2)
+    try:
+        n_frames, frame_time = int(frames_txt), float(time_txt)
+    except ValueError:
+        raise BvhError(source, first + 1, f"bad Frames/Frame Time values {frames_txt!r}, {time_txt!r}") from None
+    if frame_time <= 0 or n_frames < 0:
+        raise BvhError(source, first + 2, f"expected Frames >= 0 and Frame Time > 0, got {n_frames}, {frame_time}")
+    body = lines[first + 2 :]
+    try:
+        flat = np.array(" ".join(body).split(), dtype=np.float64)
+    except ValueError:
+        flat = None
+    if flat is None or flat.size != n_frames * n_chan:
+        rows = [(i, ln.split()) for i, ln in enumerate(body, start=first + 3) if ln.strip()]
+        for line_no, toks in rows:
+            if len(toks) != n_chan:
+                raise BvhError(source, line_no, f"expected {n_chan} channel values, got {len(toks)}")
+            try:
+                [float(t) for t in toks]
+            except ValueError:
+                raise BvhError(source, line_no, f"expected {n_chan} numbers, got {' '.join(toks)[:60]!r}") from None
+        raise BvhError(source, first + 1, f"header says {n_frames} frames, file has {len(rows)}")
+    return frame_time, flat.reshape(n_frames, n_chan)
+
+
+def parse_bvh(text: str, source: str = "<string>") -> BvhMotion:
+    """Parse BVH text (one ROOT). Raises :class:`BvhError` naming the line and what was expected."""
+    lines = text.splitlines()
+    try:
+        motion_at = next(i for i, ln in enumerate(lines) if ln.strip() == "MOTION")
+    except StopIteration:
+        raise BvhError(source, len(lines), "no MOTION section") from None
+    tk = _Tokens(lines[:motion_at], source)
+    tk.expect("HIERARCHY")
+    tk.expect("ROOT")
+    root, _ = tk.next("root joint name")
+    out: dict[str, list] = {"names": [], "parents": [], "offsets": [], "channels": []}
+    _parse_joint(tk, root, -1, out)
+    if tk.pos != len(tk.items):
+        tok, line = tk.items[tk.pos]
+        raise BvhError(source, line, f"expected MOTION after the root's closing brace, got {tok!r}")
+    skel = BvhSkeleton(tuple(out["names"]), tuple(out["parents"]), np.array(out["offsets"]), tuple(out["channels"]))
+    frame_time, values = _parse_motion(lines, motion_at + 1, skel.num_channels, source)
+    return BvhMotion(skel, frame_time, values, source)
+
+
+def read_bvh(path: str | Path) -> BvhMotion:
+    """Read and parse a BVH file (see :func:`parse_bvh`)."""
+    path = Path(path)
+    return parse_bvh(path.read_text(encoding="utf-8", errors="replace"), str(path))
+
+
+def axis_rotations(axis: int, angles_rad: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) about a principal axis (0=X, 1=Y, 2=Z) by ``angles_rad`` (...)."""
+    c, s = np.cos(angles_rad), np.sin(angles_rad)
+    m = np.zeros((*angles_rad.shape, 3, 3))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    m[..., axis, axis] = 1.0
+    m[..., i, i], m[..., j, j], m[..., i, j], m[..., j, i] = c, c, -s, s
+    return m
+
+
+def local_transforms(motion: BvhMotion) -> tuple[np.ndarray, np.ndarray]:
+    """Per-frame local rotations (T, J, 3, 3) and translations (T, J, 3, file units) of every joint."""
+    skel, vals = motion.skeleton, motion.values
+    t = np.broadcast_to(skel.offsets, (motion.num_frames, skel.num_joints, 3)).copy()
+    rot = np.broadcast_to(np.eye(3), (motion.num_frames, skel.num_joints, 3, 3)).copy()
+    groups: dict[tuple[int, ...], list[tuple[int, list[int]]]] = {}
+    for j, chans in enumerate(skel.channels):
+        col0, rot_axes, rot_cols = skel.first_column[j], [], []
+        for k, ch in enumerate(chans):
+            axis = _AXIS[ch[0]]
+            if ch.endswith("position"):
+                t[:, j, axis] += vals[:, col0 + k]
+            else:
+                rot_axes.append(axis)
+                rot_cols.append(col0 + k)
+        if rot_axes:
+            groups.setdefault(tuple(rot_axes), []).append((j, rot_cols))
+    for axes, members in groups.items():  # one batched product per Euler order
+        joints = [j for j, _ in members]
+        angles = np.deg2rad(vals[:, [c for _, cols in members for c in cols]]).reshape(-1, len(joints), len(axes))
+        r = axis_rotations(axes[0], angles[..., 0])
+        for k in range(1, len(axes)):
+            r = r @ axis_rotations(axes[k], angles[..., k])
+        rot[:, joints] = r
+    return rot, t
+
+
+def forward_kinematics(motion: BvhMotion) -> np.ndarray:
+    """Global joint positions (T, J, 3) in file units, End Sites included, in skeleton order."""
+    rot, t = local_transforms(motion)
+    glob_r = np.empty_like(rot)
+    pos = np.empty_like(t)
+    for j, p in enumerate(motion.skeleton.parents):
+        if p < 0:
+            glob_r[:, j], pos[:, j] = rot[:, j], t[:, j]
+        else:
+            glob_r[:, j] = glob_r[:, p] @ rot[:, j]
+            pos[:, j] = pos[:, p] + np.einsum("tab,tb->ta", glob_r[:, p], t[:, j])
+    return pos
+
+
+def format_bvh(motion: BvhMotion, precision: int = 6) -> str:
+    """BVH text for ``motion`` (End Sites written for ``"<parent>/End"`` joints)."""
+    skel = motion.skeleton
+    children: dict[int, list[int]] = {j: [] for j in range(-1, skel.num_joints)}
+    for j, p in enumerate(skel.parents):
+        children[p].append(j)
+    out = ["HIERARCHY"]
+
+    def emit(j: int, depth: int) -> None:
+        pad, off = "  " * depth, " ".join(f"{v:.{precision}f}" for v in skel.offsets[j])
+        if not skel.channels[j] and skel.names[j].endswith("/End"):
+            out.extend([f"{pad}End Site", f"{pad}{{", f"{pad}  OFFSET {off}", f"{pad}}}"])
+            return
+        out.extend([f"{pad}{'ROOT' if depth == 0 else 'JOINT'} {skel.names[j]}", f"{pad}{{", f"{pad}  OFFSET {off}"])
+        out.append(f"{pad}  CHANNELS {len(skel.channels[j])} {' '.join(skel.channels[j])}".rstrip())
+        for c in children[j]:
+            emit(c, depth + 1)
+        out.append(f"{pad}}}")
+
+    emit(children[-1][0], 0)
+    out.extend(["MOTION", f"Frames: {motion.num_frames}", f"Frame Time: {motion.frame_time_s:.8f}"])
+    fmt = " ".join([f"%.{precision}f"] * skel.num_channels)
+    out.extend(fmt % tuple(row) for row in motion.values)
+    return "\n".join(out) + "\n"
+
+
+def write_bvh(motion: BvhMotion, path: str | Path, precision: int = 6) -> None:
+    """Write ``motion`` as a BVH file (see :func:`format_bvh`)."""
+    Path(path).write_text(format_bvh(motion, precision), encoding="utf-8")
+    log.debug("wrote %s (%d frames)", path, motion.num_frames)
