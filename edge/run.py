@@ -82,16 +82,22 @@ def _status_line(source: InsoleSource, pipe: Pipeline, wall_s: float) -> str:
 
 def run(
     cfg: EdgeConfig,
+    source: InsoleSource,
     sinks: list[Callable[[AlignedFrame, float], None]],
     status: Callable[[str], None] | None = None,
-) -> tuple[RunStats, InsoleSource]:
-    """Run the pipeline until the source ends or ``cfg.run.duration_s`` of data have passed."""
-    source = open_source(cfg.source.url, cfg)
+) -> RunStats:
+    """Open ``source`` and run the pipeline until it ends or ``cfg.run.duration_s`` of data have passed."""
     pipe = Pipeline(cfg)
     wall_start = last_status = time.monotonic()
     with source:
         while not source.exhausted:
-            frames = pipe.process(source.read(timeout_s=0.05))
+            batch = source.read(timeout_s=0.05)
+            limit_reached = False
+            if cfg.run.duration_s > 0 and batch:
+                start = pipe.stats.data_start_s if pipe.stats.data_start_s is not None else batch[0].t_s
+                kept = [s for s in batch if s.t_s - start <= cfg.run.duration_s]
+                limit_reached, batch = len(kept) < len(batch), kept
+            frames = pipe.process(batch)
             for frame in frames:
                 now = time.time()
                 for sink in sinks:
@@ -100,11 +106,11 @@ def run(
             if status is not None and mono - last_status >= cfg.run.status_period_s:
                 status(_status_line(source, pipe, mono - wall_start))
                 last_status = mono
-            if cfg.run.duration_s > 0 and pipe.stats.data_duration_s >= cfg.run.duration_s:
+            if limit_reached:
                 break
         if status is not None:
             status(_status_line(source, pipe, max(time.monotonic() - wall_start, 1e-9)))
-    return pipe.stats, source
+    return pipe.stats
 
 
 def _host_port(text: str, default_port: int | None, flag: str) -> tuple[str, int]:
@@ -153,6 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         cfg = config_from_args(args)
+        source = open_source(cfg.source.url, cfg)  # validates the URL before anything is opened
     except ConfigError as e:
         print(f"edge-run: {e}", file=sys.stderr)
         return 2
@@ -168,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         sinks.append(loco.send_frame)
     status = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     try:
-        stats, source = run(cfg, sinks, status)
+        stats = run(cfg, source, sinks, status)
     except EdgeError as e:
         print(f"edge-run: {e}", file=sys.stderr)
         return 1

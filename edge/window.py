@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from edge.config import WindowConfig
+from edge.orientation import FootState
 from edge.samples import Side
 
 FOOT_VECTOR_SIZE = 30
@@ -36,6 +37,20 @@ IX_CONTACT = 29
 
 # A foot whose clock steps back by more than this is taken to have restarted (bridge reboot): re-anchor.
 CLOCK_RESET_S = 1.0
+
+
+def foot_vector(state: FootState) -> np.ndarray:
+    """(30,) float32 per-foot vector of one orientation output (layout in the module doc)."""
+    v = np.empty(FOOT_VECTOR_SIZE, dtype=np.float32)
+    s = state.sample
+    v[SL_PRESSURE] = s.pressure_ncm2
+    v[SL_ACC_WORLD] = state.acc_world_g
+    v[SL_GYRO] = state.gyro_dps
+    v[IX_FORCE] = s.force_n
+    v[SL_COP] = s.cop
+    v[SL_QUAT] = state.quat_wxyz
+    v[IX_CONTACT] = 1.0 if state.contact else 0.0
+    return v
 
 
 @dataclass(frozen=True, slots=True)

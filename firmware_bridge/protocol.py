@@ -1,0 +1,529 @@
+"""Pure codec of the insole-bridge serial protocol, version 1 (see PROTOCOL.md): no I/O, no clocks.
+
+A frame on the wire is ``COBS(payload || crc32_le(payload)) || 0x00``; the payload is one type byte then a
+fixed-size little-endian body. :func:`encode_frame` builds frames (raises :class:`FrameError` for out-of-range
+fields: a caller mistake); :class:`FrameDecoder` is fed arbitrary byte chunks and is total: every input, however
+broken, yields packets plus counters and :class:`Reject` records, never an exception (STYLE R5).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import struct
+import zlib
+from collections import deque
+from dataclasses import dataclass
+from collections.abc import Iterable
+from typing import ClassVar, Union
+
+from edge.errors import FrameError
+from edge.samples import NUM_CELLS, Side
+
+PROTOCOL_VERSION = 1
+DELIMITER = 0x00
+MAX_PAYLOAD_BYTES = 250  # type byte + body
+CRC_BYTES = 4
+MAX_ENCODED_BYTES = 256  # COBS-encoded (payload + CRC), delimiter excluded
+MIN_FRAME_BYTES = 1 + CRC_BYTES
+
+# Quantisation steps (one LSB) of the sample packet, chosen to match the insole's own resolution.
+PRESSURE_LSB_NCM2 = 0.25
+ACC_LSB_G = 1.0 / 2048.0
+GYRO_LSB_DPS = 0.07
+FORCE_LSB_N = 1.0
+COP_LSB = 0.5 / 32767.0
+INT16_LIMIT = 32767
+UINT16_MAX = 0xFFFF
+UINT32_MAX = 0xFFFFFFFF
+UNKNOWN_PCT = 255  # battery / link quality not known
+
+
+class PacketType(enum.IntEnum):
+    """First payload byte. Bit 7 set = host -> device."""
+
+    HELLO = 0x01
+    SAMPLE = 0x02
+    HEARTBEAT = 0x03
+    STATUS = 0x04
+    CONFIG_ACK = 0x05
+    HELLO_REQUEST = 0x81
+    CONFIG = 0x82
+
+
+class ConfigResult(enum.IntEnum):
+    """Outcome of a CONFIG command, reported in CONFIG_ACK."""
+
+    OK = 0
+    UNSUPPORTED_RATE = 1
+    REJECTED = 2
+
+
+_CONFIG_RESULTS = frozenset(r.value for r in ConfigResult)
+
+
+class StatusFlag(enum.IntFlag):
+    """Bits of STATUS.error_flags."""
+
+    NONE = 0
+    LEFT_LINK_LOST = 0x0001
+    RIGHT_LINK_LOST = 0x0002
+    TX_OVERFLOW = 0x0004
+    LEFT_BATTERY_LOW = 0x0008
+    RIGHT_BATTERY_LOW = 0x0010
+
+
+class RejectReason(enum.Enum):
+    """Why a frame was dropped."""
+
+    COBS = "cobs"  # invalid COBS code bytes
+    CRC = "crc"  # checksum mismatch
+    SHORT = "short"  # fewer than type + CRC bytes
+    LENGTH = "length"  # body size does not match the packet type
+    FIELD = "field"  # a field holds a value the protocol does not define (e.g. side 7)
+    UNKNOWN_TYPE = "unknown_type"  # intact frame of a type this version does not know
+    OVERSIZE = "oversize"  # no delimiter within MAX_ENCODED_BYTES
+
+
+@dataclass(frozen=True, slots=True)
+class Reject:
+    """A dropped frame: ``offset`` is the stream byte offset of its first byte (since decoder creation)."""
+
+    reason: RejectReason
+    offset: int
+    length: int
+    detail: str
+
+
+def crc32(data: bytes) -> int:
+    """CRC-32/IEEE (zlib.crc32, reflected, init and xor-out 0xFFFFFFFF) as an unsigned int."""
+    return zlib.crc32(data) & UINT32_MAX
+
+
+def cobs_encode(data: bytes) -> bytes:
+    """Consistent-overhead byte stuffing: the result contains no 0x00 (blocks of at most 254 bytes)."""
+    out = bytearray()
+    for part in data.split(b"\x00"):
+        while len(part) >= 254:
+            out.append(0xFF)
+            out += part[:254]
+            part = part[254:]
+        out.append(len(part) + 1)
+        out += part
+    return bytes(out)
+
+
+def cobs_decode(data: bytes) -> bytes | None:
+    """Inverse of :func:`cobs_encode`; None when a code byte is 0 or points past the end."""
+    out = bytearray()
+    i, n = 0, len(data)
+    while i < n:
+        code = data[i]
+        end = i + code
+        if code == 0 or end > n or DELIMITER in data[i + 1 : end]:
+            return None
+        out += data[i + 1 : end]
+        i = end
+        if code != 0xFF and i < n:
+            out.append(0)
+    return bytes(out)
+
+
+def _check_range(name: str, value: int, lo: int, hi: int) -> None:
+    if not isinstance(value, int) or not lo <= value <= hi:
+        raise FrameError(f"packet field {name} = {value!r}: expected an int in {lo}..{hi}")
+
+
+def _quantize(value: float, lsb: float, lo: int, hi: int) -> int:
+    """Round to the nearest step and clamp; NaN becomes 0, +-inf the limits."""
+    if math.isnan(value):
+        return 0
+    if math.isinf(value):
+        return hi if value > 0 else lo
+    return max(lo, min(hi, int(round(value / lsb))))
+
+
+@dataclass(frozen=True, slots=True)
+class HelloPacket:
+    """Device information, sent on HELLO_REQUEST and at boot. ``session_id`` is random per device boot."""
+
+    TYPE: ClassVar[PacketType] = PacketType.HELLO
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<BBBBHBBIII")
+    protocol_version: int
+    firmware_version: tuple[int, int, int]
+    sample_rate_hz: int
+    insole_size: int
+    streaming: bool
+    session_id: int
+    left_serial: int
+    right_serial: int
+
+    def pack_body(self) -> bytes:
+        fw = self.firmware_version
+        _check_range("protocol_version", self.protocol_version, 0, 255)
+        _check_range("sample_rate_hz", self.sample_rate_hz, 0, UINT16_MAX)
+        _check_range("insole_size", self.insole_size, 0, 255)
+        for name in ("session_id", "left_serial", "right_serial"):
+            _check_range(name, getattr(self, name), 0, UINT32_MAX)
+        if len(fw) != 3:
+            raise FrameError(f"packet field firmware_version = {fw!r}: expected (major, minor, patch)")
+        for part in fw:
+            _check_range("firmware_version", part, 0, 255)
+        return self.FORMAT.pack(
+            self.protocol_version, *fw, self.sample_rate_hz, self.insole_size, int(bool(self.streaming)),
+            self.session_id, self.left_serial, self.right_serial,
+        )
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> HelloPacket:
+        v, a, b, c, rate, size, flags, session, left, right = cls.FORMAT.unpack(body)
+        return cls(v, (a, b, c), rate, size, bool(flags & 1), session, left, right)
+
+
+@dataclass(frozen=True, slots=True)
+class IncompatibleHello:
+    """A HELLO whose first byte names another protocol version; the rest of its body is not interpreted."""
+
+    protocol_version: int
+    body: bytes
+
+
+@dataclass(frozen=True, slots=True)
+class SamplePacket:
+    """One foot's sample in wire units (see the ``*_LSB_*`` constants); ``from_physical`` quantises."""
+
+    TYPE: ClassVar[PacketType] = PacketType.SAMPLE
+    FORMAT: ClassVar[struct.Struct] = struct.Struct(f"<BBII{NUM_CELLS}H3h3hH2h")
+    side: Side
+    seq: int  # uint32, per foot, wraps
+    t_us: int  # uint32 device clock in microseconds, wraps every 2**32 us (71.6 min)
+    pressure_raw: tuple[int, ...]  # 16 x uint16, PRESSURE_LSB_NCM2
+    acc_raw: tuple[int, ...]  # 3 x int16, ACC_LSB_G, insole sensor frame
+    gyro_raw: tuple[int, ...]  # 3 x int16, GYRO_LSB_DPS, insole sensor frame
+    force_raw: int  # uint16, N
+    cop_raw: tuple[int, ...]  # 2 x int16, COP_LSB
+    step_event: int = 0  # Moticon step code or 0
+
+    @classmethod
+    def from_physical(
+        cls,
+        side: Side,
+        seq: int,
+        t_us: int,
+        pressure_ncm2: Iterable[float],
+        acc_g: Iterable[float],
+        gyro_dps: Iterable[float],
+        force_n: float,
+        cop: Iterable[float],
+        step_event: int = 0,
+    ) -> SamplePacket:
+        """Quantise physical values (N/cm^2, g, deg/s, N, normalised CoP) exactly as the firmware does."""
+        lim = INT16_LIMIT
+        return cls(
+            side,
+            seq,
+            t_us,
+            tuple(_quantize(float(p), PRESSURE_LSB_NCM2, 0, UINT16_MAX) for p in pressure_ncm2),
+            tuple(_quantize(float(a), ACC_LSB_G, -lim, lim) for a in acc_g),
+            tuple(_quantize(float(g), GYRO_LSB_DPS, -lim, lim) for g in gyro_dps),
+            _quantize(float(force_n), FORCE_LSB_N, 0, UINT16_MAX),
+            tuple(_quantize(float(c), COP_LSB, -lim, lim) for c in cop),
+            step_event,
+        )
+
+    @property
+    def pressure_ncm2(self) -> tuple[float, ...]:
+        return tuple(p * PRESSURE_LSB_NCM2 for p in self.pressure_raw)
+
+    @property
+    def acc_g(self) -> tuple[float, ...]:
+        return tuple(a * ACC_LSB_G for a in self.acc_raw)
+
+    @property
+    def gyro_dps(self) -> tuple[float, ...]:
+        return tuple(g * GYRO_LSB_DPS for g in self.gyro_raw)
+
+    @property
+    def force_n(self) -> float:
+        return self.force_raw * FORCE_LSB_N
+
+    @property
+    def cop(self) -> tuple[float, ...]:
+        return tuple(c * COP_LSB for c in self.cop_raw)
+
+    def pack_body(self) -> bytes:
+        if not isinstance(self.side, Side):
+            raise FrameError(f"packet field side = {self.side!r}: expected Side.LEFT or Side.RIGHT")
+        _check_range("seq", self.seq, 0, UINT32_MAX)
+        _check_range("t_us", self.t_us, 0, UINT32_MAX)
+        _check_range("step_event", self.step_event, 0, 255)
+        _check_range("force_raw", self.force_raw, 0, UINT16_MAX)
+        for name, values, count, lo, hi in (("pressure_raw", self.pressure_raw, NUM_CELLS, 0, UINT16_MAX),
+                                            ("acc_raw", self.acc_raw, 3, -32768, 32767),
+                                            ("gyro_raw", self.gyro_raw, 3, -32768, 32767),
+                                            ("cop_raw", self.cop_raw, 2, -32768, 32767)):
+            if len(values) != count:
+                raise FrameError(f"packet field {name}: expected {count} values, got {len(values)}")
+            for v in values:
+                _check_range(name, v, lo, hi)
+        return self.FORMAT.pack(self.side.index, self.step_event, self.seq, self.t_us, *self.pressure_raw,
+                                *self.acc_raw, *self.gyro_raw, self.force_raw, *self.cop_raw)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> SamplePacket | None:
+        v = cls.FORMAT.unpack(body)
+        if v[0] > 1:
+            return None
+        n = 4 + NUM_CELLS
+        return cls(Side.LEFT if v[0] == 0 else Side.RIGHT, v[2], v[3], tuple(v[4:n]), tuple(v[n : n + 3]),
+                   tuple(v[n + 3 : n + 6]), v[n + 6], tuple(v[n + 7 : n + 9]), v[1])
+
+
+@dataclass(frozen=True, slots=True)
+class HeartbeatPacket:
+    """Sent every 0.5 s whether or not the bridge streams; keeps the clock unwrapper fed."""
+
+    TYPE: ClassVar[PacketType] = PacketType.HEARTBEAT
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<IB")
+    t_us: int
+    streaming: bool
+
+    def pack_body(self) -> bytes:
+        _check_range("t_us", self.t_us, 0, UINT32_MAX)
+        return self.FORMAT.pack(self.t_us, int(bool(self.streaming)))
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> HeartbeatPacket:
+        t_us, flags = cls.FORMAT.unpack(body)
+        return cls(t_us, bool(flags & 1))
+
+
+@dataclass(frozen=True, slots=True)
+class StatusPacket:
+    """Battery (%) and insole radio link quality (%) per foot [left, right]; 255 = unknown."""
+
+    TYPE: ClassVar[PacketType] = PacketType.STATUS
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<IBBBBHHH")
+    t_us: int
+    battery_pct: tuple[int, int]
+    link_quality_pct: tuple[int, int]
+    error_flags: StatusFlag
+    tx_dropped: tuple[int, int]  # samples the bridge could not queue for the host, per foot, wraps at 2**16
+
+    def pack_body(self) -> bytes:
+        _check_range("t_us", self.t_us, 0, UINT32_MAX)
+        for name, pair, hi in (("battery_pct", self.battery_pct, 255), ("link_quality_pct",
+                               self.link_quality_pct, 255), ("tx_dropped", self.tx_dropped, UINT16_MAX)):
+            if len(pair) != 2:
+                raise FrameError(f"packet field {name} = {pair!r}: expected (left, right)")
+            for v in pair:
+                _check_range(name, v, 0, hi)
+        _check_range("error_flags", int(self.error_flags), 0, UINT16_MAX)
+        return self.FORMAT.pack(self.t_us, *self.battery_pct, *self.link_quality_pct, int(self.error_flags),
+                                *self.tx_dropped)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> StatusPacket:
+        t, bl, br, ll, lr, flags, dl, dr = cls.FORMAT.unpack(body)
+        return cls(t, (bl, br), (ll, lr), StatusFlag(flags), (dl, dr))
+
+
+@dataclass(frozen=True, slots=True)
+class ConfigAckPacket:
+    """Answer to CONFIG: the effective rate and streaming state after the command."""
+
+    TYPE: ClassVar[PacketType] = PacketType.CONFIG_ACK
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<HBHB")
+    command_id: int
+    result: ConfigResult
+    sample_rate_hz: int
+    streaming: bool
+
+    def pack_body(self) -> bytes:
+        _check_range("command_id", self.command_id, 0, UINT16_MAX)
+        _check_range("sample_rate_hz", self.sample_rate_hz, 0, UINT16_MAX)
+        return self.FORMAT.pack(self.command_id, int(self.result), self.sample_rate_hz, int(bool(self.streaming)))
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> ConfigAckPacket | None:
+        cid, result, rate, flags = cls.FORMAT.unpack(body)
+        if result not in _CONFIG_RESULTS:
+            return None
+        return cls(cid, ConfigResult(result), rate, bool(flags & 1))
+
+
+@dataclass(frozen=True, slots=True)
+class HelloRequestPacket:
+    """Host -> device: please send HELLO. Carries the host's protocol version for the device's logs."""
+
+    TYPE: ClassVar[PacketType] = PacketType.HELLO_REQUEST
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<B")
+    host_protocol_version: int = PROTOCOL_VERSION
+
+    def pack_body(self) -> bytes:
+        _check_range("host_protocol_version", self.host_protocol_version, 0, 255)
+        return self.FORMAT.pack(self.host_protocol_version)
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> HelloRequestPacket:
+        return cls(cls.FORMAT.unpack(body)[0])
+
+
+@dataclass(frozen=True, slots=True)
+class ConfigPacket:
+    """Host -> device: set the sample rate (Hz) and start (True) or stop streaming; echoed by id in the ack."""
+
+    TYPE: ClassVar[PacketType] = PacketType.CONFIG
+    FORMAT: ClassVar[struct.Struct] = struct.Struct("<HHB")
+    command_id: int
+    sample_rate_hz: int
+    streaming: bool
+
+    def pack_body(self) -> bytes:
+        _check_range("command_id", self.command_id, 0, UINT16_MAX)
+        _check_range("sample_rate_hz", self.sample_rate_hz, 1, UINT16_MAX)
+        return self.FORMAT.pack(self.command_id, self.sample_rate_hz, int(bool(self.streaming)))
+
+    @classmethod
+    def unpack_body(cls, body: bytes) -> ConfigPacket | None:
+        cid, rate, flags = cls.FORMAT.unpack(body)
+        return None if rate == 0 else cls(cid, rate, bool(flags & 1))
+
+
+Packet = Union[HelloPacket, IncompatibleHello, SamplePacket, HeartbeatPacket, StatusPacket, ConfigAckPacket,
+               HelloRequestPacket, ConfigPacket]
+_PACKET_CLASSES = {c.TYPE: c for c in (HelloPacket, SamplePacket, HeartbeatPacket, StatusPacket, ConfigAckPacket,
+                                       HelloRequestPacket, ConfigPacket)}
+
+
+def encode_frame(packet: Packet) -> bytes:
+    """The complete wire frame of ``packet``, delimiter included.
+
+    Raises:
+        FrameError: a field is out of its wire range (message names the field, value and range).
+    """
+    if isinstance(packet, IncompatibleHello):
+        raise FrameError("IncompatibleHello is a decode result and cannot be encoded")
+    payload = bytes([packet.TYPE]) + packet.pack_body()
+    return cobs_encode(payload + struct.pack("<I", crc32(payload))) + b"\x00"
+
+
+def decode_frame(encoded: bytes, offset: int = 0) -> Packet | Reject:
+    """Decode one frame's bytes (without its delimiter); ``offset`` only labels rejects. Never raises."""
+    n = len(encoded)
+    decoded = cobs_decode(encoded)
+    if decoded is None:
+        return Reject(RejectReason.COBS, offset, n, f"invalid COBS code in {n}-byte frame")
+    if len(decoded) < MIN_FRAME_BYTES:
+        return Reject(RejectReason.SHORT, offset, n, f"{len(decoded)} decoded bytes, expected >= {MIN_FRAME_BYTES}")
+    payload = decoded[:-CRC_BYTES]
+    (expected,) = struct.unpack("<I", decoded[-CRC_BYTES:])
+    actual = crc32(payload)
+    if actual != expected:
+        return Reject(RejectReason.CRC, offset, n, f"crc32 0x{actual:08x}, frame says 0x{expected:08x}")
+    ptype, body = payload[0], payload[1:]
+    cls = _PACKET_CLASSES.get(ptype)  # type: ignore[call-overload]
+    if cls is None:
+        return Reject(RejectReason.UNKNOWN_TYPE, offset, n, f"packet type 0x{ptype:02x}")
+    if cls is HelloPacket and body and body[0] != PROTOCOL_VERSION:
+        return IncompatibleHello(body[0], bytes(body))
+    if len(body) != cls.FORMAT.size:
+        return Reject(RejectReason.LENGTH, offset, n,
+                      f"{cls.TYPE.name} body of {len(body)} bytes, expected {cls.FORMAT.size}")
+    packet = cls.unpack_body(body)
+    if packet is None:
+        return Reject(RejectReason.FIELD, offset, n, f"{cls.TYPE.name} with an undefined field value")
+    return packet  # type: ignore[no-any-return]
+
+
+@dataclass(frozen=True, slots=True)
+class DecoderCounts:
+    """Frame counters of a :class:`FrameDecoder` (bytes_discarded counts bytes of every rejected frame)."""
+
+    frames_ok: int = 0
+    crc_errors: int = 0
+    cobs_errors: int = 0
+    oversize: int = 0
+    malformed: int = 0  # SHORT, LENGTH or FIELD
+    unknown_type: int = 0
+    resyncs: int = 0  # times a good frame followed one or more rejects
+    bytes_discarded: int = 0
+
+
+_COUNTER_OF = {RejectReason.CRC: "crc_errors", RejectReason.COBS: "cobs_errors", RejectReason.OVERSIZE: "oversize",
+               RejectReason.SHORT: "malformed", RejectReason.LENGTH: "malformed", RejectReason.FIELD: "malformed",
+               RejectReason.UNKNOWN_TYPE: "unknown_type"}
+
+
+class FrameDecoder:
+    """Incremental, total frame decoder: feed any byte chunks, get packets; faults become counters.
+
+    Empty frames (two delimiters in a row) are ignored, so a sender may prefix 0x00 to force a frame boundary.
+    """
+
+    def __init__(self, max_encoded_bytes: int = MAX_ENCODED_BYTES, keep_rejects: int = 16) -> None:
+        self._max = max_encoded_bytes
+        self._buf = bytearray()
+        self._buf_offset = 0  # stream offset of _buf[0]
+        self._offset = 0  # stream offset of the next fed byte
+        self._discarding = False  # inside an oversize frame, skipping to the next delimiter
+        self._in_error = False
+        self._counts: dict[str, int] = dict.fromkeys(DecoderCounts.__dataclass_fields__, 0)
+        self.recent_rejects: deque[Reject] = deque(maxlen=keep_rejects)
+
+    @property
+    def counts(self) -> DecoderCounts:
+        """A snapshot of the counters."""
+        return DecoderCounts(**self._counts)
+
+    def reset_buffer(self) -> None:
+        """Forget a partial frame (e.g. after reconnecting); counters are kept."""
+        self._buf.clear()
+        self._discarding = False
+
+    def feed(self, chunk: bytes) -> list[Packet]:
+        """Packets completed by ``chunk``, in stream order."""
+        data = bytes(chunk)
+        out: list[Packet] = []
+        start = 0
+        while start <= len(data):
+            idx = data.find(b"\x00", start)
+            piece = data[start:] if idx < 0 else data[start:idx]
+            if not self._buf:
+                self._buf_offset = self._offset + start
+            if self._discarding:
+                self._counts["bytes_discarded"] += len(piece)
+            else:
+                self._buf += piece
+                if len(self._buf) > self._max:
+                    self._reject(Reject(RejectReason.OVERSIZE, self._buf_offset, len(self._buf),
+                                        f"no delimiter within {self._max} bytes"))
+                    self._buf.clear()
+                    self._discarding = True
+            if idx < 0:
+                break
+            if self._discarding:
+                self._discarding = False
+            elif self._buf:
+                self._complete(bytes(self._buf), out)
+            self._buf.clear()
+            start = idx + 1
+        self._offset += len(data)
+        return out
+
+    def _complete(self, frame: bytes, out: list[Packet]) -> None:
+        result = decode_frame(frame, self._buf_offset)
+        if isinstance(result, Reject):
+            self._reject(result)
+            return
+        self._counts["frames_ok"] += 1
+        if self._in_error:
+            self._counts["resyncs"] += 1
+            self._in_error = False
+        out.append(result)
+
+    def _reject(self, reject: Reject) -> None:
+        self._counts[_COUNTER_OF[reject.reason]] += 1
+        self._counts["bytes_discarded"] += reject.length
+        self._in_error = True
+        self.recent_rejects.append(reject)

@@ -1,0 +1,76 @@
+"""edge-run end to end on a real Moticon export: replay -> orientation -> 30 Hz -> OSC telemetry."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from edge.moticon_export import read_moticon_export
+from edge.samples import Side
+from tests.osc_receiver import OscReceiver
+
+FOOT_ADDRESSES = {
+    "pressure": "f" * 16, "force": "f", "cop": "ff", "contact": "i", "quat": "ffff", "acc_world": "fff", "stale": "i",
+}  # fmt: skip
+
+
+def run_edge(args: list[str], timeout_s: float = 120.0) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, "-m", "edge.run", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
+
+
+def test_edge_run_replay_sends_one_frame_per_30hz_tick_and_left_force(moticon_exports: list[Path]) -> None:
+    path = moticon_exports[0]
+    rx = OscReceiver()
+    try:
+        proc = run_edge(["--source", f"replay:{path}", "--osc", f"127.0.0.1:{rx.port}", "--telemetry", "--speed", "20"])
+        time.sleep(0.3)  # let the receiver thread drain the socket buffer
+    finally:
+        rx.close()
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "lost L/R" in proc.stderr  # the status line
+    rec = read_moticon_export(path)
+    duration = rec.frames[-1].t_s - rec.frames[0].t_s
+    frames = rx.values("/loco/frame")
+    assert abs(len(frames) - duration * 30) <= 2, (len(frames), duration)
+    assert [f[0] for f in frames] == list(range(len(frames)))
+    assert rx.bundles == len(frames) and all(m.timetag > 1.6e9 for m in rx.messages[:50])
+    for name, types in FOOT_ADDRESSES.items():
+        for side in "lr":
+            got = [m for m in rx.messages if m.address == f"/loco/foot/{side}/{name}"]
+            assert len(got) == len(frames) and all(m.types == types for m in got), name
+    # Left force equals the file's left total force at sample-aligned 30 Hz frames (every 3rd, t = k/10 s).
+    t_left, ch_left = rec.foot_array(Side.LEFT)
+    index = np.array([v[0] for v in frames])
+    times = index / 30.0  # tick times; /loco/time carries the same as float32
+    np.testing.assert_allclose([v[0] for v in rx.values("/loco/time")], times, atol=2e-3)
+    force = np.array([v[0] for v in rx.values("/loco/foot/l/force")])
+    stale = np.array([v[0] for v in rx.values("/loco/foot/l/stale")])
+    by_time = dict(zip(np.round(t_left, 2), ch_left[:, 22], strict=True))
+    checked = 0
+    for k, f, s in zip(index, force, stale, strict=True):
+        key = round(k / 30.0, 2)
+        if not s and k % 3 == 0 and key in by_time:
+            assert abs(f - by_time[key]) <= 1.0, (t, f, by_time[key])
+            checked += 1
+    assert checked > len(frames) // 3 - 30
+    # And at every frame, the 30 Hz resampling of the file's left force (linear interpolation) within 1 N.
+    ok = (~stale.astype(bool)) & (times >= t_left[0])
+    ref = np.interp(times[ok], t_left, ch_left[:, 22])
+    assert np.max(np.abs(ref - force[ok])) <= 1.0
+
+
+def test_edge_run_duration_and_bad_source_errors(moticon_exports: list[Path], tmp_path: Path) -> None:
+    proc = run_edge(["--source", f"replay:{moticon_exports[0]}", "--speed", "0", "--duration", "5", "--quiet"])
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["data_s"] == 5.0 and abs(summary["frames"] - 150) <= 4
+    bad = run_edge(["--source", f"replay:{tmp_path / 'missing.txt'}"])
+    assert bad.returncode == 1 and "missing.txt" in bad.stderr
+    bad = run_edge(["--source", "tcp:1234"])
+    assert bad.returncode == 2 and "unknown scheme 'tcp'" in bad.stderr

@@ -1,0 +1,210 @@
+"""Vertical ground reaction force from whole-body dynamics, shared between the feet and their 16 cells.
+
+Physics (world frame Y up, floor y = 0):
+
+- total vertical force ``F = m (g + a_com,y)`` (Newton's law on the whole body), zero when no foot touches;
+- the two feet share F so that their combined centre of pressure lies at the zero-moment point of a point-mass
+  body, ``p = com_h - com_y * a_com,h / (g + a_com,y)`` (projected on the line between the feet's contact
+  centres), weighted by how much each foot touches;
+- inside a foot, each cell carries pressure ``p_i ∝ b_i * s(h_i)``: ``b_i`` an anatomical plantar-pressure
+  weight (heel pad and metatarsal heads high, medial arch low), ``s`` a soft contact (logistic) on the cell's
+  height above the floor. The foot is two rigid segments hinged at the MTP joint (toe-base joint): behind it
+  the sole follows the foot frame; the toes stay flat on the floor while the MTP is down (heel-off), so the
+  CoP rolls heel -> forefoot -> hallux from the motion alone.
+
+Outputs follow the Moticon definitions exactly: ``F = Σ p_i A_i``, ``CoP = Σ p_i A_i c_i / Σ p_i A_i`` in
+normalised insole coordinates (X + toes, Y + medial on both feet).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from edge.samples import NUM_CELLS, Side
+from s2m.synth_kinematics import GRAVITY_M_S2, BodyTrack, FootTrack
+
+log = logging.getLogger(__name__)
+
+# Where the anatomy sits on the insole, normalised X (-0.5 heel edge, +0.5 toe edge): ankle joint above
+# ~22 % of the insole length from the heel, the MTP line at ~72 % (metatarsal-head cells 9-13 at x 0.17-0.26).
+ANKLE_X_NORM = -0.28
+MTP_X_NORM = 0.22
+# The IMU (and electronics) of an OpenGo insole sit in the midfoot; position in normalised insole coordinates.
+IMU_XY_NORM = (-0.05, 0.0)
+
+# Relative plantar pressure of each cell when in full contact (dimensionless; cell order 1..16): heel pad and
+# metatarsal heads carry most, the medial arch strip (7) barely touches, lesser toes less than the hallux.
+CELL_WEIGHT = np.array(
+    [1.00, 0.95, 0.85, 0.80, 0.30, 0.45, 0.03, 0.40, 0.75, 0.95, 0.90, 0.75, 0.55, 0.85, 0.45, 0.35]
+)
+
+
+@dataclass(frozen=True)
+class InsoleLayout:
+    """The 16 cells of one insole size.
+
+    Attributes:
+        size: Moticon insole size (1..9).
+        length_m, width_m: outline length and width, metres.
+        centres: (16, 2) normalised cell centres (X + toes, Y + medial), both feet alike.
+        areas_cm2: (16,) effective cell areas of this size, cm^2.
+    """
+
+    size: int
+    length_m: float
+    width_m: float
+    centres: np.ndarray
+    areas_cm2: np.ndarray
+
+
+def load_layout(path: Path, size: int) -> InsoleLayout:
+    """Read ``moticon_cell_layout.json`` for one insole size.
+
+    Raises:
+        FileNotFoundError: no layout file at ``path``.
+        ValueError: the size is not in the file.
+    """
+    if not path.is_file():
+        raise FileNotFoundError(f"cell layout not found at {path} (expected shared/data/reference/...json)")
+    data = json.loads(path.read_text(encoding="utf-8"))
+    sizes = data["insole_sizes_m"]
+    if str(size) not in sizes:
+        raise ValueError(f"{path}: insole size {size} not in layout (have {sorted(sizes, key=int)})")
+    cells = sorted(data["cells"], key=lambda c: c["cell"])
+    if len(cells) != NUM_CELLS:
+        raise ValueError(f"{path}: expected {NUM_CELLS} cells, found {len(cells)}")
+    return InsoleLayout(
+        size=size,
+        length_m=float(sizes[str(size)]["length"]),
+        width_m=float(sizes[str(size)]["width"]),
+        centres=np.array([[c["cop_x_norm"], c["cop_y_norm"]] for c in cells]),
+        areas_cm2=np.array([c["area_cm2"][str(size)] for c in cells]),
+    )
+
+
+def size_for_foot(path: Path, foot_length_m: float) -> int:
+    """Insole size whose ankle->MTP span (MTP_X_NORM - ANKLE_X_NORM of its length) best fits the skeleton."""
+    data = json.loads(path.read_text(encoding="utf-8"))
+    span = MTP_X_NORM - ANKLE_X_NORM
+    return min((int(s) for s in data["insole_sizes_m"]),
+               key=lambda s: abs(data["insole_sizes_m"][str(s)]["length"] * span - foot_length_m))  # fmt: skip
+
+
+def _lateral_left_m(side: Side, y_norm: np.ndarray, width_m: float) -> np.ndarray:
+    """Moticon Y (+ medial) -> body-left metres: medial is body-left on the right foot, body-right on the left."""
+    return y_norm * width_m * (1.0 if side is Side.RIGHT else -1.0)
+
+
+def sole_points(foot: FootTrack, layout: InsoleLayout, xy_norm: np.ndarray) -> np.ndarray:
+    """World positions of points on the sole (two-segment foot hinged at the MTP line).
+
+    Args:
+        xy_norm: (N, 2) normalised insole coordinates.
+    Returns:
+        (T, N, 3) world metres.
+    """
+    length = layout.length_m
+    x_mtp = ANKLE_X_NORM + foot.foot_length_m / length  # the skeleton's own MTP line on this insole
+    x = xy_norm[:, 0]
+    local = np.stack([(np.minimum(x, x_mtp) - ANKLE_X_NORM) * length,
+                      _lateral_left_m(foot.side, xy_norm[:, 1], layout.width_m),
+                      np.full(x.shape, -foot.ankle_height_m)], axis=1)  # fmt: skip
+    rear = foot.ankle_m[:, None, :] + np.einsum("tij,nj->tni", foot.rotation, local)
+    # Toes: flat on the floor while the MTP is down and the heel is up; rigid with the foot otherwise.
+    mtp_height = foot.ankle_m[:, 1] - foot.ankle_height_m * foot.rotation[:, 1, 2]
+    mtp_height = mtp_height + (x_mtp - ANKLE_X_NORM) * length * foot.rotation[:, 1, 0]
+    stiff = np.clip(mtp_height / 0.03, 0.0, 1.0)
+    toe_pitch = np.minimum(foot.pitch_rad, 0.0) + np.maximum(foot.pitch_rad, 0.0) * stiff
+    beyond = np.maximum(x - x_mtp, 0.0) * length  # (N,)
+    forward = foot.rotation[:, :, 0].copy()
+    forward[:, 1] = 0.0
+    forward /= np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
+    toe_dir = np.cos(toe_pitch)[:, None] * forward
+    toe_dir[:, 1] = -np.sin(toe_pitch)
+    return rear + beyond[None, :, None] * toe_dir[:, None, :]
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """Soft contact on cell height: s(h) = 1 / (1 + exp((h - height_m) / width_m))."""
+
+    height_m: float = 0.006
+    width_m: float = 0.003
+
+
+def contact_weights(heights_m: np.ndarray, params: ContactParams) -> np.ndarray:
+    """(..., 16) contact strength in [0, 1] from cell heights above the floor (metres)."""
+    z = np.clip((heights_m - params.height_m) / params.width_m, -50.0, 50.0)
+    return 1.0 / (1.0 + np.exp(z))
+
+
+@dataclass(frozen=True)
+class FootLoad:
+    """Ideal (noise-free, unquantised) load of both feet.
+
+    Attributes:
+        pressure_ncm2: (2, T, 16) cell pressures, N/cm^2, left then right.
+        force_n: (2, T) per-foot force, N (= Σ p_i A_i).
+        total_n: (T,) whole-body vertical force before sharing, N.
+        contact: (2, T) foot contact strength in [0, 1].
+    """
+
+    pressure_ncm2: np.ndarray
+    force_n: np.ndarray
+    total_n: np.ndarray
+    contact: np.ndarray
+
+
+def zero_moment_point(body: BodyTrack) -> np.ndarray:
+    """(T, 3) point-mass ZMP on the floor (y = 0), world metres."""
+    denom = np.maximum(GRAVITY_M_S2 + body.com_acc_m_s2[:, 1], 0.5)
+    zmp = body.com_m - body.com_m[:, 1:2] * body.com_acc_m_s2 / denom[:, None]
+    zmp[:, 1] = 0.0
+    return zmp
+
+
+def foot_loads(body: BodyTrack, layout: InsoleLayout, mass_kg: float, params: ContactParams) -> FootLoad:
+    """Whole-body vertical force, shared between feet (ZMP) and cells (soft contact x anatomy)."""
+    weights, centres = [], []
+    for foot in body.feet:
+        pts = sole_points(foot, layout, layout.centres)  # (T, 16, 3)
+        q = CELL_WEIGHT * contact_weights(pts[:, :, 1], params)
+        weights.append(q)
+        qa = q * layout.areas_cm2
+        centres.append(np.sum(qa[:, :, None] * pts, axis=1) / np.maximum(qa.sum(1), 1e-9)[:, None])
+    contact = np.stack([contact_weights(
+        np.min(sole_points(f, layout, layout.centres)[:, :, 1], axis=1), params) for f in body.feet])  # fmt: skip
+    total = mass_kg * (GRAVITY_M_S2 + body.com_acc_m_s2[:, 1])
+    total = np.maximum(total, 0.0) * np.max(contact, axis=0)
+    zmp = zero_moment_point(body)
+    span = centres[0] - centres[1]
+    span[:, 1] = 0.0
+    lam = np.sum((zmp - centres[1]) * span, axis=1) / np.maximum(np.sum(span * span, axis=1), 1e-6)
+    lam = np.clip(lam, 0.02, 0.98)
+    left = contact[0] * lam
+    right = contact[1] * (1.0 - lam)
+    share = np.stack([left, right]) / np.maximum(left + right, 1e-9)
+    force = share * total
+    pressure = np.stack([
+        force[k][:, None] * weights[k] / np.maximum((weights[k] * layout.areas_cm2).sum(1), 1e-9)[:, None]
+        for k in range(2)])  # fmt: skip
+    return FootLoad(pressure, force, total, contact)
+
+
+def cop_norm(pressure_ncm2: np.ndarray, layout: InsoleLayout, force_n: np.ndarray, min_force_n: float) -> np.ndarray:
+    """Moticon CoP: area-weighted mean cell centre, (0, 0) where force < ``min_force_n``.
+
+    Args:
+        pressure_ncm2: (..., 16); force_n: (...,) the force reported beside it.
+    Returns:
+        (..., 2) normalised CoP.
+    """
+    pa = pressure_ncm2 * layout.areas_cm2
+    total = pa.sum(-1, keepdims=True)
+    cop = (pa @ layout.centres) / np.maximum(total, 1e-9)
+    return np.where((force_n >= min_force_n)[..., None] & (total > 0), cop, 0.0)

@@ -1,0 +1,245 @@
+"""Kinematics for insole synthesis: resampling to the insole rate, whole-body COM, the sole frame of each foot.
+
+World frame: the :class:`~s2m.motion.MotionClip` frame (metres, Y up, floor at y = 0). Nothing here depends on
+which horizontal direction is "forward": the body-left direction of each foot comes from the skeleton
+(shank x foot), so clips in any heading synthesise alike.
+
+Foot frame (right-handed, both feet alike, as :func:`edge.samples.foot_frame_imu`): X toward the toes along
+the sole, Y body-left, Z out of the sole (up when the foot is flat). It is built from the LeftFoot->LeftToeBase
+segment (yaw, pitch), the static pitch of that segment in flat stance (removed so a flat foot has zero pitch)
+and a damped roll from the shank/foot plane.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.signal import butter, sosfiltfilt
+
+from edge.samples import Side
+from edge.skeleton import JOINT_INDEX
+from s2m.motion import MotionClip
+
+log = logging.getLogger(__name__)
+
+GRAVITY_M_S2 = 9.80665
+UP = np.array([0.0, 1.0, 0.0])
+
+# de Leva (1996) male segment mass fractions and COM position as a fraction of the segment from its proximal
+# joint. Segments are approximated by the canonical joints (trunk split into pelvis/abdomen/thorax).
+# (proximal joint, distal joint, mass fraction, COM fraction along proximal->distal; > 1 extrapolates)
+_SEGMENTS: tuple[tuple[str, str, float, float], ...] = (
+    ("Neck", "Head", 0.0694, 1.5),  # head + neck: COM above the head joint (skull base)
+    ("Hips", "Spine", 0.1117, 0.0),  # pelvis
+    ("Spine", "Spine1", 0.1633, 1.0),  # abdomen
+    ("Spine3", "Neck", 0.1596, 0.5),  # thorax
+    ("LeftArm", "LeftForeArm", 0.0271, 0.5772),
+    ("LeftForeArm", "LeftHand", 0.0162, 0.4574),
+    ("LeftForeArm", "LeftHand", 0.0061, 1.26),  # hand: ~7 cm beyond the wrist along the forearm
+    ("RightArm", "RightForeArm", 0.0271, 0.5772),
+    ("RightForeArm", "RightHand", 0.0162, 0.4574),
+    ("RightForeArm", "RightHand", 0.0061, 1.26),
+    ("LeftUpLeg", "LeftLeg", 0.1416, 0.4095),
+    ("LeftLeg", "LeftFoot", 0.0433, 0.4459),
+    ("LeftFoot", "LeftToeBase", 0.0137, 0.4415),
+    ("RightUpLeg", "RightLeg", 0.1416, 0.4095),
+    ("RightLeg", "RightFoot", 0.0433, 0.4459),
+    ("RightFoot", "RightToeBase", 0.0137, 0.4415),
+)
+
+# Per foot: (hip, knee, ankle, toe base) joint names.
+LEG_JOINTS: dict[Side, tuple[str, str, str, str]] = {
+    Side.LEFT: ("LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase"),
+    Side.RIGHT: ("RightUpLeg", "RightLeg", "RightFoot", "RightToeBase"),
+}
+
+
+@dataclass(frozen=True)
+class FootTrack:
+    """One foot's kinematics at the insole rate.
+
+    Attributes:
+        side: which foot.
+        rotation: (T, 3, 3) world-from-foot rotation; columns are the foot X (toes), Y (body left), Z (sole
+            normal) axes in world coordinates.
+        ankle_m: (T, 3) ankle joint (LeftFoot / RightFoot), world metres.
+        toe_m: (T, 3) toe-base joint (MTP), world metres.
+        pitch_rad: (T,) sole pitch, + toe down (plantarflexion), 0 in flat stance.
+        ankle_height_m: height of the ankle joint above the sole plane (flat-stance calibration), metres.
+        foot_length_m: ankle -> toe-base distance along the sole, metres.
+    """
+
+    side: Side
+    rotation: np.ndarray
+    ankle_m: np.ndarray
+    toe_m: np.ndarray
+    pitch_rad: np.ndarray
+    ankle_height_m: float
+    foot_length_m: float
+
+
+@dataclass(frozen=True)
+class BodyTrack:
+    """Whole-body kinematics at the insole rate.
+
+    Attributes:
+        t_s: (T,) sample times, seconds from 0.
+        rate_hz: sample rate of every array here.
+        com_m: (T, 3) whole-body centre of mass, world metres.
+        com_acc_m_s2: (T, 3) COM acceleration, world m/s^2.
+        root_m: (T, 3) hips joint, world metres (for speed statistics).
+        feet: left then right :class:`FootTrack`.
+    """
+
+    t_s: np.ndarray
+    rate_hz: float
+    com_m: np.ndarray
+    com_acc_m_s2: np.ndarray
+    root_m: np.ndarray
+    feet: tuple[FootTrack, FootTrack]
+
+
+def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float) -> np.ndarray:
+    """Zero-phase 4th-order Butterworth low-pass along axis 0 (returns x unchanged if too short)."""
+    if cutoff_hz >= 0.45 * fs_hz or x.shape[0] < 8:
+        return x.astype(np.float64)
+    sos = butter(2, cutoff_hz, btype="low", fs=fs_hz, output="sos")
+    padlen = min(3 * (2 * sos.shape[0] + 1), x.shape[0] - 1)
+    return sosfiltfilt(sos, x.astype(np.float64), axis=0, padlen=padlen)
+
+
+def resample(x: np.ndarray, fps: float, rate_hz: float, cutoff_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """Low-pass at the source rate, then cubic-spline resample along axis 0.
+
+    Args:
+        x: (N, ...) samples at ``fps``.
+    Returns:
+        t_s: (T,) new sample times from 0 (T = floor(duration * rate) + 1), and (T, ...) resampled values.
+    """
+    n = x.shape[0]
+    if n < 2:
+        raise ValueError(f"need at least 2 frames to resample, got {n}")
+    t_src = np.arange(n) / fps
+    t_new = np.arange(int(np.floor(t_src[-1] * rate_hz + 1e-9)) + 1) / rate_hz
+    spline = CubicSpline(t_src, lowpass(x, fps, cutoff_hz), axis=0)
+    return t_new, spline(t_new)
+
+
+def second_derivative(x: np.ndarray, rate_hz: float) -> np.ndarray:
+    """d^2x/dt^2 along axis 0 by central differences (edges one-sided), same shape as x."""
+    dt = 1.0 / rate_hz
+    return np.gradient(np.gradient(x, dt, axis=0), dt, axis=0)
+
+
+def centre_of_mass(positions_m: np.ndarray) -> np.ndarray:
+    """Whole-body COM from de Leva segment masses.
+
+    Args:
+        positions_m: (T, 22, 3) canonical joints.
+    Returns:
+        (T, 3) COM, same frame and unit.
+    """
+    com = np.zeros((positions_m.shape[0], 3))
+    total = 0.0
+    for prox, dist, mass, frac in _SEGMENTS:
+        a = positions_m[:, JOINT_INDEX[prox]]
+        b = positions_m[:, JOINT_INDEX[dist]]
+        com += mass * (a + frac * (b - a))
+        total += mass
+    return com / total
+
+
+def _normalise(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(n, 1e-9)
+
+
+def _flat_stance_mask(ankle: np.ndarray, toe: np.ndarray, rate_hz: float) -> np.ndarray:
+    """(T,) frames where the foot is slow and low (flat stance candidates); never empty."""
+    speed = np.linalg.norm(np.gradient(ankle, 1.0 / rate_hz, axis=0), axis=1)
+    speed += np.linalg.norm(np.gradient(toe, 1.0 / rate_hz, axis=0), axis=1)
+    low = toe[:, 1] <= np.percentile(toe[:, 1], 30) + 0.01
+    mask = (speed < 0.3) & low
+    if mask.sum() < 3:
+        mask = speed <= np.percentile(speed, 20)
+    return mask
+
+
+def foot_track(side: Side, joints: dict[str, np.ndarray], rate_hz: float, roll_gain: float) -> FootTrack:
+    """Sole frame of one foot from its leg joints.
+
+    Args:
+        side: which foot.
+        joints: joint name -> (T, 3) resampled world positions (hip, knee, ankle, toe of this side needed).
+        rate_hz: sample rate.
+        roll_gain: fraction of the shank-plane roll (about the sole X axis) given to the sole; the rest is
+            absorbed by the subtalar joint. 0 keeps the sole level across.
+    """
+    _, knee_name, ankle_name, toe_name = LEG_JOINTS[side]
+    knee, ankle, toe = joints[knee_name], joints[ankle_name], joints[toe_name]
+    seg = toe - ankle
+    horiz = seg - seg[:, 1:2] * UP
+    forward = _normalise(horiz)
+    seg_pitch = np.arctan2(-seg[:, 1], np.linalg.norm(horiz, axis=1))  # + toe down
+    flat = _flat_stance_mask(ankle, toe, rate_hz)
+    pitch = seg_pitch - float(np.median(seg_pitch[flat]))
+    x_axis = np.cos(pitch)[:, None] * forward - np.sin(pitch)[:, None] * UP
+    y_level = _normalise(np.cross(UP, x_axis))
+    z_level = np.cross(x_axis, y_level)
+    y_leg = _normalise(np.cross(knee - ankle, seg))
+    roll = np.arctan2(np.sum(y_leg * z_level, axis=1), np.sum(y_leg * y_level, axis=1))
+    roll = np.clip(roll_gain * (roll - float(np.median(roll[flat]))), -0.45, 0.45)
+    y_axis = np.cos(roll)[:, None] * y_level + np.sin(roll)[:, None] * z_level
+    z_axis = np.cross(x_axis, y_axis)
+    rotation = np.stack([x_axis, y_axis, z_axis], axis=-1)
+    ankle_height = float(np.median(ankle[flat, 1]))
+    foot_length = float(np.median(np.linalg.norm(horiz[flat], axis=1)))
+    return FootTrack(side, rotation, ankle, toe, pitch, ankle_height, foot_length)
+
+
+def body_track(
+    clip: MotionClip,
+    rate_hz: float = 100.0,
+    com_cutoff_hz: float = 6.0,
+    foot_cutoff_hz: float = 10.0,
+    roll_gain: float = 0.5,
+) -> BodyTrack:
+    """Resample a clip to the insole rate and derive COM and both sole frames.
+
+    Args:
+        clip: the motion (any frame rate).
+        rate_hz: insole rate (Moticon exports: 100 Hz).
+        com_cutoff_hz: low-pass of the body joints before COM differentiation (mocap noise).
+        foot_cutoff_hz: low-pass of the leg joints that drive the sole frames and the IMU.
+        roll_gain: see :func:`foot_track`.
+    """
+    pos = clip.positions_m.astype(np.float64)
+    t_s, body = resample(pos, clip.fps, rate_hz, com_cutoff_hz)
+    com = centre_of_mass(body)
+    com_acc = second_derivative(com, rate_hz)
+    leg_names = sorted({n for names in LEG_JOINTS.values() for n in names})
+    _, legs = resample(pos[:, [JOINT_INDEX[n] for n in leg_names]], clip.fps, rate_hz, foot_cutoff_hz)
+    joints = {n: legs[:, i] for i, n in enumerate(leg_names)}
+    feet = (
+        foot_track(Side.LEFT, joints, rate_hz, roll_gain),
+        foot_track(Side.RIGHT, joints, rate_hz, roll_gain),
+    )
+    log.debug("%s: %d frames at %.0f Hz, COM mean height %.2f m", clip.name, t_s.size, rate_hz, com[:, 1].mean())
+    return BodyTrack(t_s, rate_hz, com, com_acc, body[:, JOINT_INDEX["Hips"]], feet)
+
+
+def angular_rate_body(rotation: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Angular velocity in the rotating (foot) frame from a rotation sequence.
+
+    Args:
+        rotation: (T, 3, 3) world-from-body rotations.
+    Returns:
+        (T, 3) angular rate, rad/s, body axes: vee(R^T dR/dt).
+    """
+    r_dot = np.gradient(rotation, 1.0 / rate_hz, axis=0)
+    omega = np.einsum("tji,tjk->tik", rotation, r_dot)
+    return np.stack([omega[:, 2, 1] - omega[:, 1, 2], omega[:, 0, 2] - omega[:, 2, 0],
+                     omega[:, 1, 0] - omega[:, 0, 1]], axis=1) * 0.5  # fmt: skip
