@@ -129,9 +129,19 @@ def cobs_decode(data: bytes) -> bytes | None:
     return bytes(out)
 
 
-def _check_range(name: str, value: int, lo: int, hi: int) -> None:
+def _check_range(name: str, value: object, lo: int, hi: int) -> None:
     if not isinstance(value, int) or not lo <= value <= hi:
         raise FrameError(f"packet field {name} = {value!r}: expected an int in {lo}..{hi}")
+
+
+def _check_fields(packet: object, spec: tuple[tuple[str, int, int, int], ...]) -> None:
+    """Check each ``(name, lo, hi, count)`` of ``spec``; count 0 = a scalar, else a tuple of that length."""
+    for name, lo, hi, count in spec:
+        value = getattr(packet, name)
+        if count and (not isinstance(value, tuple) or len(value) != count):
+            raise FrameError(f"packet field {name} = {value!r}: expected a tuple of {count} ints")
+        for v in value if count else (value,):
+            _check_range(name, v, lo, hi)
 
 
 def _quantize(value: float, lsb: float, lo: int, hi: int) -> int:
@@ -143,41 +153,34 @@ def _quantize(value: float, lsb: float, lo: int, hi: int) -> int:
     return max(lo, min(hi, int(round(value / lsb))))
 
 
+_U8, _U16, _U32, _I16 = (0, 0xFF), (0, UINT16_MAX), (0, UINT32_MAX), (-32768, 32767)
+
+
 @dataclass(frozen=True, slots=True)
 class HelloPacket:
     """Device information, sent on HELLO_REQUEST and at boot. ``session_id`` is random per device boot."""
 
     TYPE: ClassVar[PacketType] = PacketType.HELLO
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<BBBBHBBIII")
+    SPEC: ClassVar = (("protocol_version", *_U8, 0), ("firmware_version", *_U8, 3), ("sample_rate_hz", *_U16, 0),
+                      ("insole_size", *_U8, 0), ("session_id", *_U32, 0), ("left_serial", *_U32, 0),
+                      ("right_serial", *_U32, 0))
     protocol_version: int
-    firmware_version: tuple[int, int, int]
+    firmware_version: tuple[int, ...]  # (major, minor, patch)
     sample_rate_hz: int
-    insole_size: int
+    insole_size: int  # Moticon size 1..9 (0 = unknown)
     streaming: bool
     session_id: int
     left_serial: int
     right_serial: int
 
-    def pack_body(self) -> bytes:
-        fw = self.firmware_version
-        _check_range("protocol_version", self.protocol_version, 0, 255)
-        _check_range("sample_rate_hz", self.sample_rate_hz, 0, UINT16_MAX)
-        _check_range("insole_size", self.insole_size, 0, 255)
-        for name in ("session_id", "left_serial", "right_serial"):
-            _check_range(name, getattr(self, name), 0, UINT32_MAX)
-        if len(fw) != 3:
-            raise FrameError(f"packet field firmware_version = {fw!r}: expected (major, minor, patch)")
-        for part in fw:
-            _check_range("firmware_version", part, 0, 255)
-        return self.FORMAT.pack(
-            self.protocol_version, *fw, self.sample_rate_hz, self.insole_size, int(bool(self.streaming)),
-            self.session_id, self.left_serial, self.right_serial,
-        )
+    def wire_values(self) -> tuple[int, ...]:
+        return (self.protocol_version, *self.firmware_version, self.sample_rate_hz, self.insole_size,
+                int(self.streaming), self.session_id, self.left_serial, self.right_serial)
 
     @classmethod
-    def unpack_body(cls, body: bytes) -> HelloPacket:
-        v, a, b, c, rate, size, flags, session, left, right = cls.FORMAT.unpack(body)
-        return cls(v, (a, b, c), rate, size, bool(flags & 1), session, left, right)
+    def from_wire(cls, v: tuple[int, ...]) -> HelloPacket | None:
+        return cls(v[0], (v[1], v[2], v[3]), v[4], v[5], bool(v[6] & 1), v[7], v[8], v[9])
 
 
 @dataclass(frozen=True, slots=True)
@@ -194,6 +197,9 @@ class SamplePacket:
 
     TYPE: ClassVar[PacketType] = PacketType.SAMPLE
     FORMAT: ClassVar[struct.Struct] = struct.Struct(f"<BBII{NUM_CELLS}H3h3hH2h")
+    SPEC: ClassVar = (("seq", *_U32, 0), ("t_us", *_U32, 0), ("pressure_raw", *_U16, NUM_CELLS),
+                      ("acc_raw", *_I16, 3), ("gyro_raw", *_I16, 3), ("force_raw", *_U16, 0),
+                      ("cop_raw", *_I16, 2), ("step_event", *_U8, 0))
     side: Side
     seq: int  # uint32, per foot, wraps
     t_us: int  # uint32 device clock in microseconds, wraps every 2**32 us (71.6 min)
@@ -205,151 +211,96 @@ class SamplePacket:
     step_event: int = 0  # Moticon step code or 0
 
     @classmethod
-    def from_physical(
-        cls,
-        side: Side,
-        seq: int,
-        t_us: int,
-        pressure_ncm2: Iterable[float],
-        acc_g: Iterable[float],
-        gyro_dps: Iterable[float],
-        force_n: float,
-        cop: Iterable[float],
-        step_event: int = 0,
-    ) -> SamplePacket:
-        """Quantise physical values (N/cm^2, g, deg/s, N, normalised CoP) exactly as the firmware does."""
+    def from_physical(cls, side: Side, seq: int, t_us: int, pressure_ncm2: Iterable[float], acc_g: Iterable[float],
+                      gyro_dps: Iterable[float], force_n: float, cop: Iterable[float], step_event: int = 0,
+                      ) -> SamplePacket:
+        """Quantise physical values (N/cm^2, g, deg/s, N, normalised CoP) exactly as the firmware does.
+
+        Values are rounded to the nearest step and clamped to the wire range (NaN -> 0).
+        """
         lim = INT16_LIMIT
-        return cls(
-            side,
-            seq,
-            t_us,
-            tuple(_quantize(float(p), PRESSURE_LSB_NCM2, 0, UINT16_MAX) for p in pressure_ncm2),
-            tuple(_quantize(float(a), ACC_LSB_G, -lim, lim) for a in acc_g),
-            tuple(_quantize(float(g), GYRO_LSB_DPS, -lim, lim) for g in gyro_dps),
-            _quantize(float(force_n), FORCE_LSB_N, 0, UINT16_MAX),
-            tuple(_quantize(float(c), COP_LSB, -lim, lim) for c in cop),
-            step_event,
-        )
+        return cls(side, seq, t_us,
+                   tuple(_quantize(float(p), PRESSURE_LSB_NCM2, 0, UINT16_MAX) for p in pressure_ncm2),
+                   tuple(_quantize(float(a), ACC_LSB_G, -lim, lim) for a in acc_g),
+                   tuple(_quantize(float(g), GYRO_LSB_DPS, -lim, lim) for g in gyro_dps),
+                   _quantize(float(force_n), FORCE_LSB_N, 0, UINT16_MAX),
+                   tuple(_quantize(float(c), COP_LSB, -lim, lim) for c in cop), step_event)
 
-    @property
-    def pressure_ncm2(self) -> tuple[float, ...]:
-        return tuple(p * PRESSURE_LSB_NCM2 for p in self.pressure_raw)
-
-    @property
-    def acc_g(self) -> tuple[float, ...]:
-        return tuple(a * ACC_LSB_G for a in self.acc_raw)
-
-    @property
-    def gyro_dps(self) -> tuple[float, ...]:
-        return tuple(g * GYRO_LSB_DPS for g in self.gyro_raw)
-
-    @property
-    def force_n(self) -> float:
-        return self.force_raw * FORCE_LSB_N
-
-    @property
-    def cop(self) -> tuple[float, ...]:
-        return tuple(c * COP_LSB for c in self.cop_raw)
-
-    def pack_body(self) -> bytes:
+    def wire_values(self) -> tuple[int, ...]:
         if not isinstance(self.side, Side):
             raise FrameError(f"packet field side = {self.side!r}: expected Side.LEFT or Side.RIGHT")
-        _check_range("seq", self.seq, 0, UINT32_MAX)
-        _check_range("t_us", self.t_us, 0, UINT32_MAX)
-        _check_range("step_event", self.step_event, 0, 255)
-        _check_range("force_raw", self.force_raw, 0, UINT16_MAX)
-        for name, values, count, lo, hi in (("pressure_raw", self.pressure_raw, NUM_CELLS, 0, UINT16_MAX),
-                                            ("acc_raw", self.acc_raw, 3, -32768, 32767),
-                                            ("gyro_raw", self.gyro_raw, 3, -32768, 32767),
-                                            ("cop_raw", self.cop_raw, 2, -32768, 32767)):
-            if len(values) != count:
-                raise FrameError(f"packet field {name}: expected {count} values, got {len(values)}")
-            for v in values:
-                _check_range(name, v, lo, hi)
-        return self.FORMAT.pack(self.side.index, self.step_event, self.seq, self.t_us, *self.pressure_raw,
-                                *self.acc_raw, *self.gyro_raw, self.force_raw, *self.cop_raw)
+        return (self.side.index, self.step_event, self.seq, self.t_us, *self.pressure_raw, *self.acc_raw,
+                *self.gyro_raw, self.force_raw, *self.cop_raw)
 
     @classmethod
-    def unpack_body(cls, body: bytes) -> SamplePacket | None:
-        v = cls.FORMAT.unpack(body)
+    def from_wire(cls, v: tuple[int, ...]) -> SamplePacket | None:
         if v[0] > 1:
             return None
         n = 4 + NUM_CELLS
-        return cls(Side.LEFT if v[0] == 0 else Side.RIGHT, v[2], v[3], tuple(v[4:n]), tuple(v[n : n + 3]),
-                   tuple(v[n + 3 : n + 6]), v[n + 6], tuple(v[n + 7 : n + 9]), v[1])
+        return cls(Side.LEFT if v[0] == 0 else Side.RIGHT, v[2], v[3], v[4:n], v[n : n + 3], v[n + 3 : n + 6],
+                   v[n + 6], v[n + 7 : n + 9], v[1])
 
 
 @dataclass(frozen=True, slots=True)
 class HeartbeatPacket:
-    """Sent every 0.5 s whether or not the bridge streams; keeps the clock unwrapper fed."""
+    """Sent every 0.5 s whether or not the bridge streams; keeps the host's clock unwrapper fed."""
 
     TYPE: ClassVar[PacketType] = PacketType.HEARTBEAT
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<IB")
+    SPEC: ClassVar = (("t_us", *_U32, 0),)
     t_us: int
     streaming: bool
 
-    def pack_body(self) -> bytes:
-        _check_range("t_us", self.t_us, 0, UINT32_MAX)
-        return self.FORMAT.pack(self.t_us, int(bool(self.streaming)))
+    def wire_values(self) -> tuple[int, ...]:
+        return (self.t_us, int(self.streaming))
 
     @classmethod
-    def unpack_body(cls, body: bytes) -> HeartbeatPacket:
-        t_us, flags = cls.FORMAT.unpack(body)
-        return cls(t_us, bool(flags & 1))
+    def from_wire(cls, v: tuple[int, ...]) -> HeartbeatPacket | None:
+        return cls(v[0], bool(v[1] & 1))
 
 
 @dataclass(frozen=True, slots=True)
 class StatusPacket:
-    """Battery (%) and insole radio link quality (%) per foot [left, right]; 255 = unknown."""
+    """Battery (%) and insole radio link quality (%) per foot (left, right); 255 = unknown."""
 
     TYPE: ClassVar[PacketType] = PacketType.STATUS
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<IBBBBHHH")
+    SPEC: ClassVar = (("t_us", *_U32, 0), ("battery_pct", *_U8, 2), ("link_quality_pct", *_U8, 2),
+                      ("error_flags", *_U16, 0), ("tx_dropped", *_U16, 2))
     t_us: int
-    battery_pct: tuple[int, int]
-    link_quality_pct: tuple[int, int]
+    battery_pct: tuple[int, ...]
+    link_quality_pct: tuple[int, ...]
     error_flags: StatusFlag
-    tx_dropped: tuple[int, int]  # samples the bridge could not queue for the host, per foot, wraps at 2**16
+    tx_dropped: tuple[int, ...]  # samples the bridge could not queue for the host, per foot, wraps at 2**16
 
-    def pack_body(self) -> bytes:
-        _check_range("t_us", self.t_us, 0, UINT32_MAX)
-        for name, pair, hi in (("battery_pct", self.battery_pct, 255), ("link_quality_pct",
-                               self.link_quality_pct, 255), ("tx_dropped", self.tx_dropped, UINT16_MAX)):
-            if len(pair) != 2:
-                raise FrameError(f"packet field {name} = {pair!r}: expected (left, right)")
-            for v in pair:
-                _check_range(name, v, 0, hi)
-        _check_range("error_flags", int(self.error_flags), 0, UINT16_MAX)
-        return self.FORMAT.pack(self.t_us, *self.battery_pct, *self.link_quality_pct, int(self.error_flags),
-                                *self.tx_dropped)
+    def wire_values(self) -> tuple[int, ...]:
+        return (self.t_us, *self.battery_pct, *self.link_quality_pct, int(self.error_flags), *self.tx_dropped)
 
     @classmethod
-    def unpack_body(cls, body: bytes) -> StatusPacket:
-        t, bl, br, ll, lr, flags, dl, dr = cls.FORMAT.unpack(body)
-        return cls(t, (bl, br), (ll, lr), StatusFlag(flags), (dl, dr))
+    def from_wire(cls, v: tuple[int, ...]) -> StatusPacket | None:
+        return cls(v[0], v[1:3], v[3:5], StatusFlag(v[5]), v[6:8])
 
 
 @dataclass(frozen=True, slots=True)
 class ConfigAckPacket:
-    """Answer to CONFIG: the effective rate and streaming state after the command."""
+    """Answer to CONFIG: the effective rate (Hz) and streaming state after the command."""
 
     TYPE: ClassVar[PacketType] = PacketType.CONFIG_ACK
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<HBHB")
+    SPEC: ClassVar = (("command_id", *_U16, 0), ("sample_rate_hz", *_U16, 0))
     command_id: int
     result: ConfigResult
     sample_rate_hz: int
     streaming: bool
 
-    def pack_body(self) -> bytes:
-        _check_range("command_id", self.command_id, 0, UINT16_MAX)
-        _check_range("sample_rate_hz", self.sample_rate_hz, 0, UINT16_MAX)
-        return self.FORMAT.pack(self.command_id, int(self.result), self.sample_rate_hz, int(bool(self.streaming)))
+    def wire_values(self) -> tuple[int, ...]:
+        return (self.command_id, int(ConfigResult(self.result)), self.sample_rate_hz, int(self.streaming))
 
     @classmethod
-    def unpack_body(cls, body: bytes) -> ConfigAckPacket | None:
-        cid, result, rate, flags = cls.FORMAT.unpack(body)
-        if result not in _CONFIG_RESULTS:
+    def from_wire(cls, v: tuple[int, ...]) -> ConfigAckPacket | None:
+        if v[1] not in _CONFIG_RESULTS:
             return None
-        return cls(cid, ConfigResult(result), rate, bool(flags & 1))
+        return cls(v[0], ConfigResult(v[1]), v[2], bool(v[3] & 1))
 
 
 @dataclass(frozen=True, slots=True)
@@ -358,53 +309,60 @@ class HelloRequestPacket:
 
     TYPE: ClassVar[PacketType] = PacketType.HELLO_REQUEST
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<B")
+    SPEC: ClassVar = (("host_protocol_version", *_U8, 0),)
     host_protocol_version: int = PROTOCOL_VERSION
 
-    def pack_body(self) -> bytes:
-        _check_range("host_protocol_version", self.host_protocol_version, 0, 255)
-        return self.FORMAT.pack(self.host_protocol_version)
+    def wire_values(self) -> tuple[int, ...]:
+        return (self.host_protocol_version,)
 
     @classmethod
-    def unpack_body(cls, body: bytes) -> HelloRequestPacket:
-        return cls(cls.FORMAT.unpack(body)[0])
+    def from_wire(cls, v: tuple[int, ...]) -> HelloRequestPacket | None:
+        return cls(v[0])
 
 
 @dataclass(frozen=True, slots=True)
 class ConfigPacket:
-    """Host -> device: set the sample rate (Hz) and start (True) or stop streaming; echoed by id in the ack."""
+    """Host -> device: set the sample rate (Hz, >= 1) and start (True) or stop streaming; id echoed in the ack."""
 
     TYPE: ClassVar[PacketType] = PacketType.CONFIG
     FORMAT: ClassVar[struct.Struct] = struct.Struct("<HHB")
+    SPEC: ClassVar = (("command_id", *_U16, 0), ("sample_rate_hz", 1, UINT16_MAX, 0))
     command_id: int
     sample_rate_hz: int
     streaming: bool
 
-    def pack_body(self) -> bytes:
-        _check_range("command_id", self.command_id, 0, UINT16_MAX)
-        _check_range("sample_rate_hz", self.sample_rate_hz, 1, UINT16_MAX)
-        return self.FORMAT.pack(self.command_id, self.sample_rate_hz, int(bool(self.streaming)))
+    def wire_values(self) -> tuple[int, ...]:
+        return (self.command_id, self.sample_rate_hz, int(self.streaming))
 
     @classmethod
-    def unpack_body(cls, body: bytes) -> ConfigPacket | None:
-        cid, rate, flags = cls.FORMAT.unpack(body)
-        return None if rate == 0 else cls(cid, rate, bool(flags & 1))
+    def from_wire(cls, v: tuple[int, ...]) -> ConfigPacket | None:
+        return None if v[1] == 0 else cls(v[0], v[1], bool(v[2] & 1))
 
 
-Packet = Union[HelloPacket, IncompatibleHello, SamplePacket, HeartbeatPacket, StatusPacket, ConfigAckPacket,
-               HelloRequestPacket, ConfigPacket]
-_PACKET_CLASSES = {c.TYPE: c for c in (HelloPacket, SamplePacket, HeartbeatPacket, StatusPacket, ConfigAckPacket,
-                                       HelloRequestPacket, ConfigPacket)}
+WirePacket = Union[HelloPacket, SamplePacket, HeartbeatPacket, StatusPacket, ConfigAckPacket, HelloRequestPacket,
+                   ConfigPacket]
+Packet = Union[WirePacket, IncompatibleHello]
+_PACKET_CLASSES: dict[int, type[WirePacket]] = {
+    c.TYPE.value: c
+    for c in (HelloPacket, SamplePacket, HeartbeatPacket, StatusPacket, ConfigAckPacket, HelloRequestPacket,
+              ConfigPacket)
+}
 
 
-def encode_frame(packet: Packet) -> bytes:
+def encode_frame(packet: WirePacket) -> bytes:
     """The complete wire frame of ``packet``, delimiter included.
 
     Raises:
-        FrameError: a field is out of its wire range (message names the field, value and range).
+        FrameError: a field is out of its wire range (message names the packet, field, value and range).
     """
-    if isinstance(packet, IncompatibleHello):
-        raise FrameError("IncompatibleHello is a decode result and cannot be encoded")
-    payload = bytes([packet.TYPE]) + packet.pack_body()
+    if not isinstance(packet, tuple(_PACKET_CLASSES.values())):
+        raise FrameError(f"cannot encode {type(packet).__name__}: not a protocol v{PROTOCOL_VERSION} packet")
+    try:
+        _check_fields(packet, packet.SPEC)
+        body = packet.FORMAT.pack(*packet.wire_values())
+    except (FrameError, ValueError, struct.error) as e:
+        raise FrameError(f"{packet.TYPE.name}: {e}") from e
+    payload = bytes([packet.TYPE]) + body
     return cobs_encode(payload + struct.pack("<I", crc32(payload))) + b"\x00"
 
 
@@ -422,7 +380,7 @@ def decode_frame(encoded: bytes, offset: int = 0) -> Packet | Reject:
     if actual != expected:
         return Reject(RejectReason.CRC, offset, n, f"crc32 0x{actual:08x}, frame says 0x{expected:08x}")
     ptype, body = payload[0], payload[1:]
-    cls = _PACKET_CLASSES.get(ptype)  # type: ignore[call-overload]
+    cls = _PACKET_CLASSES.get(ptype)
     if cls is None:
         return Reject(RejectReason.UNKNOWN_TYPE, offset, n, f"packet type 0x{ptype:02x}")
     if cls is HelloPacket and body and body[0] != PROTOCOL_VERSION:
@@ -430,10 +388,10 @@ def decode_frame(encoded: bytes, offset: int = 0) -> Packet | Reject:
     if len(body) != cls.FORMAT.size:
         return Reject(RejectReason.LENGTH, offset, n,
                       f"{cls.TYPE.name} body of {len(body)} bytes, expected {cls.FORMAT.size}")
-    packet = cls.unpack_body(body)
+    packet = cls.from_wire(cls.FORMAT.unpack(body))
     if packet is None:
         return Reject(RejectReason.FIELD, offset, n, f"{cls.TYPE.name} with an undefined field value")
-    return packet  # type: ignore[no-any-return]
+    return packet
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,57 @@
+"""Data flows one way (STYLE R1/R8): each edge module imports only what it consumes; adapters are unique."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+EDGE = Path(__file__).resolve().parents[2] / "edge"
+
+# Stage order: a module may import stages to its left (and the shared foundations), never to its right.
+ORDER = ["samples", "moticon_export", "sources", "orientation", "window", "model", "pose", "sinks"]
+FOUNDATION = {"edge", "edge.config", "edge.errors", "edge.skeleton", "edge.samples"}
+WIRING = {"edge.run", "edge.bench", "edge.orientation_report"}
+ADAPTERS = {"imufusion": "edge.orientation", "onnxruntime": "edge.model", "pythonosc": "edge.sinks", "serial": None}
+
+
+def _modules() -> dict[str, set[str]]:
+    out = {}
+    for path in EDGE.rglob("*.py"):
+        rel = path.relative_to(EDGE.parent).with_suffix("")
+        name = ".".join(p for p in rel.parts if p != "__init__")
+        imports = set()
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                imports.add(node.module)
+            elif isinstance(node, ast.Import):
+                imports.update(a.name for a in node.names)
+        out[name] = imports
+    return out
+
+
+def _stage(module: str) -> int | None:
+    parts = module.split(".")
+    if len(parts) < 2 or parts[0] != "edge":
+        return None
+    head = parts[1].removesuffix("_report")
+    return ORDER.index(head) if head in ORDER else None
+
+
+def test_edge_modules_import_only_upstream_stages() -> None:
+    for module, imports in _modules().items():
+        if module in WIRING:
+            continue
+        mine = _stage(module)
+        for imp in imports:
+            theirs = _stage(imp)
+            if imp in FOUNDATION or theirs is None or mine is None:
+                continue
+            assert theirs <= mine, f"{module} imports downstream {imp}"
+        assert not any(i.startswith(("torch", "training", "s2m")) for i in imports), module
+
+
+def test_third_party_libraries_have_one_adapter_each() -> None:
+    for module, imports in _modules().items():
+        for lib, owner in ADAPTERS.items():
+            if any(i == lib or i.startswith(lib + ".") for i in imports):
+                assert owner is not None and module.startswith(owner), f"{module} imports {lib}"

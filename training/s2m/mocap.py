@@ -1,0 +1,320 @@
+"""Real mocap (BVH) → the canonical 22-joint skeleton as :class:`~s2m.motion.MotionClip` (metres, Y-up, floor y = 0).
+
+Joint mapping. A canonical joint sits at the START of its bone and is a fixed weighted sum of source joint
+positions (a source joint, or a point on a source bone). The choices keep every canonical bone rigid in one
+source frame (constant length) and the children of Hips and of Spine3 rigid in one frame, so that the take can
+be written back as a canonical BVH that reproduces it exactly (:func:`s2m.bvh.clip_to_bvh`):
+
+* CMU (ASF-converted, HDM05, Li et al. 2018; cgspeed names are renamed to ASF ones first):
+  Hips = midpoint of the hip joints (``lfemur``/``rfemur`` starts, as in SMPL), Spine = ``root`` (= ``lowerback``
+  start, ~10 cm above the hips), Spine1 = ``upperback``, Spine3 = ``thorax``, Neck = ``lowerneck``,
+  Head = ``upperneck``, LeftShoulder = ``lclavicle`` (starts at the neck base, so it coincides with Neck),
+  LeftArm/ForeArm/Hand = ``lhumerus``/``lradius``/``lwrist``, legs = ``lfemur``/``ltibia``/``lfoot``/``ltoes``.
+  Skeletons without a thorax bone (cgspeed, Li et al.: ``lowerneck`` offset 0) use Spine3 = middle of
+  ``upperback``→``thorax`` and Neck = ``thorax``.
+* Daz-style cgspeed (acRNN dance): Hips = midpoint of ``lThigh``/``rThigh``, Spine = middle of ``hip``→``abdomen``,
+  Spine1 = ``abdomen``, Spine3 = ``chest``, Neck = ``neck``, Head = ``head``, LeftShoulder = ``lCollar``, …,
+  LeftToeBase = the ``lFoot`` End Site (the CMU toe base).
+
+Floor: y = 0 is the plane through the toe-base joints of stance feet (low speed, low height), fitted per take
+with a ridge-regularised robust plane fit and removed by a rotation (bone lengths unchanged) plus a shift.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from edge.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
+from s2m.bvh import BvhSkeleton, forward_kinematics, read_bvh
+from s2m.motion import MotionClip
+
+log = logging.getLogger(__name__)
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_MOCAP_DIR = REPO_ROOT.parent / "shared" / "data" / "mocap"
+
+STANCE_SPEED_MPS = 0.25  # toe-base speed below which a foot may be in stance
+STANCE_HEIGHT_M = 0.06  # toe-base height above the floor below which a slow foot is in stance
+TOES = (JOINT_INDEX["LeftToeBase"], JOINT_INDEX["RightToeBase"])
+
+Spec = dict[str, tuple[tuple[str, float], ...]]
+
+_CGSPEED_TO_ASF = {
+    "Hips": "root", "LHipJoint": "lhipjoint", "LeftUpLeg": "lfemur", "LeftLeg": "ltibia", "LeftFoot": "lfoot",
+    "LeftToeBase": "ltoes", "RHipJoint": "rhipjoint", "RightUpLeg": "rfemur", "RightLeg": "rtibia",
+    "RightFoot": "rfoot", "RightToeBase": "rtoes", "LowerBack": "lowerback", "Spine": "upperback",
+    "Spine1": "thorax", "Neck": "lowerneck", "Neck1": "upperneck", "Head": "head", "LeftShoulder": "lclavicle",
+    "LeftArm": "lhumerus", "LeftForeArm": "lradius", "LeftHand": "lwrist", "RightShoulder": "rclavicle",
+    "RightArm": "rhumerus", "RightForeArm": "rradius", "RightHand": "rwrist",
+}  # fmt: skip
+
+_SIDED_ASF = {"UpLeg": "femur", "Leg": "tibia", "Foot": "foot", "ToeBase": "toes", "Shoulder": "clavicle",
+              "Arm": "humerus", "ForeArm": "radius", "Hand": "wrist"}  # fmt: skip
+_SIDED_DAZ = {"UpLeg": "Thigh", "Leg": "Shin", "Foot": "Foot", "ToeBase": "Foot/End", "Shoulder": "Collar",
+              "Arm": "Shldr", "ForeArm": "ForeArm", "Hand": "Hand"}  # fmt: skip
+
+
+def _one(name: str) -> tuple[tuple[str, float], ...]:
+    return ((name, 1.0),)
+
+
+def _mid(a: str, b: str) -> tuple[tuple[str, float], ...]:
+    return ((a, 0.5), (b, 0.5))
+
+
+def _sided(table: dict[str, str]) -> Spec:
+    return {f"{side}{k}": _one(f"{side[0].lower()}{v}") for side in ("Left", "Right") for k, v in table.items()}
+
+
+def canonical_spec(skel: BvhSkeleton, source: str = "") -> Spec:
+    """The canonical-joint → weighted-source-joints map for this hierarchy (ASF names; see module docstring)."""
+    names = set(skel.names)
+    if {"LHipJoint", "LowerBack", "Neck1"} <= names:  # cgspeed: the ASF spec, renamed back to cgspeed names
+        to_file = {asf: cg for cg, asf in _CGSPEED_TO_ASF.items()}
+        asf = canonical_spec(BvhSkeleton(tuple(_CGSPEED_TO_ASF.get(n, n) for n in skel.names), skel.parents,
+                                         skel.offsets, skel.channels), source)  # fmt: skip
+        return {k: tuple((to_file.get(n, n), w) for n, w in v) for k, v in asf.items()}
+    if {"lfemur", "upperback", "lclavicle"} <= names:
+        spec = _sided(_SIDED_ASF)
+        collapsed = float(np.linalg.norm(skel.offsets[skel.index("lowerneck")])) < 1e-6
+        spec |= {"Hips": _mid("lfemur", "rfemur"), "Spine": _one("root"), "Spine1": _one("upperback"),
+                 "Spine3": _mid("upperback", "thorax") if collapsed else _one("thorax"),
+                 "Neck": _one("thorax") if collapsed else _one("lowerneck"), "Head": _one("upperneck")}  # fmt: skip
+        return spec
+    if {"lThigh", "abdomen", "lCollar"} <= names:
+        spec = _sided(_SIDED_DAZ)
+        spec |= {"Hips": _mid("lThigh", "rThigh"), "Spine": _mid("hip", "abdomen"), "Spine1": _one("abdomen"),
+                 "Spine3": _one("chest"), "Neck": _one("neck"), "Head": _one("head")}  # fmt: skip
+        return spec
+    raise ValueError(f"{source}: unknown BVH naming (joints {sorted(names)[:12]}…); expected CMU ASF, cgspeed or Daz")
+
+
+def to_canonical(positions: np.ndarray, skel: BvhSkeleton, spec: Spec) -> np.ndarray:
+    """(T, J_src, 3) source joint positions → (T, 22, 3) canonical positions (same units)."""
+    weights = np.zeros((len(JOINT_NAMES), skel.num_joints))
+    for i, name in enumerate(JOINT_NAMES):
+        for src, w in spec[name]:
+            weights[i, skel.index(src)] += w
+    return np.einsum("cj,tjd->tcd", weights, positions)
+
+
+@dataclass(frozen=True)
+class ManifestEntry:
+    """One row of ``manifest.csv`` (fields used by the loader)."""
+
+    file: str
+    subject: str
+    category: str
+    fps: float
+    units: str
+    notes: str
+
+    @property
+    def subject_id(self) -> str:
+        """Split-safe subject id: ``"cmu35"``, ``"cmu07_08"`` (one session), ``"cmu60_61"``, ``"li2018"``, …"""
+        s = self.subject
+        if "Li et al." in s:
+            return "li2018"
+        if s.startswith("HDM05"):
+            return "hdm05_" + s.split()[-1]
+        nums = re.findall(r"\d+", s.split("(")[0] + (" 61" if "60 or 61" in s else ""))
+        if not nums:
+            return "cmu_" + Path(self.file).stem
+        ids = sorted({int(n) for n in nums} | ({7, 8} if {int(n) for n in nums} & {7, 8} else set()))
+        return "cmu" + "_".join(f"{n:02d}" for n in ids)
+
+    @property
+    def leading_rest_frames(self) -> int:
+        """1 when the manifest says frame 0 is a rest/T-pose still present in the file, else 0."""
+        return int(bool(re.search(r"frame 0 is a (rest|T-)pose", self.notes)))
+
+    @property
+    def non_flat_reason(self) -> str | None:
+        """Why the take's stance feet do not return to one flat floor, or None for flat-ground takes."""
+        if "NON-FLAT" in self.category:
+            return self.category
+        if "dive/roll" in self.category:
+            return f"{self.category}: body on the floor"
+        if "stance-foot heights vary" in self.notes:
+            return "irregular stance heights (+/-9 cm, manifest note)"
+        return None
+
+    @property
+    def metres_per_unit(self) -> float:
+        return units_to_metres(self.units)
+
+
+def units_to_metres(units: str) -> float:
+    """Metres per file unit from a manifest unit string (``"cm"``, ``"cm (ASF units x 5.6444)"``, ``"m"``…)."""
+    head = units.strip().split()[0].lower() if units.strip() else ""
+    table = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254, "inch": 0.0254, "inches": 0.0254}
+    if head not in table:
+        raise ValueError(f"unknown units {units!r}; expected one of {sorted(table)}")
+    return table[head]
+
+
+def read_manifest(mocap_dir: str | Path) -> dict[str, ManifestEntry]:
+    """``manifest.csv`` rows keyed by relative file path (e.g. ``"cmu_bvh_fvc/06_01.bvh"``)."""
+    path = Path(mocap_dir) / "manifest.csv"
+    with path.open(newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    out = {}
+    for line, r in enumerate(rows, start=2):
+        try:
+            out[r["file"]] = ManifestEntry(r["file"], r["subject"], r["category"], float(r["fps"]), r["units"],
+                                           r.get("notes", "") or "")  # fmt: skip
+        except (KeyError, ValueError) as e:
+            raise ValueError(f"{path}:{line}: bad manifest row ({e}); expected file,subject,category,fps,units") from e
+    return out
+
+
+def _guess_metres_per_unit(skel: BvhSkeleton) -> float:
+    """Units from the header when no manifest says: thigh+shin ≈ 0.8 m."""
+    legs = [n for n in ("ltibia", "lfoot", "LeftLeg", "LeftFoot", "lShin", "lFoot") if n in skel.names]
+    leg = sum(float(np.linalg.norm(skel.offsets[skel.index(n)])) for n in legs[:2]) or 1.0
+    return min((1.0, 0.01, 0.001, 0.0254), key=lambda s: abs(np.log(leg * s / 0.8)))
+
+
+def _smoothed_speed(x: np.ndarray, fps: float) -> np.ndarray:
+    """Speed (T, ...) in units/s of positions (T, ..., 3), central differences over ±~25 ms."""
+    k = max(1, int(round(0.025 * fps)))
+    pad = np.concatenate([np.repeat(x[:1], k, 0), x, np.repeat(x[-1:], k, 0)])
+    return np.linalg.norm(pad[2 * k :] - pad[: -2 * k], axis=-1) * fps / (2 * k)
+
+
+def stance_mask(positions_m: np.ndarray, fps: float, max_height_m: float | None = STANCE_HEIGHT_M) -> np.ndarray:
+    """(T, 2) bool: left/right toe base slow (< STANCE_SPEED_MPS) and, unless None, lower than ``max_height_m``."""
+    toes = positions_m[:, TOES]
+    mask = _smoothed_speed(toes, fps) < STANCE_SPEED_MPS
+    return mask if max_height_m is None else mask & (toes[..., 1] < max_height_m)
+
+
+def fit_floor(positions_m: np.ndarray, fps: float, ridge_m: float = 0.15) -> np.ndarray:
+    """Floor plane ``y = a·x + b·z + c`` through stance toe bases: returns (3,) ``[a, b, c]``.
+
+    Robust: iteratively keeps contacts within 3 robust sigmas (and 3 cm) below / 2 sigmas above the plane.
+    The slopes are ridge-regularised (a contact spread of ``ridge_m`` is needed to fix a slope), so takes in
+    place or along a line get no spurious tilt across it.
+    """
+    toes = positions_m[:, TOES]
+    pts = toes[stance_mask(positions_m, fps, None)]
+    if len(pts) < 10:
+        pts = toes.reshape(-1, 3)
+    keep = pts[:, 1] < np.percentile(pts[:, 1], 50) + 0.10
+    coef = np.array([0.0, 0.0, np.median(pts[:, 1])])
+    for _ in range(6):
+        p = pts[keep]
+        a = np.column_stack([p[:, 0], p[:, 2], np.ones(len(p))])
+        reg = np.diag([len(p) * ridge_m**2] * 2 + [0.0])
+        coef = np.linalg.solve(a.T @ a + reg, a.T @ p[:, 1])
+        res = pts[:, 1] - (coef[0] * pts[:, 0] + coef[1] * pts[:, 2] + coef[2])
+        sigma = max(1.4826 * float(np.median(np.abs(res[keep]))), 0.005)
+        keep = (res > -max(3 * sigma, 0.03)) & (res < 2 * sigma)
+    return coef
+
+
+def level_floor(positions_m: np.ndarray, plane: np.ndarray) -> np.ndarray:
+    """Rotate (about the origin) so the plane ``[a, b, c]`` becomes horizontal, then shift it to y = 0."""
+    n = np.array([-plane[0], 1.0, -plane[1]]) / np.sqrt(1.0 + plane[0] ** 2 + plane[1] ** 2)
+    axis = np.cross(n, [0.0, 1.0, 0.0])
+    s, c = float(np.linalg.norm(axis)), float(n[1])
+    rot = np.eye(3)
+    if s > 1e-12:
+        k = axis / s
+        kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        rot = np.eye(3) + s * kx + (1 - c) * kx @ kx
+    out = positions_m @ rot.T
+    out[..., 1] -= plane[2] * c  # the plane's point (0, c, 0) lands at height c·n_y
+    return out
+
+
+def bone_lengths(positions: np.ndarray) -> np.ndarray:
+    """(T, 21) per-frame canonical bone lengths (child j = 1..21 to its parent), units of ``positions``."""
+    par = np.asarray(PARENTS[1:])
+    return np.linalg.norm(positions[:, 1:] - positions[:, par], axis=-1)
+
+
+def resample_positions(positions: np.ndarray, fps_in: float, fps_out: float) -> np.ndarray:
+    """Resample (T, 22, 3) canonical positions from ``fps_in`` to ``fps_out`` Hz (linear, same time span).
+
+    Bone lengths are restored afterwards (each bone keeps its interpolated direction and its mean length), so
+    interpolation never shortens limbs. Returns (T', 22, 3), T' = floor((T-1)·fps_out/fps_in) + 1.
+    """
+    if positions.shape[0] < 2 or fps_in == fps_out:
+        return positions.copy()
+    t = np.arange(int(np.floor((positions.shape[0] - 1) * fps_out / fps_in + 1e-9)) + 1) * (fps_in / fps_out)
+    i0 = np.minimum(np.floor(t).astype(int), positions.shape[0] - 2)
+    w = (t - i0)[:, None, None]
+    lerp = positions[i0] * (1 - w) + positions[i0 + 1] * w
+    lengths = bone_lengths(positions).mean(axis=0)
+    out = lerp.copy()
+    for j in range(1, len(PARENTS)):
+        p, d = PARENTS[j], lerp[:, j] - lerp[:, PARENTS[j]]
+        norm = np.linalg.norm(d, axis=-1, keepdims=True)
+        out[:, j] = out[:, p] + np.where(norm > 1e-9, d / np.maximum(norm, 1e-12) * lengths[j - 1], d)
+    return out
+
+
+def load_clip(
+    path: str | Path, entry: ManifestEntry | None = None, target_fps: float | None = None, level: bool = True
+) -> MotionClip:
+    """Load one BVH take as a canonical :class:`MotionClip`.
+
+    Args:
+        path: the BVH file.
+        entry: its manifest row (units, fps, rest frames, subject, category); without one, units are guessed
+            from the leg length, fps comes from the header and subject/category are ``"unknown"``.
+        target_fps: resample to this rate (Hz); None keeps the take's own rate.
+        level: fit and remove the floor plane (y = 0 at stance toe bases); False keeps the recorded heights.
+
+    Returns:
+        A clip with ``positions_m`` (T, 22, 3) float32, metres, Y-up, global yaw as recorded.
+    """
+    path = Path(path)
+    motion = read_bvh(path)
+    skel = motion.skeleton
+    fps = entry.fps if entry is not None else motion.fps
+    if entry is not None and abs(fps - motion.fps) > 0.01 * fps:
+        log.warning("%s: manifest fps %.3f overrides header fps %.3f", path.name, fps, motion.fps)
+    scale = entry.metres_per_unit if entry is not None else _guess_metres_per_unit(skel)
+    skip = entry.leading_rest_frames if entry is not None else 0
+    if motion.num_frames - skip < 2:
+        raise ValueError(f"{path}: {motion.num_frames} frames, need at least {skip + 2}")
+    src = forward_kinematics(motion)[skip:] * scale
+    positions = to_canonical(src, skel, canonical_spec(skel, str(path)))
+    if level:
+        positions = level_floor(positions, fit_floor(positions, fps))
+    if target_fps is not None and target_fps != fps:
+        positions = resample_positions(positions, fps, target_fps)
+        fps = float(target_fps)
+    return MotionClip(
+        name=path.stem,
+        subject=entry.subject_id if entry is not None else "unknown",
+        category=entry.category if entry is not None else "unknown",
+        fps=float(fps),
+        positions_m=positions.astype(np.float32),
+        source=str(path),
+    )
+
+
+def load_all(
+    mocap_dir: str | Path | None = None, target_fps: float | None = None, level: bool = True
+) -> list[MotionClip]:
+    """Load every file listed in ``mocap_dir/manifest.csv`` (default: ``../shared/data/mocap`` beside the repo).
+
+    Files on disk but not in the manifest are an error (their units and rest frames would be guesses).
+    """
+    root = Path(mocap_dir) if mocap_dir is not None else DEFAULT_MOCAP_DIR
+    manifest = read_manifest(root)
+    unlisted = sorted(str(p.relative_to(root)) for p in root.glob("*/*.bvh") if str(p.relative_to(root)) not in manifest)
+    if unlisted:
+        raise ValueError(f"{root}: {len(unlisted)} BVH files not in manifest.csv, e.g. {unlisted[:3]}")
+    clips = [load_clip(root / rel, entry, target_fps, level) for rel, entry in sorted(manifest.items())]
+    log.info("loaded %d clips, %.1f min from %s", len(clips), sum(c.duration_s for c in clips) / 60, root)
+    return clips

@@ -1,0 +1,311 @@
+"""Synthetic Moticon OpenGo recordings from motion capture (``s2m-synth``).
+
+``synthesize(clip, cfg)`` turns one :class:`~s2m.motion.MotionClip` into a :class:`SynthRecording` at 100 Hz:
+forces and pressures from whole-body dynamics (:mod:`s2m.synth_force`), IMU from the sole kinematics
+(:mod:`s2m.synth_imu`), then the nuisances of real files (per-cell gain spread, pressure noise, late-starting /
+early-stopping insole, one-sided rows, 20 ms gaps). ``write_recording`` writes it as a text export
+(:mod:`s2m.moticon_writer`). Everything random comes from one ``numpy`` generator seeded by ``cfg.seed`` and
+the clip name, so a run is reproducible file by file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import logging
+import zlib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from edge.samples import STEP_LEFT_HEEL_STRIKE, STEP_RIGHT_HEEL_STRIKE, Side
+from s2m.moticon_writer import ExportHeader, write_export
+from s2m.motion import MotionClip
+from s2m.synth_force import (
+    CELL_WEIGHT,
+    ContactParams,
+    cop_norm,
+    foot_loads,
+    load_layout,
+    size_for_foot,
+    sole_points,
+)
+from s2m.synth_imu import ImuParams, ideal_imu, impact_transients, sensor_imu
+from s2m.synth_kinematics import GRAVITY_M_S2, body_track
+
+log = logging.getLogger(__name__)
+
+DEFAULT_SHARED = Path(__file__).resolve().parents[3] / "shared"
+LAYOUT_RELPATH = Path("data/reference/moticon_cell_layout.json")
+PRESSURE_STEP_NCM2 = 0.25
+
+
+@dataclass(frozen=True)
+class NuisanceParams:
+    """Imperfections of real exports (MOTICON_FORMATS.md §1.1, measured on the real recordings).
+
+    Attributes:
+        gain_spread: log-normal sigma of the per-cell sensitivity (fixed per insole).
+        pressure_noise_ncm2: additive noise std on loaded cells, N/cm^2 (plus 3 % multiplicative).
+        late_start_max_s: one insole starts up to this much later than the other (real: 0.5-0.6 s).
+        early_stop_max_s: one insole stops up to this much earlier (real: 0-0.05 s).
+        one_sided_rate: probability per row and foot that the foot's cells are empty (real: ~0.3 %).
+        gap_rate: probability per row that the row is missing (a 20 ms time step; real: ~1 in 1750).
+    """
+
+    gain_spread: float = 0.10
+    pressure_noise_ncm2: float = 0.10
+    late_start_max_s: float = 0.6
+    early_stop_max_s: float = 0.05
+    one_sided_rate: float = 0.003
+    gap_rate: float = 0.0006
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """Everything synthesis depends on. ``realistic=False`` gives the ideal, noise-free sensor (tests)."""
+
+    mass_kg: float = 70.0
+    insole_size: int | None = None  # None: fit to the skeleton's foot length
+    seed: int = 0
+    rate_hz: float = 100.0
+    layout_path: Path = DEFAULT_SHARED / LAYOUT_RELPATH
+    realistic: bool = True
+    com_cutoff_hz: float = 6.0
+    foot_cutoff_hz: float = 10.0
+    roll_gain: float = 0.5
+    cop_min_force_n: float = 50.0  # the insole reports CoP (0, 0) below this force
+    step_force_n: float = 30.0  # step events: force threshold crossings
+    contact: ContactParams = field(default_factory=ContactParams)
+    imu: ImuParams = field(default_factory=ImuParams)
+    nuisance: NuisanceParams = field(default_factory=NuisanceParams)
+
+    def __post_init__(self) -> None:
+        if not 20.0 <= self.mass_kg <= 250.0:
+            raise ValueError(f"mass_kg must be within 20..250 kg, got {self.mass_kg}")
+        if self.insole_size is not None and not 1 <= self.insole_size <= 9:
+            raise ValueError(f"insole_size must be 1..9 (Moticon sizes), got {self.insole_size}")
+        if self.rate_hz <= 0:
+            raise ValueError(f"rate_hz must be > 0, got {self.rate_hz}")
+
+
+@dataclass(frozen=True)
+class SynthRecording:
+    """A synthetic two-insole recording on one time axis (left index 0, right index 1).
+
+    Attributes:
+        t_s: (T,) seconds from 0 at ``rate_hz``.
+        pressure_ncm2: (2, T, 16) N/cm^2, quantised to 0.25.
+        acc_g: (2, T, 3) g, each insole's own axes (left mirrored), quantised to 1/2048 g.
+        gyro_dps: (2, T, 3) deg/s, own axes, quantised to 0.07 deg/s.
+        force_n: (2, T) N, whole newtons (= Σ p_i A_i of the quantised pressures, rounded).
+        cop: (2, T, 2) normalised, (0, 0) below ``cop_min_force_n``.
+        present: (2, T) bool, False where the export leaves the foot empty.
+        row_kept: (T,) bool, False for rows dropped from the export (20 ms gaps).
+        step_codes: (2, T) int Moticon step events (11/15, 21/25), 0 = none.
+        ideal_force_n: (2, T) noise-free per-foot force before quantisation, N.
+        speed_m_s: mean horizontal speed of the hips, m/s.
+    """
+
+    name: str
+    category: str
+    size: int
+    mass_kg: float
+    rate_hz: float
+    t_s: np.ndarray
+    pressure_ncm2: np.ndarray
+    acc_g: np.ndarray
+    gyro_dps: np.ndarray
+    force_n: np.ndarray
+    cop: np.ndarray
+    present: np.ndarray
+    row_kept: np.ndarray
+    step_codes: np.ndarray
+    ideal_force_n: np.ndarray
+    speed_m_s: float
+
+    def channels(self) -> np.ndarray:
+        """(2, T, 25) per-foot channels in Step2Motion order (16 pressure, 3 acc, 3 gyro, force, 2 CoP)."""
+        return np.concatenate(
+            [self.pressure_ncm2, self.acc_g, self.gyro_dps, self.force_n[..., None], self.cop], axis=-1
+        )
+
+
+def clip_rng(seed: int, name: str) -> np.random.Generator:
+    """Generator for one clip: the same seed and clip name always give the same numbers."""
+    return np.random.default_rng([seed, zlib.crc32(name.encode("utf-8"))])
+
+
+def _rising_edges(force: np.ndarray, on: float, off: float, min_run: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of contact starts and ends with hysteresis (on > ``on``, off < ``off``, runs >= min_run)."""
+    state = np.zeros(force.shape, dtype=bool)
+    cur = bool(force[0] > on)
+    for i, f in enumerate(force):  # a short loop per foot; hysteresis is inherently sequential
+        cur = f > off if cur else f > on
+        state[i] = cur
+    edges = np.flatnonzero(np.diff(state.astype(np.int8)))
+    starts, ends = [], []
+    for e in edges + 1:
+        if state[e] and (not ends or e - ends[-1] >= min_run):
+            starts.append(e)
+        elif not state[e] and starts and e - starts[-1] >= min_run:
+            ends.append(e)
+    return np.array(starts, dtype=int), np.array(ends, dtype=int)
+
+
+def step_events(force_n: np.ndarray, threshold_n: float, rate_hz: float) -> np.ndarray:
+    """(2, T) Moticon step codes from per-foot force threshold crossings (heel strike / toe off)."""
+    codes = np.zeros(force_n.shape, dtype=int)
+    for k, strike in enumerate((STEP_LEFT_HEEL_STRIKE, STEP_RIGHT_HEEL_STRIKE)):
+        starts, ends = _rising_edges(force_n[k], threshold_n, 0.6 * threshold_n, int(0.1 * rate_hz))
+        codes[k, starts] = strike
+        codes[k, ends] = strike + 4  # 15 / 25 toe off
+    return codes
+
+
+def _row_masks(n: int, cfg: SynthConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(2, n) present and (n,) row_kept masks of the export nuisances."""
+    nz = cfg.nuisance
+    present = rng.random((2, n)) >= nz.one_sided_rate
+    late = int(rng.uniform(0, nz.late_start_max_s) * cfg.rate_hz)
+    early = int(rng.uniform(0, nz.early_stop_max_s) * cfg.rate_hz)
+    side = int(rng.integers(2))
+    present[side, :late] = False
+    if early:
+        present[1 - side, n - early :] = False
+    row_kept = rng.random(n) >= nz.gap_rate
+    row_kept[[0, -1]] = True
+    present[:, [0, -1]] |= ~present.any(axis=0)[[0, -1]]  # the first and last rows always carry a foot
+    return present, row_kept
+
+
+def _pressure_nuisance(pressure: np.ndarray, areas: np.ndarray, cfg: SynthConfig, rng: np.random.Generator) -> np.ndarray:
+    """Per-cell gain spread (normalised to keep the anatomical mean) and noise on loaded cells."""
+    nz = cfg.nuisance
+    gains = rng.lognormal(0.0, nz.gain_spread, (2, 1, pressure.shape[-1]))
+    ref = CELL_WEIGHT * areas
+    gains /= (gains * ref).sum(-1, keepdims=True) / ref.sum()
+    noisy = pressure * gains * (1.0 + 0.03 * rng.standard_normal(pressure.shape))
+    noisy += nz.pressure_noise_ncm2 * rng.standard_normal(pressure.shape) * (pressure > 0.05)
+    return np.maximum(noisy, 0.0)
+
+
+def synthesize(clip: MotionClip, cfg: SynthConfig) -> SynthRecording:
+    """Synthesise both insoles for one clip (see module doc).
+
+    Raises:
+        FileNotFoundError: the cell layout file is missing.
+    """
+    rng = clip_rng(cfg.seed, clip.name) if cfg.realistic else None
+    body = body_track(clip, cfg.rate_hz, cfg.com_cutoff_hz, cfg.foot_cutoff_hz, cfg.roll_gain)
+    foot_len = float(np.mean([f.foot_length_m for f in body.feet]))
+    size = cfg.insole_size or size_for_foot(cfg.layout_path, foot_len)
+    layout = load_layout(cfg.layout_path, size)
+    load = foot_loads(body, layout, cfg.mass_kg, cfg.contact)
+    n = body.t_s.shape[0]
+    pressure = load.pressure_ncm2
+    if rng is not None:
+        pressure = _pressure_nuisance(pressure, layout.areas_cm2, cfg, rng)
+    pressure = np.round(pressure / PRESSURE_STEP_NCM2) * PRESSURE_STEP_NCM2
+    force = np.round(np.einsum("ktc,c->kt", pressure, layout.areas_cm2))
+    cop = cop_norm(pressure, layout, force, cfg.cop_min_force_n)
+    acc, gyro = np.zeros((2, n, 3)), np.zeros((2, n, 3))
+    bw = cfg.mass_kg * GRAVITY_M_S2
+    for k, foot in enumerate(body.feet):
+        acc_f, gyro_f = ideal_imu(foot, layout, cfg.rate_hz)
+        if rng is not None:
+            strikes, _ = _rising_edges(load.force_n[k], 0.05 * bw, 0.03 * bw, int(0.1 * cfg.rate_hz))
+            heel = sole_points(foot, layout, layout.centres[:2]).mean(axis=1)[:, 1]
+            v_down = -np.gradient(heel, 1.0 / cfg.rate_hz)
+            speeds = np.array([np.clip(v_down[max(s - 3, 0) : s + 1].max(), 0.0, 2.0) for s in strikes])
+            d_acc, d_gyro = impact_transients(n, strikes, speeds, cfg.rate_hz, cfg.imu)
+            acc_f, gyro_f = acc_f + d_acc, gyro_f + d_gyro
+        acc[k], gyro[k] = sensor_imu(foot.side, acc_f, gyro_f, cfg.rate_hz, cfg.imu, rng)
+    if rng is not None:
+        present, row_kept = _row_masks(n, cfg, rng)
+    else:
+        present, row_kept = np.ones((2, n), dtype=bool), np.ones(n, dtype=bool)
+    hips = body.root_m[:, [0, 2]]
+    speed = float(np.linalg.norm(np.diff(hips, axis=0), axis=1).sum() / max(body.t_s[-1], 1e-9))
+    log.info("%s: %.1f s, size %d, mass %.0f kg, speed %.2f m/s", clip.name, body.t_s[-1], size, cfg.mass_kg, speed)
+    return SynthRecording(
+        name=clip.name, category=clip.category, size=size, mass_kg=cfg.mass_kg, rate_hz=cfg.rate_hz,
+        t_s=body.t_s, pressure_ncm2=pressure, acc_g=acc, gyro_dps=gyro, force_n=force, cop=cop,
+        present=present, row_kept=row_kept, step_codes=step_events(force, cfg.step_force_n, cfg.rate_hz),
+        ideal_force_n=load.force_n, speed_m_s=speed,
+    )  # fmt: skip
+
+
+def serials(seed: int, name: str) -> tuple[str, str]:
+    """Plausible, reproducible insole serial numbers ("SN" + 4 digits) for the header."""
+    a, b = clip_rng(seed + 1, name).integers(1000, 10000, 2)
+    return f"SN{a}", f"SN{b}"
+
+
+def write_recording(rec: SynthRecording, path: Path, seed: int = 0, start: dt.datetime | None = None) -> None:
+    """Write a synthetic recording as an OpenGo text export (rows with ``row_kept`` False are left out)."""
+    left, right = serials(seed, rec.name)
+    header = ExportHeader(
+        start=start or dt.datetime(2024, 1, 1, 12, 0, 0),
+        left_serial=left,
+        right_serial=right,
+        size=rec.size,
+        notes=f"Synthetic (s2m-synth) from mocap {rec.name}, {rec.mass_kg:.0f} kg",
+        tag=rec.category or "synthetic",
+    )
+    keep = rec.row_kept
+    write_export(
+        path, header, rec.t_s[keep], rec.channels()[:, keep], rec.present[:, keep], rec.step_codes[:, keep]
+    )
+
+
+def _load_clips(paths: list[Path]) -> list[MotionClip]:
+    """Load BVH files with the project's mocap loader (manifest rows looked up beside the mocap folders)."""
+    from s2m import mocap  # the loader module; imported here so synthesis itself needs no BVH code
+
+    clips = []
+    for p in paths:
+        if not p.is_file():
+            raise FileNotFoundError(f"no such BVH file: {p}")
+        clips.append(mocap.load_clip(p, mocap.manifest_row(p)))
+    return clips
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI: ``s2m-synth BVH... --out DIR [--mass KG] [--insole-size N] [--seed S]``; prints a JSON summary."""
+    ap = argparse.ArgumentParser(prog="s2m-synth", description="Synthesise Moticon OpenGo text exports from BVH.")
+    ap.add_argument("bvh", nargs="+", type=Path, help="BVH files (the shared mocap set)")
+    ap.add_argument("--out", type=Path, required=True, help="output folder; one <clip>.txt per BVH")
+    ap.add_argument("--mass", type=float, default=70.0, help="body mass, kg (default 70)")
+    ap.add_argument("--insole-size", type=int, default=None, help="Moticon size 1-9 (default: fit the foot)")
+    ap.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    ap.add_argument("--layout", type=Path, default=SynthConfig.layout_path, help="moticon_cell_layout.json")
+    ap.add_argument("--ideal", action="store_true", help="no noise, bias or export nuisances")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s")
+    try:
+        cfg = SynthConfig(mass_kg=args.mass, insole_size=args.insole_size, seed=args.seed,
+                          layout_path=args.layout, realistic=not args.ideal)  # fmt: skip
+        clips = _load_clips(args.bvh)
+    except (ValueError, FileNotFoundError) as e:
+        ap.error(str(e))
+    written = []
+    for clip in clips:
+        rec = synthesize(clip, cfg)
+        path = args.out / f"{clip.name}.txt"
+        write_recording(rec, path, seed=cfg.seed)
+        written.append({"file": str(path), "seconds": round(float(rec.t_s[-1]), 2), "size": rec.size})
+    print(json.dumps({"written": written, "seed": cfg.seed, "mass_kg": cfg.mass_kg}))
+    return 0
+
+
+def with_overrides(cfg: SynthConfig, **changes: object) -> SynthConfig:
+    """A copy of ``cfg`` with some fields replaced (validated again)."""
+    return replace(cfg, **changes)  # type: ignore[arg-type]
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

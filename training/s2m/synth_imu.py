@@ -1,0 +1,136 @@
+"""Insole IMU synthesis: specific force and angular rate at the insole's IMU, in each insole's own axes.
+
+Chain (per foot): world kinematics -> right-handed foot frame (X toes, Y body left, Z up) -> in-shoe mounting
+(about 11° toe-down pitch plus a small random roll, MOTICON_FORMATS.md §4: a flat foot reads acc X ≈ -0.19 g)
+-> heel-strike impact transients -> bias, bias drift, white noise -> saturation -> the insole's own
+(left-mirrored) axes via :func:`edge.samples.sensor_frame_imu` -> quantisation (1/2048 g, 0.07 deg/s).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from edge.samples import ACC_LIMIT_G, Side, sensor_frame_imu
+from s2m.synth_force import IMU_XY_NORM, InsoleLayout, sole_points
+from s2m.synth_kinematics import GRAVITY_M_S2, FootTrack, angular_rate_body, second_derivative
+
+log = logging.getLogger(__name__)
+
+ACC_STEP_G = 1.0 / 2048.0
+GYRO_STEP_DPS = 0.07
+GYRO_FULL_SCALE_DPS = 2000.0
+
+
+@dataclass(frozen=True)
+class ImuParams:
+    """Sensor model (values near the LSM6DSL and the real OpenGo recordings at rest).
+
+    Attributes:
+        tilt_deg: in-shoe pitch of the sensor, + toe down; spread_deg: per-insole random spread of the tilt,
+            and std of the random mounting roll.
+        acc_noise_g, gyro_noise_dps: white noise std per sample (real rest recordings: ~3 mg, ~0.1-0.4 dps).
+        acc_bias_g, gyro_bias_dps: std of the constant per-insole bias (real rest gyro bias up to ~3.4 dps).
+        acc_drift_g_rt_s, gyro_drift_dps_rt_s: random-walk bias drift per sqrt(second).
+        impact_g_per_m_s: heel-strike transient amplitude per m/s of vertical heel speed at contact.
+        impact_tau_s, impact_freq_hz: decay time and ring frequency of the transient.
+    """
+
+    tilt_deg: float = 11.0
+    spread_deg: float = 1.5
+    acc_noise_g: float = 0.003
+    gyro_noise_dps: float = 0.15
+    acc_bias_g: float = 0.008
+    gyro_bias_dps: float = 1.5
+    acc_drift_g_rt_s: float = 0.0003
+    gyro_drift_dps_rt_s: float = 0.03
+    impact_g_per_m_s: float = 5.0
+    impact_tau_s: float = 0.012
+    impact_freq_hz: float = 22.0
+
+
+def mounting_rotation(tilt_deg: float, roll_deg: float) -> np.ndarray:
+    """(3, 3) foot-from-sensor rotation: pitch ``tilt_deg`` about foot Y (toe down), then roll about X."""
+    p, r = np.radians(tilt_deg), np.radians(roll_deg)
+    pitch = np.array([[np.cos(p), 0.0, np.sin(p)], [0.0, 1.0, 0.0], [-np.sin(p), 0.0, np.cos(p)]])
+    roll = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(r), -np.sin(r)], [0.0, np.sin(r), np.cos(r)]])
+    return pitch @ roll
+
+
+def ideal_imu(foot: FootTrack, layout: InsoleLayout, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free IMU in the right-handed foot frame.
+
+    Returns:
+        acc_g: (T, 3) specific force (acceleration minus gravity), g, foot axes; +1 g on Z when flat at rest.
+        gyro_dps: (T, 3) angular rate, deg/s, foot axes.
+    """
+    imu_pos = sole_points(foot, layout, np.array([IMU_XY_NORM]))[:, 0, :]
+    specific = second_derivative(imu_pos, rate_hz) + np.array([0.0, GRAVITY_M_S2, 0.0])
+    acc = np.einsum("tji,tj->ti", foot.rotation, specific) / GRAVITY_M_S2
+    gyro = np.degrees(angular_rate_body(foot.rotation, rate_hz))
+    return acc, gyro
+
+
+def impact_transients(
+    n: int, strikes: np.ndarray, speeds_m_s: np.ndarray, rate_hz: float, params: ImuParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """Heel-strike ringing in foot axes: (n, 3) acc [g] and (n, 3) gyro [deg/s] to add.
+
+    Args:
+        strikes: (K,) sample indices of heel strikes; speeds_m_s: (K,) downward heel speed at contact.
+    """
+    acc = np.zeros((n, 3))
+    gyro = np.zeros((n, 3))
+    span = int(round(6 * params.impact_tau_s * rate_hz)) + 1
+    t = np.arange(span) / rate_hz
+    shape = np.exp(-t / params.impact_tau_s) * np.cos(2 * np.pi * params.impact_freq_hz * t)
+    for k, v in zip(strikes, speeds_m_s, strict=True):
+        amp = params.impact_g_per_m_s * float(v)
+        end = min(n, k + span)
+        seg = shape[: end - k] * amp
+        acc[k:end, 2] += seg
+        acc[k:end, 0] -= 0.5 * seg
+        gyro[k:end, 1] -= 25.0 * seg
+    return acc, gyro
+
+
+def _bias(n: int, rate_hz: float, const_std: float, drift: float, rng: np.random.Generator) -> np.ndarray:
+    """(n, 3) constant bias plus a random walk."""
+    walk = np.cumsum(rng.normal(0.0, drift / np.sqrt(rate_hz), (n, 3)), axis=0)
+    return rng.normal(0.0, const_std, (1, 3)) + walk
+
+
+def sensor_imu(
+    side: Side,
+    acc_foot_g: np.ndarray,
+    gyro_foot_dps: np.ndarray,
+    rate_hz: float,
+    params: ImuParams,
+    rng: np.random.Generator | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Foot-frame IMU -> what the insole exports (its own axes, noisy, quantised).
+
+    Args:
+        acc_foot_g, gyro_foot_dps: (T, 3) foot-frame values (impacts already added).
+        rng: source of mounting spread, bias, drift and noise; None gives the ideal tilted sensor.
+    Returns:
+        acc_g (T, 3) in g and gyro_dps (T, 3) in deg/s, insole axes, quantised.
+    """
+    n = acc_foot_g.shape[0]
+    if rng is None:
+        mount = mounting_rotation(params.tilt_deg, 0.0)
+        acc, gyro = acc_foot_g @ mount, gyro_foot_dps @ mount
+    else:
+        mount = mounting_rotation(params.tilt_deg + rng.normal(0, params.spread_deg), rng.normal(0, params.spread_deg))
+        acc = acc_foot_g @ mount + _bias(n, rate_hz, params.acc_bias_g, params.acc_drift_g_rt_s, rng)
+        gyro = gyro_foot_dps @ mount + _bias(n, rate_hz, params.gyro_bias_dps, params.gyro_drift_dps_rt_s, rng)
+        acc = acc + rng.normal(0.0, params.acc_noise_g, (n, 3))
+        gyro = gyro + rng.normal(0.0, params.gyro_noise_dps, (n, 3))
+    acc = np.clip(acc, -ACC_LIMIT_G, ACC_LIMIT_G - ACC_STEP_G)
+    gyro = np.clip(gyro, -GYRO_FULL_SCALE_DPS, GYRO_FULL_SCALE_DPS)
+    acc_s, gyro_s = sensor_frame_imu(side, acc, gyro)
+    acc_q = np.round(acc_s.astype(np.float64) / ACC_STEP_G) * ACC_STEP_G
+    gyro_q = np.round(gyro_s.astype(np.float64) / GYRO_STEP_DPS) * GYRO_STEP_DPS
+    return acc_q + 0.0, gyro_q + 0.0
