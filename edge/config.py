@@ -58,9 +58,13 @@ class OrientationConfig:
     contact_force_n: float = 30.0  # stance when total force exceeds this (N)
     stance_gyro_dps: float = 45.0  # ... and the foot rotates slower than this (zero-velocity update)
     bias_time_constant_s: float = 2.0  # gyro-bias re-estimation while in stance
-    bias_threshold_dps: float = 3.0  # ... only from stance samples this close to the bias (rolls excluded)
+    # ... only from stance samples this close to the bias per axis: above real rolls' noise floor but wide
+    # enough for the LSM6DSL zero-rate offsets we see (one insole reads -2.3/-3.4/+2.4 dps standing).
+    bias_threshold_dps: float = 6.0
+    bias_settle_s: float = 0.5  # ... and only after the foot has been that still this long (not mid-stride)
     heading_hold_dps: float = 5.0  # stance and |gyro| below this: yaw rate is residual bias, not integrated
     calibration_s: float = 1.0  # standing calibration length (both feet flat, facing forward)
+    calibration_gyro_dps: float = 10.0  # 'quiet' for calibration: both feet loaded, |gyro - bias| below
     auto_calibrate: bool = True  # calibrate on the first calibration_s of quiet standing on both feet
     remove_mount_tilt: bool = True  # calibration also zeroes the sensor's tilt in the shoe (~11 deg)
     sample_rate_hz: float = 100.0  # nominal rate for imufusion's sample-counted settings; dt is from t_s

@@ -9,9 +9,10 @@ Frames and conventions (quaternions are (w, x, y, z) everywhere, STYLE R2):
 - *World frame*: Z up (gravity is -Z), X = forward after calibration, Y = left (imufusion's NWU convention,
   with "north" being whatever heading calibration called forward; there is no magnetometer).
 
-Per update: the gyro is bias-corrected (imufusion ``Bias``, fed only while the foot is in stance), its
-yaw component is removed while the loaded foot is still (heading hold), and imufusion's ``Ahrs`` integrates
-it with gravity correction over the measured dt from ``t_s`` (never the wall clock, STYLE R9).
+Per update: the gyro is bias-corrected (imufusion ``Bias``, fed only once a loaded foot has been still for
+``bias_settle_s``), its yaw component is removed while the loaded foot is still (heading hold), and
+imufusion's ``Ahrs`` integrates it with gravity correction over the measured dt from ``t_s`` (never the wall
+clock, STYLE R9).
 Sensor faults never raise: non-finite samples are skipped (the state is held and flagged), dt <= 0 updates
 nothing, long gaps are integrated over one nominal period and flagged (STYLE R5).
 """
@@ -21,13 +22,14 @@ from __future__ import annotations
 import enum
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import imufusion
 import numpy as np
 
 from edge.config import OrientationConfig
-from edge.samples import InsoleSample, Side, foot_frame_imu
+from edge.samples import ACC_LIMIT_G, GYRO_LIMIT_DPS, InsoleSample, Side, foot_frame_imu
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +62,7 @@ class FootState:
         side: which foot.
         t_s: device time of the sample, s.
         seq: the sample's sequence number.
-        quat_wxyz: (4,) float32, unit quaternion (w, x, y, z) rotating foot-frame vectors into the world frame.
+        quat_wxyz: (4,) float32, unit (w, x, y, z), rotates foot-frame vectors into the world frame.
         acc_world_g: (3,) float32, g, linear acceleration in the world frame, gravity removed (0 at rest).
         gyro_dps: (3,) float32, deg/s, bias-corrected angular rate in the foot frame.
         contact: total force > ``contact_force_n`` (foot loaded).
@@ -80,55 +82,65 @@ class FootState:
     flags: OrientationFlag
     sample: InsoleSample
 
+    # Pass-through of the sample's other channels, so the resampler needs only this object.
     @property
     def pressure_ncm2(self) -> np.ndarray:
-        """(16,) float32, N/cm^2 (pass-through)."""
+        """(16,) float32, N/cm^2."""
         return self.sample.pressure_ncm2
 
     @property
     def force_n(self) -> float:
-        """Total force, N (pass-through)."""
+        """Total force, N."""
         return self.sample.force_n
 
     @property
     def cop(self) -> np.ndarray:
-        """(2,) float32, normalised CoP (pass-through)."""
+        """(2,) float32, normalised CoP."""
         return self.sample.cop
 
 
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b of (4,) (w, x, y, z) quaternions (imufusion's Python API has no product)."""
-    aw, ax, ay, az = (float(v) for v in a)
-    bw, bx, by, bz = (float(v) for v in b)
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        dtype=np.float32,
-    )
+def quat_multiply(a: Sequence[float], b: Sequence[float]) -> list[float]:
+    """Hamilton product a * b of (w, x, y, z) quaternions (imufusion's Python API has no product).
+
+    Plain floats on purpose: at 200 updates/s this runs in a third of the time of numpy on 4-vectors.
+    """
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return [
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ]
 
 
 def quat_to_euler_deg(quat_wxyz: np.ndarray) -> np.ndarray:
-    """(3,) roll, pitch, yaw in degrees (Z-Y-X intrinsic, the aerospace sequence) of a (w, x, y, z) quaternion."""
-    return np.asarray(imufusion.quaternion_to_euler(np.asarray(quat_wxyz, dtype=np.float64)), dtype=np.float64)
+    """(3,) float64 roll, pitch, yaw in degrees (Z-Y-X: yaw about world Z, then pitch, then roll)."""
+    return np.asarray(imufusion.quaternion_to_euler(np.asarray(quat_wxyz, np.float64)), np.float64)
 
 
-def tilt_quat_from_acc(acc: np.ndarray) -> np.ndarray:
-    """(4,) (w, x, y, z) zero-yaw orientation whose gravity matches a static specific force ``acc`` (any unit).
+def tilt_quat_from_acc(acc: Sequence[float]) -> list[float]:
+    """(w, x, y, z) zero-yaw orientation whose gravity matches a static specific force ``acc`` (any unit).
 
-    imufusion 1.3.3 has no "initialise from accelerometer" call and its start-up ramp lasts a fixed 3 s with
-    acceleration rejection off, longer than the quiet standing that recordings begin with; so the first sample
-    sets the tilt directly: roll = atan2(ay, az), pitch = atan2(-ax, hypot(ay, az)), q = Ry(pitch) * Rx(roll).
+    imufusion 1.3.3 has no "initialise from accelerometer" call, and its start-up ramp lasts a fixed 3 s with
+    acceleration rejection off: longer than the quiet standing recordings begin with (gaitmap walks after
+    0.9 s). So the first sample sets the tilt: roll = atan2(ay, az), pitch = atan2(-ax, hypot(ay, az)),
+    q = Ry(pitch) * Rx(roll).
     """
     ax, ay, az = (float(v) for v in acc)
     roll = math.atan2(ay, az)
     pitch = math.atan2(-ax, math.hypot(ay, az))
-    qx = np.array([math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0], dtype=np.float32)
-    qy = np.array([math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0], dtype=np.float32)
+    qx = [math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0]
+    qy = [math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]
     return quat_multiply(qy, qx)
+
+
+def _imu_plausible(acc: list[float], gyro: list[float]) -> bool:
+    """Finite and within what the LSM6DSL can report (else a corrupted sample); plain floats for speed."""
+    total = sum(acc) + sum(gyro)
+    if not math.isfinite(total):
+        return False
+    return max(map(abs, acc)) <= ACC_LIMIT_G and max(map(abs, gyro)) <= GYRO_LIMIT_DPS
 
 
 def _bias_settings(cfg: OrientationConfig) -> imufusion.BiasSettings:
@@ -137,10 +149,12 @@ def _bias_settings(cfg: OrientationConfig) -> imufusion.BiasSettings:
     imufusion's Bias fixes its cutoff in C (0.02 Hz in 1.3.3: step = 2*pi*0.02 / sample_rate per update) and
     counts samples, not seconds. We measure that constant with a probe update (so a library change cannot
     silently change our time constant), choose ``sample_rate`` to give our time constant, and set the
-    stationary period to 0 because *we* decide when the foot is stationary (stance from pressure).
+    stationary period to 0 because the filter decides stillness itself, in data time (``_learn_bias``).
     """
     probe = imufusion.Bias()
-    probe.set_settings(imufusion.BiasSettings(sample_rate=1.0, stationary_threshold=1e9, stationary_period=0.0))
+    probe.set_settings(
+        imufusion.BiasSettings(sample_rate=1.0, stationary_threshold=1e9, stationary_period=0.0)
+    )
     probe.update(np.ones(3))
     step_at_unit_rate = float(probe.get_offset()[0])  # = library constant c, step = c / sample_rate
     wanted_step = 1.0 / (cfg.sample_rate_hz * cfg.bias_time_constant_s)
@@ -152,9 +166,11 @@ def _bias_settings(cfg: OrientationConfig) -> imufusion.BiasSettings:
 
 
 class FootOrientationFilter:
-    """Orientation of one foot from raw IMU in the IMU foot frame (no pressure needed: usable on any foot IMU).
+    """Orientation of one foot from raw IMU in the IMU foot frame (no pressure needed: any foot IMU works).
 
-    Fusion-shaped (STYLE R9): ``update()`` once per sample, read properties, ``reset()`` to clear.
+    Fusion-shaped (STYLE R9): ``update()`` once per sample, read properties, ``reset()`` to clear. The inner
+    loop works on Python floats (imufusion accepts sequences): numpy's per-call overhead on 3-vectors would
+    dominate the 200 updates/s budget on a Pi.
     """
 
     def __init__(self, cfg: OrientationConfig) -> None:
@@ -178,9 +194,11 @@ class FootOrientationFilter:
         self._ahrs.set_settings(self._ahrs_settings)
         self._bias = imufusion.Bias()
         self._bias.set_settings(self._bias_settings)
+        self._bias_list = [0.0, 0.0, 0.0]
+        self._still_s = 0.0  # data time the loaded foot has been still (bias learning gate)
         self._last_t_s: float | None = None
-        self._mount_inv_wxyz: np.ndarray | None = None  # inverse mounting tilt, set by calibrate()
-        self._mount_matrix: np.ndarray | None = None  # IMU foot frame -> foot frame, (3, 3)
+        self._mount_inv: list[float] | None = None  # inverse mounting tilt (w, x, y, z), set by calibrate()
+        self._mount_matrix: np.ndarray | None = None  # (3, 3) IMU foot frame -> foot frame
         self._quat = _IDENTITY_WXYZ.copy()
         self._acc_world = _ZERO3.copy()
         self._gyro = _ZERO3.copy()
@@ -202,9 +220,10 @@ class FootOrientationFilter:
         return self._gyro
 
     @property
-    def bias_dps(self) -> np.ndarray:
-        """(3,) float32, deg/s, current gyro bias estimate, IMU foot frame."""
-        return np.asarray(self._bias.get_offset(), dtype=np.float32)
+    def bias_dps(self) -> tuple[float, float, float]:
+        """Current gyro bias estimate (x, y, z), deg/s, IMU foot frame."""
+        b = self._bias_list
+        return (b[0], b[1], b[2])
 
     @property
     def flags(self) -> OrientationFlag:
@@ -219,7 +238,9 @@ class FootOrientationFilter:
     def initialised(self) -> bool:
         return self._last_t_s is not None
 
-    def update(self, t_s: float, acc_g: np.ndarray, gyro_dps: np.ndarray, stance: bool) -> OrientationFlag:
+    def update(
+        self, t_s: float, acc_g: Sequence[float], gyro_dps: Sequence[float], stance: bool
+    ) -> OrientationFlag:
         """Advance to one sample.
 
         Args:
@@ -231,39 +252,58 @@ class FootOrientationFilter:
         Returns:
             The flags of this update (also in :attr:`flags`).
         """
-        acc = np.asarray(acc_g, dtype=np.float64)
-        gyro = np.asarray(gyro_dps, dtype=np.float64)
-        if not (math.isfinite(t_s) and np.isfinite(acc).all() and np.isfinite(gyro).all()):
+        acc = [float(v) for v in acc_g]
+        gyro = [float(v) for v in gyro_dps]
+        calibrated = self._flags & OrientationFlag.CALIBRATED
+        if not (math.isfinite(t_s) and math.isfinite(sum(acc)) and math.isfinite(sum(gyro))):
             # Skip the sample entirely: the next good sample's dt spans it (NaN must never reach the AHRS).
-            self._flags = (self._flags & OrientationFlag.CALIBRATED) | OrientationFlag.INVALID_INPUT
+            self._flags = OrientationFlag(calibrated | OrientationFlag.INVALID_INPUT)
             return self._flags
         if self._last_t_s is None:
             self._start(t_s, acc)
             return self._flags
         dt_s = t_s - self._last_t_s
         if dt_s <= 0.0:
-            self._flags = (self._flags & OrientationFlag.CALIBRATED) | OrientationFlag.STALE_TIME
+            self._flags = OrientationFlag(calibrated | OrientationFlag.STALE_TIME)
             return self._flags
         self._last_t_s = t_s
-        flags = self._flags & OrientationFlag.CALIBRATED
+        flags = int(calibrated)
         if dt_s > self.cfg.max_gap_s:
             dt_s = self._nominal_dt_s  # the gyro between samples is unknown; gravity fixes tilt afterwards
             flags |= OrientationFlag.TIME_GAP
+        b = self._bias_list
+        gyro = [gyro[0] - b[0], gyro[1] - b[1], gyro[2] - b[2]]
         if stance:
-            gyro = np.asarray(self._bias.update(gyro), dtype=np.float64)
+            self._learn_bias(gyro, dt_s, [gyro[0] + b[0], gyro[1] + b[1], gyro[2] + b[2]])
             flags |= self._hold_heading(gyro)
         else:
-            gyro = gyro - self._bias.get_offset()
+            self._still_s = 0.0
         self._ahrs.set_sample_period(dt_s)
         self._ahrs.update_no_magnetometer(gyro, acc)
         self._read_outputs(gyro, flags)
         return self._flags
 
-    def _start(self, t_s: float, acc: np.ndarray) -> None:
+    def _learn_bias(self, corrected: list[float], dt_s: float, raw: list[float]) -> None:
+        """Feed imufusion's Bias once the loaded foot has been still for ``bias_settle_s`` of data time.
+
+        Walking mid-stance rolls at a few deg/s for ~0.3 s; learning from it biases the gyro (measured on
+        gaitmap: tilt errors x2). imufusion's own stationary timer counts samples it is fed and cannot see the
+        swing phases we do not feed it, so the stillness timer lives here, in seconds from ``t_s``.
+        """
+        limit = self.cfg.bias_threshold_dps
+        if max(map(abs, corrected)) >= limit:
+            self._still_s = 0.0
+            return
+        self._still_s += dt_s
+        if self._still_s >= self.cfg.bias_settle_s:
+            self._bias.update(raw)
+            self._bias_list = self._bias.get_offset().tolist()
+
+    def _start(self, t_s: float, acc: list[float]) -> None:
         self._last_t_s = t_s
-        norm = float(np.linalg.norm(acc))
+        norm = math.sqrt(acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2])
         if _INIT_ACC_RANGE_G[0] <= norm <= _INIT_ACC_RANGE_G[1]:
-            self._ahrs.set_quaternion(tilt_quat_from_acc(acc))
+            self._ahrs.set_quaternion(np.array(tilt_quat_from_acc(acc)))
             self._ahrs.skip_startup()
             self._flags = OrientationFlag.NONE
         else:
@@ -271,7 +311,7 @@ class FootOrientationFilter:
             self._flags = OrientationFlag.INITIALISING
         self._quat = self._output_quat()
 
-    def _hold_heading(self, gyro: np.ndarray) -> OrientationFlag:
+    def _hold_heading(self, gyro: list[float]) -> int:
         """Remove the world-vertical component of a still, loaded foot's gyro in place (heading hold).
 
         While the foot is flat on the ground its heading cannot change, so any yaw rate left after the bias
@@ -279,15 +319,17 @@ class FootOrientationFilter:
         on a loaded foot) is real and is kept. imufusion can only *set* a heading, which would also discard
         real pivots; the projection below is one dot product on imufusion's own gravity direction.
         """
-        if float(np.linalg.norm(gyro)) >= self.cfg.heading_hold_dps:
-            return OrientationFlag.NONE
-        down = np.asarray(self._ahrs.get_gravity(), dtype=np.float64)  # world Z in the IMU frame (unit)
-        if not float(down @ down) > 0.5:
-            down = np.asarray(imufusion.quaternion_to_matrix(self._ahrs.get_quaternion()), np.float64)[2]
-        gyro -= float(gyro @ down) * down
+        gx, gy, gz = gyro
+        if gx * gx + gy * gy + gz * gz >= self.cfg.heading_hold_dps**2:
+            return 0
+        ux, uy, uz = self._ahrs.get_gravity().tolist()  # world Z in the IMU frame (unit; 0 before 1st update)
+        if ux * ux + uy * uy + uz * uz < 0.5:
+            ux, uy, uz = imufusion.quaternion_to_matrix(self._ahrs.get_quaternion())[2].tolist()
+        yaw_rate = gx * ux + gy * uy + gz * uz
+        gyro[0], gyro[1], gyro[2] = gx - yaw_rate * ux, gy - yaw_rate * uy, gz - yaw_rate * uz
         return OrientationFlag.HEADING_HELD
 
-    def _read_outputs(self, gyro: np.ndarray, flags: OrientationFlag) -> None:
+    def _read_outputs(self, gyro: list[float], flags: int) -> None:
         ahrs_flags = self._ahrs.get_flags()
         if ahrs_flags.startup:
             flags |= OrientationFlag.INITIALISING
@@ -297,15 +339,17 @@ class FootOrientationFilter:
             flags |= OrientationFlag.OVERRANGE_RECOVERY
         if self._ahrs.get_internal_states().accelerometer_ignored:
             flags |= OrientationFlag.ACCELERATION_IGNORED
-        self._flags = flags
+        self._flags = OrientationFlag(flags)
         self._quat = self._output_quat()
-        self._acc_world = np.asarray(self._ahrs.get_earth_acceleration(), dtype=np.float32)
-        gyro32 = gyro.astype(np.float32)
+        self._acc_world = self._ahrs.get_earth_acceleration()  # float32 (3,), a new array each call
+        gyro32 = np.array(gyro, dtype=np.float32)
         self._gyro = gyro32 if self._mount_matrix is None else self._mount_matrix @ gyro32
 
     def _output_quat(self) -> np.ndarray:
-        q = np.asarray(self._ahrs.get_quaternion(), dtype=np.float32)
-        return q if self._mount_inv_wxyz is None else quat_multiply(q, self._mount_inv_wxyz)
+        q = self._ahrs.get_quaternion()  # float32 (4,) (w, x, y, z), IMU foot frame -> world
+        if self._mount_inv is None:
+            return q
+        return np.array(quat_multiply(q.tolist(), self._mount_inv), dtype=np.float32)
 
     def calibrate(self, remove_tilt: bool) -> None:
         """Standing calibration: heading := 0 (foot X = world forward), optionally capture the mounting tilt.
@@ -317,10 +361,10 @@ class FootOrientationFilter:
             return
         self._ahrs.set_heading(0.0)
         if remove_tilt:
-            tilt = np.asarray(self._ahrs.get_quaternion(), dtype=np.float32)  # zero yaw now: pure tilt
-            inv = tilt * np.array([1.0, -1.0, -1.0, -1.0], dtype=np.float32)
-            self._mount_inv_wxyz = inv
-            self._mount_matrix = np.asarray(imufusion.quaternion_to_matrix(tilt), np.float32)  # IMU->foot
+            tilt = self._ahrs.get_quaternion()  # zero yaw now: pure tilt, IMU foot frame -> level
+            w, x, y, z = tilt.tolist()
+            self._mount_inv = [w, -x, -y, -z]
+            self._mount_matrix = np.asarray(imufusion.quaternion_to_matrix(tilt), np.float32)  # IMU -> foot
         self._quat = self._output_quat()
         self._flags |= OrientationFlag.CALIBRATED
         log.debug("calibrated: bias %s dps, tilt removed %s", self.bias_dps, remove_tilt)
@@ -329,7 +373,7 @@ class FootOrientationFilter:
 class OrientationFilter:
     """Both feet from :class:`InsoleSample`: stance from pressure, per-foot AHRS, standing calibration.
 
-    Auto calibration: the first time both feet have stood loaded and still (|gyro| < ``heading_hold_dps``)
+    Auto calibration: the first time both feet have stood loaded and still (|gyro| < ``calibration_gyro_dps``)
     for ``calibration_s`` of data time, :meth:`calibrate` runs once (if ``auto_calibrate``); it assumes the
     wearer stands with both feet facing forward, so each foot's toe direction becomes world X.
     """
@@ -346,7 +390,7 @@ class OrientationFilter:
         self._quiet_since_s: list[float | None] = [None, None]
         self._last_t_s: list[float | None] = [None, None]
         self._calibrated = False
-        self.invalid_samples = 0  # samples whose IMU was skipped (non-finite or implausible)
+        self.invalid_samples = 0  # samples whose IMU was skipped (non-finite or beyond sensor range)
 
     def foot(self, side: Side) -> FootOrientationFilter:
         """The filter of one foot (read its properties; do not update it directly)."""
@@ -373,16 +417,19 @@ class OrientationFilter:
     def update(self, sample: InsoleSample) -> FootState:
         """Advance the sample's foot; returns its orientation with the sample passed through."""
         foot = self._feet[sample.side.index]
-        contact = math.isfinite(sample.force_n) and sample.force_n > self.cfg.contact_force_n
-        if not sample.is_plausible():
-            self.invalid_samples += 1
-            foot.update(math.nan, _ZERO3, _ZERO3, False)  # sets INVALID_INPUT, holds the state
-            return self._state(sample, foot, contact, False, valid=False)
+        force_n = sample.force_n
+        contact = math.isfinite(force_n) and force_n > self.cfg.contact_force_n
         acc_g, gyro_dps = foot_frame_imu(sample)
-        rate_dps = float(np.linalg.norm(gyro_dps - foot.bias_dps))
-        stance = contact and rate_dps < self.cfg.stance_gyro_dps
-        foot.update(sample.t_s, acc_g, gyro_dps, stance)
-        self._track_quiet(sample, contact and rate_dps < self.cfg.heading_hold_dps)
+        acc, gyro = acc_g.tolist(), gyro_dps.tolist()
+        if not _imu_plausible(acc, gyro):
+            self.invalid_samples += 1
+            foot.update(math.nan, acc, gyro, False)  # sets INVALID_INPUT, holds the state
+            return self._state(sample, foot, contact, False, valid=False)
+        b = foot.bias_dps
+        rate_sq = (gyro[0] - b[0]) ** 2 + (gyro[1] - b[1]) ** 2 + (gyro[2] - b[2]) ** 2
+        stance = contact and rate_sq < self.cfg.stance_gyro_dps**2
+        foot.update(sample.t_s, acc, gyro, stance)
+        self._track_quiet(sample, contact and rate_sq < self.cfg.calibration_gyro_dps**2)
         return self._state(sample, foot, contact, stance, valid=True)
 
     def _track_quiet(self, sample: InsoleSample, quiet: bool) -> None:

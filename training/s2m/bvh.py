@@ -15,6 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from edge.skeleton import JOINT_NAMES, PARENTS
+from s2m.motion import MotionClip
+
 log = logging.getLogger(__name__)
 
 _AXIS = {"X": 0, "Y": 1, "Z": 2}
@@ -281,9 +284,10 @@ def format_bvh(motion: BvhMotion, precision: int = 6) -> str:
     children: dict[int, list[int]] = {j: [] for j in range(-1, skel.num_joints)}
     for j, p in enumerate(skel.parents):
         children[p].append(j)
-    out = ["HIERARCHY"]
+    out, emitted = ["HIERARCHY"], []
 
     def emit(j: int, depth: int) -> None:
+        emitted.append(j)
         pad, off = "  " * depth, " ".join(f"{v:.{precision}f}" for v in skel.offsets[j])
         if not skel.channels[j] and skel.names[j].endswith("/End"):
             out.extend([f"{pad}End Site", f"{pad}{{", f"{pad}  OFFSET {off}", f"{pad}}}"])
@@ -296,8 +300,9 @@ def format_bvh(motion: BvhMotion, precision: int = 6) -> str:
 
     emit(children[-1][0], 0)
     out.extend(["MOTION", f"Frames: {motion.num_frames}", f"Frame Time: {motion.frame_time_s:.8f}"])
+    cols = [skel.first_column[j] + k for j in emitted for k in range(len(skel.channels[j]))]
     fmt = " ".join([f"%.{precision}f"] * skel.num_channels)
-    out.extend(fmt % tuple(row) for row in motion.values)
+    out.extend(fmt % tuple(row) for row in motion.values[:, cols])
     return "\n".join(out) + "\n"
 
 
@@ -305,3 +310,88 @@ def write_bvh(motion: BvhMotion, path: str | Path, precision: int = 6) -> None:
     """Write ``motion`` as a BVH file (see :func:`format_bvh`)."""
     Path(path).write_text(format_bvh(motion, precision), encoding="utf-8")
     log.debug("wrote %s (%d frames)", path, motion.num_frames)
+
+
+def _shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotations (..., 3, 3) taking directions ``a`` to ``b`` (..., 3) by the smallest angle (identity if 0)."""
+    a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), 1e-12)
+    b = b / np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-12)
+    v, c = np.cross(a, b), np.sum(a * b, axis=-1)
+    k = np.zeros((*v.shape[:-1], 3, 3))
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    k -= np.swapaxes(k, -1, -2)
+    out = np.eye(3) + k + k @ k / np.maximum(1.0 + c, 1e-12)[..., None, None]
+    flip = c < -1.0 + 1e-9  # antiparallel: half turn about any axis perpendicular to a
+    if np.any(flip):
+        perp = np.cross(a[flip], np.where(np.abs(a[flip, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+        perp /= np.linalg.norm(perp, axis=-1, keepdims=True)
+        out[flip] = 2 * perp[:, :, None] * perp[:, None, :] - np.eye(3)
+    return out
+
+
+def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotations (T, 3, 3) best mapping vector sets ``a`` onto ``b`` (T, K, 3), least squares."""
+    u, _, vt = np.linalg.svd(np.einsum("tki,tkj->tij", a, b))
+    d = np.sign(np.linalg.det(np.swapaxes(vt, 1, 2) @ np.swapaxes(u, 1, 2)))
+    fix = np.ones((len(d), 3))
+    fix[:, 2] = d
+    return np.swapaxes(vt, 1, 2) @ (fix[:, :, None] * np.swapaxes(u, 1, 2))
+
+
+def _rest_offsets(pos: np.ndarray, children: list[list[int]]) -> np.ndarray:
+    """(22, 3) rest offsets: mean bone vectors in each frame's heading frame (left hip along +X), mean lengths.
+
+    The children of a multi-child joint take one frame's configuration (the one nearest the mean), so that a
+    rigid configuration stays exactly rigid and the Kabsch fit can reproduce it.
+    """
+    hip = pos[:, JOINT_NAMES.index("LeftUpLeg")] - pos[:, JOINT_NAMES.index("RightUpLeg")]
+    yaw = np.arctan2(hip[:, 2], hip[:, 0])
+    bones = np.zeros_like(pos)
+    bones[:, 1:] = pos[:, 1:] - pos[:, list(PARENTS[1:])]
+    bones = np.einsum("tab,tjb->tja", axis_rotations(1, yaw), bones)
+    lengths = np.linalg.norm(bones, axis=-1).mean(axis=0)
+    mean = bones.mean(axis=0)
+    offsets = mean / np.maximum(np.linalg.norm(mean, axis=-1, keepdims=True), 1e-12) * lengths[:, None]
+    for kids in children:
+        if len(kids) > 1:
+            t = int(np.argmin(np.sum((bones[:, kids] - mean[kids]) ** 2, axis=(1, 2))))
+            offsets[kids] = bones[t, kids]
+    return offsets
+
+
+def clip_to_bvh(clip: MotionClip, order: str = "ZYX") -> BvhMotion:
+    """A canonical-skeleton BVH (metres, Euler ``order``) whose FK reproduces ``clip.positions_m``.
+
+    Offsets are the take's mean bone vectors (:func:`_rest_offsets`); each joint's rotation is solved from its
+    children: shortest arc for one child, Kabsch for several (Hips, Spine3), parent's rotation for leaves.
+    """
+    from scipy.spatial.transform import Rotation
+
+    pos = clip.positions_m.astype(np.float64)
+    n_t, n_j = pos.shape[:2]
+    children = [[c for c in range(n_j) if PARENTS[c] == j] for j in range(n_j)]
+    offsets = _rest_offsets(pos, children)
+    glob_r, local = np.empty((n_t, n_j, 3, 3)), np.empty((n_t, n_j, 3, 3))
+    for j, p in enumerate(PARENTS):
+        inherited = glob_r[:, p] if p >= 0 else np.broadcast_to(np.eye(3), (n_t, 3, 3))
+        kids = [k for k in children[j] if np.linalg.norm(offsets[k]) > 1e-9]
+        if not kids:
+            glob_r[:, j] = inherited
+        else:
+            rest = np.einsum("tab,kb->tka", inherited, offsets[kids])
+            seen = pos[:, kids] - pos[:, j : j + 1]
+            spread = np.linalg.matrix_rank(offsets[kids] - offsets[kids].mean(0), tol=1e-4) if len(kids) > 1 else 0
+            delta = _kabsch(rest, seen) if spread >= 1 else _shortest_arc(rest.sum(1), seen.sum(1))
+            glob_r[:, j] = delta @ inherited
+        local[:, j] = np.swapaxes(inherited, 1, 2) @ glob_r[:, j]
+    eul = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_euler(order.upper(), degrees=True).reshape(n_t, n_j, 3)
+    rot_ch = tuple(f"{a}rotation" for a in order.upper())
+    names = list(JOINT_NAMES) + [f"{JOINT_NAMES[j]}/End" for j in range(n_j) if not children[j]]
+    parents = list(PARENTS) + [j for j in range(n_j) if not children[j]]
+    ends = np.array([offsets[j] * 0.5 for j in range(n_j) if not children[j]])
+    chans = [("Xposition", "Yposition", "Zposition", *rot_ch)] + [rot_ch] * (n_j - 1) + [()] * len(ends)
+    root_offsets = offsets.copy()
+    root_offsets[0] = 0.0
+    skel = BvhSkeleton(tuple(names), tuple(parents), np.vstack([root_offsets, ends]), tuple(chans))
+    values = np.concatenate([pos[:, 0], eul.reshape(n_t, -1)], axis=1)
+    return BvhMotion(skel, 1.0 / clip.fps, values, clip.source or clip.name)

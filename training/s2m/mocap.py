@@ -22,9 +22,12 @@ with a ridge-regularised robust plane fit and removed by a rotation (bone length
 
 from __future__ import annotations
 
+import argparse
 import csv
+import json
 import logging
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,7 +43,7 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_MOCAP_DIR = REPO_ROOT.parent / "shared" / "data" / "mocap"
 
 STANCE_SPEED_MPS = 0.25  # toe-base speed below which a foot may be in stance
-STANCE_HEIGHT_M = 0.06  # toe-base height above the floor below which a slow foot is in stance
+STANCE_HEIGHT_M = 0.04  # toe-base height above the floor below which a slow foot is in stance
 TOES = (JOINT_INDEX["LeftToeBase"], JOINT_INDEX["RightToeBase"])
 
 Spec = dict[str, tuple[tuple[str, float], ...]]
@@ -75,6 +78,8 @@ def _sided(table: dict[str, str]) -> Spec:
 def canonical_spec(skel: BvhSkeleton, source: str = "") -> Spec:
     """The canonical-joint → weighted-source-joints map for this hierarchy (ASF names; see module docstring)."""
     names = set(skel.names)
+    if set(JOINT_NAMES) <= names:  # already canonical (e.g. written by s2m.bvh.clip_to_bvh)
+        return {n: _one(n) for n in JOINT_NAMES}
     if {"LHipJoint", "LowerBack", "Neck1"} <= names:  # cgspeed: the ASF spec, renamed back to cgspeed names
         to_file = {asf: cg for cg, asf in _CGSPEED_TO_ASF.items()}
         asf = canonical_spec(BvhSkeleton(tuple(_CGSPEED_TO_ASF.get(n, n) for n in skel.names), skel.parents,
@@ -132,7 +137,7 @@ class ManifestEntry:
     @property
     def leading_rest_frames(self) -> int:
         """1 when the manifest says frame 0 is a rest/T-pose still present in the file, else 0."""
-        return int(bool(re.search(r"frame 0 is a (rest|T-)pose", self.notes)))
+        return int(bool(re.search(r"frame 0 is a (rest |T-)pose", self.notes)))
 
     @property
     def non_flat_reason(self) -> str | None:
@@ -195,28 +200,45 @@ def stance_mask(positions_m: np.ndarray, fps: float, max_height_m: float | None 
     return mask if max_height_m is None else mask & (toes[..., 1] < max_height_m)
 
 
+def stance_contact_heights(positions_m: np.ndarray, fps: float, min_duration_s: float = 0.05) -> np.ndarray:
+    """Median toe-base height (m) of every stance phase (:func:`stance_mask` run >= ``min_duration_s``), both feet."""
+    mask, out = stance_mask(positions_m, fps), []
+    for f, toe in enumerate(TOES):
+        edges = np.diff(np.concatenate([[0], mask[:, f].astype(np.int8), [0]]))
+        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+            if b - a >= min_duration_s * fps:
+                out.append(float(np.median(positions_m[a:b, toe, 1])))
+    return np.asarray(out)
+
+
 def fit_floor(positions_m: np.ndarray, fps: float, ridge_m: float = 0.15) -> np.ndarray:
     """Floor plane ``y = a·x + b·z + c`` through stance toe bases: returns (3,) ``[a, b, c]``.
 
-    Robust: iteratively keeps contacts within 3 robust sigmas (and 3 cm) below / 2 sigmas above the plane.
-    The slopes are ridge-regularised (a contact spread of ``ridge_m`` is needed to fix a slope), so takes in
-    place or along a line get no spurious tilt across it.
+    Each foot gets its own intercept (left/right toe joints may sit at different heights above the sole), ``c``
+    is their mean, so a left/right asymmetry never tilts the floor sideways. Robust: iteratively keeps
+    contacts within 3 robust sigmas (at least 3 cm) below and 2 sigmas above the plane. The slopes are
+    ridge-regularised (a contact spread of ``ridge_m`` is needed to fix a slope), so takes in place or along
+    a line get no spurious tilt across it.
     """
     toes = positions_m[:, TOES]
-    pts = toes[stance_mask(positions_m, fps, None)]
-    if len(pts) < 10:
-        pts = toes.reshape(-1, 3)
+    slow = stance_mask(positions_m, fps, None)
+    if slow.sum() < 10:
+        slow = np.ones_like(slow)
+    pts, side = toes[slow], np.nonzero(slow)[1]
     keep = pts[:, 1] < np.percentile(pts[:, 1], 50) + 0.10
-    coef = np.array([0.0, 0.0, np.median(pts[:, 1])])
+    coef = np.array([0.0, 0.0, np.median(pts[:, 1]), np.median(pts[:, 1])])
+    design = np.column_stack([pts[:, 0], pts[:, 2], side == 0, side == 1]).astype(np.float64)
     for _ in range(6):
-        p = pts[keep]
-        a = np.column_stack([p[:, 0], p[:, 2], np.ones(len(p))])
-        reg = np.diag([len(p) * ridge_m**2] * 2 + [0.0])
-        coef = np.linalg.solve(a.T @ a + reg, a.T @ p[:, 1])
-        res = pts[:, 1] - (coef[0] * pts[:, 0] + coef[1] * pts[:, 2] + coef[2])
+        if not (keep & (side == 0)).any() or not (keep & (side == 1)).any():
+            design[:, 2:] = 0.5  # one foot only: a shared intercept
+        a = design[keep]
+        reg = np.diag([len(a) * ridge_m**2] * 2 + [1e-9, 1e-9])
+        coef = np.linalg.solve(a.T @ a + reg, a.T @ pts[keep, 1])
+        res = pts[:, 1] - design @ coef
         sigma = max(1.4826 * float(np.median(np.abs(res[keep]))), 0.005)
         keep = (res > -max(3 * sigma, 0.03)) & (res < 2 * sigma)
-    return coef
+    c = float(coef[2] + coef[3]) / 2 if design[0, 2] != 0.5 else float(coef[2] + coef[3]) / 2
+    return np.array([coef[0], coef[1], c])
 
 
 def level_floor(positions_m: np.ndarray, plane: np.ndarray) -> np.ndarray:
@@ -288,8 +310,9 @@ def load_clip(
         raise ValueError(f"{path}: {motion.num_frames} frames, need at least {skip + 2}")
     src = forward_kinematics(motion)[skip:] * scale
     positions = to_canonical(src, skel, canonical_spec(skel, str(path)))
-    if level:
-        positions = level_floor(positions, fit_floor(positions, fps))
+    if level:  # the ridge shrinks the slope a little: a second pass removes what the first one left
+        for _ in range(2):
+            positions = level_floor(positions, fit_floor(positions, fps))
     if target_fps is not None and target_fps != fps:
         positions = resample_positions(positions, fps, target_fps)
         fps = float(target_fps)
@@ -318,3 +341,26 @@ def load_all(
     clips = [load_clip(root / rel, entry, target_fps, level) for rel, entry in sorted(manifest.items())]
     log.info("loaded %d clips, %.1f min from %s", len(clips), sum(c.duration_s for c in clips) / 60, root)
     return clips
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI ``s2m-mocap-check [MOCAP_DIR] [--fps HZ]``: load every take, print one JSON summary line."""
+    ap = argparse.ArgumentParser(prog="s2m-mocap-check", description="Load and check the shared mocap set.")
+    ap.add_argument("mocap_dir", nargs="?", type=Path, default=DEFAULT_MOCAP_DIR, help="folder with manifest.csv")
+    ap.add_argument("--fps", type=float, default=None, help="resample to this rate (default: native)")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    clips = load_all(args.mocap_dir, args.fps)
+    load_s = time.perf_counter() - t0
+    manifest = {Path(k).stem: v for k, v in read_manifest(args.mocap_dir).items()}
+    spread = max(float(np.ptp(bone_lengths(c.positions_m.astype(np.float64)), axis=0).max()) for c in clips)
+    heights = [stance_contact_heights(c.positions_m, c.fps) for c in clips if manifest[c.name].non_flat_reason is None]
+    flat = np.abs(np.concatenate(heights))
+    summary = {
+        "clips": len(clips), "minutes": round(sum(c.duration_s for c in clips) / 60, 2), "load_s": round(load_s, 1),
+        "max_bone_spread_mm": round(spread * 1e3, 4), "stance_phases_flat": int(flat.size),
+        "stance_abs_height_cm_p50_p90_max": [round(float(v) * 100, 2) for v in np.percentile(flat, [50, 90, 100])],
+        "non_flat": sorted(n for n, e in manifest.items() if e.non_flat_reason is not None),
+    }  # fmt: skip
+    print(json.dumps(summary))
+    return 0

@@ -15,7 +15,7 @@ import datetime as dt
 import json
 import logging
 import zlib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -261,15 +261,30 @@ def write_recording(rec: SynthRecording, path: Path, seed: int = 0, start: dt.da
     )
 
 
-def _load_clips(paths: list[Path]) -> list[MotionClip]:
-    """Load BVH files with the project's mocap loader (manifest rows looked up beside the mocap folders)."""
-    from s2m import mocap  # the loader module; imported here so synthesis itself needs no BVH code
+def _manifest_entry(path: Path) -> object | None:
+    """The manifest row of a shared-mocap BVH (``<mocap>/<folder>/<file>.bvh`` with ``<mocap>/manifest.csv``)."""
+    from s2m import mocap
+
+    root = path.resolve().parents[1]
+    if not (root / "manifest.csv").is_file():
+        log.warning("%s: no manifest.csv in %s; units and category are guessed", path, root)
+        return None
+    return mocap.read_manifest(root).get(f"{path.parent.name}/{path.name}")
+
+
+def load_clips(paths: list[Path]) -> list[MotionClip]:
+    """Load BVH files with the project's mocap loader (each with its manifest row when there is one).
+
+    Raises:
+        FileNotFoundError: a path is not a file.
+    """
+    from s2m import mocap  # imported here so that synthesis itself needs no BVH code
 
     clips = []
     for p in paths:
         if not p.is_file():
             raise FileNotFoundError(f"no such BVH file: {p}")
-        clips.append(mocap.load_clip(p, mocap.manifest_row(p)))
+        clips.append(mocap.load_clip(p, _manifest_entry(p)))  # type: ignore[arg-type]
     return clips
 
 
@@ -289,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = SynthConfig(mass_kg=args.mass, insole_size=args.insole_size, seed=args.seed,
                           layout_path=args.layout, realistic=not args.ideal)  # fmt: skip
-        clips = _load_clips(args.bvh)
+        clips = load_clips(args.bvh)
     except (ValueError, FileNotFoundError) as e:
         ap.error(str(e))
     written = []
@@ -300,11 +315,6 @@ def main(argv: list[str] | None = None) -> int:
         written.append({"file": str(path), "seconds": round(float(rec.t_s[-1]), 2), "size": rec.size})
     print(json.dumps({"written": written, "seed": cfg.seed, "mass_kg": cfg.mass_kg}))
     return 0
-
-
-def with_overrides(cfg: SynthConfig, **changes: object) -> SynthConfig:
-    """A copy of ``cfg`` with some fields replaced (validated again)."""
-    return replace(cfg, **changes)  # type: ignore[arg-type]
 
 
 if __name__ == "__main__":

@@ -131,16 +131,34 @@ def sole_points(foot: FootTrack, layout: InsoleLayout, xy_norm: np.ndarray) -> n
 
 @dataclass(frozen=True)
 class ContactParams:
-    """Soft contact on cell height: s(h) = 1 / (1 + exp((h - height_m) / width_m))."""
+    """Soft contact of a cell: s = σ((height_m - h) / width_m) · σ((slip_m_s - v) / slip_width_m_s).
 
-    height_m: float = 0.006
-    width_m: float = 0.003
+    h is the cell's height above the floor; v its horizontal speed: a load-bearing sole point does not slide
+    (static friction), so a sole skimming the floor in swing carries nothing.
+    """
+
+    height_m: float = 0.003
+    width_m: float = 0.002
+    slip_m_s: float = 0.6
+    slip_width_m_s: float = 0.15
 
 
-def contact_weights(heights_m: np.ndarray, params: ContactParams) -> np.ndarray:
-    """(..., 16) contact strength in [0, 1] from cell heights above the floor (metres)."""
-    z = np.clip((heights_m - params.height_m) / params.width_m, -50.0, 50.0)
-    return 1.0 / (1.0 + np.exp(z))
+def _sigmoid(z: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
+
+
+def contact_weights(heights_m: np.ndarray, params: ContactParams, speed_m_s: np.ndarray | None = None) -> np.ndarray:
+    """(...) contact strength in [0, 1] from heights above the floor (m) and, if given, horizontal speeds (m/s)."""
+    s = _sigmoid((params.height_m - heights_m) / params.width_m)
+    if speed_m_s is not None:
+        s = s * _sigmoid((params.slip_m_s - speed_m_s) / params.slip_width_m_s)
+    return s
+
+
+def horizontal_speed(points_m: np.ndarray, rate_hz: float) -> np.ndarray:
+    """(T, N) horizontal speed of (T, N, 3) world points, m/s."""
+    v = np.gradient(points_m, 1.0 / rate_hz, axis=0)
+    return np.hypot(v[..., 0], v[..., 2])
 
 
 @dataclass(frozen=True)
@@ -170,15 +188,18 @@ def zero_moment_point(body: BodyTrack) -> np.ndarray:
 
 def foot_loads(body: BodyTrack, layout: InsoleLayout, mass_kg: float, params: ContactParams) -> FootLoad:
     """Whole-body vertical force, shared between feet (ZMP) and cells (soft contact x anatomy)."""
-    weights, centres = [], []
+    weights, centres, contact = [], [], []
+    full = float(contact_weights(np.zeros(1), params, np.zeros(1))[0])  # a still cell on the floor
     for foot in body.feet:
         pts = sole_points(foot, layout, layout.centres)  # (T, 16, 3)
-        q = CELL_WEIGHT * contact_weights(pts[:, :, 1], params)
+        s = contact_weights(pts[:, :, 1], params, horizontal_speed(pts, body.rate_hz))
+        q = CELL_WEIGHT * s
         weights.append(q)
         qa = q * layout.areas_cm2
         centres.append(np.sum(qa[:, :, None] * pts, axis=1) / np.maximum(qa.sum(1), 1e-9)[:, None])
-    contact = np.stack([contact_weights(
-        np.min(sole_points(f, layout, layout.centres)[:, :, 1], axis=1), params) for f in body.feet])  # fmt: skip
+        # Foot contact: its best-touching cell, normalised so that a still foot on the floor counts fully.
+        contact.append(np.minimum(s.max(axis=1) / full, 1.0))
+    contact = np.stack(contact)
     total = mass_kg * (GRAVITY_M_S2 + body.com_acc_m_s2[:, 1])
     total = np.maximum(total, 0.0) * np.max(contact, axis=0)
     zmp = zero_moment_point(body)

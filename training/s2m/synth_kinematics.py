@@ -181,19 +181,21 @@ def foot_track(side: Side, joints: dict[str, np.ndarray], rate_hz: float, roll_g
     _, knee_name, ankle_name, toe_name = LEG_JOINTS[side]
     knee, ankle, toe = joints[knee_name], joints[ankle_name], joints[toe_name]
     seg = toe - ankle
-    horiz = seg - seg[:, 1:2] * UP
-    forward = _normalise(horiz)
-    seg_pitch = np.arctan2(-seg[:, 1], np.linalg.norm(horiz, axis=1))  # + toe down
+    x_seg = _normalise(seg)
+    y_seg = _normalise(np.cross(knee - ankle, seg))  # ankle (plantarflexion) axis, body left
+    z_seg = np.cross(x_seg, y_seg)
     flat = _flat_stance_mask(ankle, toe, rate_hz)
-    pitch = seg_pitch - float(np.median(seg_pitch[flat]))
-    x_axis = np.cos(pitch)[:, None] * forward - np.sin(pitch)[:, None] * UP
+    # The ankle->MTP segment points down even on a flat foot: rotate it toe-up by its flat-stance pitch.
+    offset = float(np.median(np.arcsin(np.clip(-x_seg[flat, 1], -1.0, 1.0))))
+    x_axis = np.cos(offset) * x_seg + np.sin(offset) * z_seg
+    pitch = np.arcsin(np.clip(-x_axis[:, 1], -1.0, 1.0))  # + toe down
     y_level = _normalise(np.cross(UP, x_axis))
     z_level = np.cross(x_axis, y_level)
-    y_leg = _normalise(np.cross(knee - ankle, seg))
-    roll = np.arctan2(np.sum(y_leg * z_level, axis=1), np.sum(y_leg * y_level, axis=1))
+    roll = np.arctan2(np.sum(y_seg * z_level, axis=1), np.sum(y_seg * y_level, axis=1))
     roll = np.clip(roll_gain * (roll - float(np.median(roll[flat]))), -0.45, 0.45)
     y_axis = np.cos(roll)[:, None] * y_level + np.sin(roll)[:, None] * z_level
     z_axis = np.cross(x_axis, y_axis)
+    horiz = seg - seg[:, 1:2] * UP
     rotation = np.stack([x_axis, y_axis, z_axis], axis=-1)
     ankle_height = float(np.median(ankle[flat, 1]))
     foot_length = float(np.median(np.linalg.norm(horiz[flat], axis=1)))

@@ -1,0 +1,286 @@
+"""Tests of edge.orientation: closed-form/scipy oracles on synthetic IMU, robustness, and real data.
+
+Synthetic motions are generated in the right-handed IMU foot frame at 100 Hz; angles in degrees throughout.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from edge.config import OrientationConfig
+from edge.orientation import (
+    FootOrientationFilter,
+    OrientationFilter,
+    OrientationFlag,
+    quat_to_euler_deg,
+    tilt_quat_from_acc,
+)
+from edge.samples import InsoleSample, Side, make_sample, sensor_frame_imu
+
+Rotation = pytest.importorskip("scipy.spatial.transform").Rotation
+RATE_HZ = 100.0
+
+
+def _wxyz_to_scipy(q: np.ndarray) -> object:
+    return Rotation.from_quat(np.asarray(q, dtype=np.float64)[[1, 2, 3, 0]])  # scipy is (x, y, z, w)
+
+
+def _sample(
+    side: Side, t_s: float, acc_foot: np.ndarray, gyro_foot: np.ndarray, force_n: float
+) -> InsoleSample:
+    """An InsoleSample whose IMU, seen through foot_frame_imu, is (acc_foot, gyro_foot)."""
+    acc, gyro = sensor_frame_imu(side, acc_foot, gyro_foot)
+    channels = np.zeros(25, dtype=np.float32)
+    channels[0:16] = force_n / 160.0
+    channels[16:19], channels[19:22], channels[22] = acc, gyro, force_n
+    return make_sample(side, t_s, round(t_s * RATE_HZ), channels)
+
+
+def _yaw_rotation_motion(yaw_rate_dps: float, seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) acc, gyro of a level foot turning about world Z (acc = +1 g on Z, gyro on Z)."""
+    n = int(seconds * RATE_HZ)
+    return np.tile([0.0, 0.0, 1.0], (n, 1)), np.tile([0.0, 0.0, yaw_rate_dps], (n, 1))
+
+
+def test_static_level_sensor_converges_to_identity_and_removes_gravity() -> None:
+    rng = np.random.default_rng(0)
+    filt = FootOrientationFilter(OrientationConfig())
+    for i in range(500):
+        acc = np.array([0.0, 0.0, 1.0]) + rng.normal(0.0, 0.005, 3)
+        filt.update(i / RATE_HZ, acc, rng.normal(0.0, 0.1, 3), stance=True)
+    roll, pitch, _ = filt.euler_deg
+    assert abs(roll) < 0.5 and abs(pitch) < 0.5
+    assert np.all(np.abs(filt.acc_world_g) < 0.02)  # +1 g on Z removed
+
+
+def test_static_tilted_sensor_reports_tilt_and_zero_world_acceleration() -> None:
+    r = Rotation.from_euler("ZYX", [0.0, 20.0, -10.0], degrees=True)  # pitch 20, roll -10
+    acc = r.inv().apply([0.0, 0.0, 1.0])  # specific force of a still sensor, in its own frame
+    filt = FootOrientationFilter(OrientationConfig())
+    for i in range(300):
+        filt.update(i / RATE_HZ, acc, np.zeros(3), stance=True)
+    roll, pitch, _ = filt.euler_deg
+    assert roll == pytest.approx(-10.0, abs=0.1) and pitch == pytest.approx(20.0, abs=0.1)
+    assert np.abs(filt.acc_world_g).max() < 1e-3
+
+
+def test_constant_rotation_rate_integrates_to_scipy_rotation() -> None:
+    omega_dps = np.array([30.0, -20.0, 45.0])
+    cfg = OrientationConfig(gain=0.0)  # pure integration: the oracle is exp(omega t)
+    filt = FootOrientationFilter(cfg)
+    seconds = 2.0
+    for i in range(int(seconds * RATE_HZ) + 1):
+        filt.update(i / RATE_HZ, [0.0, 0.0, 1.0], omega_dps, stance=False)
+    expected = Rotation.from_rotvec(np.radians(omega_dps) * seconds)
+    err_deg = np.degrees((expected.inv() * _wxyz_to_scipy(filt.quat_wxyz)).magnitude())
+    assert err_deg < 0.5  # imufusion integrates first order; 200 steps of 0.6 deg
+
+
+def test_tilt_quat_from_acc_matches_scipy() -> None:
+    r = Rotation.from_euler("ZYX", [0.0, -35.0, 25.0], degrees=True)
+    q = tilt_quat_from_acc(r.inv().apply([0.0, 0.0, 1.0]))
+    assert np.degrees((r.inv() * _wxyz_to_scipy(np.array(q))).magnitude()) < 1e-4
+
+
+def test_left_right_mirror_symmetry_through_foot_frame_imu() -> None:
+    """Mirror-image walking gives identical raw insole data on both feet (MOTICON_FORMATS.md §4): the two
+    orientations must then be mirror images (roll and yaw negated, pitch equal; world Y negated)."""
+    rng = np.random.default_rng(1)
+    filt = OrientationFilter(OrientationConfig(auto_calibrate=False))
+    gyro = np.cumsum(rng.normal(0.0, 5.0, (400, 3)), axis=0)
+    acc = np.array([0.1, 0.2, 0.97]) + rng.normal(0.0, 0.05, (400, 3))
+    for i in range(400):
+        raw = np.zeros(25, np.float32)
+        raw[16:19], raw[19:22], raw[22] = acc[i], gyro[i], 200.0 if i % 100 < 50 else 0.0
+        left = filt.update(make_sample(Side.LEFT, i / RATE_HZ, i, raw))
+        right = filt.update(make_sample(Side.RIGHT, i / RATE_HZ, i, raw))
+    el, er = quat_to_euler_deg(left.quat_wxyz), quat_to_euler_deg(right.quat_wxyz)
+    assert abs(er[1]) > 1.0 and abs(er[0]) > 1.0  # the motion is not trivial
+    np.testing.assert_allclose(el, er * np.array([-1.0, 1.0, -1.0]), atol=1e-3)
+    np.testing.assert_allclose(left.acc_world_g, right.acc_world_g * np.array([1, -1, 1]), atol=1e-4)
+
+
+def test_stance_bias_reestimation_removes_constant_gyro_bias_and_holds_heading() -> None:
+    bias = np.array([0.8, -0.5, 1.2])
+    filt = FootOrientationFilter(OrientationConfig())
+    t = 0.0
+    for _ in range(int(20 * RATE_HZ)):  # 20 s standing: heading held, bias learned
+        filt.update(t, [0.0, 0.0, 1.0], bias, stance=True)
+        t += 1.0 / RATE_HZ
+    assert abs(filt.euler_deg[2]) < 0.2  # 20 s x 1.2 dps = 24 deg without the hold
+    np.testing.assert_allclose(filt.bias_dps, bias, atol=0.02)
+    yaw0 = filt.euler_deg[2]
+    for _ in range(int(5 * RATE_HZ)):  # 5 s in the air: only the learned bias stops the drift
+        filt.update(t, [0.0, 0.0, 1.0], bias, stance=False)
+        t += 1.0 / RATE_HZ
+    assert abs(filt.euler_deg[2] - yaw0) < 0.2  # 6 deg uncompensated
+
+
+def test_real_pivot_on_loaded_foot_is_not_held() -> None:
+    filt = FootOrientationFilter(OrientationConfig())
+    acc, gyro = _yaw_rotation_motion(30.0, 1.0)
+    for i in range(len(acc)):
+        filt.update(i / RATE_HZ, acc[i], gyro[i], stance=True)
+    assert filt.euler_deg[2] == pytest.approx(30.0 * (len(acc) - 1) / RATE_HZ, abs=0.5)
+
+
+def test_calibration_aligns_two_feet_with_different_headings() -> None:
+    cfg = OrientationConfig()
+    filt = OrientationFilter(cfg)
+    t = 0.0
+    for rates, force in (
+        ({Side.LEFT: 30.0, Side.RIGHT: -20.0}, 0.0),
+        ({Side.LEFT: 0.0, Side.RIGHT: 0.0}, 400.0),
+    ):
+        for _ in range(int(1.5 * RATE_HZ)):  # 1.5 s turning in the air, then 1.5 s standing still
+            for side in Side:
+                state = filt.update(
+                    _sample(side, t, np.array([0.0, 0.0, 1.0]), np.array([0, 0, rates[side]]), force)
+                )
+            t += 1.0 / RATE_HZ
+        if force == 0.0:
+            yaws = [filt.foot(side).euler_deg[2] for side in Side]
+            assert yaws[0] == pytest.approx(30.0 * 1.49, abs=1.0) and yaws[1] == pytest.approx(
+                -20.0 * 1.49, abs=1.0
+            )
+    assert filt.calibrated and state.flags & OrientationFlag.CALIBRATED
+    for side in Side:
+        assert np.degrees(_wxyz_to_scipy(filt.foot(side).quat_wxyz).magnitude()) < 0.3  # identity: X forward
+
+
+def test_calibration_removes_mounting_tilt_and_rotates_gyro_into_foot_frame() -> None:
+    tilt = Rotation.from_euler("ZYX", [0.0, 11.0, 0.0], degrees=True)  # the sensor's ~11 deg in the shoe
+    filt = FootOrientationFilter(OrientationConfig())
+    acc = tilt.inv().apply([0.0, 0.0, 1.0])
+    for i in range(100):
+        filt.update(i / RATE_HZ, acc, np.zeros(3), stance=True)
+    filt.calibrate(remove_tilt=True)
+    assert np.degrees(_wxyz_to_scipy(filt.quat_wxyz).magnitude()) < 0.1
+    gyro_imu = tilt.inv().apply([0.0, 0.0, 2.0])  # 2 dps about the *foot's* vertical, seen by the sensor
+    filt.update(1.0, acc, gyro_imu, stance=False)
+    np.testing.assert_allclose(filt.gyro_dps, [0.0, 0.0, 2.0], atol=1e-4)
+
+
+def test_nan_samples_do_not_poison_and_are_skipped_like_missing_samples() -> None:
+    rng = np.random.default_rng(2)
+    acc = np.array([0.0, 0.0, 1.0]) + rng.normal(0.0, 0.05, (300, 3))
+    gyro = rng.normal(0.0, 20.0, (300, 3))
+    clean, dirty = FootOrientationFilter(OrientationConfig()), FootOrientationFilter(OrientationConfig())
+    for i in range(300):
+        if i % 7 == 3:  # dirty drops this sample as NaN; clean never sees it
+            assert (
+                dirty.update(i / RATE_HZ, [math.nan, 0.0, 1.0], gyro[i], True) & OrientationFlag.INVALID_INPUT
+            )
+            continue
+        clean.update(i / RATE_HZ, acc[i], gyro[i], False)
+        dirty.update(i / RATE_HZ, acc[i], gyro[i], False)
+    np.testing.assert_array_equal(clean.quat_wxyz, dirty.quat_wxyz)
+
+
+def test_duplicate_backward_and_gap_times_never_crash() -> None:
+    filt = FootOrientationFilter(OrientationConfig())
+    assert filt.update(0.0, [0, 0, 1], [0, 0, 0], False) == OrientationFlag.NONE
+    assert filt.update(0.0, [0, 0, 1], [50, 0, 0], False) & OrientationFlag.STALE_TIME  # dt = 0
+    assert filt.update(-1.0, [0, 0, 1], [50, 0, 0], False) & OrientationFlag.STALE_TIME  # dt < 0
+    assert abs(filt.euler_deg[0]) < 1e-6  # nothing integrated
+    assert filt.update(100.0, [0, 0, 1], [100, 0, 0], False) & OrientationFlag.TIME_GAP
+    assert filt.euler_deg[0] == pytest.approx(1.0, abs=0.05)  # one nominal period, not 100 s of rotation
+
+
+_ANY_FLOAT32 = st.floats(allow_nan=True, allow_infinity=True, width=32)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.tuples(_ANY_FLOAT32, st.lists(_ANY_FLOAT32, min_size=7, max_size=7)), min_size=1, max_size=40)
+)
+def test_orientation_filter_fuzzed_samples_keep_unit_finite_quaternion(rows: list) -> None:
+    filt = OrientationFilter(OrientationConfig())
+    for t_s, v in rows:
+        channels = np.zeros(25, np.float32)
+        channels[16:23] = v
+        for side in Side:
+            state = filt.update(make_sample(side, t_s, 0, channels))
+            assert np.all(np.isfinite(state.quat_wxyz)) and abs(np.linalg.norm(state.quat_wxyz) - 1.0) < 1e-3
+            assert np.all(np.isfinite(state.acc_world_g)) and np.all(np.isfinite(state.gyro_dps))
+
+
+def test_foot_state_passes_the_sample_through() -> None:
+    sample = _sample(Side.LEFT, 0.0, np.array([0.0, 0.0, 1.0]), np.zeros(3), 500.0)
+    state = OrientationFilter(OrientationConfig()).update(sample)
+    assert state.sample is sample and state.force_n == 500.0 and state.contact and state.stance
+    assert state.quat_wxyz.dtype == np.float32 and state.quat_wxyz.shape == (4,)
+    assert state.acc_world_g.shape == (3,) and state.gyro_dps.shape == (3,)
+
+
+# ---- real data ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def gaitmap_rows(shared_dir: Path) -> tuple[list, dict]:
+    from edge.orientation_report import evaluate_gaitmap
+
+    folder = shared_dir / "data" / "insole" / "gaitmap"
+    if not (folder / "imu_sample.csv").is_file():
+        pytest.skip(f"gaitmap example data not found under {folder}")
+    return evaluate_gaitmap(folder, OrientationConfig())
+
+
+def test_gaitmap_pitch_rms_within_3deg_on_every_stride(gaitmap_rows: tuple[list, dict]) -> None:
+    rows, _ = gaitmap_rows
+    assert len(rows) == 57
+    worst = max(rows, key=lambda r: r.pitch_rms_deg)
+    assert worst.pitch_rms_deg <= 3.0, worst
+
+
+@pytest.mark.xfail(
+    strict=True, reason="roll vs the marker frame: shoe flex at push-off (see docs/orientation_gaitmap.md)"
+)
+def test_gaitmap_roll_rms_within_3deg_on_every_stride(gaitmap_rows: tuple[list, dict]) -> None:
+    rows, _ = gaitmap_rows
+    assert max(r.roll_rms_deg for r in rows) <= 3.0
+
+
+def test_gaitmap_roll_residual_is_not_the_filter(gaitmap_rows: tuple[list, dict]) -> None:
+    """Regression guards: roll stays at the gyro-only level (the reference's limit), yaw drift is small."""
+    rows, extra = gaitmap_rows
+    for side in ("left", "right"):
+        sel = [r for r in rows if r.side == side]
+        assert extra[f"{side}_filter_vs_gyro_only_tilt_rms_median_deg"] < 0.5
+        assert (
+            np.median([r.roll_rms_deg for r in sel])
+            <= np.median([r.gyro_only_roll_rms_deg for r in sel]) + 0.2
+        )
+        assert max(r.roll_rms_deg for r in sel) < 6.0
+        assert (
+            np.median([abs(r.yaw_drift_deg) for r in sel]) < 1.5
+            and max(abs(r.yaw_drift_deg) for r in sel) < 4.0
+        )
+
+
+def test_moticon_stance_tilt_plausible_after_calibration(moticon_exports: list[Path]) -> None:
+    from edge.orientation_report import evaluate_moticon
+
+    figures = evaluate_moticon(moticon_exports, OrientationConfig())
+    assert figures["calibrated_files"] == len(moticon_exports)
+    for side in ("left", "right"):
+        for axis in ("roll", "pitch"):
+            assert figures[f"{side}_stance_{axis}_max_deg"] < 15.0, (side, axis, figures)
+    # No hard timing assert (machines differ); the budget is 250 us per update on the Pi.
+    assert figures["us_per_update"] > 0.0
+
+
+def test_moticon_without_tilt_removal_shows_the_sensor_tilt(moticon_exports: list[Path]) -> None:
+    from edge.moticon_export import read_moticon_export
+
+    filt = OrientationFilter(dataclasses.replace(OrientationConfig(), remove_mount_tilt=False))
+    states = [filt.update(s) for s in read_moticon_export(moticon_exports[0]).samples()]
+    pitches = [quat_to_euler_deg(s.quat_wxyz)[1] for s in states if s.side is Side.LEFT and s.stance]
+    assert 6.0 < float(np.median(pitches)) < 16.0  # MOTICON_FORMATS.md §4: ~11 deg in the shoe

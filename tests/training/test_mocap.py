@@ -1,0 +1,185 @@
+"""Mocap → canonical skeleton: mapping, units, rest frames, floor, resampling; all shared takes."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edge.skeleton import JOINT_INDEX, JOINT_NAMES
+from s2m.bvh import BvhSkeleton, read_bvh
+from s2m.motion import MotionClip
+from s2m.mocap import (
+    ManifestEntry,
+    bone_lengths,
+    canonical_spec,
+    fit_floor,
+    level_floor,
+    load_all,
+    load_clip,
+    read_manifest,
+    resample_positions,
+    stance_contact_heights,
+    units_to_metres,
+)
+
+
+def _entry(subject: str = "CMU 35", notes: str = "", category: str = "walk") -> ManifestEntry:
+    return ManifestEntry("x/35_01.bvh", subject, category, 120.0, "cm", notes)
+
+
+@pytest.mark.parametrize(
+    "subject,expected",
+    [
+        ("CMU 35", "cmu35"),
+        ("CMU 7 (inferred)", "cmu07_08"),
+        ("CMU 8", "cmu07_08"),
+        ("CMU 60 or 61 (salsa couple; files NN and NN+15 are the two partners of the same take)", "cmu60_61"),
+        ("CMU 94 (Indian dance; trial id = file number, inferred)", "cmu94"),
+        ("CMU, subject not recorded (Li et al. split: train)", "li2018"),
+        ("HDM05 actor dg", "hdm05_dg"),
+    ],
+)
+def test_manifest_entry_subject_id_split_safe(subject: str, expected: str) -> None:
+    assert _entry(subject).subject_id == expected
+
+
+def test_manifest_entry_rest_frames_and_flatness_from_notes() -> None:
+    assert _entry(notes="... fps 120 inferred from gait cadence; frame 0 is a rest pose; ...").leading_rest_frames == 1
+    assert _entry(notes="Frame Time header changed ...; frame 0 is a T-pose").leading_rest_frames == 1
+    assert _entry(notes="T-pose frame dropped").leading_rest_frames == 0
+    assert _entry(category="stairs (climb 3 steps, NON-FLAT)").non_flat_reason is not None
+    assert _entry().non_flat_reason is None
+
+
+def test_units_to_metres_known_and_unknown() -> None:
+    assert units_to_metres("cm (ASF units x 5.6444)") == 0.01 and units_to_metres("m") == 1.0
+    with pytest.raises(ValueError, match="unknown units 'furlong'"):
+        units_to_metres("furlong")
+
+
+def test_canonical_spec_unknown_naming_raises() -> None:
+    skel = BvhSkeleton(("a", "b"), (-1, 0), np.zeros((2, 3)), (("Xrotation",), ("Xrotation",)))
+    with pytest.raises(ValueError, match="unknown BVH naming"):
+        canonical_spec(skel, "odd.bvh")
+
+
+def _tilted_walk(slope_x: float, slope_z: float, offset: float) -> np.ndarray:
+    """(T, 22, 3) toy walk: toes step on a tilted plane, other joints 1 m above."""
+    t = np.arange(1200) / 120.0
+    pos = np.zeros((len(t), 22, 3))
+    pos[:, :, 2] = (t * 1.2)[:, None]
+    for f, toe in enumerate((JOINT_INDEX["LeftToeBase"], JOINT_INDEX["RightToeBase"])):
+        phase = np.floor(t * 1.8 + 0.5 * f)  # a planted toe keeps its place until the next step
+        z = (phase / 1.8) * 1.2 + 0.4
+        lift = 0.08 * np.clip(np.sin(np.pi * (t * 1.8 + 0.5 * f - phase) * 2), 0, None) ** 2
+        pos[:, toe] = np.column_stack([np.full_like(t, 0.1 - 0.2 * f), lift, z])
+    pos[..., 1] += slope_x * pos[..., 0] + slope_z * pos[..., 2] + offset
+    return pos
+
+
+def test_fit_floor_recovers_tilt_and_level_floor_removes_it() -> None:
+    pos = _tilted_walk(0.0, 0.02, 0.3)  # 2 cm per metre along the walk, like early CMU sessions
+    plane = fit_floor(pos, 120.0)
+    assert plane[1] == pytest.approx(0.02, abs=2e-3) and plane[2] == pytest.approx(0.3, abs=0.01)
+    level = level_floor(pos, plane)
+    heights = stance_contact_heights(level, 120.0)
+    assert heights.size > 20 and np.abs(heights).max() < 0.005
+    np.testing.assert_allclose(np.linalg.norm(np.diff(level, axis=1), axis=-1),
+                               np.linalg.norm(np.diff(pos, axis=1), axis=-1), atol=1e-9)  # fmt: skip
+
+
+def test_resample_positions_keeps_bone_lengths_and_span() -> None:
+    rng = np.random.default_rng(0)
+    t = np.arange(240) / 120.0
+    dirs = np.stack([np.sin(3 * t + k) for k in range(66)], 1).reshape(-1, 22, 3) + rng.normal(0, 0.01, (1, 22, 3))
+    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+    pos = np.zeros_like(dirs)
+    from edge.skeleton import PARENTS
+
+    for j in range(1, 22):
+        pos[:, j] = pos[:, PARENTS[j]] + 0.3 * dirs[:, j]
+    out = resample_positions(pos, 120.0, 100.0)
+    assert out.shape[0] == 200 and np.ptp(bone_lengths(out), axis=0).max() < 1e-9
+    np.testing.assert_allclose(out[[0, -1], 0], pos[[0, -1], 0], atol=1e-9)
+
+
+# ---- every shared take -------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def mocap(shared_dir: Path) -> tuple[Path, dict[str, ManifestEntry], list[MotionClip], float]:
+    root = shared_dir / "data" / "mocap"
+    t0 = time.perf_counter()
+    clips = load_all(root)
+    return root, read_manifest(root), clips, time.perf_counter() - t0
+
+
+def test_load_all_every_take_loads_fast(mocap: tuple) -> None:
+    root, manifest, clips, seconds = mocap
+    assert len(clips) == len(manifest) == 288 and seconds < 90.0
+    by_name = {Path(k).stem: v for k, v in manifest.items()}
+    for c in clips:
+        e = by_name[c.name]
+        assert c.positions_m.dtype == np.float32 and np.isfinite(c.positions_m).all(), c.name
+        assert c.fps == e.fps and c.subject == e.subject_id and c.category == e.category
+        head_above = c.positions_m[:, JOINT_INDEX["Head"], 1].mean() > c.positions_m[:, 0, 1].mean()
+        assert head_above, f"{c.name}: Y is not up"
+
+
+def test_load_all_rest_pose_frame_dropped(mocap: tuple) -> None:
+    root, manifest, clips, _ = mocap
+    by_name = {c.name: c for c in clips}
+    dropped = [rel for rel, e in manifest.items() if e.leading_rest_frames]
+    assert len(dropped) == 41 + 35  # Li et al. 2018 and acRNN dance
+    for rel in dropped[::9]:
+        assert by_name[Path(rel).stem].num_frames == read_bvh(root / rel).num_frames - 1
+
+
+def test_load_all_bone_lengths_constant_per_take(mocap: tuple) -> None:
+    spreads = {c.name: float(np.ptp(bone_lengths(c.positions_m.astype(np.float64)), axis=0).max()) for c in mocap[2]}
+    worst = max(spreads, key=spreads.get)
+    assert spreads[worst] < 1e-3, f"{worst}: bone length spread {spreads[worst] * 1e3:.3f} mm"
+
+
+def test_load_all_stance_feet_on_floor_flat_takes(mocap: tuple) -> None:
+    """Flat-ground takes: stance toe bases at y = 0. Excluded (manifest/README): NON-FLAT terrain, stairs and
+    obstacles (03_*, 14_21-23, 127_33-36), dive-rolls (127_23/24), irregular stance heights (27_01)."""
+    _, manifest, clips, _ = mocap
+    reasons = {Path(k).stem: v.non_flat_reason for k, v in manifest.items()}
+    excluded = sorted(n for n, r in reasons.items() if r)
+    assert len(excluded) == 14, excluded
+    pooled = []
+    for c in clips:
+        if reasons[c.name]:
+            continue
+        h = np.abs(stance_contact_heights(c.positions_m, c.fps))
+        pooled.append(h)
+        if h.size:  # some fast runs have no toe phase slower than the stance speed
+            assert np.median(h) < 0.02, f"{c.name}: median stance toe height {np.median(h) * 100:.1f} cm"
+    pooled_all = np.concatenate(pooled)
+    assert pooled_all.size > 3000 and np.mean(pooled_all < 0.02) > 0.9
+
+
+def test_load_clip_tilted_sessions_levelled(mocap: tuple) -> None:
+    """Early CMU sessions (floor tilted 1-2 deg): after levelling, stance heights show no trend with position."""
+    _, manifest, clips, _ = mocap
+    tilted = {Path(k).stem for k, v in manifest.items() if "floor plane tilted" in v.notes}
+    assert len(tilted) >= 20
+    for c in clips:
+        if c.name not in tilted:
+            continue
+        plane = fit_floor(c.positions_m.astype(np.float64), c.fps)
+        assert np.hypot(plane[0], plane[1]) < 0.003 and abs(plane[2]) < 0.005, f"{c.name}: residual {plane}"
+
+
+def test_load_clip_target_fps_resamples(shared_dir: Path) -> None:
+    root = shared_dir / "data" / "mocap"
+    rel = "cmu_asfamc_ethanngam/35_01.bvh"
+    native = load_clip(root / rel, read_manifest(root)[rel])
+    clip = load_clip(root / rel, read_manifest(root)[rel], target_fps=100.0)
+    assert clip.fps == 100.0 and clip.duration_s == pytest.approx(native.duration_s, abs=0.02)
+    assert np.ptp(bone_lengths(clip.positions_m.astype(np.float64)), axis=0).max() < 1e-3
+    assert clip.positions_m.shape[1:] == (len(JOINT_NAMES), 3)

@@ -1,0 +1,148 @@
+"""Physics of insole synthesis on analytic motions (static standing, known rotation rates, pitched feet)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edge.samples import Side, foot_frame_imu, make_sample
+from s2m.synth import LAYOUT_RELPATH, SynthConfig, synthesize
+from s2m.synth_force import load_layout
+from s2m.synth_imu import mounting_rotation
+from s2m.synth_kinematics import GRAVITY_M_S2
+from tests.training.synth_clips import foot_pitch_clip, heel_pitched_clip, spinning_clip, standing_clip
+
+MASS_KG = 72.0
+BW_N = MASS_KG * GRAVITY_M_S2
+
+
+@pytest.fixture(scope="module")
+def layout_path(shared_dir: Path) -> Path:
+    return shared_dir / LAYOUT_RELPATH
+
+
+def _cfg(layout_path: Path, realistic: bool, **kw: object) -> SynthConfig:
+    return SynthConfig(mass_kg=MASS_KG, insole_size=6, layout_path=layout_path, realistic=realistic, **kw)  # type: ignore[arg-type]
+
+
+def _foot_frame(side: Side, acc: np.ndarray, gyro: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sensor -> right-handed foot frame with the runtime's own mapping, then undo the nominal 11° tilt."""
+    out_a, out_g = [], []
+    for a, g in zip(acc, gyro, strict=True):
+        s = make_sample(side, 0.0, 0, np.concatenate([np.zeros(16), a, g, [0.0, 0.0, 0.0]]))
+        fa, fg = foot_frame_imu(s)
+        out_a.append(fa)
+        out_g.append(fg)
+    mount = mounting_rotation(11.0, 0.0)
+    return np.array(out_a) @ mount.T, np.array(out_g) @ mount.T
+
+
+@pytest.mark.parametrize("realistic", [False, True])
+def test_synthesize_static_standing_total_force_is_body_weight(layout_path: Path, realistic: bool) -> None:
+    rec = synthesize(standing_clip(), _cfg(layout_path, realistic))
+    total = rec.force_n.sum(axis=0)[20:-20]
+    # Ideal sensor: every sample within 2 %; realistic sensor (noise, gain spread): the standing mean.
+    values = total if not realistic else np.array([total.mean()])
+    assert np.all(np.abs(values / BW_N - 1.0) <= 0.02), (total.min(), total.max(), BW_N)
+    # Symmetric stance: each foot carries half.
+    assert np.allclose(rec.force_n[:, 20:-20].mean(axis=1) / BW_N, 0.5, atol=0.02)
+
+
+def test_synthesize_static_standing_cop_inside_support(layout_path: Path) -> None:
+    rec = synthesize(standing_clip(), _cfg(layout_path, True))
+    layout = load_layout(layout_path, 6)
+    cop = rec.cop[:, 20:-20]
+    lo, hi = layout.centres.min(axis=0), layout.centres.max(axis=0)
+    assert np.all(cop >= lo - 1e-9) and np.all(cop <= hi + 1e-9)
+    # Quiet standing loads the rear foot: CoP behind the insole centre, not at a border.
+    assert np.all((cop[..., 0] > -0.35) & (cop[..., 0] < 0.1)), (cop[..., 0].min(), cop[..., 0].max())
+
+
+def test_synthesize_force_and_cop_follow_moticon_definitions(layout_path: Path) -> None:
+    rec = synthesize(standing_clip(), _cfg(layout_path, True))
+    layout = load_layout(layout_path, 6)
+    force = rec.pressure_ncm2 @ layout.areas_cm2
+    assert np.all(np.abs(force - rec.force_n) <= 0.5 + 1e-6)
+    pa = rec.pressure_ncm2 * layout.areas_cm2
+    cop = (pa @ layout.centres) / pa.sum(-1, keepdims=True)
+    loaded = rec.force_n >= 50.0
+    assert np.allclose(rec.cop[loaded], cop[loaded], atol=1e-9)
+
+
+def test_synthesize_low_force_reports_cop_zero(layout_path: Path) -> None:
+    rec = synthesize(heel_pitched_clip(-35.0), _cfg(layout_path, True))
+    low = rec.force_n < 50.0
+    assert np.all(rec.cop[low] == 0.0)
+
+
+def test_synthesize_static_foot_reads_one_g_on_sensor_z(layout_path: Path) -> None:
+    rec = synthesize(standing_clip(), _cfg(layout_path, False))
+    for side in Side:
+        acc = rec.acc_g[side.index, 20:-20]
+        # The tilted sensor: X = -sin 11° (real files: about -0.19 g), Z = cos 11°.
+        assert np.allclose(acc, [-np.sin(np.radians(11.0)), 0.0, np.cos(np.radians(11.0))], atol=2e-3)
+        foot_acc, _ = _foot_frame(side, acc, rec.gyro_dps[side.index, 20:-20])
+        assert np.allclose(foot_acc, [0.0, 0.0, 1.0], atol=2e-3)
+
+
+@pytest.mark.parametrize("rate_dps", [45.0, -120.0])
+def test_synthesize_spinning_body_reads_yaw_rate_on_gyro(layout_path: Path, rate_dps: float) -> None:
+    rec = synthesize(spinning_clip(rate_dps), _cfg(layout_path, False))
+    for side in Side:
+        mid = slice(50, -50)
+        _, gyro = _foot_frame(side, rec.acc_g[side.index, mid], rec.gyro_dps[side.index, mid])
+        assert np.allclose(gyro[:, 2], rate_dps, atol=0.5), (side, gyro[:, 2].min(), gyro[:, 2].max())
+        assert np.all(np.abs(gyro[:, :2]) < 0.5)
+
+
+def test_synthesize_toe_down_rotation_reads_plus_gyro_y(layout_path: Path) -> None:
+    rate = 60.0
+    rec = synthesize(foot_pitch_clip(rate, seconds=1.0), _cfg(layout_path, False))
+    gyro = rec.gyro_dps[Side.LEFT.index, 115:180]  # inside the rotation (0.15-0.8 s after its start)
+    assert np.allclose(gyro[:, 1], rate, atol=1.0), (gyro[:, 1].min(), gyro[:, 1].max())
+    assert np.all(np.abs(gyro[:, [0, 2]]) < 1.0)
+    still = rec.gyro_dps[Side.RIGHT.index, 20:-20]
+    assert np.all(np.abs(still) < 0.1)
+
+
+@pytest.mark.parametrize(("toe_up_deg", "cop_range"), [(15.0, (-0.45, -0.25)), (-20.0, (0.1, 0.45))])
+def test_synthesize_pitched_foot_loads_heel_or_forefoot(
+    layout_path: Path, toe_up_deg: float, cop_range: tuple[float, float]
+) -> None:
+    rec = synthesize(heel_pitched_clip(toe_up_deg), _cfg(layout_path, False))
+    cop_x = rec.cop[Side.LEFT.index, -40:-20, 0]
+    assert np.all((cop_x > cop_range[0]) & (cop_x < cop_range[1])), cop_x
+
+
+def test_synthesize_quantisation_steps(layout_path: Path) -> None:
+    rec = synthesize(spinning_clip(30.0), _cfg(layout_path, True))
+    assert np.allclose(rec.pressure_ncm2 / 0.25, np.round(rec.pressure_ncm2 / 0.25), atol=1e-9)
+    assert np.allclose(rec.acc_g * 2048.0, np.round(rec.acc_g * 2048.0), atol=1e-6)
+    assert np.allclose(rec.gyro_dps / 0.07, np.round(rec.gyro_dps / 0.07), atol=1e-6)
+    assert np.array_equal(rec.force_n, np.round(rec.force_n))
+    assert rec.rate_hz == 100.0 and np.allclose(np.diff(rec.t_s), 0.01)
+
+
+def test_synthesize_realistic_sensor_has_noise_and_bias(layout_path: Path) -> None:
+    rec = synthesize(standing_clip(), _cfg(layout_path, True))
+    gyro = rec.gyro_dps[:, 20:-20]
+    assert np.all(gyro.std(axis=1) > 0.05)  # white noise
+    assert np.any(np.abs(gyro.mean(axis=1)) > 0.2)  # some bias on some axis
+
+
+def test_synthesize_same_seed_same_output_other_seed_differs(layout_path: Path) -> None:
+    clip = spinning_clip(30.0)
+    a = synthesize(clip, _cfg(layout_path, True, seed=3))
+    b = synthesize(clip, _cfg(layout_path, True, seed=3))
+    c = synthesize(clip, _cfg(layout_path, True, seed=4))
+    assert np.array_equal(a.channels(), b.channels()) and np.array_equal(a.present, b.present)
+    assert not np.array_equal(a.channels(), c.channels())
+
+
+def test_synth_config_rejects_bad_values() -> None:
+    with pytest.raises(ValueError, match="mass_kg"):
+        SynthConfig(mass_kg=5.0)
+    with pytest.raises(ValueError, match="insole_size"):
+        SynthConfig(insole_size=12)

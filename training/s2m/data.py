@@ -1,0 +1,277 @@
+"""Windowed torch dataset, normalisation and yaw augmentation over the split npz format.
+
+One npz per split (``train.npz``, ``val.npz``, ``test.npz``), 30 Hz, all takes concatenated:
+    insole (F, 50) float32      per foot 25 channels (edge.window layout), left then right
+    joints (F, 22, 3) float32   root-relative joint positions, m, runtime world frame (Z up, X forward, Y left)
+    root_disp (F, 3) float32    root displacement from the previous frame, m, same frame (0 at each take start)
+    take_start (K,) int64       first frame of each take; take_subject / take_category / take_name (K,) str
+Windows never straddle two takes. Normalisation statistics are computed on the train split and stored in
+every checkpoint (:meth:`NormStats.state_dict`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from edge.errors import ConfigError, FormatError
+from edge.skeleton import NUM_JOINTS
+from edge.window import MODEL_CHANNELS_PER_FOOT, SL_ACC_WORLD
+
+INSOLE_CHANNELS = 2 * MODEL_CHANNELS_PER_FOOT
+# x, y channels of the world-frame acceleration of each foot (rotate with yaw; gyro is foot-frame).
+ACC_XY: tuple[tuple[int, int], ...] = tuple(
+    (f * MODEL_CHANNELS_PER_FOOT + SL_ACC_WORLD.start, f * MODEL_CHANNELS_PER_FOOT + SL_ACC_WORLD.start + 1)
+    for f in (0, 1)
+)
+_STD_FLOOR = 1e-6  # channels with (near) zero spread, e.g. the root joint, get std 1
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Where the splits live and how they are cut into windows."""
+
+    source: Literal["npz", "synthetic"] = "npz"  # synthetic: generated in memory (smoke runs, no dataset)
+    dir: str = "datasets/s2m"  # holds train.npz, val.npz (test.npz is for evaluation)
+    window: int = 100  # W frames at fps
+    fps: float = 30.0
+    stride: int = 1  # train window hop, frames
+    val_stride: int = 50  # validation window hop, frames
+    yaw_augment: bool = True  # random rotation about world Z per training window
+    synthetic_takes: int = 8  # source = synthetic only: takes per split
+    synthetic_frames: int = 600  # source = synthetic only: frames per take
+
+    def __post_init__(self) -> None:
+        for name in ("window", "stride", "val_stride", "synthetic_takes", "synthetic_frames"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"data.{name} = {getattr(self, name)}: expected >= 1")
+        if self.fps <= 0.0:
+            raise ConfigError(f"data.fps = {self.fps}: expected > 0")
+
+
+@dataclass(frozen=True)
+class Split:
+    """One split's arrays (shapes/units in the module doc); validated on construction."""
+
+    insole: np.ndarray
+    joints: np.ndarray
+    root_disp: np.ndarray
+    take_start: np.ndarray
+    take_subject: np.ndarray
+    take_category: np.ndarray
+    take_name: np.ndarray
+    origin: str = "<memory>"
+
+    def __post_init__(self) -> None:
+        n = self.insole.shape[0]
+        expect = {"insole": (n, INSOLE_CHANNELS), "joints": (n, NUM_JOINTS, 3), "root_disp": (n, 3)}
+        for name, shape in expect.items():
+            a = getattr(self, name)
+            if a.shape != shape or a.dtype != np.float32:
+                raise FormatError(f"{self.origin}: {name} is {a.dtype} {a.shape}: expected float32 {shape}")
+            if not np.isfinite(a).all():
+                raise FormatError(f"{self.origin}: {name} has non-finite values")
+        ts, k = self.take_start, self.take_start.shape[0]
+        if ts.ndim != 1 or k == 0 or not np.issubdtype(ts.dtype, np.integer):
+            raise FormatError(f"{self.origin}: take_start is {ts.dtype} {ts.shape}: expected int64 (K,), K >= 1")
+        if ts[0] != 0 or np.any(np.diff(ts) <= 0) or ts[-1] >= n:
+            raise FormatError(f"{self.origin}: take_start must rise strictly from 0 and stay < {n} frames")
+        for name in ("take_subject", "take_category", "take_name"):
+            if getattr(self, name).shape != (k,):
+                raise FormatError(f"{self.origin}: {name} has shape {getattr(self, name).shape}: expected ({k},)")
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.insole.shape[0])
+
+
+def load_split(path: str | Path) -> Split:
+    """Read one split npz. Raises FormatError on a missing file, missing array or bad shape/dtype."""
+    p = Path(path)
+    names = [f.name for f in fields(Split) if f.name != "origin"]
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            missing = [k for k in names if k not in z.files]
+            if missing:
+                raise FormatError(f"{p}: missing arrays {missing} (has {sorted(z.files)})")
+            arrays = {k: z[k] for k in names}
+    except OSError as e:
+        raise FormatError(f"cannot read split {p}: {e}") from e
+    arrays["take_start"] = arrays["take_start"].astype(np.int64)
+    return Split(**arrays, origin=str(p))
+
+
+def save_split(path: str | Path, split: Split) -> None:
+    """Write a split in the npz format (used for synthetic data and tests)."""
+    np.savez(path, **{f.name: getattr(split, f.name) for f in fields(Split) if f.name != "origin"})
+
+
+def window_starts(take_start: np.ndarray, n_frames: int, window: int, stride: int) -> np.ndarray:
+    """(N,) int64 first frames of every window of `window` frames inside one take, hop `stride`."""
+    ends = np.append(take_start[1:], n_frames)
+    starts = [np.arange(s, e - window + 1, stride) for s, e in zip(take_start, ends)]
+    return np.concatenate(starts).astype(np.int64) if starts else np.zeros(0, np.int64)
+
+
+class WindowDataset(torch.utils.data.Dataset):
+    """Windows of one split. Item i -> dict insole (W, 50), joints (W, 22, 3), root_disp (W, 3) float32."""
+
+    def __init__(self, split: Split, window: int, stride: int) -> None:
+        self.window = window
+        self.starts = torch.from_numpy(window_starts(split.take_start, split.n_frames, window, stride))
+        self.arrays = {
+            "insole": torch.from_numpy(split.insole),
+            "joints": torch.from_numpy(split.joints),
+            "root_disp": torch.from_numpy(split.root_disp),
+        }
+
+    def __len__(self) -> int:
+        return int(self.starts.shape[0])
+
+    def __getitem__(self, i: int) -> dict[str, Tensor]:
+        return {k: v[i] for k, v in self.batch(torch.tensor([i])).items()}
+
+    def batch(self, idx: Tensor) -> dict[str, Tensor]:
+        """Vectorised gather: idx (B,) window indices -> dict of (B, W, ...) tensors."""
+        frames = self.starts[idx][:, None] + torch.arange(self.window)  # (B, W)
+        return {k: v[frames] for k, v in self.arrays.items()}
+
+
+def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int = 0, world: int = 1) -> list[Tensor]:
+    """This rank's share of every full batch of one shuffled epoch (global batch split across ranks)."""
+    perm = torch.randperm(n, generator=torch.Generator().manual_seed(seed * 100_003 + epoch))
+    per_rank = batch_size // world
+    return [perm[b * batch_size + rank * per_rank :][:per_rank] for b in range(n // batch_size)]
+
+
+def eval_batches(n: int, batch_size: int, max_batches: int) -> list[Tensor]:
+    """Consecutive index batches 0..n-1 (last one short), at most max_batches of them."""
+    return [torch.arange(i, min(i + batch_size, n)) for i in range(0, n, batch_size)][:max_batches]
+
+
+@dataclass
+class NormStats:
+    """Per-channel standardisation; joints and root_disp are flattened to (66,), (3,)."""
+
+    insole_mean: Tensor  # (50,)
+    insole_std: Tensor
+    joints_mean: Tensor  # (66,)
+    joints_std: Tensor
+    disp_std: Tensor  # (3,); displacements are scaled only (mean 0) so that cumsums stay physical
+
+    def state_dict(self) -> dict[str, Tensor]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_state_dict(cls, d: dict[str, Tensor]) -> NormStats:
+        return cls(**{f.name: d[f.name].float() for f in fields(cls)})
+
+    def to(self, device: torch.device | str) -> NormStats:
+        return NormStats(**{k: v.to(device) for k, v in self.state_dict().items()})
+
+    def norm_insole(self, x: Tensor) -> Tensor:
+        return (x - self.insole_mean) / self.insole_std
+
+    def norm_joints(self, j: Tensor) -> Tensor:
+        """(..., 22, 3) m -> (..., 66) normalised."""
+        return (j.flatten(-2) - self.joints_mean) / self.joints_std
+
+    def denorm_joints(self, x: Tensor) -> Tensor:
+        """(..., 66) normalised -> (..., 22, 3) m."""
+        return (x * self.joints_std + self.joints_mean).unflatten(-1, (NUM_JOINTS, 3))
+
+    def norm_disp(self, d: Tensor) -> Tensor:
+        return d / self.disp_std
+
+    def denorm_disp(self, x: Tensor) -> Tensor:
+        return x * self.disp_std
+
+
+def _yaw_symmetric(mean: np.ndarray, sq: np.ndarray, xy: list[tuple[int, int]]) -> None:
+    """In place: the statistics a random-yaw-augmented set would have (x/y mean 0, shared x/y spread)."""
+    for a, b in xy:
+        mean[a] = mean[b] = 0.0
+        sq[a] = sq[b] = 0.5 * (sq[a] + sq[b])
+
+
+def compute_stats(split: Split, yaw_symmetric: bool) -> NormStats:
+    """Mean/std per channel over all frames of `split` (the train split). Degenerate stds are set to 1."""
+    cols: dict[str, tuple[np.ndarray, list[tuple[int, int]]]] = {
+        "insole": (split.insole.astype(np.float64), list(ACC_XY)),
+        "joints": (split.joints.reshape(-1, 3 * NUM_JOINTS).astype(np.float64), [(3 * j, 3 * j + 1) for j in range(NUM_JOINTS)]),
+        "disp": (split.root_disp.astype(np.float64), [(0, 1)]),
+    }  # fmt: skip
+    out: dict[str, Tensor] = {}
+    for name, (x, xy) in cols.items():
+        mean, sq = x.mean(0), (x**2).mean(0)
+        if yaw_symmetric:
+            _yaw_symmetric(mean, sq, xy)
+        if name == "disp":
+            mean = np.zeros_like(mean)
+        std = np.sqrt(np.maximum(sq - mean**2, 0.0))
+        std[std < _STD_FLOOR] = 1.0
+        out[f"{name}_mean"], out[f"{name}_std"] = torch.tensor(mean).float(), torch.tensor(std).float()
+    del out["disp_mean"]
+    return NormStats(**out)
+
+
+def yaw_rotate(batch: dict[str, Tensor], angle: Tensor) -> dict[str, Tensor]:
+    """Rotate a raw batch about world Z by angle (B,) rad: joints, root_disp and the world-acc channels."""
+    c, s = angle.cos()[:, None], angle.sin()[:, None]  # (B, 1)
+
+    def rot(x: Tensor, y: Tensor) -> tuple[Tensor, Tensor]:
+        shape = (-1,) + (1,) * (x.dim() - 1)
+        return c.view(shape) * x - s.view(shape) * y, s.view(shape) * x + c.view(shape) * y
+
+    out = {k: v.clone() for k, v in batch.items()}
+    j, d, ins = out["joints"], out["root_disp"], out["insole"]
+    j[..., 0], j[..., 1] = rot(batch["joints"][..., 0], batch["joints"][..., 1])
+    d[..., 0], d[..., 1] = rot(batch["root_disp"][..., 0], batch["root_disp"][..., 1])
+    for a, b in ACC_XY:
+        ins[..., a], ins[..., b] = rot(batch["insole"][..., a], batch["insole"][..., b])
+    return out
+
+
+def synthetic_split(n_takes: int, frames: int, seed: int) -> Split:
+    """A learnable stand-in split: gait-phase-driven legs/arms, phase-locked pressure, IMU and root motion.
+
+    Not physically exact; it exists so that smoke runs and tests need no dataset. Deterministic in `seed`.
+    """
+    rng = np.random.default_rng(seed)
+    base = rng.normal(0.0, 0.3, (NUM_JOINTS, 3)).astype(np.float64)
+    base[0] = 0.0
+    swing = rng.normal(0.0, 0.15, (NUM_JOINTS, 3)) * (np.arange(NUM_JOINTS) > 0)[:, None]
+    takes = []
+    for _ in range(n_takes):
+        t = np.arange(frames) / 30.0
+        freq, speed, heading = rng.uniform(0.7, 1.6), rng.uniform(0.0, 1.5), rng.uniform(-math.pi, math.pi)
+        ph = 2 * math.pi * freq * t + rng.uniform(0, 2 * math.pi)
+        joints = base + np.sin(ph)[:, None, None] * swing * (0.3 + speed)  # (F, 22, 3)
+        c, s = math.cos(heading), math.sin(heading)
+        joints[..., 0], joints[..., 1] = c * joints[..., 0] - s * joints[..., 1], s * joints[..., 0] + c * joints[..., 1]
+        disp = np.stack([np.full(frames, c), np.full(frames, s), 0.01 * np.cos(2 * ph)], 1) * speed / 30.0
+        disp[0] = 0.0
+        ins = np.zeros((frames, INSOLE_CHANNELS))
+        for f, off in ((0, 0.0), (1, math.pi)):
+            o, load = f * MODEL_CHANNELS_PER_FOOT, np.maximum(np.sin(ph + off), 0.0)
+            ins[:, o : o + 8] = load[:, None] * rng.uniform(2, 8, 8)  # heel
+            ins[:, o + 8 : o + 16] = np.maximum(np.sin(ph + off - 0.8), 0.0)[:, None] * rng.uniform(2, 8, 8)
+            acc = -np.sin(ph + off) * speed * 0.5
+            ins[:, o + 16], ins[:, o + 17], ins[:, o + 18] = c * acc, s * acc, 0.2 * np.cos(ph + off)
+            ins[:, o + 19 : o + 22] = np.cos(ph + off)[:, None] * np.array([10.0, 120.0, 5.0]) * (0.2 + speed)
+            ins[:, o + 22], ins[:, o + 23], ins[:, o + 24] = 300 * load, 0.3 * np.cos(ph + off), 0.05 * load
+        ins += rng.normal(0.0, 0.01, ins.shape)
+        takes.append((ins, joints, disp))
+    cat = [np.concatenate([tk[i] for tk in takes]).astype(np.float32) for i in range(3)]
+    names = np.array([f"take{i:03d}" for i in range(n_takes)])
+    return Split(
+        cat[0], cat[1], cat[2], np.arange(n_takes, dtype=np.int64) * frames,
+        np.array([f"S{i % 3}" for i in range(n_takes)]), np.array(["synthetic"] * n_takes), names,
+        origin=f"synthetic(seed={seed})",
+    )  # fmt: skip
