@@ -164,15 +164,20 @@ def test_load_all_stance_feet_on_floor_flat_takes(mocap: tuple) -> None:
 
 
 def test_load_clip_tilted_sessions_levelled(mocap: tuple) -> None:
-    """Early CMU sessions (floor tilted 1-2 deg): after levelling, stance heights show no trend with position."""
-    _, manifest, clips, _ = mocap
-    tilted = {Path(k).stem for k, v in manifest.items() if "floor plane tilted" in v.notes}
+    """Early CMU sessions (floor tilted 1-2 deg per the manifest): the loader removes the tilt."""
+    root, manifest, clips, _ = mocap
+    by_name = {c.name: c for c in clips}
+    tilted = {rel: e for rel, e in manifest.items() if "floor plane tilted" in e.notes}
     assert len(tilted) >= 20
-    for c in clips:
-        if c.name not in tilted:
-            continue
+    raw, left = [], []
+    for rel, e in tilted.items():
+        plane = fit_floor(load_clip(root / rel, e, level=False).positions_m.astype(np.float64), e.fps)
+        raw.append(np.hypot(plane[0], plane[1]))
+        c = by_name[Path(rel).stem]
         plane = fit_floor(c.positions_m.astype(np.float64), c.fps)
-        assert np.hypot(plane[0], plane[1]) < 0.003 and abs(plane[2]) < 0.005, f"{c.name}: residual {plane}"
+        left.append(np.hypot(plane[0], plane[1]))
+        assert abs(plane[2]) < 0.005, f"{c.name}: floor at {plane[2] * 100:.1f} cm"
+    assert np.median(raw) > 0.01 and max(left) < 0.005, (np.round(raw, 4), np.round(left, 4))
 
 
 def test_load_clip_target_fps_resamples(shared_dir: Path) -> None:

@@ -237,8 +237,7 @@ def fit_floor(positions_m: np.ndarray, fps: float, ridge_m: float = 0.15) -> np.
         res = pts[:, 1] - design @ coef
         sigma = max(1.4826 * float(np.median(np.abs(res[keep]))), 0.005)
         keep = (res > -max(3 * sigma, 0.03)) & (res < 2 * sigma)
-    c = float(coef[2] + coef[3]) / 2 if design[0, 2] != 0.5 else float(coef[2] + coef[3]) / 2
-    return np.array([coef[0], coef[1], c])
+    return np.array([coef[0], coef[1], (coef[2] + coef[3]) / 2])  # shared intercept: 0.5·c_l + 0.5·c_r too
 
 
 def level_floor(positions_m: np.ndarray, plane: np.ndarray) -> np.ndarray:

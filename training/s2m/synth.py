@@ -73,8 +73,8 @@ class SynthConfig:
     rate_hz: float = 100.0
     layout_path: Path = DEFAULT_SHARED / LAYOUT_RELPATH
     realistic: bool = True
-    com_cutoff_hz: float = 6.0
-    foot_cutoff_hz: float = 10.0
+    com_cutoff_hz: float = 10.0
+    foot_cutoff_hz: float = 16.0
     roll_gain: float = 0.5
     cop_min_force_n: float = 50.0  # the insole reports CoP (0, 0) below this force
     step_force_n: float = 30.0  # step events: force threshold crossings

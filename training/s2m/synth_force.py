@@ -37,10 +37,12 @@ MTP_X_NORM = 0.22
 # The IMU (and electronics) of an OpenGo insole sit in the midfoot; position in normalised insole coordinates.
 IMU_XY_NORM = (-0.05, 0.0)
 
-# Relative plantar pressure of each cell when in full contact (dimensionless; cell order 1..16): heel pad and
-# metatarsal heads carry most, the medial arch strip (7) barely touches, lesser toes less than the hallux.
+# Relative plantar pressure of each cell when in full contact (dimensionless; cell order 1..16). Started from an
+# anatomical guess (heel pad and metatarsal heads high, medial arch strip 7 ~0, lesser toes below the hallux),
+# then scaled once by the real/synthetic per-cell share of the real NORMAL walk (docs/realism.md); the slow and
+# fast walks stay as checks. A shoe-wearing OpenGo subject loads the lateral midfoot (6, 8) and the hallux (14).
 CELL_WEIGHT = np.array(
-    [1.00, 0.95, 0.85, 0.80, 0.30, 0.45, 0.03, 0.40, 0.75, 0.95, 0.90, 0.75, 0.55, 0.85, 0.45, 0.35]
+    [0.70, 0.59, 0.62, 0.71, 0.37, 0.91, 0.03, 0.65, 0.31, 0.55, 0.84, 0.62, 0.60, 1.00, 0.20, 0.26]
 )
 
 
@@ -137,10 +139,10 @@ class ContactParams:
     (static friction), so a sole skimming the floor in swing carries nothing.
     """
 
-    height_m: float = 0.003
-    width_m: float = 0.002
-    slip_m_s: float = 0.6
-    slip_width_m_s: float = 0.15
+    height_m: float = 0.005
+    width_m: float = 0.0025
+    slip_m_s: float = 0.9
+    slip_width_m_s: float = 0.2
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:

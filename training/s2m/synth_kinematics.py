@@ -205,8 +205,8 @@ def foot_track(side: Side, joints: dict[str, np.ndarray], rate_hz: float, roll_g
 def body_track(
     clip: MotionClip,
     rate_hz: float = 100.0,
-    com_cutoff_hz: float = 6.0,
-    foot_cutoff_hz: float = 10.0,
+    com_cutoff_hz: float = 10.0,
+    foot_cutoff_hz: float = 16.0,
     roll_gain: float = 0.5,
 ) -> BodyTrack:
     """Resample a clip to the insole rate and derive COM and both sole frames.

@@ -1,0 +1,230 @@
+"""``s2m-dataset``: shared mocap -> synthetic Moticon exports -> the RUNTIME's reader/orientation/aligner -> npz.
+
+Training inputs are exactly what the Pi computes (STYLE R11): every take is written as an OpenGo text export,
+read back with :func:`edge.moticon_export.read_moticon_export` and pushed through :class:`edge.run.Pipeline`
+(plausibility check, per-foot AHRS, 30 Hz alignment). The paper used mocap rotations instead.
+
+Output (one npz per split, arrays at ``rate_hz``, takes concatenated; the format `s2m.data` reads):
+    insole (F, 50) float32   per foot 25 channels (window.py layout), left then right
+    joints (F, 22, 3) float32 root-relative joint positions, m, runtime world frame (Z up, X fwd, Y left)
+    root_disp (F, 3) float32 root displacement since the previous frame, m, same frame (0 on a take's 1st)
+    take_start (K,) int64, take_subject / take_category / take_name (K,) str, take_mass_kg (K,) float32
+
+Frames: mocap is Y-up with +Z forward and X left; the runtime world is Z up, X forward, Y left; so
+(x, y, z)_world = (z, x, y)_mocap. Each foot's AHRS world has the heading that foot had when it started (or at
+standing calibration); the joints are turned about Z by the circular mean offset between the runtime foot
+headings and the mocap foot headings, so poses and world accelerations share one frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import tempfile
+from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from edge.config import EdgeConfig
+from edge.moticon_export import read_moticon_export
+from edge.run import Pipeline
+from edge.skeleton import JOINT_INDEX
+from edge.window import SL_QUAT
+from s2m.augment import mirror
+from s2m.mocap import DEFAULT_MOCAP_DIR, ManifestEntry, load_clip, read_manifest
+from s2m.motion import MotionClip
+from s2m.synth import SynthConfig, synthesize, write_recording
+
+log = logging.getLogger(__name__)
+
+# The ONE place the held-out subjects are named. Test: a walk+run subject and the Indian-dance subject
+# (Table 3's dance test); validation: the 07/08 walking session. Everyone else trains.
+TEST_SUBJECTS: frozenset[str] = frozenset({"cmu35", "cmu94"})
+VAL_SUBJECTS: frozenset[str] = frozenset({"cmu07_08"})
+
+_MOCAP_TO_WORLD = np.array([2, 0, 1])  # world (x, y, z) = mocap (z, x, y)
+
+
+def split_of(subject: str) -> str:
+    """'test', 'val' or 'train' for a subject id (see TEST_SUBJECTS / VAL_SUBJECTS)."""
+    if subject in TEST_SUBJECTS:
+        return "test"
+    return "val" if subject in VAL_SUBJECTS else "train"
+
+
+@dataclass(frozen=True)
+class TakeSpec:
+    """One synthetic take to build: a mocap file, whether mirrored, and its randomised recording set-up."""
+
+    path: str
+    entry: ManifestEntry
+    mirrored: bool
+    mass_kg: float
+    insole_size_offset: int  # added to the size fitted to the foot (clamped to 1..9)
+    seed: int
+
+
+@dataclass
+class TakeArrays:
+    name: str
+    subject: str
+    category: str
+    mass_kg: float
+    insole: np.ndarray  # (F, 50)
+    joints: np.ndarray  # (F, 22, 3) root-relative
+    root_disp: np.ndarray  # (F, 3)
+
+
+def _heading(vec_xy: np.ndarray) -> np.ndarray:
+    return np.arctan2(vec_xy[..., 1], vec_xy[..., 0])
+
+
+def _quat_heading(quat_wxyz: np.ndarray) -> np.ndarray:
+    """(F,) heading (rad) of each foot's X axis in the world, from (F, 4) quaternions."""
+    w, x, y, z = (quat_wxyz[..., i] for i in range(4))
+    fx = 1 - 2 * (y * y + z * z)
+    fy = 2 * (x * y + w * z)
+    return np.arctan2(fy, fx)
+
+
+def _rotate_z(v: np.ndarray, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    out = v.copy()
+    out[..., 0] = c * v[..., 0] - s * v[..., 1]
+    out[..., 1] = s * v[..., 0] + c * v[..., 1]
+    return out
+
+
+def runtime_frames(export: Path, cfg: EdgeConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run one export through the runtime: tick times (F,), feet vectors (F, 2, 30), stale (F, 2)."""
+    rec = read_moticon_export(export)
+    if rec.warnings:
+        raise ValueError(f"{export}: the runtime reader warned: {rec.warnings[0]}")
+    pipe = Pipeline(cfg)
+    frames = pipe.process(rec.samples())
+    t = np.array([f.t_s for f in frames])
+    return t, np.stack([f.feet for f in frames]), np.stack([f.stale for f in frames])
+
+
+def align_take(clip: MotionClip, t_s: np.ndarray, feet: np.ndarray, stale: np.ndarray) -> TakeArrays | None:
+    """Mocap joints at the runtime's tick times, in the runtime's world frame (see module doc)."""
+    both = ~stale.any(axis=1)
+    if both.sum() < 10:
+        return None
+    first, last = np.argmax(both), len(both) - np.argmax(both[::-1])  # trim one-insole start/end
+    t_s, feet = t_s[first:last], feet[first:last]
+    src_t = np.arange(clip.num_frames) / clip.fps
+    t_clip = np.clip(t_s, 0.0, src_t[-1])
+    flat = clip.positions_m.reshape(clip.num_frames, -1)
+    pos = np.stack([np.interp(t_clip, src_t, flat[:, k]) for k in range(flat.shape[1])], axis=1)
+    pos = pos.reshape(-1, 22, 3)[:, :, _MOCAP_TO_WORLD].astype(np.float64)
+    offsets = []
+    for foot, (ankle, toe) in enumerate((("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToeBase"))):
+        mocap_heading = _heading(pos[:, JOINT_INDEX[toe], :2] - pos[:, JOINT_INDEX[ankle], :2])
+        runtime_heading = _quat_heading(feet[:, foot, SL_QUAT])
+        offsets.append(runtime_heading - mocap_heading)
+    d = np.concatenate(offsets)
+    offset = float(np.arctan2(np.sin(d).mean(), np.cos(d).mean()))
+    pos = _rotate_z(pos, offset)
+    root = pos[:, 0, :]
+    disp = np.zeros_like(root)
+    disp[1:] = np.diff(root, axis=0)
+    return TakeArrays(
+        name=clip.name, subject=clip.subject, category=clip.category, mass_kg=0.0,
+        insole=feet[:, :, :25].reshape(len(t_s), 50).astype(np.float32),
+        joints=(pos - root[:, None, :]).astype(np.float32), root_disp=disp.astype(np.float32),
+    )  # fmt: skip
+
+
+def build_take(spec: TakeSpec) -> TakeArrays | None:
+    """Synthesise, export, re-read and align one take (runs in a worker process)."""
+    clip = load_clip(spec.path, spec.entry)
+    if spec.mirrored:
+        clip = mirror(clip)
+        clip = MotionClip(clip.name + "_mirror", clip.subject, clip.category, clip.fps, clip.positions_m, clip.source)
+    base = synthesize(clip, SynthConfig(mass_kg=spec.mass_kg, seed=spec.seed))
+    size = int(np.clip(base.size + spec.insole_size_offset, 1, 9))
+    rec = base if size == base.size else synthesize(clip, SynthConfig(mass_kg=spec.mass_kg, insole_size=size, seed=spec.seed))
+    with tempfile.TemporaryDirectory() as tmp:
+        export = Path(tmp) / f"{clip.name}.txt"
+        write_recording(rec, export, seed=spec.seed)
+        t_s, feet, stale = runtime_frames(export, EdgeConfig())
+    take = align_take(clip, t_s, feet, stale)
+    if take is not None:
+        take.mass_kg = spec.mass_kg
+    return take
+
+
+def plan_takes(mocap_dir: Path, seed: int, mirror_takes: bool) -> list[TakeSpec]:
+    """Every flat-ground take (plus its mirror image), each with its own mass, insole size and noise seed."""
+    rng = np.random.default_rng(seed)
+    specs = []
+    for rel, entry in sorted(read_manifest(mocap_dir).items()):
+        if entry.non_flat_reason is not None:
+            log.info("skip %s: %s (synthesis assumes a flat floor)", rel, entry.non_flat_reason)
+            continue
+        for mirrored in (False, True) if mirror_takes else (False,):
+            specs.append(TakeSpec(str(mocap_dir / rel), entry, mirrored, float(rng.uniform(50.0, 100.0)),
+                                  int(rng.integers(-1, 2)), int(rng.integers(0, 2**31 - 1))))  # fmt: skip
+    return specs
+
+
+def save_split(takes: list[TakeArrays], path: Path) -> None:
+    """Write one split in the npz format of the module doc."""
+    starts = np.cumsum([0] + [len(t.insole) for t in takes[:-1]]).astype(np.int64)
+    np.savez_compressed(
+        path,
+        insole=np.concatenate([t.insole for t in takes]),
+        joints=np.concatenate([t.joints for t in takes]),
+        root_disp=np.concatenate([t.root_disp for t in takes]),
+        take_start=starts,
+        take_subject=np.array([t.subject for t in takes]),
+        take_category=np.array([t.category for t in takes]),
+        take_name=np.array([t.name for t in takes]),
+        take_mass_kg=np.array([t.mass_kg for t in takes], dtype=np.float32),
+    )
+
+
+def build_dataset(mocap_dir: Path, out: Path, seed: int = 0, workers: int = 2, mirror_takes: bool = True,
+                  limit: int | None = None) -> dict[str, object]:  # fmt: skip
+    """Build every split; returns (and writes to ``out/summary.json``) hours per split and category."""
+    specs = plan_takes(mocap_dir, seed, mirror_takes)[:limit]
+    splits: dict[str, list[TakeArrays]] = defaultdict(list)
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for take in tqdm(pool.map(build_take, specs, chunksize=1), total=len(specs), desc="s2m-dataset"):
+            if take is not None:
+                splits[split_of(take.subject)].append(take)
+    out.mkdir(parents=True, exist_ok=True)
+    hours: dict[str, dict[str, float]] = {}
+    for split, takes in splits.items():
+        save_split(takes, out / f"{split}.npz")
+        per_cat: dict[str, float] = defaultdict(float)
+        for t in takes:
+            per_cat[t.category] += len(t.insole) / 30.0 / 3600.0
+        hours[split] = {k: round(v, 4) for k, v in sorted(per_cat.items())}
+    subjects = {s: sorted({t.subject for t in takes}) for s, takes in splits.items()}
+    summary = {"hours": hours, "subjects": subjects, "takes": {s: len(t) for s, t in splits.items()}, "seed": seed}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="s2m-dataset", description=__doc__.split("\n")[0])
+    ap.add_argument("--mocap", type=Path, default=DEFAULT_MOCAP_DIR, help="shared mocap folder (manifest.csv)")
+    ap.add_argument("--out", type=Path, default=Path("datasets/synth_v1"), help="output folder (outside git)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-mirror", action="store_true", help="skip the mirrored copy of every take")
+    ap.add_argument("--limit", type=int, default=None, help="only the first N takes (smoke runs)")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    summary = build_dataset(args.mocap, args.out, args.seed, args.workers, not args.no_mirror, args.limit)
+    for split, cats in summary["hours"].items():  # type: ignore[union-attr]
+        print(f"{split}: " + ", ".join(f"{c} {h * 60:.1f} min" for c, h in cats.items()))
+    print(json.dumps(summary))
+    return 0
