@@ -219,7 +219,7 @@ def evaluate(clips: list[MotionClip], shared: Path, cfg: SynthConfig) -> dict[st
         raise ValueError("no synthetic walk produced a steady gait cycle")
     physio = physionet_walks(shared / "data/insole/physionet_gaitpdb")
     physio_set = gc.merge([w.cycles for w in physio])
-    result: dict[str, object] = {"walks": {}, "sets": {}}
+    result: dict[str, object] = {"walks": {}}
     sets: dict[str, object] = {"physionet": physio_set, "real": {}, "synthetic": {}}
     for tag, walk in reals.items():
         matched, ok = match_cadence(walk, synth)
@@ -249,8 +249,9 @@ def evaluate(clips: list[MotionClip], shared: Path, cfg: SynthConfig) -> dict[st
         "speed_m_s": [round(w.speed_m_s or 0.0, 2) for w in synth],
     }  # fmt: skip
     result["real_vs_real"] = real_vs_real(reals)
+    result["config"] = f"mass {cfg.mass_kg:.0f} kg, insole size {cfg.insole_size or 'fitted to the foot'}, seed {cfg.seed}"
     result["_sets"] = sets
-    result["_walks"] = {"synthetic": synth, "physionet": physio}
+    result["_walks"] = {"synthetic": synth, "physionet": physio, "real": list(reals.values())}
     return result
 
 

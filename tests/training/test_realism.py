@@ -1,0 +1,107 @@
+"""Gait-cycle analysis and realism figures: known signals give known answers; real files give sane ones."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from s2m import gait_cycles as gc
+from s2m.realism import compare, hits, real_feet, real_walks, synth_feet
+from s2m.synth import LAYOUT_RELPATH, SynthConfig, synthesize
+from tests.training.synth_clips import standing_clip
+
+RATE = 100.0
+
+
+def _gait_force(stride_s: float, stance: float, cycles: int, bw_n: float = 700.0) -> np.ndarray:
+    """A double-hump force of one foot: ``cycles`` strides, contact for ``stance`` of each, 0 in swing."""
+    n = int(stride_s * RATE)
+    on = int(stance * n)
+    phase = np.linspace(0.0, 1.0, on)
+    hump = bw_n * (np.sin(np.pi * phase) * (1.0 - 0.25 * np.sin(2 * np.pi * phase) ** 2) + 0.05)
+    one = np.zeros(n)
+    one[:on] = hump
+    return np.concatenate([np.zeros(30), np.tile(one, cycles), np.zeros(30)])
+
+
+def _series(force: np.ndarray) -> gc.FootSeries:
+    ch = np.zeros((force.size, 25))
+    ch[:, gc.FORCE] = force
+    ch[:, gc.COP_X] = np.where(force > 50, np.linspace(-0.3, 0.3, force.size), 0.0)
+    ch[:, 0] = force / 100.0
+    return gc.FootSeries(RATE, ch)
+
+
+def test_find_cycles_known_gait_gives_stride_and_stance() -> None:
+    force = _gait_force(1.2, 0.62, 6)
+    cyc = gc.find_cycles(force, 49.0, RATE)
+    assert cyc.count == 5  # 6 contacts -> 5 complete heel-strike-to-heel-strike cycles
+    assert np.allclose(cyc.durations_s(RATE), 1.2)
+    assert np.allclose(cyc.stance_fraction(), 0.62, atol=0.02)
+
+
+def test_find_cycles_drops_outlier_stride() -> None:
+    force = np.concatenate([_gait_force(1.0, 0.6, 4), _gait_force(2.0, 0.6, 2)])
+    cyc = gc.find_cycles(force, 49.0, RATE)
+    assert np.allclose(cyc.durations_s(RATE), 1.0)
+
+
+def test_contact_runs_merges_flicker() -> None:
+    force = _gait_force(1.0, 0.6, 3)
+    force[40:42] = 0.0  # a 20 ms dropout inside the first contact
+    strikes, lifts = gc.contact_runs(force, 49.0, RATE)
+    assert strikes.size == 3 and lifts.size == 3
+
+
+def test_cycle_set_cadence_and_peak() -> None:
+    series = [_series(_gait_force(1.25, 0.6, 5))]
+    cs = gc.cycle_set(series, 700.0, 49.0)
+    assert cs.count == 4
+    assert cs.cadence_spm == pytest.approx(96.0)
+    assert cs.peak_force_bw.mean() == pytest.approx(1.05, abs=0.02)
+
+
+def test_correlation_and_rms() -> None:
+    x = np.sin(np.linspace(0, 6, 101))
+    assert gc.correlation(x, 2 * x + 1) == pytest.approx(1.0)
+    assert gc.correlation(x, -x) == pytest.approx(-1.0)
+    assert np.isnan(gc.correlation(x, np.ones_like(x)))
+    assert gc.rms(x, x + 0.5) == pytest.approx(0.5)
+
+
+def test_compare_identical_sets_hits_every_target() -> None:
+    rng = np.random.default_rng(0)
+    series = [_series(_gait_force(1.1, 0.6, 8) + rng.normal(0, 1, 30 + 8 * 110 + 30))]
+    series[0].channels[:, 16:22] = rng.normal(0, 1, (series[0].channels.shape[0], 6)).cumsum(0)
+    cs = gc.cycle_set(series, 700.0, 49.0)
+    fig = compare(cs, cs)
+    assert fig["force_bw_corr"] == pytest.approx(1.0) and fig["cells_within"] == 12
+    assert all(hits(fig).values())
+
+
+def test_real_walks_body_weight_and_cadence(shared_dir: Path) -> None:
+    walks, standing = real_walks(shared_dir / "data/insole/moticon_opengo")
+    assert set(walks) == {"normal", "slow", "fast"}
+    for tag, w in walks.items():
+        assert 600.0 < w.body_weight_n < 1200.0, (tag, w.body_weight_n)
+        assert w.cycles.count >= 5
+        assert 0.5 < w.cycles.stance_fraction.mean() < 0.75
+        assert np.isfinite(standing[tag])
+    assert walks["slow"].cycles.cadence_spm < walks["normal"].cycles.cadence_spm < walks["fast"].cycles.cadence_spm
+
+
+def test_real_feet_fill_one_sided_rows(moticon_exports: list[Path]) -> None:
+    left, right = real_feet(moticon_exports[0])
+    assert left.channels.shape == right.channels.shape
+    assert np.all(np.isfinite(left.channels)) and np.all(np.isfinite(right.channels))
+
+
+def test_synth_feet_standing_has_no_cycles_but_full_weight(shared_dir: Path) -> None:
+    cfg = SynthConfig(layout_path=shared_dir / LAYOUT_RELPATH, seed=1)
+    feet = synth_feet(synthesize(standing_clip(), cfg))
+    bw = cfg.mass_kg * 9.80665
+    assert gc.cycle_set(feet, bw, 0.07 * bw).count == 0
+    total = feet[0].channels[50:-50, gc.FORCE] + feet[1].channels[50:-50, gc.FORCE]
+    assert total.mean() == pytest.approx(bw, rel=0.02)

@@ -1,0 +1,177 @@
+"""Markdown report of :func:`s2m.realism.evaluate` (tables, PNG plots, per-channel statistics)."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from s2m import gait_cycles as gc
+from s2m.realism import TARGETS, Walk, cell_share
+from s2m.realism_plots import plot_cadence_speed, plot_cell_share, plot_waveforms
+
+log = logging.getLogger(__name__)
+
+_CHANNEL_NAMES = [*(f"pressure_{i}" for i in range(1, 17)), "acc_x", "acc_y", "acc_z",
+                  "gyro_x", "gyro_y", "gyro_z", "total_force", "cop_x", "cop_y"]  # fmt: skip
+
+_LIMITS = """\
+## What limits realism
+
+- **One real subject, many synthetic ones.** The real walks are one person in shoes (size 7 insoles); the
+  synthetic side pools 10+ CMU subjects, so its mean waveform is smoother and its per-cell loading is a
+  population guess. The per-cell weights were scaled once on the real *normal* walk: its 12/12 cell hit is
+  in-sample; slow and fast are the honest check (same subject, other speeds).
+- **Slow walking is barely in the mocap.** Only one CMU `walk` take matches the real slow cadence (~59 steps/min)
+  within ±10 %, so the slow-walk figures rest on a handful of cycles of one other person.
+- **Mocap COM and foot kinematics are low-passed** (10 Hz COM, 16 Hz feet) to keep marker noise out of second
+  derivatives. That rounds the double hump of the vertical force: the real fast walk has a 1.35 BW peak and a
+  0.35 BW mid-stance valley that the CMU fast walks do not reach, and the heel-strike / toe-off IMU bursts
+  (acc Z, acc X spikes of several g) are only partly restored by the modelled impact transient.
+- **The real insole force is not the true ground reaction force.** Quiet standing reads 10-20 % below the
+  cycle-mean force of the same recording (see body-weight table), i.e. the sensor response is non-linear /
+  hysteretic; synthesis uses an ideal linear sensor (force = m (g + a_com,y)).
+- **Foot roll and yaw are weakly observable from a 4-joint leg.** Only ankle, toe base and knee are known, so
+  inversion/eversion (acc Y, gyro X) and toe-out rotation (gyro Z) come from a damped shank-plane roll; these
+  lateral channels are the least realistic (their real-vs-real agreement is also the lowest).
+"""
+
+
+def channel_stats(feet: list[gc.FootSeries]) -> tuple[np.ndarray, np.ndarray]:
+    """(50,) mean and std of left 25 then right 25 channels over pooled (left, right) feet pairs."""
+    left = np.concatenate([f.channels for f in feet[0::2]])
+    right = np.concatenate([f.channels for f in feet[1::2]])
+    both = np.concatenate([left, right], axis=1)
+    return both.mean(axis=0), both.std(axis=0)
+
+
+def _fmt(v: object) -> str:
+    if isinstance(v, bool):
+        return "**hit**" if v else "miss"
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    return str(v)
+
+
+def _acceptance_table(walks: dict[str, dict]) -> list[str]:
+    rows = [("force/BW waveform corr", "force_bw_corr", None, f"≥ {TARGETS['force_corr']}", "force"),
+            ("CoP X (stance) corr", "cop_x_corr", None, f"≥ {TARGETS['cop_x_corr']}", "cop_x"),
+            ("gyro Y (pitch) corr", "gyro_y_corr", None, f"≥ {TARGETS['gyro_pitch_corr']}", "gyro_pitch"),
+            ("acc X corr", "acc_x_corr", None, f"≥ {TARGETS['acc_corr']}", "acc_x"),
+            ("acc Y corr", "acc_y_corr", None, f"≥ {TARGETS['acc_corr']}", "acc_y"),
+            ("acc Z corr", "acc_z_corr", None, f"≥ {TARGETS['acc_corr']}", "acc_z"),
+            ("stance fraction", "stance_syn", "stance_real", "±4 pp", "stance"),
+            ("peak force / BW", "peak_bw_syn", "peak_bw_real", "±15 %", "peak_force"),
+            ("cells within ±30 % (top 12)", "cells_within", None, "12", "cells")]  # fmt: skip
+    tags = list(walks)
+    out = ["| figure | target | " + " | ".join(f"{t}: synthetic (real)" for t in tags) + " |",
+           "|---|---|" + "---|" * len(tags)]  # fmt: skip
+    for label, key, real_key, target, hit in rows:
+        cells = []
+        for t in tags:
+            w = walks[t]
+            value = _fmt(w[key]) + (f" ({_fmt(w[real_key])})" if real_key else "")
+            cells.append(f"{value} {_fmt(w['hits'][hit])}")
+        out.append(f"| {label} | {target} | " + " | ".join(cells) + " |")
+    return out
+
+
+def _other_table(walks: dict[str, dict]) -> list[str]:
+    keys = ["cadence_real", "cadence_syn", "cadence_matched", "real_cycles", "synthetic_cycles", "synthetic_clips",
+            "bw_cycle_mean_n", "bw_standing_n", "force_bw_rms", "cop_x_rms", "acc_x_rms", "acc_y_rms", "acc_z_rms",
+            "gyro_x_corr", "gyro_x_rms", "gyro_y_rms", "gyro_z_corr", "gyro_z_rms", "cells_worst_rel",
+            "force_corr_physionet_vs_real"]  # fmt: skip
+    tags = list(walks)
+    out = ["| figure | " + " | ".join(tags) + " |", "|---|" + "---|" * len(tags)]
+    out += [f"| {k} | " + " | ".join(_fmt(walks[t][k]) for t in tags) + " |" for k in keys]
+    return out
+
+
+def _stats_table(shared: Path, syn: tuple[np.ndarray, np.ndarray], real: tuple[np.ndarray, np.ndarray]) -> list[str]:
+    ref = json.loads((shared / "data/reference/underpressure_channel_stats.json").read_text(encoding="utf-8"))
+    chans = ref["channels"]
+    out = ["| channel | UnderPressure mean (std) | synthetic walks | real Moticon walks |", "|---|---|---|---|"]
+    for i, side in enumerate(("left", "right")):
+        for j, name in enumerate(_CHANNEL_NAMES):
+            key = f"{side}_{name}"
+            k = 25 * i + j
+            up = chans.get(key)
+            up_s = f"{up['mean']:.2f} ({up['std']:.2f})" if up else "n/a"
+            if name.startswith("acc"):
+                up_s += " (world frame, not comparable)"
+            out.append(f"| {key} | {up_s} | {syn[0][k]:.2f} ({syn[1][k]:.2f}) | {real[0][k]:.2f} ({real[1][k]:.2f}) |")
+    return out
+
+
+def write_report(result: dict, out_md: Path, shared: Path) -> None:
+    """Write ``out_md`` and its PNGs under ``<out_md stem>/`` (e.g. docs/realism.md + docs/realism/*.png)."""
+    img_dir = out_md.parent / out_md.stem
+    img_dir.mkdir(parents=True, exist_ok=True)
+    sets = result["_sets"]
+    synth: list[Walk] = result["_walks"]["synthetic"]
+    physio: list[Walk] = result["_walks"]["physionet"]
+    reals: list[Walk] = result["_walks"]["real"]
+    plot_waveforms(sets["real"], sets["synthetic"], sets["physionet"], img_dir / "waveforms.png")
+    plot_cadence_speed([(w.speed_m_s or 0.0, w.cycles.cadence_spm) for w in synth],
+                       [(w.speed_m_s, w.cycles.cadence_spm) for w in physio if w.speed_m_s],
+                       {t: s.cadence_spm for t, s in sets["real"].items()}, img_dir / "cadence_speed.png")  # fmt: skip
+    plot_cell_share({t: cell_share(s) for t, s in sets["real"].items()},
+                    {t: cell_share(s) for t, s in sets["synthetic"].items()}, img_dir / "cell_share.png")  # fmt: skip
+    walks = result["walks"]
+    syn_stats = channel_stats([f for w in synth for f in w.feet])
+    real_stats = channel_stats([f for w in reals for f in w.feet])
+    pn = result["physionet"]
+    rel = img_dir.name
+    lines = [
+        "# Realism of synthetic insole walking",
+        "",
+        "Generated by `s2m-realism` (training/s2m/realism.py); do not edit by hand. Synthetic: every shared CMU",
+        f"take of category `walk` ({result['synthetic']['clips']} takes, {result['synthetic']['cycles']} steady "
+        f"cycles), {result['config']}. Real: the three Moticon OpenGo walks (normal/slow/fast, one subject, "
+        f"size 7) and {pn['walks']} PhysioNet gaitpdb control walks ({pn['cycles']} cycles).",
+        "",
+        "Method: heel strike / toe off where a foot's force crosses 7 % of body weight; steady cycles only "
+        "(0.6-2.6 s, within 25 % of the median); left and right pooled (their exported axes mirror each other); "
+        "waveforms normalised to 0-100 % of the cycle (CoP X: of stance, because CoP is 0 in swing). Each real "
+        "walk is compared with the synthetic takes whose cadence is within ±10 % of it. Correlations are "
+        "Pearson correlations of the mean cycle waveforms.",
+        "",
+        "**Body weight of the real subject is unknown**: estimated as the mean left+right force over whole gait "
+        "cycles (= body weight in steady walking). Quiet standing at the start of each recording reads lower "
+        "(table below); synthetic walks use the known mass.",
+        "",
+        "## Acceptance figures",
+        "",
+        *_acceptance_table(walks),
+        "",
+        "Real walks among themselves (the ceiling): "
+        + "; ".join(f"{k}: force {v['force_bw']:.2f}, CoP X {v['cop_x']:.2f}, gyro Y {v['gyro_y']:.2f}, "
+                    f"acc X/Y/Z {v['acc_x']:.2f}/{v['acc_y']:.2f}/{v['acc_z']:.2f}"
+                    for k, v in result["real_vs_real"].items()) + ".",  # fmt: skip
+        "",
+        f"![waveforms]({rel}/waveforms.png)",
+        "",
+        "## Other figures",
+        "",
+        *_other_table(walks),
+        "",
+        f"PhysioNet (force only): cadence {pn['cadence_spm']:.1f} steps/min, stance {pn['stance']:.3f}, peak "
+        f"{pn['peak_bw']:.2f} x cycle-mean force; force waveform vs all synthetic cycles: corr "
+        f"{pn['force_corr_vs_synthetic']:.3f}. PhysioNet's 8 sensors under-read body weight, so its force is "
+        "normalised by its own cycle-mean force.",
+        "",
+        f"![cadence vs speed]({rel}/cadence_speed.png) ![cell share]({rel}/cell_share.png)",
+        "",
+        _LIMITS,
+        "## Per-channel mean (std) vs UnderPressure",
+        "",
+        "UnderPressure mixes activities (walking, standing, running...) of 9 subjects; the synthetic and real "
+        "columns are walking recordings only, so expect lower pressure/force means in UnderPressure.",
+        "",
+        *_stats_table(shared, syn_stats, real_stats),
+        "",
+    ]
+    out_md.write_text("\n".join(lines), encoding="utf-8")
+    log.info("wrote %s and %s/*.png", out_md, img_dir)
