@@ -29,6 +29,7 @@ import imufusion
 import numpy as np
 
 from edge.config import OrientationConfig
+from edge.rotations import quat_multiply  # re-exported: edge.orientation.quat_multiply stays public
 from edge.samples import ACC_LIMIT_G, GYRO_LIMIT_DPS, InsoleSample, Side, foot_frame_imu
 
 log = logging.getLogger(__name__)
@@ -97,21 +98,6 @@ class FootState:
     def cop(self) -> np.ndarray:
         """(2,) float32, normalised CoP."""
         return self.sample.cop
-
-
-def quat_multiply(a: Sequence[float], b: Sequence[float]) -> list[float]:
-    """Hamilton product a * b of (w, x, y, z) quaternions (imufusion's Python API has no product).
-
-    Plain floats on purpose: at 200 updates/s this runs in a third of the time of numpy on 4-vectors.
-    """
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return [
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ]
 
 
 def quat_to_euler_deg(quat_wxyz: np.ndarray) -> np.ndarray:

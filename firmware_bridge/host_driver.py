@@ -179,6 +179,7 @@ class BridgeDriver:
         self._trackers = (SequenceTracker(), SequenceTracker())
         self._clock = DeviceClock()
         self._pending: list[p.SamplePacket] = []
+        self._early: list[InsoleSample] = []
         self._command_id = 0
         self._deadline = self._resend_at = self._retry_at = 0.0
         self._ever_streamed = False
@@ -198,7 +199,7 @@ class BridgeDriver:
             self.close()
         self._connect()
         while self.state is not State.STREAMING:
-            self._pump(self._deadline)
+            self._early += self._pump(self._deadline)  # samples right behind the ack: poll() returns them
             if self.state is State.DISCONNECTED:  # handshake failed; _fail stored why
                 self.state = State.CLOSED
                 raise SourceError(self.last_error)
@@ -214,7 +215,7 @@ class BridgeDriver:
         if self.state is State.CLOSED:
             raise PortNotOpenError(f"serial port {self.port}: poll() before open() or after close()")
         end = time.monotonic() + max(0.0, timeout_s)
-        out: list[InsoleSample] = []
+        out, self._early = self._early, []
         while not out:
             if self.state is State.DISCONNECTED and time.monotonic() >= self._retry_at:
                 self._try_reconnect()
@@ -231,6 +232,7 @@ class BridgeDriver:
         if self._serial is not None and self.state is State.STREAMING:
             self._send(p.ConfigPacket(self._next_command_id(), self.cfg.sample_rate_hz, False), quiet=True)
         self._close_port()
+        self._early.clear()
         self.state = State.CLOSED
 
     def __enter__(self) -> BridgeDriver:

@@ -480,7 +480,7 @@ def main(argv: list[str] | None = None) -> int:
         identity = BridgeIdentity(protocol_version=args.protocol_version, native_rate_hz=args.rate_hz)
         sim = BridgeSimulator(samples, link_path=args.link, speed=args.speed, faults=faults, identity=identity,
                               clock_start_us=args.clock_start_us, wait_for_start=not args.no_wait)
-    except (EdgeError, ValueError) as e:
+    except (EdgeError, ValueError, ImportError) as e:  # ImportError: a source module not installed
         print(f"bridge-sim: {e}", file=sys.stderr)
         return 1
     sim.start()

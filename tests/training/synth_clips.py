@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+from s2m.motion import MotionClip
 
 from edge.skeleton import JOINT_INDEX, JOINT_NAMES
-from s2m.motion import MotionClip
 
 # Standing pose, metres, Y up, facing +Z, body-left = +X. Ankle 8 cm and toe base 2 cm above the floor.
 _LEFT_HALF = {
@@ -41,7 +41,9 @@ def standing_pose() -> np.ndarray:
 
 def clip_from(positions: np.ndarray, fps: float = 120.0, name: str = "analytic") -> MotionClip:
     """Wrap (T, 22, 3) positions as a clip."""
-    return MotionClip(name=name, subject="test", category="test", fps=fps, positions_m=positions.astype(np.float32))
+    return MotionClip(
+        name=name, subject="test", category="test", fps=fps, positions_m=positions.astype(np.float32)
+    )
 
 
 def standing_clip(seconds: float = 3.0, fps: float = 120.0) -> MotionClip:

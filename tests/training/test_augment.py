@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from edge.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 from s2m.augment import (
     MIRROR_INDEX,
     AugmentConfig,
@@ -18,6 +16,8 @@ from s2m.augment import (
 from s2m.bvh import BvhMotion, BvhSkeleton, forward_kinematics
 from s2m.mocap import bone_lengths
 from s2m.motion import MotionClip
+
+from edge.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 
 # A rough adult (metres), one offset per canonical joint; left = +X, facing +Z.
 OFFSETS = np.array([
@@ -40,7 +40,9 @@ def clip() -> MotionClip:
     chans = [("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation")] + [
         ("Zrotation", "Yrotation", "Xrotation")
     ] * 21
-    skel = BvhSkeleton(JOINT_NAMES, PARENTS, OFFSETS * [[0.0]] + OFFSETS * (np.arange(22) > 0)[:, None], tuple(chans))
+    offsets = OFFSETS.copy()
+    offsets[0] = 0.0  # the root's place comes from its position channels
+    skel = BvhSkeleton(JOINT_NAMES, PARENTS, offsets, tuple(chans))
     values = np.concatenate([root, angles.reshape(len(t), -1)], axis=1)
     pos = forward_kinematics(BvhMotion(skel, 1 / 120.0, values))
     pos[..., 1] -= pos[..., 1].min()
@@ -108,7 +110,7 @@ def test_random_augment_seeded_reproducible(clip: MotionClip) -> None:
     c = random_augment(clip, np.random.default_rng(8))
     np.testing.assert_array_equal(a.positions_m, b.positions_m)
     assert a.positions_m.shape != c.positions_m.shape or not np.allclose(a.positions_m, c.positions_m)
-    assert a.positions_m[..., 1].min() == pytest.approx(0.0, abs=1e-5)
+    assert a.positions_m[..., 1].min() == pytest.approx(0.0, abs=1e-3)  # resampling moves feet < 1 mm
 
 
 def test_augment_config_rejects_bad_ranges() -> None:

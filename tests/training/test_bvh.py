@@ -7,10 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
-
 from s2m.bvh import BvhError, clip_to_bvh, format_bvh, forward_kinematics, parse_bvh, read_bvh, write_bvh
-from s2m.mocap import read_manifest, load_clip
+from s2m.mocap import load_clip, read_manifest
+from scipy.spatial.transform import Rotation
 
 TWO_JOINTS = """HIERARCHY
 ROOT hip
@@ -35,13 +34,17 @@ Frame Time: 0.0083333
 """
 
 
-def _two_joint_text(root: str = "Zrotation Yrotation Xrotation", knee: str = "Zrotation Xrotation Yrotation") -> str:
+def _two_joint_text(
+    root: str = "Zrotation Yrotation Xrotation", knee: str = "Zrotation Xrotation Yrotation"
+) -> str:
     return TWO_JOINTS.replace("{root}", root).replace("{knee}", knee)
 
 
 @pytest.mark.parametrize("root_order,knee_order", [("ZYX", "ZXY"), ("XYZ", "YZX"), ("YXZ", "XZY")])
 def test_forward_kinematics_any_euler_order_matches_scipy(root_order: str, knee_order: str) -> None:
-    text = _two_joint_text(" ".join(f"{a}rotation" for a in root_order), " ".join(f"{a}rotation" for a in knee_order))
+    text = _two_joint_text(
+        " ".join(f"{a}rotation" for a in root_order), " ".join(f"{a}rotation" for a in knee_order)
+    )
     motion = parse_bvh(text, "two.bvh")
     pos = forward_kinematics(motion)
     assert pos.shape == (2, 3, 3) and motion.skeleton.names == ("hip", "knee", "knee/End")
@@ -54,7 +57,9 @@ def test_forward_kinematics_any_euler_order_matches_scipy(root_order: str, knee_
 
 
 def test_parse_bvh_tabs_and_blank_lines_accepted() -> None:
-    text = _two_joint_text().replace("Frames: 2", "Frames:\t2").replace("Frame Time: ", "Frame Time:\t") + "\n\n"
+    text = (
+        _two_joint_text().replace("Frames: 2", "Frames:\t2").replace("Frame Time: ", "Frame Time:\t") + "\n\n"
+    )
     assert parse_bvh(text).num_frames == 2
 
 
@@ -62,7 +67,11 @@ def test_parse_bvh_tabs_and_blank_lines_accepted() -> None:
     "bad,line,what",
     [
         (("OFFSET 0 -40 0", "OFFSET 0 -40"), 9, "expected a number"),
-        (("CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 3 Zrotation Qrotation Yrotation"), 9, "unknown channel"),
+        (
+            ("CHANNELS 3 Zrotation Xrotation Yrotation", "CHANNELS 3 Zrotation Qrotation Yrotation"),
+            9,
+            "unknown channel",
+        ),
         (("-1 91 3 -30 5 60 70 -10 20", "-1 91 3 -30 5 60 70 -10"), 20, "expected 9 channel values, got 8"),
         (("-1 91 3 -30 5 60 70 -10 20", "-1 91 3 -30 5 60 70 -10 abc"), 20, "expected 9 numbers"),
         (("Frames: 2", "Frames: 3"), 17, "header says 3 frames, file has 2"),
@@ -84,7 +93,9 @@ def test_write_bvh_roundtrip_same_values(tmp_path: Path) -> None:
     motion = parse_bvh(_two_joint_text(), "two.bvh")
     write_bvh(motion, tmp_path / "out.bvh")
     again = read_bvh(tmp_path / "out.bvh")
-    assert again.skeleton.names == motion.skeleton.names and again.skeleton.channels == motion.skeleton.channels
+    assert (
+        again.skeleton.names == motion.skeleton.names and again.skeleton.channels == motion.skeleton.channels
+    )
     np.testing.assert_allclose(again.values, motion.values, atol=1e-6)
     np.testing.assert_allclose(forward_kinematics(again), forward_kinematics(motion), atol=1e-5)
     assert format_bvh(again) == format_bvh(motion)
@@ -103,7 +114,7 @@ def test_every_shared_bvh_parses_and_fk_is_finite(shared_dir: Path) -> None:
 
 
 def test_clip_to_bvh_reloads_same_positions_every_variant(shared_dir: Path, tmp_path: Path) -> None:
-    """One take per folder (every skeleton variant): canonical BVH → read → FK within 1 mm (measured ~3 µm)."""
+    """One take per folder (every variant): canonical BVH → read → FK within 1 mm (measured ~3 µm)."""
     mocap = shared_dir / "data" / "mocap"
     manifest = read_manifest(mocap)
     firsts = {rel.split("/")[0]: rel for rel in sorted(manifest, reverse=True)}

@@ -7,11 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from edge.skeleton import JOINT_INDEX, JOINT_NAMES
 from s2m.bvh import BvhSkeleton, read_bvh
-from s2m.motion import MotionClip
 from s2m.mocap import (
+    TOES,
     ManifestEntry,
     bone_lengths,
     canonical_spec,
@@ -21,11 +19,13 @@ from s2m.mocap import (
     load_clip,
     read_manifest,
     resample_positions,
-    TOES,
     stance_contact_heights,
     stance_mask,
     units_to_metres,
 )
+from s2m.motion import MotionClip
+
+from edge.skeleton import JOINT_INDEX, JOINT_NAMES
 
 
 def _entry(subject: str = "CMU 35", notes: str = "", category: str = "walk") -> ManifestEntry:
@@ -49,7 +49,12 @@ def test_manifest_entry_subject_id_split_safe(subject: str, expected: str) -> No
 
 
 def test_manifest_entry_rest_frames_and_flatness_from_notes() -> None:
-    assert _entry(notes="... fps 120 inferred from gait cadence; frame 0 is a rest pose; ...").leading_rest_frames == 1
+    assert (
+        _entry(
+            notes="... fps 120 inferred from gait cadence; frame 0 is a rest pose; ..."
+        ).leading_rest_frames
+        == 1
+    )
     assert _entry(notes="Frame Time header changed ...; frame 0 is a T-pose").leading_rest_frames == 1
     assert _entry(notes="T-pose frame dropped").leading_rest_frames == 0
     assert _entry(category="stairs (climb 3 steps, NON-FLAT)").non_flat_reason is not None
@@ -96,7 +101,9 @@ def test_fit_floor_recovers_tilt_and_level_floor_removes_it() -> None:
 def test_resample_positions_keeps_bone_lengths_and_span() -> None:
     rng = np.random.default_rng(0)
     t = np.arange(240) / 120.0
-    dirs = np.stack([np.sin(3 * t + k) for k in range(66)], 1).reshape(-1, 22, 3) + rng.normal(0, 0.01, (1, 22, 3))
+    dirs = np.stack([np.sin(3 * t + k) for k in range(66)], 1).reshape(-1, 22, 3) + rng.normal(
+        0, 0.01, (1, 22, 3)
+    )
     dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
     pos = np.zeros_like(dirs)
     from edge.skeleton import PARENTS
@@ -120,7 +127,7 @@ def mocap(shared_dir: Path) -> tuple[Path, dict[str, ManifestEntry], list[Motion
 
 
 def test_load_all_every_take_loads_fast(mocap: tuple) -> None:
-    root, manifest, clips, seconds = mocap
+    _, manifest, clips, seconds = mocap
     assert len(clips) == len(manifest) == 288 and seconds < 90.0
     by_name = {Path(k).stem: v for k, v in manifest.items()}
     for c in clips:
@@ -141,15 +148,18 @@ def test_load_all_rest_pose_frame_dropped(mocap: tuple) -> None:
 
 
 def test_load_all_bone_lengths_constant_per_take(mocap: tuple) -> None:
-    spreads = {c.name: float(np.ptp(bone_lengths(c.positions_m.astype(np.float64)), axis=0).max()) for c in mocap[2]}
+    spreads = {
+        c.name: float(np.ptp(bone_lengths(c.positions_m.astype(np.float64)), axis=0).max()) for c in mocap[2]
+    }
     worst = max(spreads, key=spreads.get)
     assert spreads[worst] < 1e-3, f"{worst}: bone length spread {spreads[worst] * 1e3:.3f} mm"
 
 
 def test_load_all_stance_feet_on_floor_flat_takes(mocap: tuple) -> None:
-    """Flat-ground takes: each foot's median stance toe-base height is within 2 cm of y = 0 in >= 97 % of takes
-    and within 3 cm in all (measured: 4 of 260 between 2 and 3 cm, left/right toe-height asymmetries of 4-5 cm
-    in salsa_26, 127_27, basketball_signal_3, and 16_03); >= 88 % of all stance phases lie within 2 cm.
+    """Flat-ground takes: each foot's median stance toe-base height is within 2 cm of y = 0 in >= 97 % of
+    takes and within 3 cm in all (measured: 4 of 260 between 2 and 3 cm: left/right toe-height asymmetries
+    of 4-5 cm in salsa_26, 127_27, basketball_signal_3, and 16_03); >= 88 % of all stance phases lie
+    within 2 cm.
 
     Excluded (manifest/README, not flat): uneven terrain 03_*, stairs 14_21-23, obstacles 127_33-36,
     dive-rolls 127_23/24 (body on the floor), irregular stance heights 27_01.

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from s2m import gait_cycles as gc
 from s2m.realism import compare, hits, real_feet, real_walks, synth_feet
 from s2m.synth import LAYOUT_RELPATH, SynthConfig, synthesize
+
 from tests.training.synth_clips import standing_clip
 
 RATE = 100.0
@@ -30,7 +30,7 @@ def _series(force: np.ndarray) -> gc.FootSeries:
     ch = np.zeros((force.size, 25))
     ch[:, gc.FORCE] = force
     ch[:, gc.COP_X] = np.where(force > 50, np.linspace(-0.3, 0.3, force.size), 0.0)
-    ch[:, 0] = force / 100.0
+    ch[:, :16] = force[:, None] / 100.0 * np.linspace(1.0, 2.0, 16)
     return gc.FootSeries(RATE, ch)
 
 
@@ -89,7 +89,11 @@ def test_real_walks_body_weight_and_cadence(shared_dir: Path) -> None:
         assert w.cycles.count >= 5
         assert 0.5 < w.cycles.stance_fraction.mean() < 0.75
         assert np.isfinite(standing[tag])
-    assert walks["slow"].cycles.cadence_spm < walks["normal"].cycles.cadence_spm < walks["fast"].cycles.cadence_spm
+    assert (
+        walks["slow"].cycles.cadence_spm
+        < walks["normal"].cycles.cadence_spm
+        < walks["fast"].cycles.cadence_spm
+    )
 
 
 def test_real_feet_fill_one_sided_rows(moticon_exports: list[Path]) -> None:
@@ -105,3 +109,31 @@ def test_synth_feet_standing_has_no_cycles_but_full_weight(shared_dir: Path) -> 
     assert gc.cycle_set(feet, bw, 0.07 * bw).count == 0
     total = feet[0].channels[50:-50, gc.FORCE] + feet[1].channels[50:-50, gc.FORCE]
     assert total.mean() == pytest.approx(bw, rel=0.02)
+
+
+def test_evaluate_and_report_on_three_walks(shared_dir: Path, tmp_path: Path) -> None:
+    import json
+
+    from s2m import mocap
+    from s2m.realism import evaluate
+    from s2m.realism_report import write_report
+
+    root = shared_dir / "data/mocap"
+    manifest = mocap.read_manifest(root)
+    files = ["cmu_bvh_fvc/35_02.bvh", "cmu_asfamc_maxxgx/02_01.bvh", "cmu_asfamc_visdoom/07_04.bvh"]
+    clips = [mocap.load_clip(root / f, manifest[f]) for f in files]
+    cfg = SynthConfig(layout_path=shared_dir / LAYOUT_RELPATH)
+    result = evaluate(clips, shared_dir, cfg)
+    assert set(result["walks"]) == {"normal", "slow", "fast"}
+    for fig in result["walks"].values():
+        assert -1.0 <= fig["force_bw_corr"] <= 1.0 and set(fig["hits"]) >= {"force", "cop_x", "stance"}
+    json.dumps({k: v for k, v in result.items() if not k.startswith("_")})
+    out = tmp_path / "realism.md"
+    write_report(result, out, shared_dir)
+    text = out.read_text(encoding="utf-8")
+    assert "## Acceptance figures" in text and "| force/BW waveform corr |" in text
+    assert {p.name for p in (tmp_path / "realism").glob("*.png")} == {
+        "waveforms.png",
+        "cadence_speed.png",
+        "cell_share.png",
+    }

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from edge.samples import Side, foot_frame_imu, make_sample
 from s2m.synth import LAYOUT_RELPATH, SynthConfig, synthesize
 from s2m.synth_force import load_layout
 from s2m.synth_imu import mounting_rotation
 from s2m.synth_kinematics import GRAVITY_M_S2
+
+from edge.samples import Side, foot_frame_imu, make_sample
 from tests.training.synth_clips import foot_pitch_clip, heel_pitched_clip, spinning_clip, standing_clip
 
 MASS_KG = 72.0

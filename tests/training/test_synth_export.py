@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from s2m.moticon_writer import ExportHeader, column_line
+from s2m.synth import LAYOUT_RELPATH, NuisanceParams, SynthConfig, synthesize, write_recording
 
 from edge.moticon_export import read_moticon_export
 from edge.samples import Side
-from s2m.moticon_writer import ExportHeader, column_line
-from s2m.synth import LAYOUT_RELPATH, NuisanceParams, SynthConfig, synthesize, write_recording
 from tests.training.synth_clips import spinning_clip
 
 
@@ -32,7 +32,9 @@ def test_column_line_matches_real_export_exactly(moticon_exports: list[Path]) ->
         assert _header_lines(path)[-1] == column_line()
 
 
-def test_written_export_has_real_header_keys_in_order(tmp_path: Path, cfg: SynthConfig, moticon_exports: list[Path]) -> None:
+def test_written_export_has_real_header_keys_in_order(
+    tmp_path: Path, cfg: SynthConfig, moticon_exports: list[Path]
+) -> None:
     rec = synthesize(spinning_clip(20.0), cfg)
     out = tmp_path / "a.txt"
     write_recording(rec, out, seed=cfg.seed, start=dt.datetime(2024, 5, 6, 7, 8, 9, 123000))
@@ -69,7 +71,9 @@ def test_written_export_number_formats(tmp_path: Path, cfg: SynthConfig, moticon
         return line.endswith("\t\t") and "\t\t" not in line[:-2]
 
     ours = next(line for line in out.read_text(encoding="utf-8").splitlines()[9:] if full_row(line))
-    real = next(line for line in moticon_exports[0].read_text(encoding="utf-8").splitlines()[9:] if full_row(line))
+    real = next(
+        line for line in moticon_exports[0].read_text(encoding="utf-8").splitlines()[9:] if full_row(line)
+    )
     ours_fields, real_fields = ours.split("\t"), real.split("\t")
     assert len(ours_fields) == len(real_fields) == 53
     for a, b in zip(ours_fields, real_fields, strict=True):

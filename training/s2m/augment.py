@@ -1,6 +1,6 @@
-"""Per-clip motion augmentation on the canonical skeleton (numpy, seeded): mirror, yaw, playback speed, body size.
+"""Per-clip augmentation on the canonical skeleton (numpy, seeded): mirror, yaw, playback speed, body size.
 
-Every function takes and returns a :class:`~s2m.motion.MotionClip` (positions in metres, Y-up, floor y = 0) and
+Every function takes and returns a :class:`~s2m.motion.MotionClip` (metres, Y-up, floor y = 0) and
 keeps name, subject, category and source, so that subject splits still hold for augmented clips.
 """
 
@@ -33,7 +33,9 @@ MIRROR_INDEX = _mirror_index()
 
 
 def _with_positions(clip: MotionClip, positions_m: np.ndarray, fps: float | None = None) -> MotionClip:
-    return dataclasses.replace(clip, positions_m=positions_m.astype(np.float32), fps=clip.fps if fps is None else fps)
+    return dataclasses.replace(
+        clip, positions_m=positions_m.astype(np.float32), fps=clip.fps if fps is None else fps
+    )
 
 
 def mirror(clip: MotionClip) -> MotionClip:
@@ -95,11 +97,15 @@ class AugmentConfig:
         for name in ("yaw_range_rad", "speed_range", "size_range"):
             low, high = getattr(self, name)
             if low > high or (name != "yaw_range_rad" and low <= 0):
-                raise ValueError(f"{name} must be (low, high) with low <= high (and > 0 for factors), got {low, high}")
+                raise ValueError(
+                    f"{name} must be (low, high) with low <= high (and > 0 for factors), got {low, high}"
+                )
 
 
-def random_augment(clip: MotionClip, rng: np.random.Generator, config: AugmentConfig | None = None) -> MotionClip:
-    """One random augmentation of ``clip``: mirror (maybe), yaw, speed, size, drawn from ``rng`` in that order."""
+def random_augment(
+    clip: MotionClip, rng: np.random.Generator, config: AugmentConfig | None = None
+) -> MotionClip:
+    """One random augmentation: mirror (maybe), yaw, speed, size, drawn from ``rng`` in that order."""
     cfg = config or AugmentConfig()
     out = mirror(clip) if rng.random() < cfg.mirror_prob else clip
     yaw, speed, size = (rng.uniform(*r) for r in (cfg.yaw_range_rad, cfg.speed_range, cfg.size_range))

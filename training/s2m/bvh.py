@@ -1,8 +1,8 @@
 """BVH motion files: a reader for every channel/Euler order, vectorised forward kinematics, and a writer.
 
-A BVH rotation channel list ``Zrotation Yrotation Xrotation`` means R = Rz·Ry·Rx (intrinsic, in channel order);
-a joint's global transform is ``G_j = G_parent · T(offset_j + position channels) · R_j``. End Sites are kept as
-channel-less joints named ``"<parent>/End"`` so that their positions come out of FK like any other joint.
+A BVH rotation channel list ``Zrotation Yrotation Xrotation`` means R = Rz·Ry·Rx (intrinsic, channel order);
+a joint's global transform is ``G_j = G_parent · T(offset_j + position channels) · R_j``. End Sites are kept
+as channel-less joints named ``"<parent>/End"`` so that their positions come out of FK like any other joint.
 Rotation matrices act on column vectors and are stored as ``(..., 3, 3)`` float64.
 """
 
@@ -130,7 +130,7 @@ class _Tokens:
 
 
 def _parse_joint(tk: _Tokens, name: str, parent: int, out: dict[str, list]) -> None:
-    """Parse one ``{ OFFSET ... CHANNELS ... children }`` block (the ROOT/JOINT keyword and name are consumed)."""
+    """Parse one ``{ OFFSET ... CHANNELS ... children }`` block (ROOT/JOINT keyword and name consumed)."""
     tk.expect("{")
     tk.expect("OFFSET")
     index = len(out["names"])
@@ -175,13 +175,19 @@ def _header_value(line: str, key: str, source: str, line_no: int) -> str:
 def _parse_motion(lines: list[str], first: int, n_chan: int, source: str) -> tuple[float, np.ndarray]:
     """Parse ``Frames:``/``Frame Time:`` at ``lines[first:]`` and the (T, C) value block after them."""
     frames_txt = _header_value(lines[first] if first < len(lines) else "", "Frames:", source, first + 1)
-    time_txt = _header_value(lines[first + 1] if first + 1 < len(lines) else "", "Frame Time:", source, first + 2)
+    time_txt = _header_value(
+        lines[first + 1] if first + 1 < len(lines) else "", "Frame Time:", source, first + 2
+    )
     try:
         n_frames, frame_time = int(frames_txt), float(time_txt)
     except ValueError:
-        raise BvhError(source, first + 1, f"bad Frames/Frame Time values {frames_txt!r}, {time_txt!r}") from None
+        raise BvhError(
+            source, first + 1, f"bad Frames/Frame Time values {frames_txt!r}, {time_txt!r}"
+        ) from None
     if frame_time <= 0 or n_frames < 0:
-        raise BvhError(source, first + 2, f"expected Frames >= 0 and Frame Time > 0, got {n_frames}, {frame_time}")
+        raise BvhError(
+            source, first + 2, f"expected Frames >= 0 and Frame Time > 0, got {n_frames}, {frame_time}"
+        )
     body = lines[first + 2 :]
     try:
         flat = np.array(" ".join(body).split(), dtype=np.float64)
@@ -195,7 +201,9 @@ def _parse_motion(lines: list[str], first: int, n_chan: int, source: str) -> tup
             try:
                 [float(t) for t in toks]
             except ValueError:
-                raise BvhError(source, line_no, f"expected {n_chan} numbers, got {' '.join(toks)[:60]!r}") from None
+                raise BvhError(
+                    source, line_no, f"expected {n_chan} numbers, got {' '.join(toks)[:60]!r}"
+                ) from None
         raise BvhError(source, first + 1, f"header says {n_frames} frames, file has {len(rows)}")
     return frame_time, flat.reshape(n_frames, n_chan)
 
@@ -216,7 +224,9 @@ def parse_bvh(text: str, source: str = "<string>") -> BvhMotion:
     if tk.pos != len(tk.items):
         tok, line = tk.items[tk.pos]
         raise BvhError(source, line, f"expected MOTION after the root's closing brace, got {tok!r}")
-    skel = BvhSkeleton(tuple(out["names"]), tuple(out["parents"]), np.array(out["offsets"]), tuple(out["channels"]))
+    skel = BvhSkeleton(
+        tuple(out["names"]), tuple(out["parents"]), np.array(out["offsets"]), tuple(out["channels"])
+    )
     frame_time, values = _parse_motion(lines, motion_at + 1, skel.num_channels, source)
     return BvhMotion(skel, frame_time, values, source)
 
@@ -256,7 +266,9 @@ def local_transforms(motion: BvhMotion) -> tuple[np.ndarray, np.ndarray]:
             groups.setdefault(tuple(rot_axes), []).append((j, rot_cols))
     for axes, members in groups.items():  # one batched product per Euler order
         joints = [j for j, _ in members]
-        angles = np.deg2rad(vals[:, [c for _, cols in members for c in cols]]).reshape(-1, len(joints), len(axes))
+        angles = np.deg2rad(vals[:, [c for _, cols in members for c in cols]]).reshape(
+            -1, len(joints), len(axes)
+        )
         r = axis_rotations(axes[0], angles[..., 0])
         for k in range(1, len(axes)):
             r = r @ axis_rotations(axes[k], angles[..., k])
@@ -292,7 +304,9 @@ def format_bvh(motion: BvhMotion, precision: int = 6) -> str:
         if not skel.channels[j] and skel.names[j].endswith("/End"):
             out.extend([f"{pad}End Site", f"{pad}{{", f"{pad}  OFFSET {off}", f"{pad}}}"])
             return
-        out.extend([f"{pad}{'ROOT' if depth == 0 else 'JOINT'} {skel.names[j]}", f"{pad}{{", f"{pad}  OFFSET {off}"])
+        out.extend(
+            [f"{pad}{'ROOT' if depth == 0 else 'JOINT'} {skel.names[j]}", f"{pad}{{", f"{pad}  OFFSET {off}"]
+        )
         out.append(f"{pad}  CHANNELS {len(skel.channels[j])} {' '.join(skel.channels[j])}".rstrip())
         for c in children[j]:
             emit(c, depth + 1)
@@ -313,7 +327,7 @@ def write_bvh(motion: BvhMotion, path: str | Path, precision: int = 6) -> None:
 
 
 def _shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotations (..., 3, 3) taking directions ``a`` to ``b`` (..., 3) by the smallest angle (identity if 0)."""
+    """Rotations (..., 3, 3) taking directions ``a`` to ``b`` (..., 3) by the smallest angle."""
     a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), 1e-12)
     b = b / np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-12)
     v, c = np.cross(a, b), np.sum(a * b, axis=-1)
@@ -339,7 +353,7 @@ def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _rest_offsets(pos: np.ndarray, children: list[list[int]]) -> np.ndarray:
-    """(22, 3) rest offsets: mean bone vectors in each frame's heading frame (left hip along +X), mean lengths.
+    """(22, 3) rest offsets: mean bone vectors in each frame's heading frame (left hip on +X), mean lengths.
 
     The children of a multi-child joint take one frame's configuration (the one nearest the mean), so that a
     rigid configuration stays exactly rigid and the Kabsch fit can reproduce it.
@@ -380,11 +394,17 @@ def clip_to_bvh(clip: MotionClip, order: str = "ZYX") -> BvhMotion:
         else:
             rest = np.einsum("tab,kb->tka", inherited, offsets[kids])
             seen = pos[:, kids] - pos[:, j : j + 1]
-            spread = np.linalg.matrix_rank(offsets[kids] - offsets[kids].mean(0), tol=1e-4) if len(kids) > 1 else 0
+            spread = (
+                np.linalg.matrix_rank(offsets[kids] - offsets[kids].mean(0), tol=1e-4) if len(kids) > 1 else 0
+            )
             delta = _kabsch(rest, seen) if spread >= 1 else _shortest_arc(rest.sum(1), seen.sum(1))
             glob_r[:, j] = delta @ inherited
         local[:, j] = np.swapaxes(inherited, 1, 2) @ glob_r[:, j]
-    eul = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_euler(order.upper(), degrees=True).reshape(n_t, n_j, 3)
+    eul = (
+        Rotation.from_matrix(local.reshape(-1, 3, 3))
+        .as_euler(order.upper(), degrees=True)
+        .reshape(n_t, n_j, 3)
+    )
     rot_ch = tuple(f"{a}rotation" for a in order.upper())
     names = list(JOINT_NAMES) + [f"{JOINT_NAMES[j]}/End" for j in range(n_j) if not children[j]]
     parents = list(PARENTS) + [j for j in range(n_j) if not children[j]]

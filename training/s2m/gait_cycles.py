@@ -6,6 +6,7 @@ gyro XYZ deg/s, force N, CoP XY), real or synthetic alike, so both go through th
 
 from __future__ import annotations
 
+import itertools
 import logging
 from dataclasses import dataclass
 
@@ -39,7 +40,7 @@ def to_uniform(t_s: np.ndarray, channels: np.ndarray, rate_hz: float = 100.0) ->
     """Put present samples (times ``t_s`` (N,), channels (N, 25)) on a uniform grid by linear interpolation."""
     if t_s.size < 2:
         raise ValueError(f"need at least 2 samples, got {t_s.size}")
-    grid = np.arange(int(round((t_s[-1] - t_s[0]) * rate_hz)) + 1) / rate_hz + t_s[0]
+    grid = np.arange(round((t_s[-1] - t_s[0]) * rate_hz) + 1) / rate_hz + t_s[0]
     out = np.stack([np.interp(grid, t_s, channels[:, c]) for c in range(channels.shape[1])], axis=1)
     return FootSeries(rate_hz, out)
 
@@ -98,7 +99,7 @@ def find_cycles(force_n: np.ndarray, threshold_n: float, rate_hz: float, toleran
     ``tolerance`` of the median duration (drops starts, stops and turns that break the rhythm)."""
     hs, to = contact_runs(force_n, threshold_n, rate_hz)
     starts, ends, toes = [], [], []
-    for a, b in zip(hs[:-1], hs[1:], strict=True):
+    for a, b in itertools.pairwise(hs):
         inside = to[(to > a) & (to < b)]
         if inside.size == 1 and 0.6 * rate_hz <= b - a <= 2.6 * rate_hz:
             starts.append(a)

@@ -1,4 +1,4 @@
-"""Real mocap (BVH) → the canonical 22-joint skeleton as :class:`~s2m.motion.MotionClip` (metres, Y-up, floor y = 0).
+"""Real mocap (BVH) → canonical 22-joint :class:`~s2m.motion.MotionClip` (metres, Y-up, floor y = 0).
 
 Joint mapping. A canonical joint sits at the START of its bone and is a fixed weighted sum of source joint
 positions (a source joint, or a point on a source bone). The choices keep every canonical bone rigid in one
@@ -6,15 +6,16 @@ source frame (constant length) and the children of Hips and of Spine3 rigid in o
 be written back as a canonical BVH that reproduces it exactly (:func:`s2m.bvh.clip_to_bvh`):
 
 * CMU (ASF-converted, HDM05, Li et al. 2018; cgspeed names are renamed to ASF ones first):
-  Hips = midpoint of the hip joints (``lfemur``/``rfemur`` starts, as in SMPL), Spine = ``root`` (= ``lowerback``
-  start, ~10 cm above the hips), Spine1 = ``upperback``, Spine3 = ``thorax``, Neck = ``lowerneck``,
-  Head = ``upperneck``, LeftShoulder = ``lclavicle`` (starts at the neck base, so it coincides with Neck),
-  LeftArm/ForeArm/Hand = ``lhumerus``/``lradius``/``lwrist``, legs = ``lfemur``/``ltibia``/``lfoot``/``ltoes``.
+  Hips = midpoint of the hip joints (``lfemur``/``rfemur`` starts, as in SMPL), Spine = ``root``
+  (= ``lowerback`` start, ~10 cm above the hips), Spine1 = ``upperback``, Spine3 = ``thorax``,
+  Neck = ``lowerneck``, Head = ``upperneck``, LeftShoulder = ``lclavicle`` (starts at the neck base, so it
+  coincides with Neck), LeftArm/ForeArm/Hand = ``lhumerus``/``lradius``/``lwrist``,
+  legs = ``lfemur``/``ltibia``/``lfoot``/``ltoes``.
   Skeletons without a thorax bone (cgspeed, Li et al.: ``lowerneck`` offset 0) use Spine3 = middle of
   ``upperback``→``thorax`` and Neck = ``thorax``.
-* Daz-style cgspeed (acRNN dance): Hips = midpoint of ``lThigh``/``rThigh``, Spine = middle of ``hip``→``abdomen``,
-  Spine1 = ``abdomen``, Spine3 = ``chest``, Neck = ``neck``, Head = ``head``, LeftShoulder = ``lCollar``, …,
-  LeftToeBase = the ``lFoot`` End Site (the CMU toe base).
+* Daz-style cgspeed (acRNN dance): Hips = midpoint of ``lThigh``/``rThigh``, Spine = middle of
+  ``hip``→``abdomen``, Spine1 = ``abdomen``, Spine3 = ``chest``, Neck = ``neck``, Head = ``head``,
+  LeftShoulder = ``lCollar``, …, LeftToeBase = the ``lFoot`` End Site (the CMU toe base).
 
 Floor: y = 0 is the plane through the toe-base joints of stance feet (low speed, low height), fitted per take
 with a ridge-regularised robust plane fit and removed by a rotation (bone lengths unchanged) plus a shift.
@@ -52,7 +53,8 @@ _CGSPEED_TO_ASF = {
     "Hips": "root", "LHipJoint": "lhipjoint", "LeftUpLeg": "lfemur", "LeftLeg": "ltibia", "LeftFoot": "lfoot",
     "LeftToeBase": "ltoes", "RHipJoint": "rhipjoint", "RightUpLeg": "rfemur", "RightLeg": "rtibia",
     "RightFoot": "rfoot", "RightToeBase": "rtoes", "LowerBack": "lowerback", "Spine": "upperback",
-    "Spine1": "thorax", "Neck": "lowerneck", "Neck1": "upperneck", "Head": "head", "LeftShoulder": "lclavicle",
+    "Spine1": "thorax", "Neck": "lowerneck", "Neck1": "upperneck", "Head": "head",
+    "LeftShoulder": "lclavicle",
     "LeftArm": "lhumerus", "LeftForeArm": "lradius", "LeftHand": "lwrist", "RightShoulder": "rclavicle",
     "RightArm": "rhumerus", "RightForeArm": "rradius", "RightHand": "rwrist",
 }  # fmt: skip
@@ -72,11 +74,13 @@ def _mid(a: str, b: str) -> tuple[tuple[str, float], ...]:
 
 
 def _sided(table: dict[str, str]) -> Spec:
-    return {f"{side}{k}": _one(f"{side[0].lower()}{v}") for side in ("Left", "Right") for k, v in table.items()}
+    return {
+        f"{side}{k}": _one(f"{side[0].lower()}{v}") for side in ("Left", "Right") for k, v in table.items()
+    }
 
 
 def canonical_spec(skel: BvhSkeleton, source: str = "") -> Spec:
-    """The canonical-joint → weighted-source-joints map for this hierarchy (ASF names; see module docstring)."""
+    """Canonical joint → weighted source joints for this hierarchy (see the module docstring)."""
     names = set(skel.names)
     if set(JOINT_NAMES) <= names:  # already canonical (e.g. written by s2m.bvh.clip_to_bvh)
         return {n: _one(n) for n in JOINT_NAMES}
@@ -90,14 +94,17 @@ def canonical_spec(skel: BvhSkeleton, source: str = "") -> Spec:
         collapsed = float(np.linalg.norm(skel.offsets[skel.index("lowerneck")])) < 1e-6
         spec |= {"Hips": _mid("lfemur", "rfemur"), "Spine": _one("root"), "Spine1": _one("upperback"),
                  "Spine3": _mid("upperback", "thorax") if collapsed else _one("thorax"),
-                 "Neck": _one("thorax") if collapsed else _one("lowerneck"), "Head": _one("upperneck")}  # fmt: skip
+                 "Neck": _one("thorax") if collapsed else _one("lowerneck"),
+                 "Head": _one("upperneck")}  # fmt: skip
         return spec
     if {"lThigh", "abdomen", "lCollar"} <= names:
         spec = _sided(_SIDED_DAZ)
         spec |= {"Hips": _mid("lThigh", "rThigh"), "Spine": _mid("hip", "abdomen"), "Spine1": _one("abdomen"),
                  "Spine3": _one("chest"), "Neck": _one("neck"), "Head": _one("head")}  # fmt: skip
         return spec
-    raise ValueError(f"{source}: unknown BVH naming (joints {sorted(names)[:12]}…); expected CMU ASF, cgspeed or Daz")
+    raise ValueError(
+        f"{source}: unknown BVH naming (joints {sorted(names)[:12]}…); expected CMU ASF, cgspeed or Daz"
+    )
 
 
 def to_canonical(positions: np.ndarray, skel: BvhSkeleton, spec: Spec) -> np.ndarray:
@@ -122,7 +129,7 @@ class ManifestEntry:
 
     @property
     def subject_id(self) -> str:
-        """Split-safe subject id: ``"cmu35"``, ``"cmu07_08"`` (one session), ``"cmu60_61"``, ``"li2018"``, …"""
+        """Split-safe subject id: ``"cmu35"``, ``"cmu07_08"`` (one session), ``"cmu60_61"``, ``"li2018"``."""
         s = self.subject
         if "Li et al." in s:
             return "li2018"
@@ -156,7 +163,7 @@ class ManifestEntry:
 
 
 def units_to_metres(units: str) -> float:
-    """Metres per file unit from a manifest unit string (``"cm"``, ``"cm (ASF units x 5.6444)"``, ``"m"``…)."""
+    """Metres per file unit from a manifest unit string (``"cm"``, ``"cm (ASF units x 5.6444)"``, ``"m"``)."""
     head = units.strip().split()[0].lower() if units.strip() else ""
     table = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254, "inch": 0.0254, "inches": 0.0254}
     if head not in table:
@@ -172,10 +179,14 @@ def read_manifest(mocap_dir: str | Path) -> dict[str, ManifestEntry]:
     out = {}
     for line, r in enumerate(rows, start=2):
         try:
-            out[r["file"]] = ManifestEntry(r["file"], r["subject"], r["category"], float(r["fps"]), r["units"],
-                                           r.get("notes", "") or "")  # fmt: skip
+            fps = float(r["fps"])
+            out[r["file"]] = ManifestEntry(
+                r["file"], r["subject"], r["category"], fps, r["units"], r.get("notes") or ""
+            )
         except (KeyError, ValueError) as e:
-            raise ValueError(f"{path}:{line}: bad manifest row ({e}); expected file,subject,category,fps,units") from e
+            raise ValueError(
+                f"{path}:{line}: bad manifest row ({e}); expected file,subject,category,fps,units"
+            ) from e
     return out
 
 
@@ -188,24 +199,26 @@ def _guess_metres_per_unit(skel: BvhSkeleton) -> float:
 
 def _smoothed_speed(x: np.ndarray, fps: float) -> np.ndarray:
     """Speed (T, ...) in units/s of positions (T, ..., 3), central differences over ±~25 ms."""
-    k = max(1, int(round(0.025 * fps)))
+    k = max(1, round(0.025 * fps))
     pad = np.concatenate([np.repeat(x[:1], k, 0), x, np.repeat(x[-1:], k, 0)])
     return np.linalg.norm(pad[2 * k :] - pad[: -2 * k], axis=-1) * fps / (2 * k)
 
 
-def stance_mask(positions_m: np.ndarray, fps: float, max_height_m: float | None = STANCE_HEIGHT_M) -> np.ndarray:
-    """(T, 2) bool: left/right toe base slow (< STANCE_SPEED_MPS) and, unless None, lower than ``max_height_m``."""
+def stance_mask(
+    positions_m: np.ndarray, fps: float, max_height_m: float | None = STANCE_HEIGHT_M
+) -> np.ndarray:
+    """(T, 2) bool: toe base slower than STANCE_SPEED_MPS and (unless None) lower than ``max_height_m``."""
     toes = positions_m[:, TOES]
     mask = _smoothed_speed(toes, fps) < STANCE_SPEED_MPS
     return mask if max_height_m is None else mask & (toes[..., 1] < max_height_m)
 
 
 def stance_contact_heights(positions_m: np.ndarray, fps: float, min_duration_s: float = 0.05) -> np.ndarray:
-    """Median toe-base height (m) of every stance phase (:func:`stance_mask` run >= ``min_duration_s``), both feet."""
+    """Median toe-base height (m) of every stance phase (:func:`stance_mask` run >= ``min_duration_s``)."""
     mask, out = stance_mask(positions_m, fps), []
     for f, toe in enumerate(TOES):
         edges = np.diff(np.concatenate([[0], mask[:, f].astype(np.int8), [0]]))
-        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
             if b - a >= min_duration_s * fps:
                 out.append(float(np.median(positions_m[a:b, toe, 1])))
     return np.asarray(out)
@@ -214,8 +227,8 @@ def stance_contact_heights(positions_m: np.ndarray, fps: float, min_duration_s: 
 def fit_floor(positions_m: np.ndarray, fps: float, ridge_m: float = 0.15) -> np.ndarray:
     """Floor plane ``y = a·x + b·z + c`` through stance toe bases: returns (3,) ``[a, b, c]``.
 
-    Each foot gets its own intercept (left/right toe joints may sit at different heights above the sole), ``c``
-    is their mean, so a left/right asymmetry never tilts the floor sideways. Robust: iteratively keeps
+    Each foot gets its own intercept (left/right toe joints may sit at different heights above the sole),
+    ``c`` is their mean, so a left/right asymmetry never tilts the floor sideways. Robust: iteratively keeps
     contacts within 3 robust sigmas (at least 3 cm) below and 2 sigmas above the plane. The slopes are
     ridge-regularised (a contact spread of ``ridge_m`` is needed to fix a slope), so takes in place or along
     a line get no spurious tilt across it.
@@ -328,13 +341,15 @@ def load_clip(
 def load_all(
     mocap_dir: str | Path | None = None, target_fps: float | None = None, level: bool = True
 ) -> list[MotionClip]:
-    """Load every file listed in ``mocap_dir/manifest.csv`` (default: ``../shared/data/mocap`` beside the repo).
+    """Load every file in ``mocap_dir/manifest.csv`` (default: ``../shared/data/mocap`` beside the repo).
 
     Files on disk but not in the manifest are an error (their units and rest frames would be guesses).
     """
     root = Path(mocap_dir) if mocap_dir is not None else DEFAULT_MOCAP_DIR
     manifest = read_manifest(root)
-    unlisted = sorted(str(p.relative_to(root)) for p in root.glob("*/*.bvh") if str(p.relative_to(root)) not in manifest)
+    unlisted = sorted(
+        str(p.relative_to(root)) for p in root.glob("*/*.bvh") if str(p.relative_to(root)) not in manifest
+    )
     if unlisted:
         raise ValueError(f"{root}: {len(unlisted)} BVH files not in manifest.csv, e.g. {unlisted[:3]}")
     clips = [load_clip(root / rel, entry, target_fps, level) for rel, entry in sorted(manifest.items())]
@@ -345,7 +360,9 @@ def load_all(
 def main(argv: list[str] | None = None) -> int:
     """CLI ``s2m-mocap-check [MOCAP_DIR] [--fps HZ]``: load every take, print one JSON summary line."""
     ap = argparse.ArgumentParser(prog="s2m-mocap-check", description="Load and check the shared mocap set.")
-    ap.add_argument("mocap_dir", nargs="?", type=Path, default=DEFAULT_MOCAP_DIR, help="folder with manifest.csv")
+    ap.add_argument(
+        "mocap_dir", nargs="?", type=Path, default=DEFAULT_MOCAP_DIR, help="folder with manifest.csv"
+    )
     ap.add_argument("--fps", type=float, default=None, help="resample to this rate (default: native)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
@@ -353,12 +370,18 @@ def main(argv: list[str] | None = None) -> int:
     load_s = time.perf_counter() - t0
     manifest = {Path(k).stem: v for k, v in read_manifest(args.mocap_dir).items()}
     spread = max(float(np.ptp(bone_lengths(c.positions_m.astype(np.float64)), axis=0).max()) for c in clips)
-    heights = [stance_contact_heights(c.positions_m, c.fps) for c in clips if manifest[c.name].non_flat_reason is None]
+    heights = [
+        stance_contact_heights(c.positions_m, c.fps)
+        for c in clips
+        if manifest[c.name].non_flat_reason is None
+    ]
     flat = np.abs(np.concatenate(heights))
+    pct = np.percentile(flat, [50, 90, 100])
     summary = {
-        "clips": len(clips), "minutes": round(sum(c.duration_s for c in clips) / 60, 2), "load_s": round(load_s, 1),
+        "clips": len(clips), "minutes": round(sum(c.duration_s for c in clips) / 60, 2),
+        "load_s": round(load_s, 1),
         "max_bone_spread_mm": round(spread * 1e3, 4), "stance_phases_flat": int(flat.size),
-        "stance_abs_height_cm_p50_p90_max": [round(float(v) * 100, 2) for v in np.percentile(flat, [50, 90, 100])],
+        "stance_abs_height_cm_p50_p90_max": [round(float(v) * 100, 2) for v in pct],
         "non_flat": sorted(n for n, e in manifest.items() if e.non_flat_reason is not None),
     }  # fmt: skip
     print(json.dumps(summary))

@@ -89,7 +89,7 @@ def real_feet(path: Path) -> list[gc.FootSeries]:
     t1 = min(a[0][-1] for a in arrays)
     out = []
     for t, ch in arrays:
-        grid = np.arange(int(round((t1 - t0) * rec.rate_hz)) + 1) / rec.rate_hz + t0
+        grid = np.arange(round((t1 - t0) * rec.rate_hz) + 1) / rec.rate_hz + t0
         out.append(gc.FootSeries(rec.rate_hz, np.stack([np.interp(grid, t, ch[:, c]) for c in range(25)], 1)))
     return out
 
@@ -124,8 +124,10 @@ def physionet_walks(folder: Path) -> list[Walk]:
             feet.append(gc.FootSeries(100.0, ch))
         bw_sensor = cycle_mean_total_force(feet, 50.0)
         cycles, _ = _two_pass_cycles(feet, bw_sensor)
-        note = f"weight {weight:.0f} kg; force normalised by cycle-mean force {bw_sensor:.0f} N" \
-               f" ({bw_sensor / (weight * 9.80665):.2f} x weight: the 8 sensors under-read)"
+        note = (
+            f"weight {weight:.0f} kg; force normalised by cycle-mean force {bw_sensor:.0f} N"
+            f" ({bw_sensor / (weight * 9.80665):.2f} x weight: the 8 sensors under-read)"
+        )
         walks.append(Walk(path.stem, cycles, bw_sensor, speed if np.isfinite(speed) else None, note))
     return walks
 
@@ -137,7 +139,9 @@ def real_walks(folder: Path) -> tuple[dict[str, Walk], dict[str, float]]:
         feet = real_feet(folder / fname)
         cycles, bw = _two_pass_cycles(feet, None)
         standing[tag] = standing_force(feet, THRESHOLD_BW * bw)
-        walks[tag] = Walk(tag, cycles, bw, None, f"BW estimated {bw:.0f} N from cycle-mean force", tuple(feet))
+        walks[tag] = Walk(
+            tag, cycles, bw, None, f"BW estimated {bw:.0f} N from cycle-mean force", tuple(feet)
+        )
     return walks, standing
 
 
@@ -174,7 +178,7 @@ def compare(real: gc.CycleSet, syn: gc.CycleSet) -> dict[str, float]:
     share_r = cell_share(real)
     share_s = cell_share(syn)
     top = np.argsort(share_r)[::-1][:12]
-    rel = share_s[top] / share_r[top] - 1.0
+    rel = np.where(share_r[top] > 0, share_s[top] / np.maximum(share_r[top], 1e-12) - 1.0, share_s[top] > 0)
     out["cells_within"] = int(np.sum(np.abs(rel) <= TARGETS["cell_rel"]))
     out["cells_worst_rel"] = float(np.max(np.abs(rel)))
     return out
@@ -249,7 +253,9 @@ def evaluate(clips: list[MotionClip], shared: Path, cfg: SynthConfig) -> dict[st
         "speed_m_s": [round(w.speed_m_s or 0.0, 2) for w in synth],
     }  # fmt: skip
     result["real_vs_real"] = real_vs_real(reals)
-    result["config"] = f"mass {cfg.mass_kg:.0f} kg, insole size {cfg.insole_size or 'fitted to the foot'}, seed {cfg.seed}"
+    result["config"] = (
+        f"mass {cfg.mass_kg:.0f} kg, insole size {cfg.insole_size or 'fitted to the foot'}, seed {cfg.seed}"
+    )
     result["_sets"] = sets
     result["_walks"] = {"synthetic": synth, "physionet": physio, "real": list(reals.values())}
     return result
@@ -274,7 +280,9 @@ def walk_clips(mocap_dir: Path, category: str = "walk") -> list[MotionClip]:
     from s2m import mocap
 
     manifest = mocap.read_manifest(mocap_dir)
-    return [mocap.load_clip(mocap_dir / rel, e) for rel, e in sorted(manifest.items()) if e.category == category]
+    return [
+        mocap.load_clip(mocap_dir / rel, e) for rel, e in sorted(manifest.items()) if e.category == category
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -287,7 +295,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--insole-size", type=int, default=None)
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s"
+    )
     from s2m.realism_report import write_report
 
     clips = walk_clips(args.shared / "data/mocap")

@@ -8,10 +8,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from s2m import gait_cycles as gc  # noqa: E402
+from s2m import gait_cycles as gc
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +30,9 @@ def plot_waveforms(real: dict[str, gc.CycleSet], synth: dict[str, gc.CycleSet], 
                    path: Path) -> None:  # fmt: skip
     """Mean ± std cycle waveforms: one column per real walk, one row per channel."""
     tags = list(real)
-    fig, axes = plt.subplots(len(_ROWS), len(tags), figsize=(3.3 * len(tags), 1.55 * len(_ROWS)), sharex="row")
+    fig, axes = plt.subplots(
+        len(_ROWS), len(tags), figsize=(3.3 * len(tags), 1.55 * len(_ROWS)), sharex="row"
+    )
     x_cyc = np.linspace(0, 100, gc.CYCLE_POINTS)
     x_st = np.linspace(0, 100, gc.STANCE_POINTS)
     for j, tag in enumerate(tags):

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from edge.samples import STEP_LEFT_HEEL_STRIKE, STEP_RIGHT_HEEL_STRIKE, Side
+from edge.samples import STEP_LEFT_HEEL_STRIKE, STEP_RIGHT_HEEL_STRIKE
 from s2m.moticon_writer import ExportHeader, write_export
 from s2m.motion import MotionClip
 from s2m.synth_force import (
@@ -181,7 +181,9 @@ def _row_masks(n: int, cfg: SynthConfig, rng: np.random.Generator) -> tuple[np.n
     return present, row_kept
 
 
-def _pressure_nuisance(pressure: np.ndarray, areas: np.ndarray, cfg: SynthConfig, rng: np.random.Generator) -> np.ndarray:
+def _pressure_nuisance(
+    pressure: np.ndarray, areas: np.ndarray, cfg: SynthConfig, rng: np.random.Generator
+) -> np.ndarray:
     """Per-cell gain spread (normalised to keep the anatomical mean) and noise on loaded cells."""
     nz = cfg.nuisance
     gains = rng.lognormal(0.0, nz.gain_spread, (2, 1, pressure.shape[-1]))
@@ -229,7 +231,9 @@ def synthesize(clip: MotionClip, cfg: SynthConfig) -> SynthRecording:
         present, row_kept = np.ones((2, n), dtype=bool), np.ones(n, dtype=bool)
     hips = body.root_m[:, [0, 2]]
     speed = float(np.linalg.norm(np.diff(hips, axis=0), axis=1).sum() / max(body.t_s[-1], 1e-9))
-    log.info("%s: %.1f s, size %d, mass %.0f kg, speed %.2f m/s", clip.name, body.t_s[-1], size, cfg.mass_kg, speed)
+    log.info(
+        "%s: %.1f s, size %d, mass %.0f kg, speed %.2f m/s", clip.name, body.t_s[-1], size, cfg.mass_kg, speed
+    )
     return SynthRecording(
         name=clip.name, category=clip.category, size=size, mass_kg=cfg.mass_kg, rate_hz=cfg.rate_hz,
         t_s=body.t_s, pressure_ncm2=pressure, acc_g=acc, gyro_dps=gyro, force_n=force, cop=cop,
@@ -290,7 +294,9 @@ def load_clips(paths: list[Path]) -> list[MotionClip]:
 
 def main(argv: list[str] | None = None) -> int:
     """CLI: ``s2m-synth BVH... --out DIR [--mass KG] [--insole-size N] [--seed S]``; prints a JSON summary."""
-    ap = argparse.ArgumentParser(prog="s2m-synth", description="Synthesise Moticon OpenGo text exports from BVH.")
+    ap = argparse.ArgumentParser(
+        prog="s2m-synth", description="Synthesise Moticon OpenGo text exports from BVH."
+    )
     ap.add_argument("bvh", nargs="+", type=Path, help="BVH files (the shared mocap set)")
     ap.add_argument("--out", type=Path, required=True, help="output folder; one <clip>.txt per BVH")
     ap.add_argument("--mass", type=float, default=70.0, help="body mass, kg (default 70)")
@@ -300,7 +306,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ideal", action="store_true", help="no noise, bias or export nuisances")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s"
+    )
     try:
         cfg = SynthConfig(mass_kg=args.mass, insole_size=args.insole_size, seed=args.seed,
                           layout_path=args.layout, realistic=not args.ideal)  # fmt: skip

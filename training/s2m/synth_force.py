@@ -149,7 +149,9 @@ def _sigmoid(z: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-np.clip(z, -50.0, 50.0)))
 
 
-def contact_weights(heights_m: np.ndarray, params: ContactParams, speed_m_s: np.ndarray | None = None) -> np.ndarray:
+def contact_weights(
+    heights_m: np.ndarray, params: ContactParams, speed_m_s: np.ndarray | None = None
+) -> np.ndarray:
     """(...) contact strength in [0, 1] from heights above the floor (m) and, if given, horizontal speeds (m/s)."""
     s = _sigmoid((params.height_m - heights_m) / params.width_m)
     if speed_m_s is not None:
@@ -219,7 +221,9 @@ def foot_loads(body: BodyTrack, layout: InsoleLayout, mass_kg: float, params: Co
     return FootLoad(pressure, force, total, contact)
 
 
-def cop_norm(pressure_ncm2: np.ndarray, layout: InsoleLayout, force_n: np.ndarray, min_force_n: float) -> np.ndarray:
+def cop_norm(
+    pressure_ncm2: np.ndarray, layout: InsoleLayout, force_n: np.ndarray, min_force_n: float
+) -> np.ndarray:
     """Moticon CoP: area-weighted mean cell centre, (0, 0) where force < ``min_force_n``.
 
     Args:

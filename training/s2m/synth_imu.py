@@ -83,7 +83,7 @@ def impact_transients(
     """
     acc = np.zeros((n, 3))
     gyro = np.zeros((n, 3))
-    span = int(round(6 * params.impact_tau_s * rate_hz)) + 1
+    span = round(6 * params.impact_tau_s * rate_hz) + 1
     t = np.arange(span) / rate_hz
     shape = np.exp(-t / params.impact_tau_s) * np.cos(2 * np.pi * params.impact_freq_hz * t)
     for k, v in zip(strikes, speeds_m_s, strict=True):
@@ -123,9 +123,13 @@ def sensor_imu(
         mount = mounting_rotation(params.tilt_deg, 0.0)
         acc, gyro = acc_foot_g @ mount, gyro_foot_dps @ mount
     else:
-        mount = mounting_rotation(params.tilt_deg + rng.normal(0, params.spread_deg), rng.normal(0, params.spread_deg))
+        mount = mounting_rotation(
+            params.tilt_deg + rng.normal(0, params.spread_deg), rng.normal(0, params.spread_deg)
+        )
         acc = acc_foot_g @ mount + _bias(n, rate_hz, params.acc_bias_g, params.acc_drift_g_rt_s, rng)
-        gyro = gyro_foot_dps @ mount + _bias(n, rate_hz, params.gyro_bias_dps, params.gyro_drift_dps_rt_s, rng)
+        gyro = gyro_foot_dps @ mount + _bias(
+            n, rate_hz, params.gyro_bias_dps, params.gyro_drift_dps_rt_s, rng
+        )
         acc = acc + rng.normal(0.0, params.acc_noise_g, (n, 3))
         gyro = gyro + rng.normal(0.0, params.gyro_noise_dps, (n, 3))
     acc = np.clip(acc, -ACC_LIMIT_G, ACC_LIMIT_G - ACC_STEP_G)

@@ -229,7 +229,9 @@ def body_track(
         foot_track(Side.LEFT, joints, rate_hz, roll_gain),
         foot_track(Side.RIGHT, joints, rate_hz, roll_gain),
     )
-    log.debug("%s: %d frames at %.0f Hz, COM mean height %.2f m", clip.name, t_s.size, rate_hz, com[:, 1].mean())
+    log.debug(
+        "%s: %d frames at %.0f Hz, COM mean height %.2f m", clip.name, t_s.size, rate_hz, com[:, 1].mean()
+    )
     return BodyTrack(t_s, rate_hz, com, com_acc, body[:, JOINT_INDEX["Hips"]], feet)
 
 

@@ -1,0 +1,247 @@
+"""Host driver: sequence/clock bookkeeping, and the whole link against the simulator over a real pty."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edge.config import SerialConfig
+from edge.errors import PortNotOpenError, SourceError
+from edge.samples import InsoleSample, Side
+from firmware_bridge import protocol as p
+from firmware_bridge.host_driver import BridgeDriver, DeviceClock, SequenceTracker, Verdict
+from firmware_bridge.sim import BridgeIdentity, BridgeSimulator, FaultPlan, TimeWindow, synthetic_samples
+
+FAST = SerialConfig(hello_timeout_s=2.0, reconnect_period_s=0.1)
+StartSim = Callable[..., BridgeSimulator]
+
+
+# -- pure bookkeeping ------------------------------------------------------------------------------------------
+
+
+def test_sequence_tracker_gap_duplicate_reorder_are_counted() -> None:
+    t = SequenceTracker()
+    verdicts = [t.classify(s) for s in (10, 11, 14, 12, 12, 11, 15)]
+    assert verdicts == [Verdict.NEW, Verdict.NEW, Verdict.NEW, Verdict.REORDERED, Verdict.DUPLICATE,
+                        Verdict.DUPLICATE, Verdict.NEW]
+    assert (t.lost, t.duplicates, t.reorders) == (1, 2, 1)  # 13 never came; 12 came late
+
+
+def test_sequence_tracker_wraps_at_2_32() -> None:
+    t = SequenceTracker()
+    verdicts = [t.classify(s) for s in (0xFFFFFFFE, 0xFFFFFFFF, 1, 0)]
+    assert verdicts == [Verdict.NEW, Verdict.NEW, Verdict.NEW, Verdict.REORDERED] and t.lost == 0
+
+
+def test_sequence_tracker_huge_jump_restarts() -> None:
+    t = SequenceTracker(window=64)
+    assert [t.classify(s) for s in (5000, 10, 11)] == [Verdict.NEW, Verdict.RESTART, Verdict.NEW]
+    assert (t.lost, t.restarts) == (0, 1)
+
+
+def test_device_clock_unwraps_and_late_stamps_stay_behind() -> None:
+    c = DeviceClock()
+    wrap = 1 << 32
+    got = [c.unwrap_us(r) for r in (wrap - 20, wrap - 10, 5, wrap - 15, 30)]
+    assert got == [wrap - 20, wrap - 10, wrap + 5, wrap - 15, wrap + 30]
+    c.restart()  # device rebooted: its clock restarts near 0 but time continues after the newest stamp
+    assert c.unwrap_us(0) == wrap + 31 and c.unwrap_us(1000) == wrap + 1031
+
+
+def test_poll_before_open_raises_port_not_open() -> None:
+    with pytest.raises(PortNotOpenError, match="/nonexistent/tty"):
+        BridgeDriver("/nonexistent/tty", FAST).poll(0.0)
+
+
+def test_open_missing_port_raises_source_error_naming_port() -> None:
+    with pytest.raises(SourceError, match="serial port /nonexistent/tty: cannot open"):
+        BridgeDriver("/nonexistent/tty", FAST).open()
+
+
+def test_open_silent_port_times_out_naming_what_was_expected() -> None:
+    master, slave = os.openpty()
+    try:
+        driver = BridgeDriver(os.ttyname(slave), SerialConfig(hello_timeout_s=0.3, reconnect_period_s=0.1))
+        start = time.monotonic()
+        with pytest.raises(SourceError, match=r"no HELLO from the bridge within 0.3 s"):
+            driver.open()
+        assert time.monotonic() - start < 2.0
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+# -- against the simulator -------------------------------------------------------------------------------------
+
+
+def collect(driver: BridgeDriver, sim: BridgeSimulator, timeout_s: float = 20.0) -> list[InsoleSample]:
+    """Poll until the simulator has finished and the link went quiet (bounded by timeout_s)."""
+    out: list[InsoleSample] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        got = driver.poll(0.05)
+        out += got
+        if sim.finished and not got:
+            return out
+    raise AssertionError(f"simulator not finished within {timeout_s} s")
+
+
+def expected_packets(samples: list[InsoleSample]) -> dict[Side, list[p.SamplePacket]]:
+    """What the bridge sends for each source sample when nothing is lost (seq k = k-th sample of that foot)."""
+    out: dict[Side, list[p.SamplePacket]] = {Side.LEFT: [], Side.RIGHT: []}
+    for s in samples:
+        seq = len(out[s.side])
+        out[s.side].append(p.SamplePacket.from_physical(s.side, seq, round(s.t_s * 1e6), s.pressure_ncm2, s.acc_g,
+                                                        s.gyro_dps, s.force_n, s.cop, s.step_event))
+    return out
+
+
+def assert_matches_expected(got: list[InsoleSample], samples: list[InsoleSample]) -> None:
+    expected = expected_packets(samples)
+    for s in got:
+        e = expected[s.side][s.seq]
+        np.testing.assert_allclose(s.pressure_ncm2, np.float32(e.pressure_raw) * np.float32(0.25))
+        np.testing.assert_allclose(s.acc_g, np.float32(e.acc_raw) / np.float32(2048.0))
+        np.testing.assert_allclose(s.gyro_dps, np.float32(e.gyro_raw) * np.float32(0.07), rtol=1e-6)
+        assert s.force_n == e.force_raw and s.t_s == pytest.approx(e.t_us * 1e-6, abs=1e-9)
+
+
+def test_driver_against_sim_delivers_every_sample_in_order(start_sim: StartSim) -> None:
+    samples = list(synthetic_samples(1.0))
+    sim = start_sim(samples, speed=10.0)
+    with BridgeDriver(sim.link_path or "", FAST) as driver:
+        assert driver.device_info is not None
+        assert (driver.device_info.left_serial, driver.device_info.sample_rate_hz) == (5968, 100)
+        got = collect(driver, sim)
+        c = driver.counters
+    assert len(got) == len(samples) == 200
+    for side in Side:
+        assert [s.seq for s in got if s.side is side] == list(range(100))
+    assert_matches_expected(got, samples)
+    assert (c.frames.crc_errors, c.feet[0].lost, c.feet[1].duplicates, c.reconnects) == (0, 0, 0, 0)
+
+
+def test_driver_other_protocol_version_raises_naming_both_versions(start_sim: StartSim) -> None:
+    sim = start_sim(synthetic_samples(1.0), identity=BridgeIdentity(protocol_version=2))
+    with pytest.raises(SourceError, match=r"bridge speaks protocol version 2, this host speaks 1"):
+        BridgeDriver(sim.link_path or "", FAST).open()
+
+
+def test_driver_unsupported_rate_raises_naming_rates(start_sim: StartSim) -> None:
+    sim = start_sim(synthetic_samples(1.0))
+    with pytest.raises(SourceError, match=r"rejected config sample_rate_hz=30 .*UNSUPPORTED_RATE.* 100 Hz"):
+        BridgeDriver(sim.link_path or "", SerialConfig(sample_rate_hz=30)).open()
+
+
+def test_driver_counts_drops_and_duplicates_exactly(start_sim: StartSim) -> None:
+    sim = start_sim(synthetic_samples(3.0), speed=10.0, faults=FaultPlan(drop_p=0.1, duplicate_p=0.1, seed=3))
+    with BridgeDriver(sim.link_path or "", FAST) as driver:
+        got = collect(driver, sim)
+        feet = driver.counters.feet
+    for side in Side:
+        i = side.index
+        last = max(s.seq for s in got if s.side is side)
+        assert feet[i].lost == sum(1 for q in sim.stats.dropped_seqs[i] if q < last) > 0
+        assert feet[i].duplicates == sim.stats.duplicated[i] > 0
+        assert feet[i].delivered == sim.stats.samples_sent[i]
+
+
+def test_driver_reordered_frames_are_counted_and_dropped(start_sim: StartSim) -> None:
+    sim = start_sim(synthetic_samples(3.0), speed=10.0, faults=FaultPlan(reorder_p=0.05, seed=5))
+    with BridgeDriver(sim.link_path or "", FAST) as driver:
+        got = collect(driver, sim)
+        feet = driver.counters.feet
+    for side in Side:
+        seqs = [s.seq for s in got if s.side is side]
+        assert seqs == sorted(seqs) and feet[side.index].reorders > 0
+        assert feet[side.index].reorders + feet[side.index].delivered + feet[side.index].lost == 300
+        assert feet[side.index].reorders >= sim.stats.reordered[side.index] - 1  # the last hold may never leave
+
+
+def test_driver_corruption_counted_and_no_corrupted_sample_delivered(start_sim: StartSim) -> None:
+    samples = list(synthetic_samples(3.0))
+    sim = start_sim(samples, speed=10.0, faults=FaultPlan(corrupt_p=0.002, seed=11))
+    with BridgeDriver(sim.link_path or "", FAST) as driver:
+        got = collect(driver, sim)
+        c = driver.counters
+    assert sim.stats.corrupted_bytes > 0
+    assert c.frames.crc_errors + c.frames.cobs_errors + c.frames.malformed > 0 and c.frames.resyncs > 0
+    assert c.feet[0].lost + c.feet[1].lost > 0
+    assert_matches_expected(got, samples)  # every delivered sample is bit-exact
+
+
+def test_driver_reconnects_within_2s_after_disconnect(start_sim: StartSim) -> None:
+    sim = start_sim(synthetic_samples(3.0), speed=1.0, faults=FaultPlan(disconnects=(TimeWindow(1.0, 0.5),)))
+    driver = BridgeDriver(sim.link_path or "", FAST)
+    driver.open()
+    got: list[InsoleSample] = []
+    first_after: float | None = None
+    deadline = time.monotonic() + 10.0
+    while not sim.finished and time.monotonic() < deadline:
+        batch = driver.poll(0.05)
+        if batch and sim.stats.reconnected_at and first_after is None and min(s.t_s for s in batch) > 1.4:
+            first_after = time.monotonic()
+        got += batch
+    driver.close()
+    assert sim.stats.disconnects == 1 and first_after is not None
+    assert first_after - sim.stats.reconnected_at[0] <= 2.0
+    assert driver.counters.reconnects == 1 and driver.counters.sessions == 1
+    for side in Side:
+        foot = driver.counters.feet[side.index]
+        # every sequence number is either delivered or lost; frames in flight at the unplug are lost too
+        assert foot.delivered + foot.lost == 300 and foot.delivered == len([s for s in got if s.side is side])
+        assert len(sim.stats.dropped_seqs[side.index]) + 20 >= foot.lost >= len(sim.stats.dropped_seqs[side.index])
+        assert len(sim.stats.dropped_seqs[side.index]) >= 40
+
+
+def test_driver_one_silent_foot_does_not_block_the_other(start_sim: StartSim) -> None:
+    sim = start_sim(synthetic_samples(2.5), speed=1.0, faults=FaultPlan(silent=((Side.RIGHT, TimeWindow(0.5, 1.0)),)))
+    driver = BridgeDriver(sim.link_path or "", FAST)
+    driver.open()
+    got: list[InsoleSample] = []
+    slowest = 0.0
+    deadline = time.monotonic() + 10.0
+    while not sim.finished and time.monotonic() < deadline:
+        start = time.monotonic()
+        got += driver.poll(0.05)
+        slowest = max(slowest, time.monotonic() - start)
+    driver.close()
+    left_in_window = [s for s in got if s.side is Side.LEFT and 0.6 < s.t_s < 1.4]
+    right_t = [s.t_s for s in got if s.side is Side.RIGHT]
+    assert len(left_in_window) >= 70 and slowest < 0.5
+    assert max(np.diff(right_t)) >= 0.9  # the right insole's time gap
+    assert driver.counters.feet[1].lost == 0  # a silent insole is not a lossy link
+    assert driver.last_status is not None
+
+
+def test_driver_unwraps_device_clock_across_2_32(start_sim: StartSim) -> None:
+    start_us = (1 << 32) - 300_000
+    sim = start_sim(synthetic_samples(1.0), speed=10.0, clock_start_us=start_us)
+    with BridgeDriver(sim.link_path or "", FAST) as driver:
+        got = collect(driver, sim)
+    t = np.array([s.t_s for s in got if s.side is Side.LEFT])
+    assert len(t) == 100 and t[0] == pytest.approx(start_us * 1e-6)
+    np.testing.assert_allclose(np.diff(t), 0.01, atol=2e-6)
+
+
+def test_driver_delay_burst_loses_nothing(start_sim: StartSim) -> None:
+    sim = start_sim(synthetic_samples(1.5), speed=2.0, faults=FaultPlan(delay_bursts=(TimeWindow(0.3, 0.5),)))
+    with BridgeDriver(sim.link_path or "", FAST) as driver:
+        got = collect(driver, sim)
+        lost = [f.lost for f in driver.counters.feet]
+    assert len(got) == 300 and lost == [0, 0]
+
+
+def test_driver_link_path_follows_recreated_pty(start_sim: StartSim, tmp_path: Path) -> None:
+    sim = start_sim(synthetic_samples(1.5), speed=1.0, faults=FaultPlan(disconnects=(TimeWindow(0.5, 0.3),)))
+    first = sim.pty_path
+    with BridgeDriver(str(tmp_path / "bridge"), FAST) as driver:
+        collect(driver, sim)
+        assert driver.counters.reconnects == 1
+    assert sim.stats.reconnected_at and not (tmp_path / "bridge").exists()  # link removed at the end
+    assert first is not None

@@ -1,0 +1,140 @@
+"""bridge-sim: fault parsing, injectable streams, rate configuration, and the console script over a pty."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from edge.config import SerialConfig
+from edge.samples import IngestHealth, InsoleSample, Side
+from firmware_bridge.host_driver import BridgeDriver
+from firmware_bridge.sim import BridgeSimulator, TimeWindow, iter_source, synthetic_samples
+
+StartSim = Callable[..., BridgeSimulator]
+SIM_CMD = [sys.executable, "-c", "import sys; from firmware_bridge.sim import main; sys.exit(main())"]
+
+
+def drain(driver: BridgeDriver, sim: BridgeSimulator, timeout_s: float = 15.0) -> list[InsoleSample]:
+    out: list[InsoleSample] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        got = driver.poll(0.05)
+        out += got
+        if sim.finished and not got:
+            return out
+    raise AssertionError(f"simulator not finished within {timeout_s} s")
+
+
+@pytest.mark.parametrize("text", ["1", "a:1", "1:0", "-1:2", "1:inf", ""])
+def test_time_window_parse_bad_text_raises_naming_it(text: str) -> None:
+    with pytest.raises(ValueError, match="expected AT_S:DUR_S"):
+        TimeWindow.parse(text)
+
+
+def test_time_window_parse_and_contains() -> None:
+    w = TimeWindow.parse("2.5:1")
+    assert (w.at_s, w.dur_s) == (2.5, 1.0) and w.contains(2.5) and w.contains(3.49) and not w.contains(3.5)
+
+
+def test_synthetic_samples_are_plausible_and_alternate_feet() -> None:
+    samples = list(synthetic_samples(2.0))
+    assert len(samples) == 400 and all(s.is_plausible() for s in samples)
+    assert [s.side for s in samples[:4]] == [Side.LEFT, Side.RIGHT, Side.LEFT, Side.RIGHT]
+    assert max(s.force_n for s in samples) > 500 and min(s.force_n for s in samples) == 0
+
+
+class ListSource:
+    """An in-memory InsoleSource: delivers its samples in two reads, then is exhausted."""
+
+    def __init__(self, samples: list[InsoleSample]) -> None:
+        self.samples, self.opened, self.closed, self._reads = samples, False, False, 0
+
+    def open(self) -> None:
+        self.opened = True
+
+    def read(self, timeout_s: float) -> list[InsoleSample]:
+        half = len(self.samples) // 2
+        self._reads += 1
+        return self.samples[:half] if self._reads == 1 else self.samples[half:] if self._reads == 2 else []
+
+    def close(self) -> None:
+        self.closed = True
+
+    @property
+    def exhausted(self) -> bool:
+        return self._reads >= 2
+
+    @property
+    def health(self) -> IngestHealth:
+        return IngestHealth()
+
+    def __enter__(self) -> ListSource:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def test_sim_streams_an_injected_source_as_fast_as_possible(start_sim: StartSim) -> None:
+    source = ListSource(list(synthetic_samples(3.0)))
+    sim = start_sim(iter_source(source), speed=0.0)
+    with BridgeDriver(str(sim.link_path), SerialConfig()) as driver:
+        got = drain(driver, sim)
+    assert len(got) == 600 and source.opened and source.closed
+    assert sim.stats.tx_overflow_frames == 0 and sim.stats.samples_sent == [300, 300]
+
+
+def test_sim_config_rate_decimates_the_stream(start_sim: StartSim) -> None:
+    sim = start_sim(synthetic_samples(1.0), speed=10.0)
+    with BridgeDriver(str(sim.link_path), SerialConfig(sample_rate_hz=25)) as driver:
+        assert driver.device_info is not None
+        got = drain(driver, sim)
+    left = [s for s in got if s.side is Side.LEFT]
+    assert [s.seq for s in left] == list(range(25))
+    assert [round(s.t_s, 3) for s in left[:3]] == [0.0, 0.04, 0.08]
+
+
+def test_bridge_sim_cli_prints_pty_serves_the_link_and_exits_0(tmp_path: Path) -> None:
+    link = tmp_path / "insole-bridge"
+    cmd = SIM_CMD + ["--source", "synthetic:1", "--speed", "5", "--link", str(link), "--seed", "4"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None
+        pty_path = proc.stdout.readline().strip()
+        assert pty_path.startswith("/dev/pts/") and os.path.realpath(link) == pty_path
+        driver = BridgeDriver(str(link), SerialConfig())
+        driver.open()
+        got: list[InsoleSample] = []
+        deadline = time.monotonic() + 15.0
+        while proc.poll() is None and time.monotonic() < deadline:
+            got += driver.poll(0.05)
+        driver.close()
+        assert proc.wait(timeout=5.0) == 0
+    finally:
+        proc.kill()
+        proc.wait(timeout=5.0)
+    assert len(got) == 200 and not link.exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "fragment"),
+    [
+        (["--silent-foot", "x", "1:1"], 2, "expected r or l"),
+        (["--disconnect", "soon"], 2, "expected AT_S:DUR_S"),
+        (["--drop", "1.5"], 2, "expected a probability"),
+        (["--source", "ftp:somewhere"], 1, "unknown scheme"),
+        (["--source", "replay:/nonexistent/walk.txt"], 1, "bridge-sim: "),
+    ],
+)
+def test_bridge_sim_cli_bad_input_exits_nonzero_with_message(tmp_path: Path, args: list[str], code: int,
+                                                             fragment: str) -> None:
+    cmd = SIM_CMD + ["--link", str(tmp_path / "link"), "--no-wait"] + args
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+    assert result.returncode == code and fragment in result.stderr
