@@ -34,6 +34,13 @@ GAITMAP_RATE_HZ = 204.8
 MOCAP_RATE_HZ = 100.0
 STANDARD_GRAVITY = 9.80665  # m/s^2 per g (gaitmap accelerations are m/s^2)
 STANCE_ACC_TOLERANCE_G = 0.15  # gaitmap has no pressure: stance = low gyro and |acc| within this of 1 g
+# A marker triangle side that changed by more than this since the stride start (mid-stance, foot flat) means the
+# shoe deformed between markers; a few times optical marker noise (~1 mm), fixed before looking at the errors.
+RIGID_TRIANGLE_MM = 3.0
+PUSH_OFF_WINDOW = (0.30, 0.45)  # share of the stride (mid-stance to mid-stance; toe-off at ~0.46 here)
+SYNC_SEARCH_MS = 30.0  # +- range of the gyro vs mocap-rate lag search
+SHIFT_PROBE_MS = 10.0  # how far the evaluation is shifted to show what a sync error would do
+MARKERS = ("TOE", "FCC", "FM5")
 
 
 @dataclass(frozen=True)
@@ -50,6 +57,8 @@ class StrideError:
     pitch_abs_rms_deg: float
     gyro_only_roll_rms_deg: float  # gyro integration alone (gain 0), start-aligned, its own mounting fit
     gyro_only_pitch_rms_deg: float
+    roll_rigid_rms_deg: float  # start-aligned roll, only samples where the marker triangle kept its shape
+    rigid_fraction: float  # share of the stride's samples in roll_rigid_rms_deg (see RIGID_TRIANGLE_MM)
 
 
 @dataclass(frozen=True)
@@ -60,6 +69,8 @@ class GaitmapFoot:
     gyro_dps: np.ndarray  # (N, 3) deg/s
     strides: list[tuple[int, int, int]]  # (s_id, start, end) in IMU samples
     reference: dict[int, np.ndarray]  # s_id -> (n, 3, 3) lab <- marker rotation matrices at 100 Hz
+    stored: dict[int, np.ndarray]  # s_id -> (n, 4) the file's quaternions as stored, (x, y, z, w)
+    markers: np.ndarray  # (T, 3, 3) mm, lab frame, 100 Hz: [:, i] = TOE, FCC, FM5 (MARKERS)
 
 
 def quats_to_matrices(q_wxyz: np.ndarray) -> np.ndarray:
@@ -95,6 +106,10 @@ def load_gaitmap(folder: Path) -> dict[Side, GaitmapFoot]:
         sensors, axes = next(csv.reader(f))[1:], next(csv.reader(f))[1:]
     events = list(csv.DictReader((folder / "stride_events_sample.csv").open()))
     ref_rows = list(csv.reader((folder / "orientation_sample.csv").open()))[1:]
+    mocap = np.genfromtxt(folder / "mocap_sample.csv", delimiter=",", skip_header=2)[:, 1:]
+    with (folder / "mocap_sample.csv").open() as f:
+        names, coords = next(csv.reader(f))[1:], next(csv.reader(f))[1:]
+    mcol = {(n, c): i for i, (n, c) in enumerate(zip(names, coords, strict=True))}
     feet = {}
     for side, name in ((Side.LEFT, "left"), (Side.RIGHT, "right")):
         col = {a: i for i, (s, a) in enumerate(zip(sensors, axes, strict=True)) if s == f"{name}_sensor"}
@@ -106,12 +121,18 @@ def load_gaitmap(folder: Path) -> dict[Side, GaitmapFoot]:
             if e["foot"] == name
         ]
         quats: dict[int, list[list[float]]] = {}
+        stored: dict[int, list[list[float]]] = {}
         for row in ref_rows:
             if row[0] == f"{name}_sensor":
                 qx, qy, qz, qw = (float(v) for v in row[3:7])
                 quats.setdefault(int(row[1]), []).append([qw, -qx, -qy, -qz])  # stored marker<-lab: invert
+                stored.setdefault(int(row[1]), []).append([qx, qy, qz, qw])
         reference = {s_id: quats_to_matrices(np.array(q)) for s_id, q in quats.items()}
-        feet[side] = GaitmapFoot(acc, gyro, strides, reference)
+        markers = np.stack(
+            [mocap[:, [mcol[(f"{name[0].upper()}_{m}", c)] for c in "xyz"]] for m in MARKERS], axis=1
+        )
+        stored_arr = {s_id: np.array(q) for s_id, q in stored.items()}
+        feet[side] = GaitmapFoot(acc, gyro, strides, reference, stored_arr, markers)
     return feet
 
 

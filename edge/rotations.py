@@ -118,16 +118,27 @@ def matrix_from_quat(quat_wxyz: np.ndarray) -> np.ndarray:
     )
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(..., 3) cross products; several times faster than ``np.cross`` on the small arrays of one frame."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    return a[..., [1, 2, 0]] * b[..., [2, 0, 1]] - a[..., [2, 0, 1]] * b[..., [1, 2, 0]]
+
+
+def norm(v: np.ndarray) -> np.ndarray:
+    """(...,) Euclidean norms of (..., 3) vectors (``np.linalg.norm`` without its per-call overhead)."""
+    return np.sqrt(np.sum(np.square(v), axis=-1))
+
+
 def normalize(v: np.ndarray) -> np.ndarray:
     """Unit vectors (..., 3); zero vectors stay zero."""
     v = np.asarray(v, dtype=np.float64)
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _EPS)
+    return v / np.maximum(norm(v), _EPS)[..., None]
 
 
 def shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Rotations (..., 3, 3) taking directions ``a`` to ``b`` (..., 3) by the smallest angle (identity if 0)."""
     a, b = normalize(a), normalize(b)
-    v, c = np.cross(a, b), np.sum(a * b, axis=-1)
+    v, c = cross(a, b), np.sum(a * b, axis=-1)
     k = np.zeros((*v.shape[:-1], 3, 3))
     k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
     k -= np.swapaxes(k, -1, -2)
@@ -135,7 +146,7 @@ def shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     flip = c < -1.0 + 1e-9  # antiparallel: half turn about any axis perpendicular to a
     if np.any(flip):
         af = a[flip]
-        perp = normalize(np.cross(af, np.where(np.abs(af[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])))
+        perp = normalize(cross(af, np.where(np.abs(af[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])))
         out[flip] = 2 * perp[:, :, None] * perp[:, None, :] - np.eye(3)
     return out
 
@@ -160,6 +171,6 @@ def frame_rotation(primary: np.ndarray, secondary: np.ndarray, rest_primary: np.
     def basis(p: np.ndarray, s: np.ndarray) -> np.ndarray:
         e0 = normalize(p)
         e1 = normalize(s - np.sum(s * e0, axis=-1, keepdims=True) * e0)
-        return np.stack([e0, e1, np.cross(e0, e1)], axis=-1)  # columns
+        return np.stack([e0, e1, cross(e0, e1)], axis=-1)  # columns
 
     return basis(primary, secondary) @ np.swapaxes(basis(rest_primary, rest_secondary), -1, -2)

@@ -11,9 +11,7 @@ streaming, so drops, corruption and disconnects show up as gaps; a silent insole
 In-process use (tests)::
 
     sim = BridgeSimulator(samples, link_path=tmp / "bridge", speed=5.0, faults=FaultPlan(drop_p=0.1)).start()
-    port = sim.wait_ready(5.0)      # the symlink path (or the pty path when link_path is None)
-    ...                             # open port with the host driver
-    sim.stop(); sim.join(5.0)
+    port = sim.wait_ready(5.0)  # the link (or pty) path to open; ...; then sim.stop(); sim.join(5.0)
 """
 
 from __future__ import annotations
@@ -110,7 +108,6 @@ class SimStats:
     reconnected_at: list[float] = field(default_factory=list)  # time.monotonic() when a new pty was ready
     hello_requests: int = 0
     configs: int = 0
-    last_seq: list[int] = field(default_factory=lambda: [-1, -1])
 
 
 class BridgeSimulator:
@@ -134,37 +131,31 @@ class BridgeSimulator:
         self.session_id = self._rng.getrandbits(32)
         self._master: int | None = None
         self._slave: int | None = None
-        self._decoder = p.FrameDecoder()
-        self._out = bytearray()
-        self._held: list[bytes] = []
+        self._decoder, self._out = p.FrameDecoder(), bytearray()
+        self._held: list[bytes] = []  # sample frames held by a delay burst
         self._reorder_held: list[bytes | None] = [None, None]
-        self._streaming = False
-        self._decimation = 1
-        self._source_count = [0, 0]
-        self._seq = [0, 0]
-        self._tx_dropped = [0, 0]
-        self._t0_wall: float | None = None
-        self._first_t_s: float | None = None
+        self._streaming, self._decimation = False, 1
+        self._source_count, self._seq, self._tx_dropped = [0, 0], [0, 0], [0, 0]
+        self._t0_wall: float | None = None  # wall time of stream second 0 (set by the first CONFIG start)
+        self._first_t_s: float | None = None  # t_s of the first sample
         self._stream_t_s = 0.0
         self._next: InsoleSample | None = None
         self._done_windows: set[int] = set()
         self._disconnect_end: float | None = None
         self._next_heartbeat = self._next_status = 0.0
         self._stop, self._ready, self._finished = threading.Event(), threading.Event(), threading.Event()
-        self._thread: threading.Thread | None = None
 
     # -- public control ----------------------------------------------------------------------------------------
 
     def start(self) -> BridgeSimulator:
         """Run in a daemon thread; returns self."""
-        self._thread = threading.Thread(target=self.run, name="bridge-sim", daemon=True)
-        self._thread.start()
+        threading.Thread(target=self._run_in_thread, name="bridge-sim", daemon=True).start()
         return self
 
     def wait_ready(self, timeout_s: float) -> str:
         """The path a host should open (link, else pty) once the first pty exists. Raises TimeoutError."""
-        if not self._ready.wait(timeout_s):
-            raise TimeoutError(f"bridge simulator did not create its pty within {timeout_s} s")
+        if not self._ready.wait(timeout_s) or self.pty_path is None:
+            raise TimeoutError(f"bridge simulator did not create its pty within {timeout_s} s ({self.error!r})")
         return self.link_path or str(self.pty_path)
 
     def stop(self) -> None:
@@ -179,13 +170,16 @@ class BridgeSimulator:
         return self._finished.is_set()
 
     def run(self) -> None:
-        """Stream until the samples are exhausted (then linger ``linger_s``) or ``stop()`` is called."""
-        self._open_pty()
-        self._ready.set()
-        self._next = next(self._samples, None)
-        if not self.wait_for_start:
-            self._t0_wall, self._streaming = time.monotonic(), True
+        """Stream until the samples are exhausted (then linger ``linger_s``) or ``stop()`` is called.
+
+        An exception from the sample stream ends the run; it is stored in :attr:`error` and re-raised.
+        """
         try:
+            self._open_pty()
+            self._ready.set()
+            self._next = next(self._samples, None)
+            if not self.wait_for_start:
+                self._t0_wall, self._streaming = time.monotonic(), True
             while not self._stop.is_set():
                 self._service_link()
                 self._emit_due()
@@ -200,7 +194,14 @@ class BridgeSimulator:
             raise
         finally:
             self._close_pty()
+            self._ready.set()
             self._finished.set()
+
+    def _run_in_thread(self) -> None:
+        try:
+            self.run()
+        except Exception:  # already stored in self.error and logged; a thread has no caller to raise to
+            pass
 
     # -- time and faults ---------------------------------------------------------------------------------------
 
@@ -258,7 +259,6 @@ class BridgeSimulator:
             return
         seq = self._seq[i]
         self._seq[i] = (seq + 1) & p.UINT32_MAX
-        self.stats.last_seq[i] = seq
         t_us = (self.clock_start_us + round(st * 1e6)) & p.UINT32_MAX
         packet = p.SamplePacket.from_physical(sample.side, seq, t_us, sample.pressure_ncm2, sample.acc_g,
                                               sample.gyro_dps, sample.force_n, sample.cop, sample.step_event)
@@ -330,13 +330,9 @@ class BridgeSimulator:
     def _status(self, t_us: int) -> p.StatusPacket:
         st = self._stream_clock()
         link = tuple(0 if self._silent(side, st) else 100 for side in (Side.LEFT, Side.RIGHT))
-        flags = p.StatusFlag.NONE
-        if link[0] == 0:
-            flags |= p.StatusFlag.LEFT_LINK_LOST
-        if link[1] == 0:
-            flags |= p.StatusFlag.RIGHT_LINK_LOST
-        if self.stats.tx_overflow_frames:
-            flags |= p.StatusFlag.TX_OVERFLOW
+        flags = p.StatusFlag.TX_OVERFLOW if self.stats.tx_overflow_frames else p.StatusFlag.NONE
+        for quality, flag in zip(link, (p.StatusFlag.LEFT_LINK_LOST, p.StatusFlag.RIGHT_LINK_LOST)):
+            flags |= flag if quality == 0 else p.StatusFlag.NONE
         dropped = (self._tx_dropped[0] & p.UINT16_MAX, self._tx_dropped[1] & p.UINT16_MAX)
         return p.StatusPacket(t_us, self.identity.battery_pct, link, flags, dropped)
 
@@ -426,19 +422,25 @@ def iter_source(source: InsoleSource, poll_s: float = 0.1) -> Iterator[InsoleSam
             yield from source.read(poll_s)
 
 
+def _window_arg(text: str) -> TimeWindow:
+    try:
+        return TimeWindow.parse(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from e
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="bridge-sim", description=__doc__.split("\n\n")[0])
     ap.add_argument("--source", default="", help="replay:FILE, udp:PORT, synthetic:SECONDS ('' = bundled recording)")
     ap.add_argument("--speed", type=float, default=1.0, help="N x real time; 0 = as fast as the host reads")
     ap.add_argument("--link", default=DEFAULT_LINK, help=f"stable symlink to the current pty (default {DEFAULT_LINK})")
     ap.add_argument("--rate-hz", type=int, default=100, help="rate of the source samples (default 100)")
-    ap.add_argument("--drop", type=float, default=0.0, metavar="P", help="drop sample frames with probability P")
-    ap.add_argument("--corrupt", type=float, default=0.0, metavar="P", help="corrupt each byte with probability P")
-    ap.add_argument("--duplicate", type=float, default=0.0, metavar="P", help="send sample frames twice")
-    ap.add_argument("--reorder", type=float, default=0.0, metavar="P", help="swap a frame with the foot's next")
-    ap.add_argument("--delay-burst", action="append", default=[], type=TimeWindow.parse, metavar="AT_S:DUR_S",
+    for flag, what in (("drop", "drop sample frames"), ("corrupt", "corrupt each transmitted byte"),
+                       ("duplicate", "send sample frames twice"), ("reorder", "swap a frame with the foot's next")):
+        ap.add_argument(f"--{flag}", type=float, default=0.0, metavar="P", help=f"{what} with probability P")
+    ap.add_argument("--delay-burst", action="append", default=[], type=_window_arg, metavar="AT_S:DUR_S",
                     help="hold sample frames for DUR_S, then release them at once (repeatable)")
-    ap.add_argument("--disconnect", action="append", default=[], type=TimeWindow.parse, metavar="AT_S:DUR_S",
+    ap.add_argument("--disconnect", action="append", default=[], type=_window_arg, metavar="AT_S:DUR_S",
                     help="close the pty and remove the link for DUR_S (repeatable)")
     ap.add_argument("--silent-foot", action="append", default=[], nargs=2, metavar=("r|l", "AT_S:DUR_S"),
                     help="one insole sends nothing for DUR_S (repeatable)")
@@ -485,8 +487,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     sim.start()
     try:
-        sim.wait_ready(10.0)
-        print(sim.pty_path, flush=True)
+        try:
+            sim.wait_ready(10.0)
+            print(sim.pty_path, flush=True)
+        except TimeoutError:
+            pass  # the pty could not be made: sim.error says why, below
         while not sim.join(0.5):
             pass
     except KeyboardInterrupt:
