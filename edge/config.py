@@ -109,9 +109,93 @@ class OscConfig:
     host: str = ""  # empty = no OSC output
     port: int = 9000
     telemetry: bool = False  # per-foot /loco/foot/... telemetry
+    pose: bool = True  # /loco/... pose messages (joints, root, contact, gait), edge/sinks/osc_pose_sink.py
+    joints_packed: bool = True  # ... /loco/joints 66f
+    joints_named: bool = False  # ... /loco/joint/<name> fff (22 messages)
+    rotations: bool = True  # ... /loco/rotations 88f (global joint quaternions vs the T-pose)
 
     def __post_init__(self) -> None:
         _check(0 < self.port < 65536, "osc.port", self.port, "a UDP port 1..65535")
+
+
+@dataclass(frozen=True)
+class GaitConfig:
+    """Cadence / phase / speed tracking from contacts and root velocity (edge/gait.py)."""
+
+    window_steps: int = 4  # cadence = mean over the last N contact onsets (both feet)
+    max_step_s: float = 2.0  # no onset for this long: cadence 0 and phases held (standing)
+    speed_tau_s: float = 0.5  # low-pass time constant of the horizontal root speed
+
+    def __post_init__(self) -> None:
+        _check(1 <= self.window_steps <= 64, "gait.window_steps", self.window_steps, "1..64")
+        _check(self.max_step_s > 0.0, "gait.max_step_s", self.max_step_s, "> 0")
+        _check(self.speed_tau_s >= 0.0, "gait.speed_tau_s", self.speed_tau_s, ">= 0 (0 = unfiltered)")
+
+
+@dataclass(frozen=True)
+class VrchatConfig:
+    """VRChat OSC trackers (edge/sinks/osc_vrchat_sink.py); trackers 1 hip, 2/3 feet always."""
+
+    host: str = ""  # empty = no VRChat output; a standalone Quest/Pico takes the headset's IP
+    port: int = 9000
+    knees: bool = False  # trackers 4/5 (upper legs, at the knees)
+    chest: bool = False  # tracker 6 (upper chest)
+    elbows: bool = False  # trackers 7/8 (upper arms, at the elbows): arms are guessed from insoles
+    head_position: bool = True  # /tracking/trackers/head/position: aligns the OSC space to the avatar head
+    head_yaw: bool = True  # /tracking/trackers/head/rotation (0, yaw, 0): aligns heading
+    user_height_m: float = 0.0  # the user's real height; 0 = positions 1:1 (no scaling)
+
+    def __post_init__(self) -> None:
+        _check(0 < self.port < 65536, "vrchat.port", self.port, "a UDP port 1..65535")
+        h = self.user_height_m
+        _check(h == 0.0 or 0.5 <= h <= 2.5, "vrchat.user_height_m", h, "0 (no scaling) or 0.5..2.5 m")
+
+
+@dataclass(frozen=True)
+class VmcConfig:
+    """VMC protocol Performer output to a Marionette (edge/sinks/osc_vmc_sink.py)."""
+
+    host: str = ""  # empty = no VMC output
+    port: int = 39539
+    locomotion: bool = True  # Hips carry the horizontal trajectory; false = walk in place
+    upper_chest: bool = True  # send UpperChest; false folds it into Chest (avatars without UpperChest)
+    avatar_height_m: float = 0.0  # receiving avatar's height, scales Hips/offsets; 0 = 1:1
+
+    def __post_init__(self) -> None:
+        _check(0 < self.port < 65536, "vmc.port", self.port, "a UDP port 1..65535")
+        h = self.avatar_height_m
+        _check(h == 0.0 or 0.3 <= h <= 5.0, "vmc.avatar_height_m", h, "0 (no scaling) or 0.3..5 m")
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """Session recording: BVH + PNG summary (edge/sinks/bvh_sink.py)."""
+
+    dir: str = ""  # empty = no recording
+    flush_period_s: float = 1.0  # frames are written and fsynced this often (what a kill -9 can lose)
+    rest_fit_s: float = 1.0  # the BVH rest pose (bone lengths) is fitted on the first frames of this span
+    summary_png: bool = True  # write <take>.png (trajectory, contacts, joint curves) on close
+
+    def __post_init__(self) -> None:
+        _check(0.05 <= self.flush_period_s <= 60.0, "record.flush_period_s", self.flush_period_s, "0.05..60")
+        _check(0.0 < self.rest_fit_s <= 60.0, "record.rest_fit_s", self.rest_fit_s, "0 < s <= 60")
+
+
+@dataclass(frozen=True)
+class FootLockConfig:
+    """Pressure-contact foot pinning with two-bone leg IK (edge/foot_lock.py)."""
+
+    enabled: bool = True
+    blend_out_s: float = 0.2  # after toe-off the pin fades out over this time
+    follow_tau_s: float = 1.0  # the pin creeps toward the prediction with this time constant (0 = rigid)
+    max_correction_m: float = 0.15  # a pin further than this from the prediction is dragged along
+    heel_lift_m: float = 0.03  # ankle rise (vs the toe, since contact) over which the pivot moves to the toe
+
+    def __post_init__(self) -> None:
+        _check(0.0 <= self.blend_out_s <= 2.0, "foot_lock.blend_out_s", self.blend_out_s, "0..2 s")
+        _check(self.follow_tau_s >= 0.0, "foot_lock.follow_tau_s", self.follow_tau_s, ">= 0")
+        _check(0.0 < self.max_correction_m <= 1.0, "foot_lock.max_correction_m", self.max_correction_m, "0..1 m")
+        _check(0.0 < self.heel_lift_m <= 0.2, "foot_lock.heel_lift_m", self.heel_lift_m, "0..0.2 m")
 
 
 @dataclass(frozen=True)
@@ -132,6 +216,11 @@ class EdgeConfig:
     orientation: OrientationConfig = field(default_factory=OrientationConfig)
     window: WindowConfig = field(default_factory=WindowConfig)
     osc: OscConfig = field(default_factory=OscConfig)
+    gait: GaitConfig = field(default_factory=GaitConfig)
+    vrchat: VrchatConfig = field(default_factory=VrchatConfig)
+    vmc: VmcConfig = field(default_factory=VmcConfig)
+    record: RecordConfig = field(default_factory=RecordConfig)
+    foot_lock: FootLockConfig = field(default_factory=FootLockConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
     def as_dict(self) -> dict[str, Any]:

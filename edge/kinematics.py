@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from edge.pose import PoseFrame
 from edge.rotations import cross, frame_rotation, kabsch, norm, normalize, shortest_arc
 from edge.skeleton import JOINT_INDEX, NUM_JOINTS, PARENTS
 
@@ -238,3 +239,43 @@ def forward_kinematics(local_rot: np.ndarray, offsets_c: np.ndarray, root_c: np.
             glob[..., j, :, :] = glob[..., p, :, :] @ local_rot[..., j, :, :]
             pos[..., j, :] = pos[..., p, :] + glob[..., p, :, :] @ offsets_c[j]
     return pos
+
+
+@dataclass(frozen=True)
+class SolvedPose:
+    """One pose with its bone rotations.
+
+    Attributes:
+        positions_c: (22, 3) float64 joint positions, canonical frame, m.
+        global_rot_c: (22, 3, 3) float64 global joint rotations vs the T-pose, canonical frame.
+        rest: the rest pose the rotations were solved against.
+    """
+
+    positions_c: np.ndarray
+    global_rot_c: np.ndarray
+    rest: RestPose
+
+
+class PoseSolver:
+    """Solves each :class:`~edge.pose.PoseFrame` once, however many sinks ask (pass one instance to all).
+
+    The rest pose is learnt from the first ``rest_frames`` valid frames (:class:`RestPoseEstimator`).
+    """
+
+    def __init__(self, rest_frames: int = 300) -> None:
+        self.estimator = RestPoseEstimator(rest_frames)
+        self._last: tuple[PoseFrame, SolvedPose | None] | None = None
+
+    def solve(self, pose: PoseFrame) -> SolvedPose | None:
+        """The solved pose, or None when the frame has non-finite joints (the caller counts the skip)."""
+        if self._last is not None and self._last[0] is pose:
+            return self._last[1]
+        solved = None
+        if np.all(np.isfinite(pose.joints_m)):
+            pos_c = runtime_to_canonical(pose.joints_m)
+            self.estimator.update(pos_c)
+            rest = self.estimator.rest
+            rot = solve_rotations(pos_c, rest)
+            solved = SolvedPose(pos_c, rot, rest) if np.all(np.isfinite(rot)) else None
+        self._last = (pose, solved)
+        return solved

@@ -176,27 +176,147 @@ def kabsch(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
 
 
-def rate_mounting(foot: GaitmapFoot) -> np.ndarray:
-    """(3, 3) marker <- IMU from angular rates, omega_marker = M omega_imu (cross-check, filter-independent).
+def mocap_start(start: int) -> int:
+    """100 Hz mocap row of a stride start given in IMU samples (gaitmap truncates; verified in the report)."""
+    return int(start * MOCAP_RATE_HZ / GAITMAP_RATE_HZ)
+
+
+def marker_frame_rows(markers: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) gaitmap's marker frame from (T, 3, 3) TOE/FCC/FM5: rows forward, sideways, normal (marker<-lab).
+
+    forward = normalize(FCC - TOE), normal = normal of the TOE-FCC-FM5 plane, sideways = normal x forward, the
+    normal re-orthogonalised (README of the example data / gaitmap ``extract_example_data.py``).
+    """
+    toe, fcc, fm5 = markers[:, 0], markers[:, 1], markers[:, 2]
+    unit = lambda v: v / np.linalg.norm(v, axis=1, keepdims=True)
+    fwd = unit(fcc - toe)
+    normal = unit(np.cross(toe - fcc, fm5 - fcc))
+    side = unit(np.cross(normal, fwd))
+    return np.stack([fwd, side, np.cross(fwd, side)], axis=1)
+
+
+def marker_frame_mismatch_deg(foot: GaitmapFoot) -> float:
+    """Worst angle between the stored quaternion and the marker frame rebuilt from mocap_sample.csv.
+
+    ~0 proves three conventions at once: the file is (x, y, z, w); the stored rotation is marker <- lab (so
+    lab <- marker is its inverse); and stride sample i is mocap row ``mocap_start(start) + i``.
+    """
+    worst = 0.0
+    for s_id, start, _end in foot.strides:
+        q = foot.stored[s_id]
+        stored = quats_to_matrices(q[:, [3, 0, 1, 2]])
+        rows = marker_frame_rows(foot.markers[mocap_start(start) + np.arange(len(q))])
+        worst = max(
+            worst, float(np.degrees(np.linalg.norm(_rotvecs(rows @ stored.transpose(0, 2, 1)), axis=1).max()))
+        )
+    return worst
+
+
+def _reference_rates(a: np.ndarray) -> np.ndarray:
+    """(n-1, 3) rad/s body-frame rates of lab <- body matrices ``a`` at 100 Hz (between consecutive samples)."""
+    return _rotvecs(np.einsum("nji,njk->nik", a[:-1], a[1:])) * MOCAP_RATE_HZ
+
+
+def rate_mounting(foot: GaitmapFoot, invert: bool = False) -> tuple[np.ndarray, float]:
+    """(3, 3) marker <- IMU from angular rates, omega_marker = M omega_imu, and the fit's RMS residual (deg/s).
 
     Mocap rates come from consecutive reference orientations (body frame: A_k^T A_k+1), the IMU rate is
-    interpolated at the same mid-sample times.
+    interpolated at the same mid-sample times. ``invert`` uses the stored quaternion as lab <- marker instead
+    (the other convention): the residual tells which one is the body orientation.
     """
     imu_w, ref_w = [], []
     for s_id, start, _end in foot.strides:
         a = foot.reference[s_id]
-        ref_w.append(_rotvecs(np.einsum("nji,njk->nik", a[:-1], a[1:])) * MOCAP_RATE_HZ)
-        k_mid = int(start * MOCAP_RATE_HZ / GAITMAP_RATE_HZ) + np.arange(len(a) - 1) + 0.5
+        ref_w.append(_reference_rates(a.transpose(0, 2, 1) if invert else a))
+        k_mid = mocap_start(start) + np.arange(len(a) - 1) + 0.5
         imu_w.append(np.radians(_interp_rows(foot.gyro_dps, k_mid * GAITMAP_RATE_HZ / MOCAP_RATE_HZ)))
-    return kabsch(np.concatenate(imu_w), np.concatenate(ref_w))
+    imu, ref = np.concatenate(imu_w), np.concatenate(ref_w)
+    m = kabsch(imu, ref)
+    return m, float(np.degrees(np.sqrt(np.mean(np.sum((ref - imu @ m.T) ** 2, axis=1)))))
 
 
-def _stride_estimates(foot: GaitmapFoot, q_est: np.ndarray) -> dict[int, np.ndarray]:
-    """s_id -> (n, 3, 3) estimated lab <- IMU at the stride's 100 Hz reference times (nlerp of 204.8 Hz)."""
+def sync_lag_ms(foot: GaitmapFoot) -> list[float]:
+    """Per stride: the lag (ms) of the IMU behind the mocap that best correlates |gyro| with |mocap rate|.
+
+    Rate magnitudes do not depend on any frame or mounting, so this checks synchronisation on its own.
+    """
+    t_imu = np.arange(len(foot.gyro_dps)) / GAITMAP_RATE_HZ
+    gyro_norm = np.linalg.norm(foot.gyro_dps, axis=1)
+    lags = np.arange(-SYNC_SEARCH_MS, SYNC_SEARCH_MS + 0.25, 0.5)
+    out = []
+    for s_id, start, _end in foot.strides:
+        ref = np.degrees(np.linalg.norm(_reference_rates(foot.reference[s_id]), axis=1))
+        t = (mocap_start(start) + np.arange(len(ref)) + 0.5) / MOCAP_RATE_HZ
+        cc = [np.corrcoef(np.interp(t + lag / 1e3, t_imu, gyro_norm), ref)[0, 1] for lag in lags]
+        out.append(float(lags[int(np.argmax(cc))]))
+    return out
+
+
+def relative_mounting(foot: GaitmapFoot, est: dict[int, np.ndarray]) -> np.ndarray:
+    """(3, 3) marker <- IMU from rotations *within* strides (hand-eye AX = XB, Park & Martin 1994).
+
+    B = est_0^T est_i (IMU frame, from a gyro-only run), A = ref_0^T ref_i (marker frame); A M = M B gives
+    log A = M log B, solved by Kabsch over all samples. This is the constant that best explains start-aligned
+    relative rotations, with no gravity and no heading involved.
+    """
+    src, dst = [], []
+    for s_id, _start, _end in foot.strides:
+        a, e = foot.reference[s_id], est[s_id]
+        src.append(_rotvecs(e[0].T[None] @ e))
+        dst.append(_rotvecs(a[0].T[None] @ a))
+    return kabsch(np.concatenate(src), np.concatenate(dst))
+
+
+def _stride_markers(foot: GaitmapFoot, s_id: int, start: int) -> np.ndarray:
+    return foot.markers[mocap_start(start) + np.arange(len(foot.reference[s_id]))]
+
+
+def triangle_change_mm(markers: np.ndarray) -> np.ndarray:
+    """(n, 3) change of the sides TOE-FCC, TOE-FM5, FCC-FM5 since sample 0, mm (frame-free shoe deformation)."""
+    toe, fcc, fm5 = markers[:, 0], markers[:, 1], markers[:, 2]
+    sides = np.stack(
+        [
+            np.linalg.norm(toe - fcc, axis=1),
+            np.linalg.norm(toe - fm5, axis=1),
+            np.linalg.norm(fcc - fm5, axis=1),
+        ],
+        axis=1,
+    )
+    return sides - sides[0]
+
+
+def marker_drift_in_imu_frame(
+    markers: np.ndarray, a0: np.ndarray, rel: np.ndarray, m: np.ndarray
+) -> np.ndarray:
+    """(n, 2, 3) TOE and FM5 relative to FCC, in the marker frame carried rigidly by the IMU, minus sample 0, mm.
+
+    The carried frame is lab <- marker = a0 (M rel M^T) with rel = est_0^T est_i from the IMU alone. On a rigid
+    shoe with a correct IMU both rows stay ~0. A roll error of the IMU about the heel-toe axis moves FM5 (which
+    sits ``lateral_offset`` off that axis) along the normal by offset * tan(error); shoe flex moves TOE instead.
+    """
+    carried = a0[None] @ (m[None] @ rel @ m.T[None])
+    rows = carried.transpose(0, 2, 1)  # marker <- lab
+    vec = np.stack([markers[:, 0] - markers[:, 1], markers[:, 2] - markers[:, 1]], axis=1)
+    local = np.einsum("nij,nkj->nki", rows, vec)
+    return local - local[:1]
+
+
+def lateral_offset_mm(markers0: np.ndarray) -> float:
+    """Distance of FM5 from the FCC-TOE line at one sample, mm."""
+    toe, fcc, fm5 = markers0
+    axis = (toe - fcc) / np.linalg.norm(toe - fcc)
+    return float(np.linalg.norm(np.cross(fm5 - fcc, axis)))
+
+
+def _stride_estimates(foot: GaitmapFoot, q_est: np.ndarray, shift_s: float = 0.0) -> dict[int, np.ndarray]:
+    """s_id -> (n, 3, 3) estimated lab <- IMU at the stride's 100 Hz reference times (nlerp of 204.8 Hz).
+
+    ``shift_s`` reads the estimate that much later than the reference time (a synchronisation probe).
+    """
     out = {}
     for s_id, start, _end in foot.strides:
-        k = int(start * MOCAP_RATE_HZ / GAITMAP_RATE_HZ) + np.arange(len(foot.reference[s_id]))
-        out[s_id] = quats_to_matrices(_interp_rows(q_est, k * GAITMAP_RATE_HZ / MOCAP_RATE_HZ))
+        t = (mocap_start(start) + np.arange(len(foot.reference[s_id]))) / MOCAP_RATE_HZ + shift_s
+        out[s_id] = quats_to_matrices(_interp_rows(q_est, t * GAITMAP_RATE_HZ))
     return out
 
 
@@ -222,47 +342,116 @@ def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(a**2)))
 
 
+def _tilt_medians(foot: GaitmapFoot, est: dict[int, np.ndarray], m: np.ndarray) -> tuple[float, float]:
+    """Median over strides of the start-aligned roll and pitch RMS of ``est`` against A M."""
+    errs = [_errors(est[s], foot.reference[s] @ m, True) for s, _, _ in foot.strides]
+    return float(np.median([_rms(e[:, 0]) for e in errs])), float(np.median([_rms(e[:, 1]) for e in errs]))
+
+
 def evaluate_gaitmap(folder: Path, cfg: OrientationConfig) -> tuple[list[StrideError], dict[str, float]]:
     """Per-stride tilt RMS error and yaw drift of the filter against the gaitmap mocap reference.
 
     Method: the filter runs once over the whole walk. The reference IMU orientation is A(t) M: A the stored
-    quaternion inverted (lab <- marker; gaitmap bug fix #187), M the constant marker <- IMU mounting fitted by
-    :func:`gravity_mounting`. gaitmap defines each stride's reference from its own start (mid-stance), so the
-    main figures are *start-aligned*: the estimate is rotated (world side) to equal the reference at the
-    stride's first sample, then Z-Y-X roll/pitch errors are RMS'd over the stride and the yaw error at its
-    end is the stride's yaw drift. The free-running figures skip that alignment (Z-Y-X roll/pitch do not
-    depend on the world heading). A gyro-only integration is evaluated the same way as a baseline.
+    quaternion inverted (lab <- marker; gaitmap bug fix #187, checked by :func:`marker_frame_mismatch_deg` and
+    :func:`rate_mounting`), M the constant marker <- IMU mounting fitted by :func:`gravity_mounting`. gaitmap
+    defines each stride's reference from its own start (mid-stance), so the main figures are *start-aligned*:
+    the estimate is rotated (world side) to equal the reference at the stride's first sample, then Z-Y-X
+    roll/pitch errors are RMS'd over the stride and the yaw error at its end is the stride's yaw drift. The
+    free-running figures skip that alignment (Z-Y-X roll/pitch do not depend on the world heading). A
+    gyro-only integration is evaluated the same way as a baseline.
+
+    Diagnostics (``extra``), in the order they rule causes out: synchronisation (:func:`sync_lag_ms`, and the
+    figures with the estimate read +-SHIFT_PROBE_MS off), conventions (marker frame rebuilt from the markers,
+    rate residual of both quaternion conventions), mounting (rate and hand-eye fits instead of the gravity
+    fit), fusion (filter vs gyro-only from the filter's state), and the reference's rigidity
+    (:func:`triangle_change_mm`, :func:`marker_drift_in_imu_frame` in the push-off window).
 
     Returns:
-        rows per stride, and extra figures (mounting cross-check, filter-vs-gyro agreement).
+        rows per stride, and the diagnostic figures.
     """
     cfg = dataclasses.replace(cfg, sample_rate_hz=GAITMAP_RATE_HZ)
     rows, extra = [], {}
+    lo, hi = PUSH_OFF_WINDOW
     for side, foot in load_gaitmap(folder).items():
+        name = side.name.lower()
         stance = imu_stance(foot.acc_g, foot.gyro_dps, cfg)
-        est, gyro = (
-            _stride_estimates(foot, run_foot_filter(foot.acc_g, foot.gyro_dps, stance, c, GAITMAP_RATE_HZ))
+        q_est, q_gyro = (
+            run_foot_filter(foot.acc_g, foot.gyro_dps, stance, c, GAITMAP_RATE_HZ)
             for c in (cfg, dataclasses.replace(cfg, gain=0.0))
         )
-        m, m_gyro, m_rate = gravity_mounting(foot, est), gravity_mounting(foot, gyro), rate_mounting(foot)
-        rate_fit, agree = [], []
-        for s_id, _start, _end in foot.strides:
+        est, gyro = _stride_estimates(foot, q_est), _stride_estimates(foot, q_gyro)
+        m, m_gyro = gravity_mounting(foot, est), gravity_mounting(foot, gyro)
+        m_rate, rate_res = rate_mounting(foot)
+        m_rel = relative_mounting(foot, gyro)
+        rate_fit, agree, push = [], [], []
+        corr_x, corr_y = [], []
+        for s_id, start, _end in foot.strides:
             a, e, g = foot.reference[s_id], est[s_id], gyro[s_id]
             rel, free, base = _errors(e, a @ m, True), _errors(e, a @ m, False), _errors(g, a @ m_gyro, True)
+            mk = _stride_markers(foot, s_id, start)
+            tri = triangle_change_mm(mk)
+            rigid = np.all(np.abs(tri) <= RIGID_TRIANGLE_MM, axis=1)
             rms = [_rms(x) for x in (rel[:, 0], rel[:, 1], free[:, 0], free[:, 1], base[:, 0], base[:, 1])]
             rows.append(
-                StrideError(side.name.lower(), s_id, len(a), rms[0], rms[1], float(rel[-1, 2]), *rms[2:])
-            )
+                StrideError(
+                    name, s_id, len(a), rms[0], rms[1], float(rel[-1, 2]), *rms[2:],
+                    _rms(rel[rigid, 0]), float(rigid.mean()),
+                )
+            )  # fmt: skip
             rate_fit.append([_rms(x) for x in _errors(e, a @ m_rate, True)[:, :2].T])
             # gyro-only started from the filter's own state: what the fusion changed within the stride
             tilt = _errors(e, e[0] @ g[0].T @ g, False)[:, :2]
             agree.append(math.hypot(_rms(tilt[:, 0]), _rms(tilt[:, 1])))
-        name = side.name.lower()
+            # rigidity of the reference, with the IMU (gyro only) carrying a rigid marker frame from the start
+            drift = marker_drift_in_imu_frame(mk, a[0], g[0].T[None] @ g, m_rel)
+            x = np.arange(len(a)) / (len(a) - 1)
+            win = (x >= lo) & (x <= hi)
+            push.append(
+                [
+                    np.abs(rel[win, 0]).max(),
+                    np.abs(tri[win, 0]).max(),
+                    np.linalg.norm(drift[win, 0], axis=1).max(),
+                    np.linalg.norm(drift[win, 1], axis=1).max(),
+                    np.degrees(np.arctan(np.abs(drift[win, 1, 2]).max() / lateral_offset_mm(mk[0]))),
+                ]
+            )
+            corr_x.append(tri[:, 0])
+            corr_y.append(rel[:, 0])
+        push_med = np.median(np.array(push), axis=0)
+        extra[f"{name}_push_roll_err_peak_deg"] = float(push_med[0])
+        extra[f"{name}_push_toe_fcc_change_mm"] = float(push_med[1])
+        extra[f"{name}_push_toe_drift_mm"] = float(push_med[2])
+        extra[f"{name}_push_fm5_drift_mm"] = float(push_med[3])
+        extra[f"{name}_push_fm5_implied_roll_deg"] = float(push_med[4])
+        extra[f"{name}_roll_err_vs_toe_fcc_corr"] = float(
+            abs(np.corrcoef(np.concatenate(corr_x), np.concatenate(corr_y))[0, 1])
+        )
+        extra[f"{name}_rigid_sample_fraction"] = float(
+            np.mean([r.rigid_fraction for r in rows if r.side == name])
+        )
         extra[f"{name}_rate_mounting_roll_rms_median_deg"] = float(np.median([r[0] for r in rate_fit]))
         extra[f"{name}_rate_mounting_pitch_rms_median_deg"] = float(np.median([r[1] for r in rate_fit]))
+        extra[f"{name}_rate_residual_dps"] = rate_res
+        extra[f"{name}_rate_residual_stored_as_lab_from_marker_dps"] = rate_mounting(foot, invert=True)[1]
+        rel_roll, rel_pitch = _tilt_medians(foot, est, m_rel)
+        extra[f"{name}_relative_mounting_roll_rms_median_deg"] = rel_roll
+        extra[f"{name}_relative_mounting_pitch_rms_median_deg"] = rel_pitch
         extra[f"{name}_filter_vs_gyro_only_tilt_rms_median_deg"] = float(np.median(agree))
-        angle = np.linalg.norm(_rotvecs((m.T @ m_rate)[None]))
-        extra[f"{name}_mounting_rate_vs_gravity_deg"] = float(np.degrees(angle))
+        extra[f"{name}_mounting_rate_vs_gravity_deg"] = float(
+            np.degrees(np.linalg.norm(_rotvecs((m.T @ m_rate)[None])))
+        )
+        extra[f"{name}_mounting_relative_vs_gravity_deg"] = float(
+            np.degrees(np.linalg.norm(_rotvecs((m.T @ m_rel)[None])))
+        )
+        extra[f"{name}_marker_frame_mismatch_deg"] = marker_frame_mismatch_deg(foot)
+        lags = sync_lag_ms(foot)
+        extra[f"{name}_sync_lag_median_ms"] = float(np.median(lags))
+        extra[f"{name}_sync_lag_iqr_ms"] = float(np.subtract(*np.percentile(lags, [75, 25])))
+        for sign, label in ((-1.0, "minus"), (1.0, "plus")):
+            shifted = _stride_estimates(foot, q_est, sign * SHIFT_PROBE_MS / 1e3)
+            roll, pitch = _tilt_medians(foot, shifted, gravity_mounting(foot, shifted))
+            extra[f"{name}_shift_{label}_roll_rms_median_deg"] = roll
+            extra[f"{name}_shift_{label}_pitch_rms_median_deg"] = pitch
     return rows, extra
 
 
@@ -349,6 +538,8 @@ do not edit by hand.
   over the stride; yaw drift = yaw error at its last sample. *Free-running* figures skip the start alignment
   (roll/pitch are gravity-referenced and do not depend on the world heading).
 - Baseline: the same IMU integrated by gyro alone (gain 0), evaluated the same way.
+- Reference rigidity: the markers (`mocap_sample.csv`, TOE / FCC / FM5) at the same rows; "rigid-triangle"
+  samples are those whose triangle sides are within {rigid_mm:.0f} mm of their stride-start lengths.
 
 ## Summary (degrees)
 
@@ -359,19 +550,64 @@ do not edit by hand.
 Strides with roll and pitch RMS <= 3 deg: left {left_strides_tilt_within_3deg:.0f} of {left_strides:.0f},
 right {right_strides_tilt_within_3deg:.0f} of {right_strides:.0f}.
 
-## Reading the numbers
-- Pitch meets the 3 deg criterion on every stride (worst {pitch_worst:.2f}).
-- Roll does not on every stride. The filter and a pure gyro integration started from the filter's state agree
-  to {left_filter_vs_gyro_only_tilt_rms_median_deg:.2f} / {right_filter_vs_gyro_only_tilt_rms_median_deg:.2f}
-  deg (left / right, median tilt RMS), and the gyro-only baseline shows the same roll error, so the residual
-  lies between this rigid-body IMU and the marker frame, not in the fusion: it peaks at push-off (30-45 % of
-  the stride), where the shoe flexes and the forefoot markers (TOE, FM5) rotate relative to the IMU on the
-  shoe's side. No constant mounting removes it: a free 3-DOF least-squares mounting fit on the roll/pitch
-  errors themselves (scipy, run once during development) left the same medians, 2.6 / 4.4.
-- Mounting cross-check (angular-rate fit): roll RMS median {left_rate_mounting_roll_rms_median_deg:.2f} /
-  {right_rate_mounting_roll_rms_median_deg:.2f}, pitch {left_rate_mounting_pitch_rms_median_deg:.2f} /
-  {right_rate_mounting_pitch_rms_median_deg:.2f} deg; the two mountings differ by
-  {left_mounting_rate_vs_gravity_deg:.1f} / {right_mounting_rate_vs_gravity_deg:.1f} deg.
+## Reading the numbers: why roll fails, checked cause by cause
+Pitch meets the 3 deg criterion on every stride (worst {pitch_worst:.2f}); roll does not. Each candidate cause was
+tested with a figure computed by this script (left / right):
+
+1. **Time synchronisation is fine.** The lag of |gyro| behind |mocap rate| (frame-free, best correlation per
+   stride, +-{sync_ms:.0f} ms searched) is median {left_sync_lag_median_ms:.1f} / {right_sync_lag_median_ms:.1f} ms
+   (IQR {left_sync_lag_iqr_ms:.1f} / {right_sync_lag_iqr_ms:.1f}), under one IMU sample (4.9 ms). Reading the estimate
+   {shift_ms:.0f} ms early / late raises the pitch median to {left_shift_minus_pitch_rms_median_deg:.2f} /
+   {left_shift_plus_pitch_rms_median_deg:.2f} (left) and {right_shift_minus_pitch_rms_median_deg:.2f} /
+   {right_shift_plus_pitch_rms_median_deg:.2f} (right) while roll stays at {left_shift_minus_roll_rms_median_deg:.2f} /
+   {left_shift_plus_roll_rms_median_deg:.2f} and {right_shift_minus_roll_rms_median_deg:.2f} /
+   {right_shift_plus_roll_rms_median_deg:.2f}: a sync error shows up in pitch (the foot rotates about its lateral
+   axis), not in roll.
+2. **Conventions are right.** Rebuilding gaitmap's marker frame from `mocap_sample.csv` (rows forward = FCC - TOE,
+   sideways, normal) reproduces the stored quaternions to {left_marker_frame_mismatch_deg:.3f} /
+   {right_marker_frame_mismatch_deg:.3f} deg with the file read as (x, y, z, w), the stored rotation = marker <- lab
+   (so lab <- marker is its inverse, as used) and stride sample i = mocap row floor(start x 100 / 204.8) + i.
+   The rate fit confirms it: gyro vs mocap body rates leave {left_rate_residual_dps:.0f} / {right_rate_residual_dps:.0f}
+   deg/s RMS residual with the inverse, {left_rate_residual_stored_as_lab_from_marker_dps:.0f} /
+   {right_rate_residual_stored_as_lab_from_marker_dps:.0f} deg/s with the stored quaternion taken as lab <- marker.
+   `imu_sample.csv` and `imu_sample_not_rotated.csv` differ by a constant proper rotation per foot (README), which
+   the fitted mounting absorbs; the rotated file is used so that roll is about the shoe's long axis.
+3. **The mounting is not it.** Besides the gravity fit, a hand-eye fit on within-stride relative rotations
+   (gyro only, no gravity, no heading: the constant that best explains start-aligned errors) gives roll
+   {left_relative_mounting_roll_rms_median_deg:.2f} / {right_relative_mounting_roll_rms_median_deg:.2f} (pitch
+   {left_relative_mounting_pitch_rms_median_deg:.2f} / {right_relative_mounting_pitch_rms_median_deg:.2f}); it is
+   {left_mounting_relative_vs_gravity_deg:.1f} / {right_mounting_relative_vs_gravity_deg:.1f} deg from the gravity fit.
+   The differentiated-rate fit is noisier (marker noise; roll {left_rate_mounting_roll_rms_median_deg:.2f} /
+   {right_rate_mounting_roll_rms_median_deg:.2f}, {left_mounting_rate_vs_gravity_deg:.1f} /
+   {right_mounting_rate_vs_gravity_deg:.1f} deg off).
+4. **The fusion is not it.** The filter and a pure gyro integration started from the filter's state agree to
+   {left_filter_vs_gyro_only_tilt_rms_median_deg:.2f} / {right_filter_vs_gyro_only_tilt_rms_median_deg:.2f} deg
+   (median tilt RMS), and the gyro-only baseline started from the reference has the same roll error (table), so
+   gain and acceleration rejection at push-off change nothing.
+5. **The evaluation convention is not it.** Start-aligned (gaitmap's per-stride convention) and free-running roll
+   medians agree (table).
+6. **The reference deforms at push-off.** In the push-off window ({push_lo:.0f}-{push_hi:.0f} % of the stride, toe-off
+   at ~46 %) the per-stride peak roll error is median {left_push_roll_err_peak_deg:.1f} / {right_push_roll_err_peak_deg:.1f}
+   deg, and in the same window the marker triangle changes shape: the TOE-FCC distance changes by up to
+   {left_push_toe_fcc_change_mm:.1f} / {right_push_toe_fcc_change_mm:.1f} mm (frame-free, markers only; a rigid body
+   keeps it constant). Over all samples |corr(roll error, TOE-FCC change)| = {left_roll_err_vs_toe_fcc_corr:.2f} /
+   {right_roll_err_vs_toe_fcc_corr:.2f}. Carried rigidly by the IMU from the stride start, TOE moves up to
+   {left_push_toe_drift_mm:.1f} / {right_push_toe_drift_mm:.1f} mm relative to the heel and FM5 up to
+   {left_push_fm5_drift_mm:.1f} / {right_push_fm5_drift_mm:.1f} mm. FM5 sits off the heel-toe axis, so an IMU roll error
+   would move it along the normal; its normal motion bounds the IMU's roll error there to
+   {left_push_fm5_implied_roll_deg:.1f} / {right_push_fm5_implied_roll_deg:.1f} deg, well under the peak error: most of
+   it is the toe marker moving with the bending forefoot of the shoe, which tilts the marker plane (the frame's
+   roll) while the IMU on the rigid rear shoe does not roll.
+7. **Where the reference is rigid, roll meets the criterion on the median.** Restricted to samples whose three
+   triangle sides are within {rigid_mm:.0f} mm of their stride-start length (threshold fixed a priori at a few times
+   marker noise; {left_rigid_sample_fraction_pct:.0f} / {right_rigid_sample_fraction_pct:.0f} % of samples), the roll
+   RMS is median {left_roll_rigid_rms_median_deg:.2f} / {right_roll_rigid_rms_median_deg:.2f}, worst
+   {left_roll_rigid_rms_max_deg:.2f} / {right_roll_rigid_rms_max_deg:.2f} deg. The remaining right-foot excess is in
+   swing (60-80 %), where the triangle keeps its shape: it is not explained by flex and stays open.
+
+Conclusion: the roll criterion cannot be verified against this marker frame, because the frame's roll comes from
+a toe marker that moves relative to the rear shoe by ~2 cm at push-off. Nothing on the IMU side (sync, frames,
+mounting, gain) moves the roll figure by more than a few tenths of a degree. The roll test stays a strict xfail.
 
 ## Moticon OpenGo exports (stance tilt after standing calibration, timing)
 - Auto calibration ran in {calibrated_files:.0f} of {files:.0f} recordings.
@@ -385,8 +621,8 @@ right {right_strides_tilt_within_3deg:.0f} of {right_strides:.0f}.
 
 ## Per stride (degrees)
 
-| foot | stride | n | roll RMS | pitch RMS | yaw drift | roll free | pitch free | base roll | base pitch |
-|---|---|---|---|---|---|---|---|---|---|
+| foot | stride | n | roll RMS | pitch RMS | yaw drift | roll free | pitch free | base roll | base pitch | roll rigid (share) |
+|---|---|---|---|---|---|---|---|---|---|---|
 {stride_rows}
 """
 
@@ -398,6 +634,7 @@ _SUMMARY_FIGURES = (
     ("pitch_abs_rms", "pitch RMS, free-running"),
     ("gyro_only_roll_rms", "baseline roll RMS"),
     ("gyro_only_pitch_rms", "baseline pitch RMS"),
+    ("roll_rigid_rms", "roll RMS, rigid-triangle samples only"),
 )
 
 
@@ -415,6 +652,7 @@ def render_markdown(rows: list[StrideError], figures: dict[str, float], cfg: Ori
         f"| {r.side} | {r.s_id} | {r.samples} | {r.roll_rms_deg:.2f} | {r.pitch_rms_deg:.2f} |"
         f" {r.yaw_drift_deg:+.2f} | {r.roll_abs_rms_deg:.2f} | {r.pitch_abs_rms_deg:.2f} |"
         f" {r.gyro_only_roll_rms_deg:.2f} | {r.gyro_only_pitch_rms_deg:.2f} |"
+        f" {r.roll_rigid_rms_deg:.2f} ({100 * r.rigid_fraction:.0f} %) |"
         for r in rows
     ]
     return _TEMPLATE.format(
@@ -425,6 +663,13 @@ def render_markdown(rows: list[StrideError], figures: dict[str, float], cfg: Ori
         stance_dps=cfg.stance_gyro_dps,
         acc_tol=STANCE_ACC_TOLERANCE_G,
         pitch_worst=max(f["left_pitch_rms_max_deg"], f["right_pitch_rms_max_deg"]),
+        sync_ms=SYNC_SEARCH_MS,
+        shift_ms=SHIFT_PROBE_MS,
+        push_lo=100 * PUSH_OFF_WINDOW[0],
+        push_hi=100 * PUSH_OFF_WINDOW[1],
+        rigid_mm=RIGID_TRIANGLE_MM,
+        left_rigid_sample_fraction_pct=100 * f["left_rigid_sample_fraction"],
+        right_rigid_sample_fraction_pct=100 * f["right_rigid_sample_fraction"],
         summary_rows="\n".join(summary),
         stride_rows="\n".join(strides),
     )

@@ -113,15 +113,15 @@ def frame(payload):
 
 
 def _clamp(value, lo, hi):
-    return lo if value < lo else hi if value > hi else value
+    return lo if value < lo else min(value, hi)
 
 
 def _quantize(value, lsb, lo, hi):
-    if value != value:  # NaN
+    if value != value:  # noqa: PLR0124 - NaN test without math (absent on some ports)
         return 0
     if value in (float("inf"), float("-inf")):
         return hi if value > 0 else lo
-    return _clamp(int(round(value / lsb)), lo, hi)
+    return _clamp(round(value / lsb), lo, hi)
 
 
 def quantize_pressure(ncm2):
@@ -151,24 +151,63 @@ def quantize_cop(cop):
 
 def encode_sample(side, seq, t_us, pressure_raw, acc_raw, gyro_raw, force_raw, cop_raw, step_event=0):
     """SAMPLE frame from wire units. side: 0 left, 1 right; seq and t_us wrap at 2**32."""
-    return frame(struct.pack(_SAMPLE_FORMAT, TYPE_SAMPLE, side, step_event, seq & 0xFFFFFFFF, t_us & 0xFFFFFFFF,
-                             *(tuple(pressure_raw) + tuple(acc_raw) + tuple(gyro_raw) + (force_raw,)
-                               + tuple(cop_raw))))
+    return frame(
+        struct.pack(
+            _SAMPLE_FORMAT,
+            TYPE_SAMPLE,
+            side,
+            step_event,
+            seq & 0xFFFFFFFF,
+            t_us & 0xFFFFFFFF,
+            *(tuple(pressure_raw) + tuple(acc_raw) + tuple(gyro_raw) + (force_raw,) + tuple(cop_raw)),
+        )
+    )
 
 
 def encode_sample_physical(side, seq, t_us, pressure_ncm2, acc_g, gyro_dps, force_n, cop, step_event=0):
     """SAMPLE frame from physical units (N/cm^2, g, deg/s, N, normalised CoP), quantised as documented."""
-    return encode_sample(side, seq, t_us, [quantize_pressure(p) for p in pressure_ncm2],
-                         [quantize_acc(a) for a in acc_g], [quantize_gyro(g) for g in gyro_dps],
-                         quantize_force(force_n), [quantize_cop(c) for c in cop], step_event)
+    return encode_sample(
+        side,
+        seq,
+        t_us,
+        [quantize_pressure(p) for p in pressure_ncm2],
+        [quantize_acc(a) for a in acc_g],
+        [quantize_gyro(g) for g in gyro_dps],
+        quantize_force(force_n),
+        [quantize_cop(c) for c in cop],
+        step_event,
+    )
 
 
-def encode_hello(fw_major, fw_minor, fw_patch, sample_rate_hz, insole_size, streaming, session_id, left_serial,
-                 right_serial, protocol_version=PROTOCOL_VERSION):
+def encode_hello(
+    fw_major,
+    fw_minor,
+    fw_patch,
+    sample_rate_hz,
+    insole_size,
+    streaming,
+    session_id,
+    left_serial,
+    right_serial,
+    protocol_version=PROTOCOL_VERSION,
+):
     """HELLO frame: device information (session_id: random per boot)."""
-    return frame(struct.pack("<BBBBBHBBIII", TYPE_HELLO, protocol_version, fw_major, fw_minor, fw_patch,
-                             sample_rate_hz, insole_size, 1 if streaming else 0, session_id, left_serial,
-                             right_serial))
+    return frame(
+        struct.pack(
+            "<BBBBBHBBIII",
+            TYPE_HELLO,
+            protocol_version,
+            fw_major,
+            fw_minor,
+            fw_patch,
+            sample_rate_hz,
+            insole_size,
+            1 if streaming else 0,
+            session_id,
+            left_serial,
+            right_serial,
+        )
+    )
 
 
 def encode_heartbeat(t_us, streaming):
@@ -176,17 +215,31 @@ def encode_heartbeat(t_us, streaming):
     return frame(struct.pack("<BIB", TYPE_HEARTBEAT, t_us & 0xFFFFFFFF, 1 if streaming else 0))
 
 
-def encode_status(t_us, battery_left, battery_right, link_left, link_right, error_flags, dropped_left,
-                  dropped_right):
+def encode_status(
+    t_us, battery_left, battery_right, link_left, link_right, error_flags, dropped_left, dropped_right
+):
     """STATUS frame: battery and link quality in percent (255 = unknown), error flag bits, tx drop counters."""
-    return frame(struct.pack("<BIBBBBHHH", TYPE_STATUS, t_us & 0xFFFFFFFF, battery_left, battery_right,
-                             link_left, link_right, error_flags, dropped_left & 0xFFFF, dropped_right & 0xFFFF))
+    return frame(
+        struct.pack(
+            "<BIBBBBHHH",
+            TYPE_STATUS,
+            t_us & 0xFFFFFFFF,
+            battery_left,
+            battery_right,
+            link_left,
+            link_right,
+            error_flags,
+            dropped_left & 0xFFFF,
+            dropped_right & 0xFFFF,
+        )
+    )
 
 
 def encode_config_ack(command_id, result, sample_rate_hz, streaming):
     """CONFIG_ACK frame answering the CONFIG with ``command_id``."""
-    return frame(struct.pack("<BHBHB", TYPE_CONFIG_ACK, command_id, result, sample_rate_hz,
-                             1 if streaming else 0))
+    return frame(
+        struct.pack("<BHBHB", TYPE_CONFIG_ACK, command_id, result, sample_rate_hz, 1 if streaming else 0)
+    )
 
 
 class CommandReader:

@@ -12,13 +12,14 @@ import logging
 import select
 import time
 from dataclasses import dataclass, field
+from typing import Self
 
 import numpy as np
 import serial
 
 from edge.config import SerialConfig
 from edge.errors import DeviceDisconnectedError, PortNotOpenError, SourceError
-from edge.samples import InsoleSample, Side
+from edge.samples import InsoleSample
 from firmware_bridge import protocol as p
 
 log = logging.getLogger(__name__)
@@ -182,7 +183,7 @@ class BridgeDriver:
         self._early: list[InsoleSample] = []
         self._command_id = 0
         self._deadline = self._resend_at = self._retry_at = 0.0
-        self._ever_streamed = False
+        self._reopened = False  # the port was reopened after a loss; the next ack completes a reconnect
 
     @property
     def connected(self) -> bool:
@@ -235,7 +236,7 @@ class BridgeDriver:
         self._early.clear()
         self.state = State.CLOSED
 
-    def __enter__(self) -> BridgeDriver:
+    def __enter__(self) -> Self:
         self.open()
         return self
 
@@ -322,10 +323,18 @@ class BridgeDriver:
                 self._clock.unwrap_us(packet.t_us)
             if isinstance(packet, p.StatusPacket):
                 self.last_status = packet
+            elif self.state is State.STREAMING and not packet.streaming:
+                log.warning("serial port %s: bridge stopped streaming on its own; restarting it", self.port)
+                self._await_ack()
         elif isinstance(packet, p.IncompatibleHello) and self.state is State.AWAIT_HELLO:
-            self._fail(f"serial port {self.port}: bridge speaks protocol version {packet.protocol_version}, this "
-                       f"host speaks {p.PROTOCOL_VERSION}; update the bridge firmware or the host software")
-        elif isinstance(packet, p.HelloPacket) and self.state is State.AWAIT_HELLO:
+            self._fail(
+                f"serial port {self.port}: bridge speaks protocol version {packet.protocol_version}, this "
+                f"host speaks {p.PROTOCOL_VERSION}; update the bridge firmware or the host software"
+            )
+        elif isinstance(packet, p.HelloPacket) and (
+            self.state is State.AWAIT_HELLO
+            or (self.state is State.STREAMING and self._is_new_session(packet))
+        ):  # a reboot on a UART link
             self._on_hello(packet)
             for held in self._pending:  # samples that raced ahead of HELLO, now that the session is known
                 self._accept(held, out)
@@ -334,18 +343,36 @@ class BridgeDriver:
             self._on_ack(packet)
 
     def _on_hello(self, hello: p.HelloPacket) -> None:
-        if self.device_info is None or hello.session_id != self.device_info.session_id:
+        if self._is_new_session(hello):
             if self.device_info is not None:
-                log.warning("serial port %s: bridge rebooted (session %08x -> %08x); sequence tracking restarted",
-                            self.port, self.device_info.session_id, hello.session_id)
+                log.warning(
+                    "serial port %s: bridge rebooted (session %08x -> %08x); sequence tracking restarted",
+                    self.port,
+                    self.device_info.session_id,
+                    hello.session_id,
+                )
             for tracker in self._trackers:
                 tracker.reset()
             self._clock.restart()
             self.counters.sessions += 1
         self.device_info = hello
-        log.info("serial port %s: bridge fw %d.%d.%d, protocol %d, %d Hz, size %d, insoles L%d R%d",
-                 self.port, *hello.firmware_version, hello.protocol_version, hello.sample_rate_hz,
-                 hello.insole_size, hello.left_serial, hello.right_serial)
+        log.info(
+            "serial port %s: bridge fw %d.%d.%d, protocol %d, %d Hz, size %d, insoles L%d R%d",
+            self.port,
+            *hello.firmware_version,
+            hello.protocol_version,
+            hello.sample_rate_hz,
+            hello.insole_size,
+            hello.left_serial,
+            hello.right_serial,
+        )
+        self._await_ack()
+
+    def _is_new_session(self, hello: p.HelloPacket) -> bool:
+        return self.device_info is None or hello.session_id != self.device_info.session_id
+
+    def _await_ack(self) -> None:
+        """Send CONFIG (rate, start) with a fresh id and wait for its ack."""
         self.state = State.AWAIT_ACK
         self._deadline = time.monotonic() + self.cfg.hello_timeout_s
         self._command_id = self._next_command_id()
@@ -355,13 +382,15 @@ class BridgeDriver:
         if ack.command_id != self._command_id:
             return  # an answer to an older command
         if ack.result is not p.ConfigResult.OK or not ack.streaming:
-            self._fail(f"serial port {self.port}: bridge rejected config sample_rate_hz="
-                       f"{self.cfg.sample_rate_hz} start=1 ({ack.result.name}; it runs at {ack.sample_rate_hz} Hz)")
+            self._fail(
+                f"serial port {self.port}: bridge rejected config sample_rate_hz="
+                f"{self.cfg.sample_rate_hz} start=1 ({ack.result.name}; it runs at {ack.sample_rate_hz} Hz)"
+            )
             return
-        if self._ever_streamed:
+        if self._reopened:
             self.counters.reconnects += 1
             log.warning("serial port %s: reconnected", self.port)
-        self._ever_streamed = True
+        self._reopened = False
         self.last_error = ""
         self.state = State.STREAMING
 
@@ -398,8 +427,10 @@ class BridgeDriver:
     def _fail_handshake(self) -> None:
         waiting = "HELLO" if self.state is State.AWAIT_HELLO else "CONFIG_ACK"
         c = self._decoder.counts
-        self._fail(f"serial port {self.port}: no {waiting} from the bridge within {self.cfg.hello_timeout_s} s "
-                   f"({c.frames_ok} good frames, {c.crc_errors} CRC errors, {c.cobs_errors} COBS errors so far)")
+        self._fail(
+            f"serial port {self.port}: no {waiting} from the bridge within {self.cfg.hello_timeout_s} s "
+            f"({c.frames_ok} good frames, {c.crc_errors} CRC errors, {c.cobs_errors} COBS errors so far)"
+        )
 
     def _fail(self, message: str, level: int = logging.ERROR) -> None:
         if message != self.last_error:
@@ -417,6 +448,7 @@ class BridgeDriver:
     def _try_reconnect(self) -> None:
         try:
             self._connect()
+            self._reopened = True
         except SourceError as e:
             if str(e) != self.last_error:
                 log.info("%s (retrying)", e)

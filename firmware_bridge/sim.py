@@ -1,17 +1,10 @@
 """``bridge-sim``: a software insole bridge on a pseudo-terminal, speaking protocol v1 with injectable faults.
 
-It streams any sample iterable (a source URL on the CLI) in real time or ``speed`` x faster, answers HELLO_REQUEST
-and CONFIG like the firmware, and keeps a stable symlink to the current pty slave so that a simulated unplug can
-close the pty, recreate another one and repoint the link (the host opens the link and reconnects).
-
-Fault times (``AT_S:DUR_S``) are seconds of *stream time*: data time since the first streamed sample, which is
-wall time at ``--speed 1``. Sequence numbers are assigned per foot to every sample the bridge accepts while
-streaming, so drops, corruption and disconnects show up as gaps; a silent insole assigns none (a time gap).
-
-In-process use (tests)::
-
-    sim = BridgeSimulator(samples, link_path=tmp / "bridge", speed=5.0, faults=FaultPlan(drop_p=0.1)).start()
-    port = sim.wait_ready(5.0)  # the link (or pty) path to open; ...; then sim.stop(); sim.join(5.0)
+It streams any source (``--source URL``, e.g. ``replay:FILE``, or ``synthetic:SECONDS``) in real time or
+``--speed N`` x faster, answers HELLO_REQUEST and CONFIG like the firmware, prints the pty path (one line) and
+keeps a stable symlink (``--link``) to the current pty slave, which a ``--disconnect`` fault removes and
+repoints. The simulator itself is :class:`firmware_bridge.sim_device.BridgeSimulator` (re-exported here) and
+takes any iterable of samples, so tests inject streams directly.
 """
 
 from __future__ import annotations
@@ -20,15 +13,8 @@ import argparse
 import dataclasses
 import logging
 import math
-import os
-import random
 import sys
-import threading
-import time
-import tty
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -37,361 +23,33 @@ from edge.errors import EdgeError
 from edge.samples import InsoleSample, Side, make_sample
 from edge.sources import InsoleSource, open_source
 from firmware_bridge import protocol as p
+from firmware_bridge.sim_device import (
+    DEFAULT_LINK,
+    BridgeIdentity,
+    BridgeSimulator,
+    FaultPlan,
+    SimStats,
+    TimeWindow,
+)
+
+__all__ = [
+    "DEFAULT_LINK",
+    "BridgeIdentity",
+    "BridgeSimulator",
+    "FaultPlan",
+    "SimStats",
+    "TimeWindow",
+    "iter_source",
+    "main",
+    "synthetic_samples",
+]
 
 log = logging.getLogger(__name__)
 
-DEFAULT_LINK = "/tmp/insole-bridge"
-OUT_LIMIT_BYTES = 32768  # the bridge's transmit queue; beyond it, frames are dropped (real time) or paced (speed 0)
 
-
-@dataclass(frozen=True)
-class TimeWindow:
-    """[at_s, at_s + dur_s) in stream seconds."""
-
-    at_s: float
-    dur_s: float
-
-    @classmethod
-    def parse(cls, text: str) -> TimeWindow:
-        """``"AT_S:DUR_S"``, e.g. ``"2.5:1"``. Raises ValueError naming the text."""
-        at, sep, dur = text.partition(":")
-        try:
-            window = cls(float(at), float(dur))
-        except ValueError:
-            window = cls(-1.0, -1.0)
-        if not sep or window.at_s < 0 or window.dur_s <= 0 or not math.isfinite(window.at_s + window.dur_s):
-            raise ValueError(f"{text!r}: expected AT_S:DUR_S with AT_S >= 0 and DUR_S > 0, e.g. 2.5:1")
-        return window
-
-    def contains(self, t_s: float) -> bool:
-        return self.at_s <= t_s < self.at_s + self.dur_s
-
-
-@dataclass(frozen=True)
-class FaultPlan:
-    """Faults to inject; probabilities are per sample frame except ``corrupt_p`` (per transmitted byte)."""
-
-    drop_p: float = 0.0
-    corrupt_p: float = 0.0
-    duplicate_p: float = 0.0
-    reorder_p: float = 0.0  # hold a sample frame until the next one of the same foot has been sent
-    delay_bursts: tuple[TimeWindow, ...] = ()  # hold sample frames during the window, then release at once
-    disconnects: tuple[TimeWindow, ...] = ()  # close the pty (and remove the link) for the window
-    silent: tuple[tuple[Side, TimeWindow], ...] = ()  # the insole sends nothing during the window
-    seed: int = 0
-
-
-@dataclass(frozen=True)
-class BridgeIdentity:
-    """What the simulated bridge reports in HELLO; ``protocol_version`` can be changed to test rejection."""
-
-    protocol_version: int = p.PROTOCOL_VERSION
-    firmware_version: tuple[int, int, int] = (1, 0, 0)
-    native_rate_hz: int = 100  # rate of the injected samples; CONFIG may ask for native / k
-    insole_size: int = 7
-    left_serial: int = 5968
-    right_serial: int = 9171
-    battery_pct: tuple[int, int] = (87, 91)
-
-
-@dataclass
-class SimStats:
-    """What the simulator did, for tests to compare with the host's counters (index 0 left, 1 right)."""
-
-    samples_sent: list[int] = field(default_factory=lambda: [0, 0])
-    dropped_seqs: tuple[list[int], list[int]] = field(default_factory=lambda: ([], []))  # never reached the host
-    duplicated: list[int] = field(default_factory=lambda: [0, 0])
-    reordered: list[int] = field(default_factory=lambda: [0, 0])
-    corrupted_bytes: int = 0
-    tx_overflow_frames: int = 0
-    disconnects: int = 0
-    reconnected_at: list[float] = field(default_factory=list)  # time.monotonic() when a new pty was ready
-    hello_requests: int = 0
-    configs: int = 0
-
-
-class BridgeSimulator:
-    """The simulated bridge. ``run()`` blocks until the samples end or ``stop()``; ``start()`` runs it in a thread."""
-
-    def __init__(self, samples: Iterable[InsoleSample], link_path: str | Path | None = None, speed: float = 1.0,
-                 faults: FaultPlan = FaultPlan(), identity: BridgeIdentity = BridgeIdentity(),
-                 clock_start_us: int = 0, wait_for_start: bool = True, heartbeat_period_s: float = 0.5,
-                 status_period_s: float = 1.0, linger_s: float = 0.2) -> None:
-        if speed < 0:
-            raise ValueError(f"speed = {speed}: expected >= 0 (0 = as fast as possible)")
-        self._samples: Iterator[InsoleSample] = iter(samples)
-        self.link_path = None if link_path is None else str(link_path)
-        self.speed, self.faults, self.identity = speed, faults, identity
-        self.clock_start_us, self.wait_for_start, self.linger_s = clock_start_us, wait_for_start, linger_s
-        self.heartbeat_period_s, self.status_period_s = heartbeat_period_s, status_period_s
-        self.stats = SimStats()
-        self.pty_path: str | None = None
-        self.error: BaseException | None = None  # what ended run() early (e.g. the source failed)
-        self._rng = random.Random(faults.seed)
-        self.session_id = self._rng.getrandbits(32)
-        self._master: int | None = None
-        self._slave: int | None = None
-        self._decoder, self._out = p.FrameDecoder(), bytearray()
-        self._held: list[bytes] = []  # sample frames held by a delay burst
-        self._reorder_held: list[bytes | None] = [None, None]
-        self._streaming, self._decimation = False, 1
-        self._source_count, self._seq, self._tx_dropped = [0, 0], [0, 0], [0, 0]
-        self._t0_wall: float | None = None  # wall time of stream second 0 (set by the first CONFIG start)
-        self._first_t_s: float | None = None  # t_s of the first sample
-        self._stream_t_s = 0.0
-        self._next: InsoleSample | None = None
-        self._done_windows: set[int] = set()
-        self._disconnect_end: float | None = None
-        self._next_heartbeat = self._next_status = 0.0
-        self._stop, self._ready, self._finished = threading.Event(), threading.Event(), threading.Event()
-
-    # -- public control ----------------------------------------------------------------------------------------
-
-    def start(self) -> BridgeSimulator:
-        """Run in a daemon thread; returns self."""
-        threading.Thread(target=self._run_in_thread, name="bridge-sim", daemon=True).start()
-        return self
-
-    def wait_ready(self, timeout_s: float) -> str:
-        """The path a host should open (link, else pty) once the first pty exists. Raises TimeoutError."""
-        if not self._ready.wait(timeout_s) or self.pty_path is None:
-            raise TimeoutError(f"bridge simulator did not create its pty within {timeout_s} s ({self.error!r})")
-        return self.link_path or str(self.pty_path)
-
-    def stop(self) -> None:
-        self._stop.set()
-
-    def join(self, timeout_s: float) -> bool:
-        """Wait for the run to end; True when it did."""
-        return self._finished.wait(timeout_s)
-
-    @property
-    def finished(self) -> bool:
-        return self._finished.is_set()
-
-    def run(self) -> None:
-        """Stream until the samples are exhausted (then linger ``linger_s``) or ``stop()`` is called.
-
-        An exception from the sample stream ends the run; it is stored in :attr:`error` and re-raised.
-        """
-        try:
-            self._open_pty()
-            self._ready.set()
-            self._next = next(self._samples, None)
-            if not self.wait_for_start:
-                self._t0_wall, self._streaming = time.monotonic(), True
-            while not self._stop.is_set():
-                self._service_link()
-                self._emit_due()
-                self._apply_windows(self._stream_clock())
-                if self._next is None and not self._held and not self._out:
-                    self._stop.wait(self.linger_s)
-                    break
-                self._wait()
-        except Exception as e:
-            self.error = e
-            log.error("bridge simulator stopped: %s", e)
-            raise
-        finally:
-            self._close_pty()
-            self._ready.set()
-            self._finished.set()
-
-    def _run_in_thread(self) -> None:
-        try:
-            self.run()
-        except Exception:  # already stored in self.error and logged; a thread has no caller to raise to
-            pass
-
-    # -- time and faults ---------------------------------------------------------------------------------------
-
-    def _stream_clock(self) -> float:
-        """Stream seconds elapsed: from the wall clock, or the data itself when running as fast as possible."""
-        if self._t0_wall is None:
-            return 0.0
-        if self.speed == 0:
-            return self._stream_t_s
-        return (time.monotonic() - self._t0_wall) * self.speed
-
-    def _apply_windows(self, st: float) -> None:
-        for i, window in enumerate(self.faults.disconnects):
-            if i not in self._done_windows and window.contains(st):
-                self._done_windows.add(i)
-                log.info("fault: disconnect at stream %.2f s for %.2f s", st, window.dur_s)
-                self._close_pty()
-                self.stats.disconnects += 1
-                self._disconnect_end = window.at_s + window.dur_s
-        if self._disconnect_end is not None and st >= self._disconnect_end:
-            self._disconnect_end = None
-            self._open_pty()
-            self.stats.reconnected_at.append(time.monotonic())
-        if self._held and not any(w.contains(st) for w in self.faults.delay_bursts):
-            for frame in self._held:
-                self._write(frame)
-            self._held.clear()
-
-    def _silent(self, side: Side, st: float) -> bool:
-        return any(s is side and w.contains(st) for s, w in self.faults.silent)
-
-    # -- samples -----------------------------------------------------------------------------------------------
-
-    def _emit_due(self) -> None:
-        if self._t0_wall is None:
-            return
-        now_st = self._stream_clock()
-        while self._next is not None:
-            if self._first_t_s is None:
-                self._first_t_s = self._next.t_s
-            st = self._next.t_s - self._first_t_s
-            if (self.speed > 0 and st > now_st) or (self.speed == 0 and len(self._out) > OUT_LIMIT_BYTES // 2):
-                return
-            self._stream_t_s = st
-            self._apply_windows(st)
-            self._emit(self._next, st)
-            self._next = next(self._samples, None)
-
-    def _emit(self, sample: InsoleSample, st: float) -> None:
-        i = sample.side.index
-        if self._silent(sample.side, st):
-            return
-        self._source_count[i] += 1
-        if not self._streaming or (self._source_count[i] - 1) % self._decimation:
-            return
-        seq = self._seq[i]
-        self._seq[i] = (seq + 1) & p.UINT32_MAX
-        t_us = (self.clock_start_us + round(st * 1e6)) & p.UINT32_MAX
-        packet = p.SamplePacket.from_physical(sample.side, seq, t_us, sample.pressure_ncm2, sample.acc_g,
-                                              sample.gyro_dps, sample.force_n, sample.cop, sample.step_event)
-        if self._master is None or self._rng.random() < self.faults.drop_p:
-            self.stats.dropped_seqs[i].append(seq)
-            return
-        frame = p.encode_frame(packet)
-        frames = [frame, frame] if self._rng.random() < self.faults.duplicate_p else [frame]
-        self.stats.duplicated[i] += len(frames) - 1
-        if self._reorder_held[i] is None and self._rng.random() < self.faults.reorder_p:
-            self._reorder_held[i] = frame
-            self.stats.reordered[i] += 1
-            frames = frames[1:]
-        elif self._reorder_held[i] is not None:
-            frames.append(self._reorder_held[i])  # type: ignore[arg-type]
-            self._reorder_held[i] = None
-        self.stats.samples_sent[i] += 1
-        for f in frames:
-            if any(w.contains(st) for w in self.faults.delay_bursts):
-                self._held.append(f)
-            elif not self._write(f):
-                self._tx_dropped[i] += 1
-
-    # -- link --------------------------------------------------------------------------------------------------
-
-    def _write(self, frame: bytes) -> bool:
-        """Queue one frame (with byte corruption applied); False when the queue is full or the pty is gone."""
-        if self._master is None:
-            return False
-        if self.speed > 0 and len(self._out) + len(frame) > OUT_LIMIT_BYTES:
-            self.stats.tx_overflow_frames += 1
-            return False
-        if self.faults.corrupt_p > 0:
-            data = bytearray(frame)
-            for k in range(len(data)):
-                if self._rng.random() < self.faults.corrupt_p:
-                    data[k] ^= self._rng.randrange(1, 256)
-                    self.stats.corrupted_bytes += 1
-            frame = bytes(data)
-        self._out += frame
-        return True
-
-    def _service_link(self) -> None:
-        if self._master is None:
-            return
-        try:
-            chunk = os.read(self._master, 4096)
-        except (BlockingIOError, InterruptedError):
-            chunk = b""
-        except OSError:  # EIO: no slave open; cannot happen while we hold the slave, but never crash on it
-            chunk = b""
-        for packet in self._decoder.feed(chunk):
-            self._answer(packet)
-        now = time.monotonic()
-        t_us = (self.clock_start_us + round(self._stream_clock() * 1e6)) & p.UINT32_MAX
-        if now >= self._next_heartbeat:
-            self._next_heartbeat = now + self.heartbeat_period_s
-            self._write(p.encode_frame(p.HeartbeatPacket(t_us, self._streaming)))
-        if now >= self._next_status:
-            self._next_status = now + self.status_period_s
-            self._write(p.encode_frame(self._status(t_us)))
-        if self._out:
-            try:
-                written = os.write(self._master, self._out)
-                del self._out[:written]
-            except (BlockingIOError, InterruptedError):
-                pass
-
-    def _status(self, t_us: int) -> p.StatusPacket:
-        st = self._stream_clock()
-        link = tuple(0 if self._silent(side, st) else 100 for side in (Side.LEFT, Side.RIGHT))
-        flags = p.StatusFlag.TX_OVERFLOW if self.stats.tx_overflow_frames else p.StatusFlag.NONE
-        for quality, flag in zip(link, (p.StatusFlag.LEFT_LINK_LOST, p.StatusFlag.RIGHT_LINK_LOST)):
-            flags |= flag if quality == 0 else p.StatusFlag.NONE
-        dropped = (self._tx_dropped[0] & p.UINT16_MAX, self._tx_dropped[1] & p.UINT16_MAX)
-        return p.StatusPacket(t_us, self.identity.battery_pct, link, flags, dropped)
-
-    def _answer(self, packet: p.Packet) -> None:
-        ident = self.identity
-        if isinstance(packet, p.HelloRequestPacket):
-            self.stats.hello_requests += 1
-            hello = p.HelloPacket(ident.protocol_version, ident.firmware_version,
-                                  ident.native_rate_hz // self._decimation, ident.insole_size, self._streaming,
-                                  self.session_id, ident.left_serial, ident.right_serial)
-            self._write(p.encode_frame(hello))
-        elif isinstance(packet, p.ConfigPacket):
-            self.stats.configs += 1
-            result = p.ConfigResult.UNSUPPORTED_RATE
-            if ident.native_rate_hz % packet.sample_rate_hz == 0:
-                result = p.ConfigResult.OK
-                self._decimation = ident.native_rate_hz // packet.sample_rate_hz
-                self._streaming = packet.streaming
-                if self._streaming and self._t0_wall is None:
-                    self._t0_wall = time.monotonic()
-            ack = p.ConfigAckPacket(packet.command_id, result, ident.native_rate_hz // self._decimation,
-                                    self._streaming)
-            self._write(p.encode_frame(ack))
-
-    def _wait(self) -> None:
-        timeout = 0.02
-        if self._next is not None and self._t0_wall is not None and self.speed > 0:
-            due = self._t0_wall + (self._next.t_s - (self._first_t_s or self._next.t_s)) / self.speed
-            timeout = min(timeout, max(0.0, due - time.monotonic()))
-        if self.speed == 0 and self._next is not None and len(self._out) <= OUT_LIMIT_BYTES // 2:
-            timeout = 0.0
-        self._stop.wait(timeout)
-
-    def _open_pty(self) -> None:
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        os.set_blocking(self._master, False)
-        self.pty_path = os.ttyname(self._slave)
-        self._decoder.reset_buffer()
-        if self.link_path:
-            tmp = f"{self.link_path}.{os.getpid()}.tmp"
-            if os.path.lexists(tmp):
-                os.unlink(tmp)
-            os.symlink(self.pty_path, tmp)
-            os.replace(tmp, self.link_path)
-        log.info("bridge pty %s%s", self.pty_path, f" (link {self.link_path})" if self.link_path else "")
-
-    def _close_pty(self) -> None:
-        """Unplug: close both ends (the host's reads fail) and remove the link, as a vanished /dev/ttyACM0."""
-        self._out.clear()
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                os.close(fd)
-        self._master = self._slave = None
-        if self.link_path and os.path.islink(self.link_path):
-            os.unlink(self.link_path)
-
-
-def synthetic_samples(duration_s: float, rate_hz: float = 100.0, cadence_hz: float = 0.9) -> Iterator[InsoleSample]:
+def synthetic_samples(
+    duration_s: float, rate_hz: float = 100.0, cadence_hz: float = 0.9
+) -> Iterator[InsoleSample]:
     """A deterministic, plausible walking-like two-foot stream (left then right per instant), for demos and tests.
 
     Pressure peaks at the heel then the toes in stance, force ~ sum of cell loads, CoP moves heel -> toe, IMU
@@ -399,7 +57,7 @@ def synthetic_samples(duration_s: float, rate_hz: float = 100.0, cadence_hz: flo
     """
     heel, toes = np.zeros(16, np.float32), np.zeros(16, np.float32)
     heel[0:6], toes[8:16] = 1.0, 1.0
-    for k in range(int(round(duration_s * rate_hz))):
+    for k in range(round(duration_s * rate_hz)):
         t = k / rate_hz
         for side, shift in ((Side.LEFT, 0.0), (Side.RIGHT, 0.5)):
             phase = (t * cadence_hz + shift) % 1.0
@@ -410,8 +68,9 @@ def synthetic_samples(duration_s: float, rate_hz: float = 100.0, cadence_hz: flo
             force = float(np.sum(pressure) * 11.0)
             cop = (roll - 0.5, 0.05) if force >= 50.0 else (0.0, 0.0)
             swing = 0.0 if stance else math.sin(math.pi * (phase - 0.6) / 0.4)
-            channels = np.concatenate([pressure, [-0.19 + 0.8 * swing, 0.02, 0.98], [5.0, 350.0 * swing, -3.0],
-                                       [force], cop]).astype(np.float32)
+            channels = np.concatenate(
+                [pressure, [-0.19 + 0.8 * swing, 0.02, 0.98], [5.0, 350.0 * swing, -3.0], [force], cop]
+            ).astype(np.float32)
             yield make_sample(side, t, k, channels)
 
 
@@ -431,23 +90,55 @@ def _window_arg(text: str) -> TimeWindow:
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="bridge-sim", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--source", default="", help="replay:FILE, udp:PORT, synthetic:SECONDS ('' = bundled recording)")
+    ap.add_argument(
+        "--source", default="", help="replay:FILE, udp:PORT, synthetic:SECONDS ('' = bundled recording)"
+    )
     ap.add_argument("--speed", type=float, default=1.0, help="N x real time; 0 = as fast as the host reads")
-    ap.add_argument("--link", default=DEFAULT_LINK, help=f"stable symlink to the current pty (default {DEFAULT_LINK})")
+    ap.add_argument(
+        "--link", default=DEFAULT_LINK, help=f"stable symlink to the current pty (default {DEFAULT_LINK})"
+    )
     ap.add_argument("--rate-hz", type=int, default=100, help="rate of the source samples (default 100)")
-    for flag, what in (("drop", "drop sample frames"), ("corrupt", "corrupt each transmitted byte"),
-                       ("duplicate", "send sample frames twice"), ("reorder", "swap a frame with the foot's next")):
+    for flag, what in (
+        ("drop", "drop sample frames"),
+        ("corrupt", "corrupt each transmitted byte"),
+        ("duplicate", "send sample frames twice"),
+        ("reorder", "swap a frame with the foot's next"),
+    ):
         ap.add_argument(f"--{flag}", type=float, default=0.0, metavar="P", help=f"{what} with probability P")
-    ap.add_argument("--delay-burst", action="append", default=[], type=_window_arg, metavar="AT_S:DUR_S",
-                    help="hold sample frames for DUR_S, then release them at once (repeatable)")
-    ap.add_argument("--disconnect", action="append", default=[], type=_window_arg, metavar="AT_S:DUR_S",
-                    help="close the pty and remove the link for DUR_S (repeatable)")
-    ap.add_argument("--silent-foot", action="append", default=[], nargs=2, metavar=("r|l", "AT_S:DUR_S"),
-                    help="one insole sends nothing for DUR_S (repeatable)")
+    ap.add_argument(
+        "--delay-burst",
+        action="append",
+        default=[],
+        type=_window_arg,
+        metavar="AT_S:DUR_S",
+        help="hold sample frames for DUR_S, then release them at once (repeatable)",
+    )
+    ap.add_argument(
+        "--disconnect",
+        action="append",
+        default=[],
+        type=_window_arg,
+        metavar="AT_S:DUR_S",
+        help="close the pty and remove the link for DUR_S (repeatable)",
+    )
+    ap.add_argument(
+        "--silent-foot",
+        action="append",
+        default=[],
+        nargs=2,
+        metavar=("r|l", "AT_S:DUR_S"),
+        help="one insole sends nothing for DUR_S (repeatable)",
+    )
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--clock-start-us", type=int, default=0, help="initial device clock (test the 2**32 wrap)")
-    ap.add_argument("--protocol-version", type=int, default=p.PROTOCOL_VERSION, help="version to claim in HELLO")
-    ap.add_argument("--no-wait", action="store_true", help="stream at once instead of waiting for CONFIG start")
+    ap.add_argument(
+        "--clock-start-us", type=int, default=0, help="initial device clock (test the 2**32 wrap)"
+    )
+    ap.add_argument(
+        "--protocol-version", type=int, default=p.PROTOCOL_VERSION, help="version to claim in HELLO"
+    )
+    ap.add_argument(
+        "--no-wait", action="store_true", help="stream at once instead of waiting for CONFIG start"
+    )
     ap.add_argument("--log-level", default="WARNING")
     return ap
 
@@ -471,17 +162,34 @@ def main(argv: list[str] | None = None) -> int:
     handler.setFormatter(logging.Formatter("bridge-sim %(levelname)s %(message)s"))
     logging.getLogger("firmware_bridge").addHandler(handler)
     logging.getLogger("firmware_bridge").setLevel(args.log_level.upper())
-    faults = FaultPlan(args.drop, args.corrupt, args.duplicate, args.reorder, tuple(args.delay_burst),
-                       tuple(args.disconnect), tuple(silent), args.seed)
+    faults = FaultPlan(
+        args.drop,
+        args.corrupt,
+        args.duplicate,
+        args.reorder,
+        tuple(args.delay_burst),
+        tuple(args.disconnect),
+        tuple(silent),
+        args.seed,
+    )
     try:
         if args.source.startswith("synthetic:"):
-            samples: Iterable[InsoleSample] = synthetic_samples(float(args.source.partition(":")[2]), args.rate_hz)
+            samples: Iterable[InsoleSample] = synthetic_samples(
+                float(args.source.partition(":")[2]), args.rate_hz
+            )
         else:
             cfg = dataclasses.replace(EdgeConfig(), source=SourceConfig(url=args.source, speed=0.0))
             samples = iter_source(open_source(args.source, cfg))
         identity = BridgeIdentity(protocol_version=args.protocol_version, native_rate_hz=args.rate_hz)
-        sim = BridgeSimulator(samples, link_path=args.link, speed=args.speed, faults=faults, identity=identity,
-                              clock_start_us=args.clock_start_us, wait_for_start=not args.no_wait)
+        sim = BridgeSimulator(
+            samples,
+            link_path=args.link,
+            speed=args.speed,
+            faults=faults,
+            identity=identity,
+            clock_start_us=args.clock_start_us,
+            wait_for_start=not args.no_wait,
+        )
     except (EdgeError, ValueError, ImportError) as e:  # ImportError: a source module not installed
         print(f"bridge-sim: {e}", file=sys.stderr)
         return 1

@@ -8,6 +8,7 @@ they are counted in :attr:`health` and ``read`` returns [] while the driver keep
 from __future__ import annotations
 
 import logging
+from typing import Self
 
 from edge.config import SerialConfig
 from edge.errors import PortNotOpenError
@@ -69,7 +70,7 @@ class SerialSource:
         """The link underneath (device info, link counters, last STATUS, last error), for diagnostics."""
         return self._driver
 
-    def __enter__(self) -> SerialSource:
+    def __enter__(self) -> Self:
         self.open()
         return self
 

@@ -241,7 +241,9 @@ def test_gaitmap_pitch_rms_within_3deg_on_every_stride(gaitmap_rows: tuple[list,
 
 
 @pytest.mark.xfail(
-    strict=True, reason="roll vs the marker frame: shoe flex at push-off (see docs/orientation_gaitmap.md)"
+    strict=True,
+    reason="the marker frame's roll follows the toe marker, which moves ~2 cm relative to the rear shoe at "
+    "push-off (docs/orientation_gaitmap.md, 'why roll fails')",
 )
 def test_gaitmap_roll_rms_within_3deg_on_every_stride(gaitmap_rows: tuple[list, dict]) -> None:
     rows, _ = gaitmap_rows
@@ -263,6 +265,41 @@ def test_gaitmap_roll_residual_is_not_the_filter(gaitmap_rows: tuple[list, dict]
             np.median([abs(r.yaw_drift_deg) for r in sel]) < 1.5
             and max(abs(r.yaw_drift_deg) for r in sel) < 4.0
         )
+
+
+def test_gaitmap_roll_failure_is_the_reference_not_sync_frames_or_mounting(
+    gaitmap_rows: tuple[list, dict],
+) -> None:
+    """Pins the evidence behind the xfail above; if one of these breaks, the diagnosis must be redone."""
+    from edge.orientation_report import RIGID_TRIANGLE_MM
+
+    rows, extra = gaitmap_rows
+    for side in ("left", "right"):
+        # synchronisation: under one IMU sample, and a 10 ms shift would show up in pitch (> 1.5 deg median)
+        assert abs(extra[f"{side}_sync_lag_median_ms"]) < 1000.0 / 204.8
+        assert (
+            min(
+                extra[f"{side}_shift_minus_pitch_rms_median_deg"],
+                extra[f"{side}_shift_plus_pitch_rms_median_deg"],
+            )
+            > 1.5
+        )
+        # conventions: the marker frame rebuilt from the markers is the stored quaternion; inverse = lab <- marker
+        assert extra[f"{side}_marker_frame_mismatch_deg"] < 0.01
+        assert (
+            2.0 * extra[f"{side}_rate_residual_dps"]
+            < extra[f"{side}_rate_residual_stored_as_lab_from_marker_dps"]
+        )
+        # mounting: a filter-independent hand-eye fit does not change roll
+        sel = [r for r in rows if r.side == side]
+        median_roll = float(np.median([r.roll_rms_deg for r in sel]))
+        assert abs(extra[f"{side}_relative_mounting_roll_rms_median_deg"] - median_roll) < 0.3
+        # reference: the triangle deforms at push-off, FM5 bounds the IMU's roll error well below the peak
+        assert extra[f"{side}_push_toe_fcc_change_mm"] > 3.0 * RIGID_TRIANGLE_MM
+        assert extra[f"{side}_push_fm5_implied_roll_deg"] < 0.6 * extra[f"{side}_push_roll_err_peak_deg"]
+        assert extra[f"{side}_roll_err_vs_toe_fcc_corr"] > 0.6
+        # on samples where the marker triangle is rigid, roll meets the criterion on the median
+        assert float(np.median([r.roll_rigid_rms_deg for r in sel])) <= 3.0
 
 
 def test_moticon_stance_tilt_plausible_after_calibration(moticon_exports: list[Path]) -> None:

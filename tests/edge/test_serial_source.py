@@ -23,8 +23,13 @@ SimFactory = Callable[..., BridgeSimulator]
 def sim_factory(tmp_path: Path) -> Iterator[Callable[..., BridgeSimulator]]:
     sims: list[BridgeSimulator] = []
 
-    def start(seconds: float, speed: float, faults: FaultPlan = FaultPlan()) -> BridgeSimulator:
-        sim = BridgeSimulator(synthetic_samples(seconds), link_path=tmp_path / "bridge", speed=speed, faults=faults)
+    def start(seconds: float, speed: float, faults: FaultPlan | None = None) -> BridgeSimulator:
+        sim = BridgeSimulator(
+            synthetic_samples(seconds),
+            link_path=tmp_path / "bridge",
+            speed=speed,
+            faults=faults or FaultPlan(),
+        )
         sims.append(sim.start())
         sim.wait_ready(5.0)
         return sim
@@ -35,7 +40,9 @@ def sim_factory(tmp_path: Path) -> Iterator[Callable[..., BridgeSimulator]]:
         assert sim.join(5.0)
 
 
-def read_until_finished(source: SerialSource, sim: BridgeSimulator, timeout_s: float = 15.0) -> list[InsoleSample]:
+def read_until_finished(
+    source: SerialSource, sim: BridgeSimulator, timeout_s: float = 15.0
+) -> list[InsoleSample]:
     out: list[InsoleSample] = []
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -69,7 +76,13 @@ def test_serial_source_clean_stream_health_counts_samples(sim_factory: SimFactor
         health = source.health.as_dict()
     source.close()  # a second close is harmless
     assert len(got) == 200
-    assert health == {"samples": [100, 100], "lost": [0, 0], "duplicates": [0, 0], "rejected": 0, "reconnects": 0}
+    assert health == {
+        "samples": [100, 100],
+        "lost": [0, 0],
+        "duplicates": [0, 0],
+        "rejected": 0,
+        "reconnects": 0,
+    }
 
 
 def test_serial_source_faults_fill_health_and_read_never_raises(sim_factory: SimFactory) -> None:

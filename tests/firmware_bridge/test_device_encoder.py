@@ -23,43 +23,82 @@ def test_device_encoder_imports_only_micropython_modules() -> None:
     imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     imported |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}  # type: ignore[misc]
     assert imported <= {"struct", "binascii"}
-    assert not any(isinstance(n, (ast.JoinedStr, ast.AnnAssign)) for n in ast.walk(tree)), "no f-strings/annotations"
-    assert not any(isinstance(n, ast.FunctionDef) and (n.returns or any(a.annotation for a in n.args.args))
-                   for n in ast.walk(tree)), "no type annotations"
+    assert not any(isinstance(n, (ast.JoinedStr, ast.AnnAssign)) for n in ast.walk(tree)), (
+        "no f-strings/annotations"
+    )
+    assert not any(
+        isinstance(n, ast.FunctionDef) and (n.returns or any(a.annotation for a in n.args.args))
+        for n in ast.walk(tree)
+    ), "no type annotations"
 
 
 @settings(max_examples=400, deadline=None)
-@given(st.sampled_from(Side), u32, u32, st.tuples(*[u16] * 16), st.tuples(i16, i16, i16), st.tuples(i16, i16, i16),
-       u16, st.tuples(i16, i16), u8)
-def test_encode_sample_equals_host_encoder(side: Side, seq: int, t_us: int, pressure: tuple[int, ...],
-                                           acc: tuple[int, ...], gyro: tuple[int, ...], force: int,
-                                           cop: tuple[int, ...], step: int) -> None:
+@given(
+    st.sampled_from(Side),
+    u32,
+    u32,
+    st.tuples(*[u16] * 16),
+    st.tuples(i16, i16, i16),
+    st.tuples(i16, i16, i16),
+    u16,
+    st.tuples(i16, i16),
+    u8,
+)
+def test_encode_sample_equals_host_encoder(
+    side: Side,
+    seq: int,
+    t_us: int,
+    pressure: tuple[int, ...],
+    acc: tuple[int, ...],
+    gyro: tuple[int, ...],
+    force: int,
+    cop: tuple[int, ...],
+    step: int,
+) -> None:
     host = p.encode_frame(p.SamplePacket(side, seq, t_us, pressure, acc, gyro, force, cop, step))
     assert dev.encode_sample(side.index, seq, t_us, pressure, acc, gyro, force, cop, step) == host
 
 
 @settings(max_examples=400, deadline=None)
-@given(st.lists(floats, min_size=16, max_size=16), st.lists(floats, min_size=3, max_size=3),
-       st.lists(floats, min_size=3, max_size=3), floats, st.lists(floats, min_size=2, max_size=2))
-def test_encode_sample_physical_quantizes_like_host(pressure: list[float], acc: list[float], gyro: list[float],
-                                                    force: float, cop: list[float]) -> None:
+@given(
+    st.lists(floats, min_size=16, max_size=16),
+    st.lists(floats, min_size=3, max_size=3),
+    st.lists(floats, min_size=3, max_size=3),
+    floats,
+    st.lists(floats, min_size=2, max_size=2),
+)
+def test_encode_sample_physical_quantizes_like_host(
+    pressure: list[float], acc: list[float], gyro: list[float], force: float, cop: list[float]
+) -> None:
     host = p.encode_frame(p.SamplePacket.from_physical(Side.LEFT, 7, 9, pressure, acc, gyro, force, cop, 15))
     assert dev.encode_sample_physical(0, 7, 9, pressure, acc, gyro, force, cop, 15) == host
 
 
 @settings(max_examples=200, deadline=None)
 @given(st.tuples(u8, u8, u8), u16, u8, st.booleans(), u32, u32, u32, u32, u16, st.booleans())
-def test_encode_control_packets_equal_host_encoder(fw: tuple[int, int, int], rate: int, size: int, streaming: bool,
-                                                   session: int, left: int, right: int, t_us: int, cid: int,
-                                                   flag: bool) -> None:
+def test_encode_control_packets_equal_host_encoder(
+    fw: tuple[int, int, int],
+    rate: int,
+    size: int,
+    streaming: bool,
+    session: int,
+    left: int,
+    right: int,
+    t_us: int,
+    cid: int,
+    flag: bool,
+) -> None:
     assert dev.encode_hello(*fw, rate, size, streaming, session, left, right) == p.encode_frame(
-        p.HelloPacket(1, fw, rate, size, streaming, session, left, right))
+        p.HelloPacket(1, fw, rate, size, streaming, session, left, right)
+    )
     assert dev.encode_heartbeat(t_us, flag) == p.encode_frame(p.HeartbeatPacket(t_us, flag))
     assert dev.encode_status(t_us, fw[0], fw[1], fw[2], size, rate, cid, rate) == p.encode_frame(
-        p.StatusPacket(t_us, (fw[0], fw[1]), (fw[2], size), p.StatusFlag(rate), (cid, rate)))
+        p.StatusPacket(t_us, (fw[0], fw[1]), (fw[2], size), p.StatusFlag(rate), (cid, rate))
+    )
     for result in p.ConfigResult:
         assert dev.encode_config_ack(cid, int(result), rate, flag) == p.encode_frame(
-            p.ConfigAckPacket(cid, result, rate, flag))
+            p.ConfigAckPacket(cid, result, rate, flag)
+        )
 
 
 @settings(max_examples=200, deadline=None)

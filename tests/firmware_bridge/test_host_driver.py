@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import os
+import select
+import threading
 import time
+import tty
 from collections.abc import Callable
 from pathlib import Path
 
@@ -13,6 +16,7 @@ import pytest
 from edge.config import SerialConfig
 from edge.errors import PortNotOpenError, SourceError
 from edge.samples import InsoleSample, Side
+from firmware_bridge import device_encoder as dev
 from firmware_bridge import protocol as p
 from firmware_bridge.host_driver import BridgeDriver, DeviceClock, SequenceTracker, Verdict
 from firmware_bridge.sim import BridgeIdentity, BridgeSimulator, FaultPlan, TimeWindow, synthetic_samples
@@ -27,8 +31,15 @@ StartSim = Callable[..., BridgeSimulator]
 def test_sequence_tracker_gap_duplicate_reorder_are_counted() -> None:
     t = SequenceTracker()
     verdicts = [t.classify(s) for s in (10, 11, 14, 12, 12, 11, 15)]
-    assert verdicts == [Verdict.NEW, Verdict.NEW, Verdict.NEW, Verdict.REORDERED, Verdict.DUPLICATE,
-                        Verdict.DUPLICATE, Verdict.NEW]
+    assert verdicts == [
+        Verdict.NEW,
+        Verdict.NEW,
+        Verdict.NEW,
+        Verdict.REORDERED,
+        Verdict.DUPLICATE,
+        Verdict.DUPLICATE,
+        Verdict.NEW,
+    ]
     assert (t.lost, t.duplicates, t.reorders) == (1, 2, 1)  # 13 never came; 12 came late
 
 
@@ -96,8 +107,19 @@ def expected_packets(samples: list[InsoleSample]) -> dict[Side, list[p.SamplePac
     out: dict[Side, list[p.SamplePacket]] = {Side.LEFT: [], Side.RIGHT: []}
     for s in samples:
         seq = len(out[s.side])
-        out[s.side].append(p.SamplePacket.from_physical(s.side, seq, round(s.t_s * 1e6), s.pressure_ncm2, s.acc_g,
-                                                        s.gyro_dps, s.force_n, s.cop, s.step_event))
+        out[s.side].append(
+            p.SamplePacket.from_physical(
+                s.side,
+                seq,
+                round(s.t_s * 1e6),
+                s.pressure_ncm2,
+                s.acc_g,
+                s.gyro_dps,
+                s.force_n,
+                s.cop,
+                s.step_event,
+            )
+        )
     return out
 
 
@@ -160,7 +182,9 @@ def test_driver_reordered_frames_are_counted_and_dropped(start_sim: StartSim) ->
         seqs = [s.seq for s in got if s.side is side]
         assert seqs == sorted(seqs) and feet[side.index].reorders > 0
         assert feet[side.index].reorders + feet[side.index].delivered + feet[side.index].lost == 300
-        assert feet[side.index].reorders >= sim.stats.reordered[side.index] - 1  # the last hold may never leave
+        assert (
+            feet[side.index].reorders >= sim.stats.reordered[side.index] - 1
+        )  # the last hold may never leave
 
 
 def test_driver_corruption_counted_and_no_corrupted_sample_delivered(start_sim: StartSim) -> None:
@@ -195,12 +219,18 @@ def test_driver_reconnects_within_2s_after_disconnect(start_sim: StartSim) -> No
         foot = driver.counters.feet[side.index]
         # every sequence number is either delivered or lost; frames in flight at the unplug are lost too
         assert foot.delivered + foot.lost == 300 and foot.delivered == len([s for s in got if s.side is side])
-        assert len(sim.stats.dropped_seqs[side.index]) + 20 >= foot.lost >= len(sim.stats.dropped_seqs[side.index])
+        assert (
+            len(sim.stats.dropped_seqs[side.index]) + 20
+            >= foot.lost
+            >= len(sim.stats.dropped_seqs[side.index])
+        )
         assert len(sim.stats.dropped_seqs[side.index]) >= 40
 
 
 def test_driver_one_silent_foot_does_not_block_the_other(start_sim: StartSim) -> None:
-    sim = start_sim(synthetic_samples(2.5), speed=1.0, faults=FaultPlan(silent=((Side.RIGHT, TimeWindow(0.5, 1.0)),)))
+    sim = start_sim(
+        synthetic_samples(2.5), speed=1.0, faults=FaultPlan(silent=((Side.RIGHT, TimeWindow(0.5, 1.0)),))
+    )
     driver = BridgeDriver(sim.link_path or "", FAST)
     driver.open()
     got: list[InsoleSample] = []
@@ -245,3 +275,73 @@ def test_driver_link_path_follows_recreated_pty(start_sim: StartSim, tmp_path: P
         assert driver.counters.reconnects == 1
     assert sim.stats.reconnected_at and not (tmp_path / "bridge").exists()  # link removed at the end
     assert first is not None
+
+
+class ScriptedDevice:
+    """A hand-driven bridge on a raw pty master, built from the MicroPython reference encoder."""
+
+    def __init__(self) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.path = os.ttyname(self.slave)
+        self.reader = dev.CommandReader()
+        self.session = 0x1111
+
+    def answer(self, timeout_s: float = 2.0) -> list[tuple[object, ...]]:
+        """Answer whatever commands arrive within timeout_s (HELLO and CONFIG_ACK), return them."""
+        commands: list[tuple[object, ...]] = []
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not any(c[0] == "config" for c in commands):
+            ready, _, _ = select.select([self.master], [], [], 0.05)
+            for cmd in self.reader.feed(os.read(self.master, 4096)) if ready else []:
+                commands.append(cmd)
+                if cmd[0] == "hello_request":
+                    self.hello()
+                else:
+                    os.write(self.master, dev.encode_config_ack(cmd[1], dev.ACK_OK, cmd[2], cmd[3]))
+        return commands
+
+    def hello(self) -> None:
+        os.write(self.master, dev.encode_hello(2, 0, 1, 100, 7, False, self.session, 1, 2))
+
+    def samples(self, side: int, seqs: range, t0_us: int) -> None:
+        for k in seqs:
+            os.write(
+                self.master,
+                dev.encode_sample(
+                    side, k, t0_us + 10_000 * k, [4] * 16, [0, 0, 2048], [0, 0, 0], 300, [0, 0]
+                ),
+            )
+
+    def close(self) -> None:
+        os.close(self.master)
+        os.close(self.slave)
+
+
+def test_driver_bridge_reboot_on_uart_restarts_handshake_and_keeps_time_monotonic() -> None:
+    device = ScriptedDevice()
+    driver = BridgeDriver(device.path, FAST)
+    try:
+        answering = threading.Thread(target=device.answer)
+        answering.start()
+        driver.open()
+        answering.join(5.0)
+        device.samples(0, range(5), t0_us=50_000_000)
+        first = driver.poll(1.0)
+        device.session = 0x2222  # reboot: an unsolicited HELLO with a new session, clock restarts near 0
+        device.hello()
+        assert driver.poll(0.3) == []  # the driver now waits for the ack of its new CONFIG
+        assert {c[0] for c in device.answer()} == {"config"}  # resent every reconnect_period_s until acked
+        device.samples(0, range(3), t0_us=0)
+        second: list[InsoleSample] = []
+        deadline = time.monotonic() + 2.0
+        while len(second) < 3 and time.monotonic() < deadline:
+            second += driver.poll(0.1)
+    finally:
+        driver.close()
+        device.close()
+    assert [s.seq for s in first] == list(range(5)) and [s.seq for s in second] == [0, 1, 2]
+    times = [s.t_s for s in first + second]
+    assert times == sorted(times) and times[0] == pytest.approx(50.0)
+    assert driver.counters.sessions == 2 and driver.counters.feet[0].lost == 0
+    assert driver.counters.reconnects == 0

@@ -16,11 +16,21 @@ from firmware_bridge import protocol as p
 
 GOLDEN_PACKETS = {
     "hello": p.HelloPacket(1, (1, 2, 3), 100, 7, True, 0xDEADBEEF, 5968, 9171),
-    "sample": p.SamplePacket(Side.LEFT, 0x01020304, 0xFFFFFF00, tuple(range(0, 64, 4)), (-410, 25, 2011),
-                             (5, -7143, 32767), 712, (-9830, 1638), 11),
+    "sample": p.SamplePacket(
+        Side.LEFT,
+        0x01020304,
+        0xFFFFFF00,
+        tuple(range(0, 64, 4)),
+        (-410, 25, 2011),
+        (5, -7143, 32767),
+        712,
+        (-9830, 1638),
+        11,
+    ),
     "heartbeat": p.HeartbeatPacket(0x12345678, True),
-    "status": p.StatusPacket(1_000_000, (87, 255), (100, 0), p.StatusFlag.RIGHT_LINK_LOST | p.StatusFlag.TX_OVERFLOW,
-                             (0, 513)),
+    "status": p.StatusPacket(
+        1_000_000, (87, 255), (100, 0), p.StatusFlag.RIGHT_LINK_LOST | p.StatusFlag.TX_OVERFLOW, (0, 513)
+    ),
     "config_ack": p.ConfigAckPacket(0x0102, p.ConfigResult.UNSUPPORTED_RATE, 100, False),
     "hello_request": p.HelloRequestPacket(1),
     "config": p.ConfigPacket(0x0102, 50, True),
@@ -28,7 +38,7 @@ GOLDEN_PACKETS = {
 GOLDEN_HEX = {
     "hello": "07010101020364090701efbeadde50170103d3230105d712142100",
     "sample": "0202060b0403020104ffffff0102040208020c021002140218021c022002240228022c023002340238023c0466fe1904db07"
-              "050f19e4ff7fc8029ad966065c2f68a000",
+    "050f19e4ff7fc8029ad966065c2f68a000",
     "heartbeat": "0b0378563412017425033c00",
     "status": "050440420f0457ff6402060101070102afa639d400",
     "config_ack": "0605020101640105fb7c9e4800",
@@ -60,12 +70,23 @@ def test_sample_golden_layout_matches_protocol_table() -> None:
 
 
 def test_heartbeat_worked_example_in_protocol_doc() -> None:
-    assert p.encode_frame(p.HeartbeatPacket(0x12345678, True)) == bytes.fromhex("0b 03 78 56 34 12 01 74 25 03 3c 00")
+    assert p.encode_frame(p.HeartbeatPacket(0x12345678, True)) == bytes.fromhex(
+        "0b 03 78 56 34 12 01 74 25 03 3c 00"
+    )
 
 
 def test_sample_from_physical_quantizes_like_the_sensor() -> None:
-    s = p.SamplePacket.from_physical(Side.RIGHT, 1, 2, [0.25] * 15 + [-3.0], [1.0, -20.0, float("nan")],
-                                     [0.07, 5000.0, -0.035], 49.6, [0.5, -0.25], 21)
+    s = p.SamplePacket.from_physical(
+        Side.RIGHT,
+        1,
+        2,
+        [0.25] * 15 + [-3.0],
+        [1.0, -20.0, float("nan")],
+        [0.07, 5000.0, -0.035],
+        49.6,
+        [0.5, -0.25],
+        21,
+    )
     assert s.pressure_raw == (1,) * 15 + (0,)  # negative pressure clamps to 0
     assert s.acc_raw == (2048, -32767, 0)  # clamped to +-32767, NaN -> 0
     assert s.gyro_raw == (1, 32767, 0)  # -0.5 LSB rounds half to even
@@ -84,7 +105,9 @@ def test_sample_from_physical_quantizes_like_the_sensor() -> None:
         (p.HelloPacket(1, (1, 2), 100, 7, True, 0, 0, 0), "firmware_version"),
     ],
 )
-def test_encode_frame_out_of_range_raises_frame_error_naming_field(packet: p.WirePacket, fragment: str) -> None:
+def test_encode_frame_out_of_range_raises_frame_error_naming_field(
+    packet: p.WirePacket, fragment: str
+) -> None:
     with pytest.raises(FrameError, match=fragment.replace("(", r"\(").replace("+", r"\+")):
         p.encode_frame(packet)
 
@@ -125,8 +148,11 @@ def test_frame_decoder_counts_each_reject_and_resync() -> None:
     assert packets == [GOLDEN_PACKETS["heartbeat"]] * 4
     c = decoder.counts
     assert (c.frames_ok, c.crc_errors, c.oversize, c.malformed, c.resyncs) == (4, 1, 1, 1, 3)
-    assert [r.reason for r in decoder.recent_rejects] == [p.RejectReason.CRC, p.RejectReason.OVERSIZE,
-                                                          p.RejectReason.SHORT]
+    assert [r.reason for r in decoder.recent_rejects] == [
+        p.RejectReason.CRC,
+        p.RejectReason.OVERSIZE,
+        p.RejectReason.SHORT,
+    ]
     assert decoder.recent_rejects[0].offset == len(good)
 
 
@@ -154,9 +180,21 @@ def tuples(elem: st.SearchStrategy[int], n: int) -> st.SearchStrategy[tuple[int,
 
 
 packets = st.one_of(
-    st.builds(p.HelloPacket, st.just(p.PROTOCOL_VERSION), tuples(u8, 3), u16, u8, st.booleans(), u32, u32, u32),
-    st.builds(p.SamplePacket, st.sampled_from(Side), u32, u32, tuples(u16, 16), tuples(i16, 3), tuples(i16, 3), u16,
-              tuples(i16, 2), u8),
+    st.builds(
+        p.HelloPacket, st.just(p.PROTOCOL_VERSION), tuples(u8, 3), u16, u8, st.booleans(), u32, u32, u32
+    ),
+    st.builds(
+        p.SamplePacket,
+        st.sampled_from(Side),
+        u32,
+        u32,
+        tuples(u16, 16),
+        tuples(i16, 3),
+        tuples(i16, 3),
+        u16,
+        tuples(i16, 2),
+        u8,
+    ),
     st.builds(p.HeartbeatPacket, u32, st.booleans()),
     st.builds(p.StatusPacket, u32, tuples(u8, 2), tuples(u8, 2), u16.map(p.StatusFlag), tuples(u16, 2)),
     st.builds(p.ConfigAckPacket, u16, st.sampled_from(p.ConfigResult), u16, st.booleans()),
@@ -191,8 +229,9 @@ def _random_packet(rng: random.Random, index: int) -> p.WirePacket:
     kind = rng.randrange(6)
     r16, r32 = (lambda: rng.getrandbits(16)), (lambda: rng.getrandbits(32))
     if kind == 0:
-        return p.HelloPacket(1, (rng.randrange(256),) * 3, r16(), rng.randrange(10), rng.random() < 0.5, index,
-                             r32(), r32())
+        return p.HelloPacket(
+            1, (rng.randrange(256),) * 3, r16(), rng.randrange(10), rng.random() < 0.5, index, r32(), r32()
+        )
     if kind == 1:
         return p.HeartbeatPacket(index, rng.random() < 0.5)
     if kind == 2:
@@ -203,10 +242,17 @@ def _random_packet(rng: random.Random, index: int) -> p.WirePacket:
         return p.ConfigPacket(index & 0xFFFF, 1 + rng.randrange(0xFFFF), rng.random() < 0.5)
     # mostly zero pressures, like a foot in swing: many COBS blocks
     pressure = tuple(rng.getrandbits(16) if rng.random() < 0.5 else 0 for _ in range(16))
-    return p.SamplePacket(rng.choice((Side.LEFT, Side.RIGHT)), index, r32(), pressure,
-                          tuple(rng.randint(-32768, 32767) for _ in range(3)),
-                          tuple(rng.randint(-32768, 32767) for _ in range(3)), r16(),
-                          tuple(rng.randint(-32768, 32767) for _ in range(2)), rng.randrange(256))
+    return p.SamplePacket(
+        rng.choice((Side.LEFT, Side.RIGHT)),
+        index,
+        r32(),
+        pressure,
+        tuple(rng.randint(-32768, 32767) for _ in range(3)),
+        tuple(rng.randint(-32768, 32767) for _ in range(3)),
+        r16(),
+        tuple(rng.randint(-32768, 32767) for _ in range(2)),
+        rng.randrange(256),
+    )
 
 
 def _mutate(frame: bytes, rng: random.Random) -> bytes:
@@ -237,8 +283,12 @@ def test_frame_decoder_fuzz_100k_frames_recovers_every_intact_frame() -> None:
     total = [0]
 
     @settings(max_examples=FUZZ_EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-    @given(seed=st.integers(0, 2**32 - 1), corrupt_p=st.sampled_from([0.0, 0.01, 0.05, 0.2, 0.6]),
-           junk=st.binary(max_size=40), max_chunk=st.integers(1, 4096))
+    @given(
+        seed=st.integers(0, 2**32 - 1),
+        corrupt_p=st.sampled_from([0.0, 0.01, 0.05, 0.2, 0.6]),
+        junk=st.binary(max_size=40),
+        max_chunk=st.integers(1, 4096),
+    )
     def check(seed: int, corrupt_p: float, junk: bytes, max_chunk: int) -> None:
         rng = random.Random(seed)
         originals = [_random_packet(rng, i) for i in range(FRAMES_PER_EXAMPLE)]

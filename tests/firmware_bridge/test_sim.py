@@ -8,6 +8,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Self
 
 import pytest
 
@@ -74,7 +75,7 @@ class ListSource:
     def health(self) -> IngestHealth:
         return IngestHealth()
 
-    def __enter__(self) -> ListSource:
+    def __enter__(self) -> Self:
         self.open()
         return self
 
@@ -133,8 +134,9 @@ def test_bridge_sim_cli_prints_pty_serves_the_link_and_exits_0(tmp_path: Path) -
         (["--source", "replay:/nonexistent/walk.txt"], 1, "bridge-sim: "),
     ],
 )
-def test_bridge_sim_cli_bad_input_exits_nonzero_with_message(tmp_path: Path, args: list[str], code: int,
-                                                             fragment: str) -> None:
+def test_bridge_sim_cli_bad_input_exits_nonzero_with_message(
+    tmp_path: Path, args: list[str], code: int, fragment: str
+) -> None:
     cmd = SIM_CMD + ["--link", str(tmp_path / "link"), "--no-wait"] + args
-    result = subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+    result = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=30)
     assert result.returncode == code and fragment in result.stderr

@@ -191,9 +191,12 @@ def save_split(takes: list[TakeArrays], path: Path) -> None:
 
 
 def build_dataset(mocap_dir: Path, out: Path, seed: int = 0, workers: int = 2, mirror_takes: bool = True,
-                  limit: int | None = None) -> dict[str, object]:  # fmt: skip
-    """Build every split; returns (and writes to ``out/summary.json``) hours per split and category."""
-    specs = plan_takes(mocap_dir, seed, mirror_takes)[:limit]
+                  limit: int | None = None, only: list[TakeSpec] | None = None) -> dict[str, object]:  # fmt: skip
+    """Build every split; returns (and writes to ``out/summary.json``) hours per split and category.
+
+    ``only`` replaces the planned takes (tests build a few); ``limit`` keeps the first N planned ones.
+    """
+    specs = only if only is not None else plan_takes(mocap_dir, seed, mirror_takes)[:limit]
     splits: dict[str, list[TakeArrays]] = defaultdict(list)
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for take in tqdm(pool.map(build_take, specs, chunksize=1), total=len(specs), desc="s2m-dataset"):

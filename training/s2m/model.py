@@ -137,11 +137,12 @@ def mlp(dims: list[int], dropout: float = 0.0) -> nn.Sequential:
 
 
 class SelfAttention(nn.Module):
-    """Multi-head self-attention over all tokens (no causal mask)."""
+    """Multi-head self-attention over all tokens (no causal mask, no attention-weight dropout: it would force
+    the slow math kernel on CPU; dropout sits on the residual branches instead)."""
 
-    def __init__(self, d: int, n_head: int, dropout: float) -> None:
+    def __init__(self, d: int, n_head: int) -> None:
         super().__init__()
-        self.n_head, self.dropout = n_head, dropout
+        self.n_head = n_head
         self.c_attn = nn.Linear(d, 3 * d)
         self.c_proj = nn.Linear(d, d)
 
@@ -149,7 +150,7 @@ class SelfAttention(nn.Module):
         B, N, d = x.shape
         q, k, v = self.c_attn(x).split(d, dim=2)
         q, k, v = (z.view(B, N, self.n_head, d // self.n_head).transpose(1, 2) for z in (q, k, v))  # (B, H, N, dk)
-        y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
+        y = F.scaled_dot_product_attention(q, k, v)
         return self.c_proj(y.transpose(1, 2).reshape(B, N, d))
 
 
@@ -160,10 +161,10 @@ class InsoleCrossAttention(nn.Module):
     same single insole token per frame (standard cross-attention, the "w/o insole MHA" ablation).
     """
 
-    def __init__(self, d: int, n_stream: int, dropout: float, n_head: int = len(INSOLE_GROUPS)) -> None:
+    def __init__(self, d: int, n_stream: int, n_head: int = len(INSOLE_GROUPS)) -> None:
         super().__init__()
         dk = d // n_head
-        self.n_head, self.dropout = n_head, dropout
+        self.n_head = n_head
         self.register_buffer("stream_of_head", torch.arange(n_head) % n_stream, persistent=False)
         self.q = nn.Linear(d, d)
         self.w_k = nn.Parameter(torch.randn(n_head, d, dk) / math.sqrt(d))  # W_K^h: (H, d, dk)
@@ -182,7 +183,7 @@ class InsoleCrossAttention(nn.Module):
     def forward(self, x: Tensor, kv: tuple[Tensor, Tensor]) -> Tensor:
         B, N, d = x.shape
         q = self.q(x).view(B, N, self.n_head, d // self.n_head).transpose(1, 2)  # (B, H, N, dk)
-        y = F.scaled_dot_product_attention(q, *kv, dropout_p=self.dropout if self.training else 0.0)
+        y = F.scaled_dot_product_attention(q, *kv)
         return self.c_proj(y.transpose(1, 2).reshape(B, N, d))
 
 
@@ -192,7 +193,7 @@ class EncoderBlock(nn.Module):
     def __init__(self, d: int, d_ff: int, n_head: int, dropout: float) -> None:
         super().__init__()
         self.ln_1, self.ln_2 = nn.LayerNorm(d), nn.LayerNorm(d)
-        self.attn = SelfAttention(d, n_head, dropout)
+        self.attn = SelfAttention(d, n_head)
         self.ff = mlp([d, d_ff, d], dropout)
         self.drop = nn.Dropout(dropout)
 
@@ -208,7 +209,7 @@ class DenoiserBlock(EncoderBlock):
         super().__init__(d, d_ff, n_head, dropout)
         self.t_proj = nn.Linear(d, d)  # this layer's linear of the shared time embedding
         self.ln_x = nn.LayerNorm(d)
-        self.xattn = InsoleCrossAttention(d, n_stream, dropout)
+        self.xattn = InsoleCrossAttention(d, n_stream)
 
     def forward(self, x: Tensor, t_emb: Tensor, kv: tuple[Tensor, Tensor]) -> Tensor:  # type: ignore[override]
         x = x + self.drop(self.attn(self.ln_1(x)))  # (B, 3W, d)

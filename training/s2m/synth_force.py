@@ -116,14 +116,15 @@ def sole_points(foot: FootTrack, layout: InsoleLayout, xy_norm: np.ndarray) -> n
     local = np.stack([(np.minimum(x, x_mtp) - ANKLE_X_NORM) * length,
                       _lateral_left_m(foot.side, xy_norm[:, 1], layout.width_m),
                       np.full(x.shape, -foot.ankle_height_m)], axis=1)  # fmt: skip
-    rear = foot.ankle_m[:, None, :] + np.einsum("tij,nj->tni", foot.rotation, local)
+    rot = foot.rotation if foot.sole_rotation is None else foot.sole_rotation
+    rear = foot.ankle_m[:, None, :] + np.einsum("tij,nj->tni", rot, local)
     # Toes: flat on the floor while the MTP is down and the heel is up; rigid with the foot otherwise.
-    mtp_height = foot.ankle_m[:, 1] - foot.ankle_height_m * foot.rotation[:, 1, 2]
-    mtp_height = mtp_height + (x_mtp - ANKLE_X_NORM) * length * foot.rotation[:, 1, 0]
+    mtp_height = foot.ankle_m[:, 1] - foot.ankle_height_m * rot[:, 1, 2]
+    mtp_height = mtp_height + (x_mtp - ANKLE_X_NORM) * length * rot[:, 1, 0]
     stiff = np.clip(mtp_height / 0.03, 0.0, 1.0)
     toe_pitch = np.minimum(foot.pitch_rad, 0.0) + np.maximum(foot.pitch_rad, 0.0) * stiff
     beyond = np.maximum(x - x_mtp, 0.0) * length  # (N,)
-    forward = foot.rotation[:, :, 0].copy()
+    forward = rot[:, :, 0].copy()
     forward[:, 1] = 0.0
     forward /= np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
     toe_dir = np.cos(toe_pitch)[:, None] * forward

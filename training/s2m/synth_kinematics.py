@@ -79,6 +79,7 @@ class FootTrack:
     pitch_rad: np.ndarray
     ankle_height_m: float
     foot_length_m: float
+    sole_rotation: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -168,7 +169,13 @@ def _flat_stance_mask(ankle: np.ndarray, toe: np.ndarray, rate_hz: float) -> np.
     return mask
 
 
-def foot_track(side: Side, joints: dict[str, np.ndarray], rate_hz: float, roll_gain: float) -> FootTrack:
+def foot_track(
+    side: Side,
+    joints: dict[str, np.ndarray],
+    rate_hz: float,
+    roll_gain: float,
+    inversion_per_pitch: float = 0.0,
+) -> FootTrack:
     """Sole frame of one foot from its leg joints.
 
     Args:
@@ -192,14 +199,22 @@ def foot_track(side: Side, joints: dict[str, np.ndarray], rate_hz: float, roll_g
     y_level = _normalise(np.cross(UP, x_axis))
     z_level = np.cross(x_axis, y_level)
     roll = np.arctan2(np.sum(y_seg * z_level, axis=1), np.sum(y_seg * y_level, axis=1))
-    roll = np.clip(roll_gain * (roll - float(np.median(roll[flat]))), -0.45, 0.45)
-    y_axis = np.cos(roll)[:, None] * y_level + np.sin(roll)[:, None] * z_level
-    z_axis = np.cross(x_axis, y_axis)
+    roll = roll_gain * (roll - float(np.median(roll[flat])))
+    sign = 1.0 if side is Side.RIGHT else -1.0  # + roll lifts body-left: the medial edge of the right foot
+    heel_inv = sign * inversion_per_pitch * np.maximum(-pitch, 0.0)
+    push_inv = sign * inversion_per_pitch * np.maximum(pitch, 0.0)
+
+    def frame(r: np.ndarray) -> np.ndarray:
+        r = np.clip(r, -0.45, 0.45)
+        y_axis = np.cos(r)[:, None] * y_level + np.sin(r)[:, None] * z_level
+        return np.stack([x_axis, y_axis, np.cross(x_axis, y_axis)], axis=-1)
+
+    rotation = frame(roll + heel_inv + push_inv)
+    sole_rotation = frame(roll + heel_inv)
     horiz = seg - seg[:, 1:2] * UP
-    rotation = np.stack([x_axis, y_axis, z_axis], axis=-1)
     ankle_height = float(np.median(ankle[flat, 1]))
     foot_length = float(np.median(np.linalg.norm(horiz[flat], axis=1)))
-    return FootTrack(side, rotation, ankle, toe, pitch, ankle_height, foot_length)
+    return FootTrack(side, rotation, ankle, toe, pitch, ankle_height, foot_length, sole_rotation)
 
 
 def body_track(
@@ -208,6 +223,7 @@ def body_track(
     com_cutoff_hz: float = 10.0,
     foot_cutoff_hz: float = 16.0,
     roll_gain: float = 0.5,
+    inversion_per_pitch: float = 0.0,
 ) -> BodyTrack:
     """Resample a clip to the insole rate and derive COM and both sole frames.
 
@@ -226,8 +242,8 @@ def body_track(
     _, legs = resample(pos[:, [JOINT_INDEX[n] for n in leg_names]], clip.fps, rate_hz, foot_cutoff_hz)
     joints = {n: legs[:, i] for i, n in enumerate(leg_names)}
     feet = (
-        foot_track(Side.LEFT, joints, rate_hz, roll_gain),
-        foot_track(Side.RIGHT, joints, rate_hz, roll_gain),
+        foot_track(Side.LEFT, joints, rate_hz, roll_gain, inversion_per_pitch),
+        foot_track(Side.RIGHT, joints, rate_hz, roll_gain, inversion_per_pitch),
     )
     log.debug(
         "%s: %d frames at %.0f Hz, COM mean height %.2f m", clip.name, t_s.size, rate_hz, com[:, 1].mean()

@@ -1,0 +1,153 @@
+"""Foot lock: pressure contact pins the stance foot, a two-bone IK keeps the leg's bone lengths.
+
+Fusion-shaped stateful stage (STYLE R9): ``FootLock(cfg)``, ``update(pose) -> PoseFrame`` once per frame
+(time from ``pose.t_s``), ``reset()``; state readable through :attr:`weight` and :attr:`correction_m`.
+Runtime world frame (X forward, Y left, Z up), metres.
+
+Per foot:
+
+- *contact onset*: the ankle and toe are pinned where they are shown now (prediction + any correction still
+  fading out, so a quick re-contact does not jump).
+- *stance*: while the foot is flat, ankle and toe are held on their pins. As the heel lifts (the ankle rising
+  vs the toe by up to ``heel_lift_m`` since onset) the ankle is released to turn about the pinned toe as
+  predicted, so push-off rolls over the toes instead of dragging them. The pins creep
+  toward the prediction with time constant ``follow_tau_s`` (a long stance follows a real shuffle or turn)
+  and are dragged along once more than ``max_correction_m`` away.
+- *toe-off* (contact ends): the last correction fades out over ``blend_out_s`` (smoothstep).
+
+The corrected ankle is reached by analytic two-bone IK from the predicted hip: thigh and shin keep this
+frame's predicted lengths, the knee stays in the predicted knee plane; an unreachable target is clamped to the
+stretched leg (the toe then moves with the ankle). Thigh and shin keep their lengths exactly; the foot keeps
+the length it had at contact onset while flat (the prediction's while the heel is up). Frames with non-finite
+joints pass through untouched (the sinks skip and count them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+
+import numpy as np
+
+from edge.config import FootLockConfig
+from edge.pose import PoseFrame
+from edge.skeleton import JOINT_INDEX
+
+log = logging.getLogger(__name__)
+
+# (hip, knee, ankle, toe) joint indices per foot, left then right.
+LEGS: tuple[tuple[int, int, int, int], ...] = tuple(
+    tuple(JOINT_INDEX[f"{side}{part}"] for part in ("UpLeg", "Leg", "Foot", "ToeBase"))  # type: ignore[misc]
+    for side in ("Left", "Right")
+)
+_FORWARD = np.array([1.0, 0.0, 0.0])
+
+
+def two_bone_ik(hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """New (knee, ankle) (3,) reaching ``target`` from ``hip`` with |hip-knee| and |knee-ankle| kept.
+
+    The knee stays on the side of the hip-target line where the given knee is (its bend plane); a target out
+    of reach is clamped to the nearest reachable point on the hip-target line.
+    """  # fmt: skip
+    l1, l2 = float(np.linalg.norm(knee - hip)), float(np.linalg.norm(ankle - knee))
+    v = target - hip
+    dist = float(np.linalg.norm(v))
+    u = v / dist if dist > 1e-9 else (ankle - hip) / max(float(np.linalg.norm(ankle - hip)), 1e-9)
+    dist = min(max(dist, abs(l1 - l2) + 1e-6), l1 + l2 - 1e-6)
+    pole = (knee - hip) - float(np.dot(knee - hip, u)) * u
+    if float(np.linalg.norm(pole)) < 1e-6:  # straight predicted leg: bend forward
+        pole = _FORWARD - float(np.dot(_FORWARD, u)) * u
+    pole /= max(float(np.linalg.norm(pole)), 1e-9)
+    x = (l1 * l1 - l2 * l2 + dist * dist) / (2.0 * dist)
+    h = math.sqrt(max(l1 * l1 - x * x, 0.0))
+    return hip + x * u + h * pole, hip + dist * u
+
+
+def _smoothstep(w: float) -> float:
+    return w * w * (3.0 - 2.0 * w)
+
+
+@dataclasses.dataclass
+class _Foot:
+    pin_ankle: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    pin_toe: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    lift0_m: float = 0.0  # ankle height above the toe at onset
+    in_contact: bool = False
+    weight: float = 0.0  # 1 in stance, fading to 0 after toe-off
+    release: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((2, 3)))  # ankle/toe at toe-off
+    correction: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((2, 3)))  # applied this frame
+
+
+class FootLock:
+    """Pins stance feet from pressure contact (see the module docstring)."""
+
+    def __init__(self, cfg: FootLockConfig) -> None:
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        self._feet = [_Foot(), _Foot()]
+        self._t_s: float | None = None
+        self.passed_through = 0  # non-finite frames returned unchanged
+
+    @property
+    def weight(self) -> np.ndarray:
+        """(2,) left/right pin weight: 1 in stance, fading to 0 over ``blend_out_s`` after toe-off."""
+        return np.array([f.weight for f in self._feet])
+
+    @property
+    def correction_m(self) -> np.ndarray:
+        """(2, 2, 3) [foot, (ankle, toe)] translations applied in the last frame (before IK), m, world frame."""
+        return np.stack([f.correction for f in self._feet])
+
+    def update(self, pose: PoseFrame) -> PoseFrame:
+        """The pose with stance feet pinned (a new frame; ``pose`` is not modified)."""
+        joints = np.asarray(pose.joints_m, dtype=np.float64)
+        if not self.cfg.enabled:
+            return pose
+        if not np.all(np.isfinite(joints)):
+            self.passed_through += 1
+            return pose
+        dt = 0.0 if self._t_s is None else max(pose.t_s - self._t_s, 0.0)
+        self._t_s = pose.t_s
+        out = joints.copy()
+        for side, foot in enumerate(self._feet):
+            d = self._correction(foot, joints, LEGS[side], bool(pose.contact[side]), dt)
+            foot.correction = d
+            if np.any(d != 0.0):
+                hip, knee, ankle, toe = LEGS[side]
+                target = joints[ankle] + d[0]
+                out[knee], out[ankle] = two_bone_ik(joints[hip], joints[knee], joints[ankle], target)
+                out[toe] = joints[toe] + d[1] + (out[ankle] - target)  # follows the ankle if it fell short
+        return dataclasses.replace(pose, joints_m=out.astype(np.float32))
+
+    def _correction(self, foot: _Foot, joints: np.ndarray, leg: tuple[int, ...], contact: bool, dt: float) -> np.ndarray:
+        """(2, 3) ankle and toe translations of this foot for this frame; updates the foot's pin state."""  # fmt: skip
+        ankle, toe = joints[leg[2]], joints[leg[3]]
+        cfg = self.cfg
+        if contact and not foot.in_contact:  # onset: pin where the foot is shown now
+            shown = foot.correction if foot.weight > 0.0 else np.zeros((2, 3))
+            foot.pin_ankle, foot.pin_toe = ankle + shown[0], toe + shown[1]
+            foot.lift0_m = float(ankle[2] - toe[2])
+        foot.in_contact = contact
+        if not contact:
+            if foot.weight > 0.0:
+                foot.weight = max(foot.weight - (dt / cfg.blend_out_s if cfg.blend_out_s > 0 else 1.0), 0.0)
+            return _smoothstep(foot.weight) * foot.release
+        if cfg.follow_tau_s > 0.0 and dt > 0.0:
+            a = 1.0 - math.exp(-dt / cfg.follow_tau_s)
+            foot.pin_ankle += a * (ankle - foot.pin_ankle)
+            foot.pin_toe += a * (toe - foot.pin_toe)
+        # Flat foot: both joints on their pins. Heel lifting: the toe stays, the ankle turns about it as predicted.
+        s = min(max((float(ankle[2] - toe[2]) - foot.lift0_m) / cfg.heel_lift_m, 0.0), 1.0)
+        ankle_target = (1.0 - s) * foot.pin_ankle + s * (foot.pin_toe + (ankle - toe))
+        d = np.stack([ankle_target - ankle, foot.pin_toe - toe])
+        size = float(np.max(np.linalg.norm(d, axis=1)))
+        if size > cfg.max_correction_m:  # drag the pins along
+            scale = cfg.max_correction_m / size
+            foot.pin_ankle = ankle + (foot.pin_ankle - ankle) * scale
+            foot.pin_toe = toe + (foot.pin_toe - toe) * scale
+            d = d * scale
+        foot.weight, foot.release = 1.0, d
+        return d

@@ -1,0 +1,120 @@
+"""VMC protocol (Performer -> Marionette): the 22 body bones as Unity ``HumanBodyBones`` local poses.
+
+Per frame, in this order, greedily split into bundles of at most 1472 bytes (two bundles for the full body)::
+
+    /VMC/Ext/OK    i loaded=1, i calibState=3 (calibrated), i calibMode=0, i trackingStatus (0 when degraded)
+    /VMC/Ext/T     f seconds since the first frame (device time)
+    /VMC/Ext/Root/Pos  s "root", f px py pz, f qx qy qz qw      origin, identity (as SlimeVR's sender)
+    /VMC/Ext/Bone/Pos  s <HumanBodyBones>, f px py pz, f qx qy qz qw   x 22 (21 without UpperChest)
+
+Values are Unity's: left-handed, X right, Y up, Z forward, metres (scaled by ``vmc.avatar_height_m`` / our
+stature). Rotations are *local* (``G_parent^T G_bone``) relative to a VRM-normalised T-pose (facing +Z, arms
+along X, every bone's rest rotation identity), solved from the predicted positions by
+:func:`edge.kinematics.solve_rotations`. Bone positions are the T-pose local offsets (never zeros, which crush
+receivers that apply positions); only Hips carries the body's position (its horizontal part dropped when
+``vmc.locomotion`` is false).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from edge.config import VmcConfig
+from edge.kinematics import PoseSolver, canonical_to_unity, canonical_to_unity_quat, local_rotations
+from edge.pose import PoseFrame
+from edge.rotations import quat_from_matrix
+from edge.sinks.osc_packing import pack_bundles
+from edge.sinks.osc_transport import OscMessage, OscSender, ints
+from edge.skeleton import JOINT_INDEX, JOINT_NAMES
+
+log = logging.getLogger(__name__)
+
+# Our joint name -> Unity HumanBodyBones name.
+HUMAN_BONES: dict[str, str] = {
+    "Hips": "Hips",
+    "LeftUpLeg": "LeftUpperLeg", "LeftLeg": "LeftLowerLeg", "LeftFoot": "LeftFoot", "LeftToeBase": "LeftToes",
+    "RightUpLeg": "RightUpperLeg", "RightLeg": "RightLowerLeg", "RightFoot": "RightFoot",
+    "RightToeBase": "RightToes",
+    "Spine": "Spine", "Spine1": "Chest", "Spine3": "UpperChest", "Neck": "Neck", "Head": "Head",
+    "LeftShoulder": "LeftShoulder", "LeftArm": "LeftUpperArm", "LeftForeArm": "LeftLowerArm",
+    "LeftHand": "LeftHand",
+    "RightShoulder": "RightShoulder", "RightArm": "RightUpperArm", "RightForeArm": "RightLowerArm",
+    "RightHand": "RightHand",
+}  # fmt: skip
+_CHEST, _UPPER_CHEST = JOINT_INDEX["Spine1"], JOINT_INDEX["Spine3"]
+
+
+def _msg(address: str, name: str, values: np.ndarray) -> OscMessage:
+    return OscMessage(address, (("s", name), *(("f", float(v)) for v in values)))
+
+
+class VmcSink:
+    """Sends VMC bundles to ``cfg.host:cfg.port`` (a Marionette: VSeeFace, Warudo, EVMC4U, ...).
+
+    Args:
+        cfg: the ``[vmc]`` section.
+        solver: a :class:`PoseSolver` shared with other sinks; one of its own if None.
+    """
+
+    def __init__(self, cfg: VmcConfig, solver: PoseSolver | None = None) -> None:
+        self.cfg = cfg
+        self.solver = solver if solver is not None else PoseSolver()
+        self.sender = OscSender(cfg.host, cfg.port)
+        self.skipped_frames = 0
+        self.frames_sent = 0
+        self._t0_s: float | None = None
+
+    def bone_transforms(self, pose: PoseFrame) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
+        """HumanBodyBones name -> (local position (3,) m, local rotation (x, y, z, w)), Unity frame, in
+        skeleton order; None (counted) when the pose is unusable."""
+        solved = self.solver.solve(pose)
+        if solved is None:
+            self.skipped_frames += 1
+            return None
+        rest = solved.rest
+        k = self.cfg.avatar_height_m / rest.stature_m() if self.cfg.avatar_height_m > 0 else 1.0
+        local = local_rotations(solved.global_rot_c)
+        offsets = rest.offsets_c.copy()
+        if not self.cfg.upper_chest:  # Chest takes UpperChest's rotation and hands its children over
+            local[_CHEST] = local[_CHEST] @ local[_UPPER_CHEST]
+        quat = canonical_to_unity_quat(quat_from_matrix(local))  # (22, 4) w x y z
+        offsets_u = canonical_to_unity(offsets) * k
+        hips = canonical_to_unity(solved.positions_c[0]) * k
+        if not self.cfg.locomotion:
+            hips[[0, 2]] = 0.0
+        offsets_u[0] = hips
+        out = {}
+        for j, name in enumerate(JOINT_NAMES):
+            if j == _UPPER_CHEST and not self.cfg.upper_chest:
+                continue
+            out[HUMAN_BONES[name]] = (offsets_u[j], quat[j, [1, 2, 3, 0]])
+        return out
+
+    def messages(self, pose: PoseFrame) -> list[OscMessage] | None:
+        """This frame's messages in send order, or None (counted) when the pose is unusable."""
+        bones = self.bone_transforms(pose)
+        if bones is None:
+            return None
+        if self._t0_s is None:
+            self._t0_s = pose.t_s
+        out = [
+            ints("/VMC/Ext/OK", [1, 3, 0, 0 if pose.degraded else 1]),
+            OscMessage("/VMC/Ext/T", (("f", float(pose.t_s - self._t0_s)),)),
+            _msg("/VMC/Ext/Root/Pos", "root", np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])),
+        ]
+        out += [_msg("/VMC/Ext/Bone/Pos", name, np.concatenate(pq)) for name, pq in bones.items()]
+        return out
+
+    def send(self, pose: PoseFrame, timetag_s: float) -> None:
+        """Send one frame (non-blocking UDP; never raises on bad poses or network errors)."""
+        messages = self.messages(pose)
+        if messages is None:
+            return
+        for datagram in pack_bundles(messages, timetag_s):
+            self.sender.send(datagram)
+        self.frames_sent += 1
+
+    def close(self) -> None:
+        self.sender.close()

@@ -1,0 +1,63 @@
+"""s2m-dataset: synthetic exports through the runtime pipeline; subject splits; npz format."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from s2m.dataset import TEST_SUBJECTS, VAL_SUBJECTS, build_dataset, plan_takes, split_of
+
+
+def test_split_of_names_each_subject_once() -> None:
+    assert not TEST_SUBJECTS & VAL_SUBJECTS
+    assert all(split_of(s) == "test" for s in TEST_SUBJECTS)
+    assert all(split_of(s) == "val" for s in VAL_SUBJECTS)
+    assert split_of("cmu60_61") == "train"
+
+
+def test_plan_takes_randomises_mass_size_and_seed_and_skips_non_flat(shared_dir: Path) -> None:
+    specs = plan_takes(shared_dir / "data" / "mocap", seed=0, mirror_takes=True)
+    assert all(s.entry.non_flat_reason is None for s in specs)
+    masses = np.array([s.mass_kg for s in specs])
+    assert 50 <= masses.min() and masses.max() <= 100 and masses.std() > 5
+    assert {s.insole_size_offset for s in specs} == {-1, 0, 1}
+    assert len({s.seed for s in specs}) == len(specs)
+    assert sum(s.mirrored for s in specs) * 2 == len(specs)
+
+
+def test_build_dataset_small_no_subject_leak_and_format(shared_dir: Path, tmp_path: Path) -> None:
+    mocap = shared_dir / "data" / "mocap"
+    specs = plan_takes(mocap, 0, False)
+    # A few takes from train, val and test subjects (the slowest part of the suite is synthesis, keep it small).
+    summary = build_dataset(mocap, tmp_path, seed=0, workers=1, mirror_takes=False, limit=None,
+                            only=_pick(specs))  # fmt: skip
+    subjects = summary["subjects"]
+    seen: dict[str, str] = {}
+    for split, subs in subjects.items():
+        for s in subs:
+            assert seen.setdefault(s, split) == split, f"subject {s} in two splits"
+    for split in subjects:
+        d = np.load(tmp_path / f"{split}.npz")
+        f = d["insole"].shape[0]
+        assert d["insole"].shape == (f, 50) and d["joints"].shape == (f, 22, 3) and d["root_disp"].shape == (f, 3)
+        assert np.allclose(d["joints"][:, 0], 0.0)  # root-relative
+        assert d["take_start"][0] == 0 and np.all(np.diff(d["take_start"]) > 0)
+        assert np.isfinite(d["insole"]).all()
+        # Z is up in the runtime world: the head is above the hips, the toes below.
+        assert np.median(d["joints"][:, 13, 2]) > 0.4 and np.median(d["joints"][:, 4, 2]) < -0.7
+        # Forces in N: in stance a foot carries a good part of the body weight.
+        assert d["insole"][:, 22].max() > 300
+
+
+def _pick(specs: list) -> list:
+    chosen, per_split = [], {"train": 0, "val": 0, "test": 0}
+    for s in specs:
+        split = split_of(s.entry.subject_id)
+        if "walk" in s.entry.category and per_split[split] < 1:
+            chosen.append(s)
+            per_split[split] += 1
+    if len(chosen) < 3:
+        pytest.skip("shared mocap lacks walk takes for every split")
+    return chosen

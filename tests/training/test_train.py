@@ -1,0 +1,195 @@
+"""s2m-train: config loading, the split npz loader, determinism, checkpoints/resume, CLI and DDP (train.py, data.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from edge.errors import ConfigError, FormatError  # noqa: E402
+from s2m.data import WindowDataset, epoch_batches, load_split, window_starts  # noqa: E402
+from s2m.train import Config, load_config, load_checkpoint, main, run  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIGS = REPO / "training" / "configs"
+TAKE_LENGTHS = (70, 45, 90, 20)  # the last take is shorter than the window: it yields no window
+
+
+def write_random_split(path: Path, seed: int, lengths: tuple[int, ...] = TAKE_LENGTHS) -> dict[str, np.ndarray]:
+    """A split in the documented npz format, filled with random values."""
+    rng = np.random.default_rng(seed)
+    n, k = sum(lengths), len(lengths)
+    arrays = {
+        "insole": rng.normal(size=(n, 50)).astype(np.float32),
+        "joints": rng.normal(scale=0.3, size=(n, 22, 3)).astype(np.float32),
+        "root_disp": rng.normal(scale=0.02, size=(n, 3)).astype(np.float32),
+        "take_start": np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64),
+        "take_subject": np.array([f"S{i}" for i in range(k)]),
+        "take_category": np.array(["walk"] * k),
+        "take_name": np.array([f"t{i}" for i in range(k)]),
+    }
+    arrays["joints"][:, 0] = 0.0  # root-relative
+    arrays["root_disp"][arrays["take_start"]] = 0.0
+    np.savez(path, **arrays)
+    return arrays
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("s2m_data")
+    write_random_split(d / "train.npz", 0)
+    write_random_split(d / "val.npz", 1, (40, 40))
+    return d
+
+
+def tiny_config(data_dir: Path, out: Path, **train: object) -> Config:
+    sets = [f"data.dir={json.dumps(str(data_dir))}", f"train.out_dir={json.dumps(str(out))}", "data.window=16",
+            "data.stride=4", "data.val_stride=16", "pose.d_model=32", "pose.d_ff=48", "disp.d_model=32",
+            "disp.d_ff=48", "train.batch_size=8", "train.log_interval=1", "train.eval_interval=4",
+            "train.eval_batches=1", "train.ckpt_interval=3", "train.progress=false", "train.history_prob=0.5"]  # fmt: skip
+    sets += [f"train.{k}={json.dumps(v) if isinstance(v, (str, list)) else v}" for k, v in train.items()]
+    return load_config(None, sets)
+
+
+def losses(summary: list[dict]) -> list[tuple[str, int, float]]:
+    """(stage, step, mean loss) of every logged interval."""
+    return [(s["stage"], step, loss) for s in summary for step, loss in s["losses"]]
+
+
+def test_load_config_paper_toml_has_paper_values() -> None:
+    cfg = load_config(CONFIGS / "paper.toml")
+    assert (cfg.pose.d_model, cfg.pose.d_ff, cfg.data.window, cfg.data.fps) == (256, 512, 100, 30.0)
+    assert (cfg.train.batch_size, cfg.train.lr, cfg.train.pose_epochs, cfg.train.disp_epochs) == (256, 1e-3, 500, 200)
+    assert (cfg.pose.diffusion_steps, cfg.pose.beta_start, cfg.pose.beta_end) == (200, 1e-4, 0.02)
+    assert cfg.disp.inputs == "imu" and cfg.disp.cumsum_weight == 0.001 and cfg.pose.window == 100
+
+
+@pytest.mark.parametrize("name", ["cpu.toml", "smoke.toml"])
+def test_load_config_shipped_files_parse_and_propagate_window(name: str) -> None:
+    cfg = load_config(CONFIGS / name)
+    assert cfg.pose.window == cfg.disp.window == cfg.data.window
+
+
+@pytest.mark.parametrize(
+    "override",
+    ["train.nope=1", "train.lr=fast", "pose.kind=lstm", "pose.window=30", "train.batch_size=true", "pose.d_model=36",
+     "train.stages=[\"pose\",\"pose\"]", "lr=1", "train.history_max=200"],
+)  # fmt: skip
+def test_load_config_bad_override_raises_config_error(override: str) -> None:
+    with pytest.raises(ConfigError):
+        load_config(None, [override])
+
+
+def test_load_config_overrides_are_typed() -> None:
+    cfg = load_config(None, ["train.lr=3", "train.stages=[\"disp\"]", "train.out_dir=runs/x", "train.pose_steps=7"])
+    assert cfg.train.lr == 3.0 and isinstance(cfg.train.lr, float)
+    assert cfg.train.stages == ("disp",) and cfg.train.out_dir == "runs/x" and cfg.train.pose_steps == 7
+
+
+def test_split_npz_roundtrip_and_windows_stay_inside_takes(tmp_path: Path) -> None:
+    arrays = write_random_split(tmp_path / "s.npz", 3)
+    split = load_split(tmp_path / "s.npz")
+    np.testing.assert_array_equal(split.joints, arrays["joints"])
+    starts = window_starts(split.take_start, split.n_frames, 30, 5)
+    ends = np.append(split.take_start[1:], split.n_frames)
+    take_of = np.searchsorted(split.take_start, starts, side="right") - 1
+    assert np.all(starts + 30 <= ends[take_of]) and len(starts) == 9 + 4 + 13
+    ds = WindowDataset(split, 30, 5)
+    b = ds.batch(torch.tensor([0, 9, len(ds) - 1]))
+    assert b["insole"].shape == (3, 30, 50) and b["joints"].shape == (3, 30, 22, 3) and b["root_disp"].shape == (3, 30, 3)
+    np.testing.assert_array_equal(b["insole"][1].numpy(), arrays["insole"][70:100])  # first window of take 1
+    assert torch.equal(ds[9]["joints"], b["joints"][1])
+
+
+def test_load_split_bad_shape_or_missing_array_raises_format_error(tmp_path: Path) -> None:
+    arrays = write_random_split(tmp_path / "s.npz", 0)
+    np.savez(tmp_path / "bad.npz", **{**arrays, "insole": arrays["insole"][:, :48]})
+    with pytest.raises(FormatError, match="insole"):
+        load_split(tmp_path / "bad.npz")
+    np.savez(tmp_path / "missing.npz", **{k: v for k, v in arrays.items() if k != "take_name"})
+    with pytest.raises(FormatError, match="take_name"):
+        load_split(tmp_path / "missing.npz")
+
+
+def test_epoch_batches_ranks_are_disjoint_and_reshuffled_per_epoch() -> None:
+    r0, r1 = epoch_batches(40, 8, 0, 1, 0, 2), epoch_batches(40, 8, 0, 1, 1, 2)
+    assert len(r0) == 5 and all(len(b) == 4 for b in r0)
+    seen = torch.cat(r0 + r1).sort().values
+    assert torch.equal(seen, torch.arange(40))
+    assert not torch.equal(torch.cat(epoch_batches(40, 8, 1, 1)), torch.cat(epoch_batches(40, 8, 0, 1)))
+
+
+def test_training_same_seed_same_losses_other_seed_differs(data_dir: Path, tmp_path: Path) -> None:
+    a = losses(run(tiny_config(data_dir, tmp_path / "a", pose_steps=5, disp_steps=5)))
+    b = losses(run(tiny_config(data_dir, tmp_path / "b", pose_steps=5, disp_steps=5)))
+    c = losses(run(tiny_config(data_dir, tmp_path / "c", pose_steps=5, disp_steps=5, seed=7)))
+    assert len(a) == 10 and a == b
+    assert [x[2] for x in a] != [x[2] for x in c]
+
+
+def test_resume_continues_identically(data_dir: Path, tmp_path: Path) -> None:
+    full = losses(run(tiny_config(data_dir, tmp_path / "full", pose_steps=8, disp_steps=6)))
+    part = tmp_path / "part"
+    first = losses(run(tiny_config(data_dir, part, pose_steps=3, disp_steps=3)))  # as if killed after step 3
+    assert load_checkpoint(part / "pose.pt")["step"] == 3
+    rest = losses(run(tiny_config(data_dir, part, pose_steps=8, disp_steps=6), resume=True))
+    assert sorted(first + rest, key=lambda x: (x[0] != "pose", x[1])) == full
+
+
+def test_checkpoint_carries_model_args_full_config_step_and_stats(data_dir: Path, tmp_path: Path) -> None:
+    cfg = tiny_config(data_dir, tmp_path, pose_steps=3, stages=["pose"])
+    run(cfg)
+    ck = load_checkpoint(tmp_path / "pose.pt")
+    assert ck["step"] == 3 and ck["stage"] == "pose" and ck["config"] == cfg.as_dict()
+    assert ck["model_args"] == dataclasses.asdict(cfg.pose)
+    assert ck["norm_stats"]["insole_mean"].shape == (50,) and ck["norm_stats"]["joints_std"].shape == (66,)
+    assert (tmp_path / "pose_best.pt").exists() and not list(tmp_path.glob("*.tmp"))
+    records = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert {"start", "train", "val"} <= {r["event"] for r in records}
+    changed = dataclasses.replace(cfg, pose=dataclasses.replace(cfg.pose, d_ff=64))
+    with pytest.raises(ConfigError, match="model_args"):
+        run(dataclasses.replace(changed, train=dataclasses.replace(cfg.train, pose_steps=4)), resume=True)
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [["--set", "pose.kind=mlp", "--set", "disp.kind=double_integration"],
+     ["--set", "pose.kind=transformer", "--set", "disp.inputs=pressure", "--set", "disp.cumsum_weight=0"],
+     ["--set", "pose.combined_disp=true", "--set", "pose.kind=s2m_std_xattn", "--set", "train.stages=[\"pose\"]"]],
+)  # fmt: skip
+def test_cli_main_runs_every_baseline(extra: list[str], data_dir: Path, tmp_path: Path) -> None:
+    rc = main([str(CONFIGS / "smoke.toml"), "--out", str(tmp_path), "--seed", "3", "--set", "data.source=npz",
+               "--set", f"data.dir={data_dir}", "--set", "data.window=16", "--set", "train.pose_steps=3",
+               "--set", "train.disp_steps=3", *extra])  # fmt: skip
+    assert rc == 0
+    vals = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines() if '"val"' in x]
+    assert vals and all(np.isfinite(v["val_loss"]) for v in vals)
+    if "pose.combined_disp=true" in extra:
+        assert "val_mrpe_cm" in vals[-1] and "val_mpjpe_cm" in vals[-1]
+
+
+def test_cli_main_bad_config_returns_2(tmp_path: Path) -> None:
+    assert main([str(CONFIGS / "smoke.toml"), "--out", str(tmp_path), "--set", "train.lr=-1"]) == 2
+
+
+@pytest.mark.skipif(shutil.which("torchrun", path=str(Path(sys.executable).parent)) is None, reason="no torchrun")
+def test_torchrun_two_ranks_gloo_trains_and_rank0_writes(data_dir: Path, tmp_path: Path) -> None:
+    torchrun = str(Path(sys.executable).parent / "torchrun")
+    cmd = [torchrun, "--standalone", "--nproc_per_node=2", "-m", "s2m.train", str(CONFIGS / "smoke.toml"),
+           "--out", str(tmp_path), "--set", "data.source=npz", "--set", f"data.dir={data_dir}", "--set",
+           "data.window=16", "--set", "train.pose_steps=2", "--set", "train.disp_steps=2", "--set", "train.num_threads=1"]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    start = json.loads((tmp_path / "log.jsonl").read_text().splitlines()[0])
+    assert start["world"] == 2
+    assert load_checkpoint(tmp_path / "disp.pt")["step"] == 2
