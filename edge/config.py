@@ -204,6 +204,7 @@ class RunConfig:
 
     duration_s: float = 0.0  # stop after this many seconds of data; 0 = until the source ends
     status_period_s: float = 1.0  # one status line on stderr at most this often
+    idle_exit_s: float = 0.0  # end the run when a live source delivered nothing for this long (wall s); 0 = never
     log_level: str = "INFO"
 
 

@@ -80,7 +80,7 @@ class GaitTracker:
         last, stride = self._last_onset[side], self._stride_s[side]
         if last is None or stride is None or t_s - last > self.cfg.max_step_s:
             return self._phase[side]
-        return min((t_s - last) / stride, _BELOW_ONE)
+        return min(max((t_s - last) / stride, 0.0), _BELOW_ONE)
 
     def _cadence(self, t_s: float) -> float:
         if len(self._onsets) < 2 or t_s - self._onsets[-1] > self.cfg.max_step_s:

@@ -154,7 +154,7 @@ def canonical_to_runtime(v: np.ndarray) -> np.ndarray:
 def canonical_to_unity(v: np.ndarray) -> np.ndarray:
     """(..., 3) canonical -> Unity (left-handed: X right, Y up, Z forward) vectors: x is negated."""
     out = np.array(v, dtype=np.float64)
-    out[..., 0] *= -1.0
+    out[..., 0] = 0.0 - out[..., 0]  # 0 - x, not -x: no -0.0 on the wire
     return out
 
 
@@ -166,7 +166,9 @@ def canonical_to_unity_rotation(rot_c: np.ndarray) -> np.ndarray:
 
 def canonical_to_unity_quat(quat_wxyz: np.ndarray) -> np.ndarray:
     """(..., 4) (w, x, y, z) of a canonical rotation -> the same rotation in Unity: (w, x, -y, -z)."""
-    return np.asarray(quat_wxyz, dtype=np.float64) * np.array([1.0, 1.0, -1.0, -1.0])
+    q = np.array(quat_wxyz, dtype=np.float64)
+    q[..., 2:] = 0.0 - q[..., 2:]  # 0 - v, not -v: no -0.0 on the wire
+    return q
 
 
 def _hinge_secondary(j: int, pos: np.ndarray, inherited: np.ndarray, offsets: np.ndarray) -> np.ndarray:

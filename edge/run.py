@@ -32,6 +32,7 @@ class RunStats:
     samples_in: list[int] = field(default_factory=lambda: [0, 0])
     frames_out: int = 0
     degraded_frames: int = 0
+    stale_frames: list[int] = field(default_factory=lambda: [0, 0])  # per foot [left, right]
     data_start_s: float | None = None
     data_end_s: float = 0.0
 
@@ -65,6 +66,8 @@ class Pipeline:
             self.windows.append(frame)
             self.stats.frames_out += 1
             self.stats.degraded_frames += int(frame.degraded)
+            for i in (0, 1):
+                self.stats.stale_frames[i] += int(frame.stale[i])
         return frames
 
 
@@ -88,7 +91,7 @@ def run(
 ) -> RunStats:
     """Open ``source`` and run the pipeline until it ends or ``cfg.run.duration_s`` of data have passed."""
     pipe = Pipeline(cfg)
-    wall_start = last_status = time.monotonic()
+    wall_start = last_status = last_data = time.monotonic()
     with source:
         while not source.exhausted:
             batch = source.read(timeout_s=0.05)
@@ -98,11 +101,16 @@ def run(
                 kept = [s for s in batch if s.t_s - start <= cfg.run.duration_s]
                 limit_reached, batch = len(kept) < len(batch), kept
             frames = pipe.process(batch)
+            mono = time.monotonic()
+            if batch:
+                last_data = mono
+            elif cfg.run.idle_exit_s > 0 and mono - last_data >= cfg.run.idle_exit_s:
+                log.info("no data for %.1f s: ending the run (run.idle_exit_s)", mono - last_data)
+                break
             for frame in frames:
                 now = time.time()
                 for sink in sinks:
                     sink(frame, now)
-            mono = time.monotonic()
             if status is not None and mono - last_status >= cfg.run.status_period_s:
                 status(_status_line(source, pipe, mono - wall_start))
                 last_status = mono
@@ -190,6 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         "samples": stats.samples_in,
         "frames": stats.frames_out,
         "degraded_frames": stats.degraded_frames,
+        "stale_frames": stats.stale_frames,
         "health": source.health.as_dict(),
         "osc_datagrams": loco.sender.datagrams_sent if loco else 0,
         "osc_errors": loco.sender.send_errors if loco else 0,

@@ -210,3 +210,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bridge-sim: {sim.error}", file=sys.stderr)
         return 1
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+import time
 import threading
 from dataclasses import dataclass, field
 
@@ -17,6 +18,7 @@ class Received:
     args: list
     types: str
     timetag: float
+    arrival_s: float  # time.monotonic() when the datagram arrived
 
 
 @dataclass
@@ -45,6 +47,7 @@ class OscReceiver:
                 continue
             except OSError:
                 return
+            arrival = time.monotonic()
             self.datagram_sizes.append(len(data))
             if OscBundle.dgram_is_bundle(data):
                 self.bundles += 1
@@ -52,7 +55,7 @@ class OscReceiver:
             for m in packet.messages:
                 msg: OscMessage = m.message  # type: ignore[assignment]
                 types = msg.dgram[len(msg.address) :].split(b",", 1)[1].split(b"\x00", 1)[0].decode()
-                self.messages.append(Received(msg.address, list(msg.params), types, m.time))
+                self.messages.append(Received(msg.address, list(msg.params), types, m.time, arrival))
 
     def close(self) -> None:
         self._stop.set()

@@ -46,7 +46,8 @@ HUMAN_BONES: dict[str, str] = {
 _CHEST, _UPPER_CHEST = JOINT_INDEX["Spine1"], JOINT_INDEX["Spine3"]
 
 
-def _msg(address: str, name: str, values: np.ndarray) -> OscMessage:
+def named_message(address: str, name: str, values: np.ndarray) -> OscMessage:
+    """``address s name f...`` (Root/Pos, Bone/Pos: values = px py pz qx qy qz qw, Unity frame)."""
     return OscMessage(address, (("s", name), *(("f", float(v)) for v in values)))
 
 
@@ -102,9 +103,9 @@ class VmcSink:
         out = [
             ints("/VMC/Ext/OK", [1, 3, 0, 0 if pose.degraded else 1]),
             OscMessage("/VMC/Ext/T", (("f", float(pose.t_s - self._t0_s)),)),
-            _msg("/VMC/Ext/Root/Pos", "root", np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])),
+            named_message("/VMC/Ext/Root/Pos", "root", np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])),
         ]
-        out += [_msg("/VMC/Ext/Bone/Pos", name, np.concatenate(pq)) for name, pq in bones.items()]
+        out += [named_message("/VMC/Ext/Bone/Pos", name, np.concatenate(pq)) for name, pq in bones.items()]
         return out
 
     def send(self, pose: PoseFrame, timetag_s: float) -> None:

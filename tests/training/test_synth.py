@@ -99,7 +99,8 @@ def test_synthesize_spinning_body_reads_yaw_rate_on_gyro(layout_path: Path, rate
 
 def test_synthesize_toe_down_rotation_reads_plus_gyro_y(layout_path: Path) -> None:
     rate = 60.0
-    rec = synthesize(foot_pitch_clip(rate, seconds=1.0), _cfg(layout_path, False))
+    # Pure pitch: the subtalar inversion coupling off, so only gyro Y may move.
+    rec = synthesize(foot_pitch_clip(rate, seconds=1.0), _cfg(layout_path, False, inversion_per_pitch=0.0))
     gyro = rec.gyro_dps[Side.LEFT.index, 115:180]  # inside the rotation (0.15-0.8 s after its start)
     assert np.allclose(gyro[:, 1], rate, atol=1.0), (gyro[:, 1].min(), gyro[:, 1].max())
     assert np.all(np.abs(gyro[:, [0, 2]]) < 1.0)
@@ -146,3 +147,45 @@ def test_synth_config_rejects_bad_values() -> None:
         SynthConfig(mass_kg=5.0)
     with pytest.raises(ValueError, match="insole_size"):
         SynthConfig(insole_size=12)
+
+
+def test_synthesize_toe_down_rotation_inverts_the_foot(layout_path: Path) -> None:
+    """Subtalar coupling: inversion grows with |pitch|. This clip's foot starts toe-up (as at heel strike) and
+    plantarflexes toward flat, so the left foot everts: + roll rate about its X axis (lateral edge up)."""
+    rate, k = 60.0, 0.35
+    rec = synthesize(foot_pitch_clip(rate, seconds=1.0), _cfg(layout_path, False, inversion_per_pitch=k))
+    mid = slice(115, 160)
+    _, gyro = _foot_frame(Side.LEFT, rec.acc_g[0, mid], rec.gyro_dps[0, mid])
+    assert np.allclose(gyro[:, 0], k * rate, rtol=0.15), (gyro[:, 0].min(), gyro[:, 0].max())
+    assert np.allclose(gyro[:, 1], rate, rtol=0.1)
+
+
+def test_impact_pulse_arrests_the_touchdown_velocity() -> None:
+    from s2m.synth_imu import ImuParams, impact_pulse
+
+    params = ImuParams()
+    for v0 in (0.2, 0.5, 1.0):
+        pulse = impact_pulse(v0, 100.0, params)
+        dv = pulse.sum() / 100.0
+        # The integral is the arrested velocity plus a small rebound (damped, unilateral contact).
+        assert v0 <= dv <= 1.5 * v0, (v0, dv)
+        assert np.all(pulse >= 0.0) and pulse.size <= 6  # over within ~50 ms at 20 Hz
+    # Known touchdown speed 0.5 m/s: a heel-pad/shoe spring at 20 Hz, zeta 0.4 peaks at 2 zeta w v0 = 50 m/s^2
+    # (~5 g) at the heel; averaged over a 10 ms sample it reads 2-4 g.
+    peak = impact_pulse(0.5, 100.0, params).max() / GRAVITY_M_S2
+    assert 2.0 <= peak <= 4.0, peak
+    fine = impact_pulse(0.5, 1000.0, params).max()
+    assert fine == pytest.approx(2 * 0.4 * 2 * np.pi * 20.0 * 0.5, rel=0.05)
+
+
+def test_impact_transient_on_flat_foot_is_up_the_sole_normal() -> None:
+    from s2m.synth_imu import ImuParams, impact_pulse, impact_transients
+
+    params = ImuParams()
+    n, rate = 50, 100.0
+    # Flat foot: foot X = world X, foot Y (left) = world -Z, foot Z (sole normal) = world Y (up).
+    rot = np.repeat(np.stack([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]], axis=1)[None], n, axis=0)
+    acc, gyro = impact_transients(n, np.array([10]), np.array([[0.0, -0.5, 0.0]]), rot, rate, params)
+    expect = impact_pulse(0.5, rate, params) * params.impact_transmission / GRAVITY_M_S2
+    assert np.allclose(acc[10 : 10 + expect.size, 2], expect)  # sole normal (foot Z = world up)
+    assert np.allclose(acc[:, :2], 0.0) and np.all(acc[:10] == 0.0) and np.all(gyro == 0.0)

@@ -15,6 +15,15 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread() -> object:
+    """Tiny models run fastest (and most predictably on a shared box) on one intra-op thread."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
 from edge.errors import ConfigError, FormatError  # noqa: E402
 from s2m.data import WindowDataset, epoch_batches, load_split, window_starts  # noqa: E402
 from s2m.train import Config, load_config, load_checkpoint, main, run  # noqa: E402
@@ -193,3 +202,9 @@ def test_torchrun_two_ranks_gloo_trains_and_rank0_writes(data_dir: Path, tmp_pat
     start = json.loads((tmp_path / "log.jsonl").read_text().splitlines()[0])
     assert start["world"] == 2
     assert load_checkpoint(tmp_path / "disp.pt")["step"] == 2
+
+
+def test_time_limit_stops_stage_early_with_checkpoint(data_dir: Path, tmp_path: Path) -> None:
+    summary = run(tiny_config(data_dir, tmp_path, pose_steps=50, stages=["pose"], pose_time_limit_s=1e-9))
+    assert summary[0]["steps"] == 1 and load_checkpoint(tmp_path / "pose.pt")["step"] == 1
+    assert '"time_limit"' in (tmp_path / "log.jsonl").read_text()

@@ -135,7 +135,7 @@ class WindowDataset(torch.utils.data.Dataset):
         return int(self.starts.shape[0])
 
     def __getitem__(self, i: int) -> dict[str, Tensor]:
-        return {k: v[i] for k, v in self.batch(torch.tensor([i])).items()}
+        return {k: v[0] for k, v in self.batch(torch.tensor([i])).items()}
 
     def batch(self, idx: Tensor) -> dict[str, Tensor]:
         """Vectorised gather: idx (B,) window indices -> dict of (B, W, ...) tensors."""
@@ -243,10 +243,11 @@ def synthetic_split(n_takes: int, frames: int, seed: int) -> Split:
 
     Not physically exact; it exists so that smoke runs and tests need no dataset. Deterministic in `seed`.
     """
-    rng = np.random.default_rng(seed)
-    base = rng.normal(0.0, 0.3, (NUM_JOINTS, 3)).astype(np.float64)
+    body = np.random.default_rng(0)  # one body for every split; `seed` varies the takes
+    base = body.normal(0.0, 0.3, (NUM_JOINTS, 3))
     base[0] = 0.0
-    swing = rng.normal(0.0, 0.15, (NUM_JOINTS, 3)) * (np.arange(NUM_JOINTS) > 0)[:, None]
+    swing = body.normal(0.0, 0.15, (NUM_JOINTS, 3)) * (np.arange(NUM_JOINTS) > 0)[:, None]
+    rng = np.random.default_rng(seed)
     takes = []
     for _ in range(n_takes):
         t = np.arange(frames) / 30.0

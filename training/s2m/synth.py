@@ -221,10 +221,19 @@ def synthesize(clip: MotionClip, cfg: SynthConfig) -> SynthRecording:
         acc_f, gyro_f = ideal_imu(foot, layout, cfg.rate_hz)
         if rng is not None:
             strikes, _ = _rising_edges(load.force_n[k], 0.05 * bw, 0.03 * bw, int(0.1 * cfg.rate_hz))
-            heel = sole_points(foot, layout, layout.centres[:2]).mean(axis=1)[:, 1]
-            v_down = -np.gradient(heel, 1.0 / cfg.rate_hz)
-            speeds = np.array([np.clip(v_down[max(s - 3, 0) : s + 1].max(), 0.0, 2.0) for s in strikes])
-            d_acc, d_gyro = impact_transients(n, strikes, speeds, cfg.rate_hz, cfg.imu)
+            heel = sole_points(foot, layout, layout.centres[:2]).mean(axis=1)
+            vel = np.gradient(heel, 1.0 / cfg.rate_hz, axis=0)
+            # Touchdown: the heel reaches the contact height (the force threshold fires earlier, on the soft
+            # contact's tail); its velocity: the fastest-descending of the 4 samples before.
+            touch = []
+            for s in strikes:
+                low = np.flatnonzero(heel[s : s + int(0.15 * cfg.rate_hz), 1] <= cfg.contact.height_m)
+                touch.append(s + (int(low[0]) if low.size else 0))
+            touch = np.array(touch, dtype=int)
+            pick = [max(s - 4, 0) + int(np.argmin(vel[max(s - 4, 0) : s + 1, 1])) for s in touch]
+            v_land = vel[pick] if pick else np.zeros((0, 3))
+            v_land[:, 1] = np.minimum(v_land[:, 1], 0.0)  # a rising heel brings no vertical impact
+            d_acc, d_gyro = impact_transients(n, touch, v_land, foot.rotation, cfg.rate_hz, cfg.imu)
             acc_f, gyro_f = acc_f + d_acc, gyro_f + d_gyro
         acc[k], gyro[k] = sensor_imu(foot.side, acc_f, gyro_f, cfg.rate_hz, cfg.imu, rng)
     if rng is not None:

@@ -34,8 +34,14 @@ class ImuParams:
         acc_noise_g, gyro_noise_dps: white noise std per sample (real rest recordings: ~3 mg, ~0.1-0.4 dps).
         acc_bias_g, gyro_bias_dps: std of the constant per-insole bias (real rest gyro bias up to ~3.4 dps).
         acc_drift_g_rt_s, gyro_drift_dps_rt_s: random-walk bias drift per sqrt(second).
-        impact_g_per_m_s: heel-strike transient amplitude per m/s of vertical heel speed at contact.
-        impact_tau_s, impact_freq_hz: decay time and ring frequency of the transient.
+        impact_freq_hz, impact_damping: natural frequency and damping ratio of the heel on the shoe sole + heel
+            pad (spring-damper; heel-pad/shoe stiffness ~50-150 kN/m under ~4-5 kg of foot and shank gives
+            15-30 Hz, heel pads and EVA soles are strongly damped, zeta ~0.3-0.5: Aerts et al. 1995,
+            Gefen 2001, Shorten 1993); see :func:`impact_pulse`.
+        impact_transmission: fraction of the heel deceleration seen at the midfoot IMU. The IMU sits ~6 cm in
+            front of the ankle, the heel contact ~4-5 cm behind it: a foot pivoting about the ankle moves the
+            midfoot opposite to the heel, so only the part that also stops the shank reaches the IMU. 0.25 is a
+            geometric guess, not a measured value (see docs/realism.md for its sensitivity).
     """
 
     tilt_deg: float = 11.0
@@ -46,9 +52,9 @@ class ImuParams:
     gyro_bias_dps: float = 1.5
     acc_drift_g_rt_s: float = 0.0003
     gyro_drift_dps_rt_s: float = 0.03
-    impact_g_per_m_s: float = 5.0
-    impact_tau_s: float = 0.012
-    impact_freq_hz: float = 22.0
+    impact_freq_hz: float = 20.0
+    impact_damping: float = 0.4
+    impact_transmission: float = 0.25
 
 
 def mounting_rotation(tilt_deg: float, roll_deg: float) -> np.ndarray:
@@ -73,27 +79,68 @@ def ideal_imu(foot: FootTrack, layout: InsoleLayout, rate_hz: float) -> tuple[np
     return acc, gyro
 
 
+def impact_pulse(v0_m_s: float, rate_hz: float, params: ImuParams, t0_frac: float = 0.5) -> np.ndarray:
+    """Deceleration of a heel that lands at ``v0_m_s`` on a damped spring (shoe sole + heel pad), per sample.
+
+    The heel (effective mass of foot and shank) hits a linear spring-damper of natural frequency
+    ``impact_freq_hz`` and damping ratio ``impact_damping``: x'' + 2ζω x' + ω² x = 0, x(0) = 0, x'(0) = v0. The
+    contact pushes only (unilateral): the pulse ends when the spring-damper force k x + c x' first returns to 0.
+    Its integral is the arrested velocity (v0 plus the small rebound), whatever the stiffness; the IMU reports it
+    averaged over each sample period (the sensor's anti-alias filter), starting ``t0_frac`` of a period into the
+    first sample.
+
+    Returns:
+        (S,) deceleration in m/s^2 (positive: opposing the landing velocity), one value per sample from the strike.
+    """
+    w = 2.0 * np.pi * params.impact_freq_hz
+    z = params.impact_damping
+    wd = w * np.sqrt(max(1.0 - z * z, 1e-6))
+    fine = 40  # sub-steps per sample
+    dt = 1.0 / (rate_hz * fine)
+    t = np.arange(int(np.ceil(2.0 / params.impact_freq_hz * rate_hz * fine))) * dt
+    env = np.exp(-z * w * t)
+    x = v0_m_s / wd * env * np.sin(wd * t)
+    v = v0_m_s * env * (np.cos(wd * t) - z * w / wd * np.sin(wd * t))
+    force = w * w * x + 2.0 * z * w * v  # per unit mass
+    stop = np.flatnonzero(force[1:] <= 0.0)
+    force = force[: stop[0] + 1] if stop.size else force
+    lead = int(round(t0_frac * fine))
+    padded = np.concatenate([np.zeros(lead), force])
+    padded = np.concatenate([padded, np.zeros(-padded.size % fine)])
+    return padded.reshape(-1, fine).mean(axis=1)
+
+
 def impact_transients(
-    n: int, strikes: np.ndarray, speeds_m_s: np.ndarray, rate_hz: float, params: ImuParams
+    n: int,
+    strikes: np.ndarray,
+    heel_velocity_m_s: np.ndarray,
+    rotation: np.ndarray,
+    rate_hz: float,
+    params: ImuParams,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Heel-strike ringing in foot axes: (n, 3) acc [g] and (n, 3) gyro [deg/s] to add.
+    """Heel-strike transients in foot axes: (n, 3) acc [g] and (n, 3) gyro [deg/s] to add.
+
+    The low-passed mocap leaves the heel still moving when it reaches the floor; the shoe arrests that velocity
+    within a few milliseconds (:func:`impact_pulse`). The deceleration acts against the heel's world velocity
+    at touchdown (vertical and fore-aft alike), reaches the midfoot IMU scaled by ``impact_transmission`` and
+    is expressed in the foot frame of each sample.
 
     Args:
-        strikes: (K,) sample indices of heel strikes; speeds_m_s: (K,) downward heel speed at contact.
+        strikes: (K,) sample indices of heel strikes.
+        heel_velocity_m_s: (K, 3) world velocity of the heel at touchdown (m/s; its magnitude is capped at 2).
+        rotation: (n, 3, 3) world-from-foot rotations.
     """
     acc = np.zeros((n, 3))
-    gyro = np.zeros((n, 3))
-    span = round(6 * params.impact_tau_s * rate_hz) + 1
-    t = np.arange(span) / rate_hz
-    shape = np.exp(-t / params.impact_tau_s) * np.cos(2 * np.pi * params.impact_freq_hz * t)
-    for k, v in zip(strikes, speeds_m_s, strict=True):
-        amp = params.impact_g_per_m_s * float(v)
-        end = min(n, k + span)
-        seg = shape[: end - k] * amp
-        acc[k:end, 2] += seg
-        acc[k:end, 0] -= 0.5 * seg
-        gyro[k:end, 1] -= 25.0 * seg
-    return acc, gyro
+    for k, vel in zip(strikes, heel_velocity_m_s, strict=True):
+        speed = float(np.linalg.norm(vel))
+        if speed < 1e-6 or k >= n:
+            continue
+        speed_c = min(speed, 2.0)
+        pulse = impact_pulse(speed_c, rate_hz, params) * params.impact_transmission
+        end = min(n, k + pulse.size)
+        world = -np.outer(pulse[: end - k], vel / speed)  # (S, 3) opposing the landing velocity
+        acc[k:end] += np.einsum("tji,tj->ti", rotation[k:end], world) / GRAVITY_M_S2
+    return acc, np.zeros((n, 3))
 
 
 def _bias(n: int, rate_hz: float, const_std: float, drift: float, rng: np.random.Generator) -> np.ndarray:

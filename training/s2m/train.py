@@ -52,6 +52,8 @@ class TrainConfig:
     disp_epochs: int = 200
     pose_steps: int | None = None  # a fixed step budget instead of pose_epochs
     disp_steps: int | None = None
+    pose_time_limit_s: float | None = None  # wall-clock cap per stage: stop early, evaluate, checkpoint
+    disp_time_limit_s: float | None = None
     eval_interval: int = 2000  # steps
     eval_batches: int = 8  # validation batches per evaluation
     eval_ddim_steps: int = 4  # K of the DDIM sampler used for the validation MPJPE
@@ -74,6 +76,9 @@ class TrainConfig:
             v = getattr(self, name)
             if v is not None and v < 1:
                 raise ConfigError(f"train.{name} = {v}: expected >= 1")
+        for name in ("pose_time_limit_s", "disp_time_limit_s"):
+            if getattr(self, name) is not None and getattr(self, name) <= 0.0:
+                raise ConfigError(f"train.{name} = {getattr(self, name)}: expected > 0")
         if self.lr <= 0.0 or not 0.0 <= self.history_prob <= 1.0:
             raise ConfigError(f"train.lr/history_prob = {self.lr}/{self.history_prob}: expected lr > 0, 0..1")
 
@@ -303,10 +308,21 @@ def _payload(stage: Stage, model: nn.Module | None, opt: torch.optim.Optimizer |
     }  # fmt: skip
 
 
+def _out_of_time(limit: float | None, t_start: float, world: int) -> bool:
+    """Whether the stage's wall-clock cap is reached (rank 0 decides for every rank)."""
+    if limit is None:
+        return False
+    flag = torch.tensor([float(time.perf_counter() - t_start >= limit)])
+    if world > 1:
+        dist.broadcast(flag, src=0)
+    return bool(flag.item())
+
+
 def train_stage(stage: Stage, ctx: Context, resume: bool) -> dict[str, Any]:
     """Train one stage to its step budget (or evaluate the non-learned baseline); returns a summary."""
     cfg, tc = ctx.cfg, ctx.cfg.train
     model_cfg = cfg.pose if stage == "pose" else cfg.disp
+    torch.manual_seed(tc.seed)  # initial weights
     model = build_pose_model(cfg.pose) if stage == "pose" else build_disp_model(cfg.disp)
     ckpt_path, best_path = ctx.out / f"{stage}.pt", ctx.out / f"{stage}_best.pt"
     if model is None:
@@ -334,7 +350,9 @@ def train_stage(stage: Stage, ctx: Context, resume: bool) -> dict[str, Any]:
     g = torch.Generator(ctx.device)
     metric_key = "val_mpjpe_cm" if stage == "pose" else "val_mrpe_cm"
     losses: list[tuple[int, float]] = []
-    acc, n_acc, batches, t0 = 0.0, 0, None, time.perf_counter()
+    limit = tc.pose_time_limit_s if stage == "pose" else tc.disp_time_limit_s
+    acc, n_acc, batches, t_start = 0.0, 0, None, time.perf_counter()
+    t0, c0 = t_start, time.process_time()
     bar = tqdm(total=total, initial=step, desc=stage, disable=not (tc.progress and ctx.rank == 0), dynamic_ncols=True)
     model.train()
     while step < total:
@@ -354,21 +372,26 @@ def train_stage(stage: Stage, ctx: Context, resume: bool) -> dict[str, Any]:
         step += 1
         acc, n_acc = acc + loss.item(), n_acc + 1
         bar.update(1)
-        if step % tc.log_interval == 0 or step == total:
-            rate = (time.perf_counter() - t0) / n_acc
+        done = step == total or _out_of_time(limit, t_start, ctx.world)
+        if step % tc.log_interval == 0 or done:
+            rate, cpu_rate = (time.perf_counter() - t0) / n_acc, (time.process_time() - c0) / n_acc
             losses.append((step, acc / n_acc))
             ctx.log({"event": "train", "stage": stage, "step": step, "epoch": epoch, "loss": acc / n_acc,
-                     "s_per_step": rate})  # fmt: skip
+                     "s_per_step": rate, "cpu_s_per_step": cpu_rate})  # fmt: skip
             bar.set_postfix(loss=f"{acc / n_acc:.4f}")
-            acc, n_acc, t0 = 0.0, 0, time.perf_counter()
-        if ctx.rank == 0 and (step % tc.eval_interval == 0 or step == total):
+            acc, n_acc, t0, c0 = 0.0, 0, time.perf_counter(), time.process_time()
+        if done and step < total:
+            ctx.log({"event": "time_limit", "stage": stage, "step": step, "limit_s": limit})
+        if ctx.rank == 0 and (step % tc.eval_interval == 0 or done):
             metrics = evaluate(stage, model, ctx)
             ctx.log({"event": "val", "stage": stage, "step": step, **metrics})
             if metrics[metric_key] < best:
                 best = metrics[metric_key]
                 save_checkpoint(best_path, _payload(stage, model, opt, step, total, best, ctx))
-        if ctx.rank == 0 and (step % tc.ckpt_interval == 0 or step == total):
+        if ctx.rank == 0 and (step % tc.ckpt_interval == 0 or done):
             save_checkpoint(ckpt_path, _payload(stage, model, opt, step, total, best, ctx))
+        if done:
+            break
     bar.close()
     return {"stage": stage, "steps": step, "losses": losses, "best_val": best}
 

@@ -1,0 +1,204 @@
+"""Session recording: a BVH of the reconstruction on the canonical skeleton, crash-safe, plus a PNG summary.
+
+File ``<dir>/<take>.bvh``: canonical frame (Y up, X left, Z forward), metres. Hierarchy = :data:`JOINT_NAMES`
+/ :data:`PARENTS` with End Sites on the leaves (toes, head, hands: half their bone, same direction); root
+channels ``Xposition Yposition Zposition Zrotation Yrotation Xrotation``, every other joint ``Zrotation
+Yrotation Xrotation`` (``R = Rz Ry Rx``), degrees. Offsets are the take's mean bone lengths on the T-pose
+directions (cluster shapes of Hips/Spine3 fitted too: :class:`edge.kinematics.RestPoseEstimator` over the
+first ``record.rest_fit_s``); rotations are solved so FK reproduces the positions (exactly where the pose's
+bone lengths equal the means). One row per received frame, ``Frame Time`` = 1 / the output rate; a frame with
+non-finite joints repeats the previous row (counted) to keep the timing.
+
+Crash safety: rows are written with one ``os.write`` and ``fsync``ed every ``record.flush_period_s`` of data,
+then the ``Frames:`` count, a fixed-width (10 characters, space padded) field in the header, is rewritten in
+place and fsynced. A ``kill -9`` therefore leaves a valid BVH whose count is the last completed chunk (at most
+one flush period lost; a chunk written but not yet counted can add rows beyond the count, which count-trusting
+readers ignore). The header itself is written after the first ``rest_fit_s`` of data.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from edge.config import RecordConfig
+from edge.errors import ConfigError
+from edge.kinematics import RestPose, RestPoseEstimator, local_rotations, runtime_to_canonical, solve_rotations
+from edge.pose import PoseFrame
+from edge.rotations import euler_from_matrix
+from edge.sinks.png_summary import write_summary_png
+from edge.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS
+
+log = logging.getLogger(__name__)
+
+COUNT_WIDTH = 10
+_ROT = "Zrotation Yrotation Xrotation"
+_LEAVES = tuple(j for j in range(NUM_JOINTS) if j not in PARENTS)
+
+
+def format_header(rest: RestPose, frame_time_s: float, frames: int = 0) -> str:
+    """BVH text up to and including ``Frame Time:``; the ``Frames:`` value is :data:`COUNT_WIDTH` wide."""
+    lines = ["HIERARCHY"]
+
+    def emit(j: int, depth: int) -> None:
+        pad = "  " * depth
+        off = (0.0, 0.0, 0.0) if j == 0 else rest.offsets_c[j]
+        lines.extend([f"{pad}{'ROOT' if j == 0 else 'JOINT'} {JOINT_NAMES[j]}", f"{pad}{{"])
+        lines.append(f"{pad}  OFFSET {off[0]:.6f} {off[1]:.6f} {off[2]:.6f}")
+        lines.append(f"{pad}  CHANNELS 6 Xposition Yposition Zposition {_ROT}" if j == 0 else f"{pad}  CHANNELS 3 {_ROT}")
+        kids = [c for c in range(NUM_JOINTS) if PARENTS[c] == j]
+        for c in kids:
+            emit(c, depth + 1)
+        if not kids:
+            end = rest.offsets_c[j] * 0.5
+            lines.extend([f"{pad}  End Site", f"{pad}  {{", f"{pad}    OFFSET {end[0]:.6f} {end[1]:.6f} {end[2]:.6f}",
+                          f"{pad}  }}"])  # fmt: skip
+        lines.append(f"{pad}}}")
+
+    emit(0, 0)
+    lines += ["MOTION", f"Frames: {frames:<{COUNT_WIDTH}d}", f"Frame Time: {frame_time_s:.8f}"]
+    return "\n".join(lines) + "\n"
+
+
+def motion_rows(positions_c: np.ndarray, rest: RestPose) -> np.ndarray:
+    """(T, 69) channel values (root position m, then ZYX degrees per joint) of (T, 22, 3) canonical poses."""
+    local = local_rotations(solve_rotations(positions_c, rest))
+    euler = np.rad2deg(euler_from_matrix(local, "ZYX"))  # (T, 22, 3)
+    return np.concatenate([positions_c[:, 0], euler.reshape(len(positions_c), -1)], axis=1)
+
+
+class BvhSink:
+    """Records a take to ``<cfg.dir>/<name>.bvh`` (+ ``.png`` on close).
+
+    Args:
+        cfg: the ``[record]`` section.
+        frame_rate_hz: the pose output rate (``window.rate_hz``), for ``Frame Time``.
+        name: take name; default ``take-YYYYmmdd-HHMMSS`` (local wall-clock time, used for the name only).
+
+    Raises:
+        ConfigError: ``cfg.dir`` cannot be created or the file cannot be opened (checked here, at start-up).
+    """
+
+    def __init__(self, cfg: RecordConfig, frame_rate_hz: float, name: str | None = None) -> None:
+        self.cfg = cfg
+        self.frame_time_s = 1.0 / frame_rate_hz
+        name = name or time.strftime("take-%Y%m%d-%H%M%S")
+        self.path = Path(cfg.dir) / f"{name}.bvh"
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except OSError as e:
+            raise ConfigError(f"config record.dir = {cfg.dir!r}: cannot create {self.path}: {e.strerror}") from e
+        self._fit_frames = max(1, int(round(cfg.rest_fit_s * frame_rate_hz)))
+        self._chunk_frames = max(1, int(round(cfg.flush_period_s * frame_rate_hz)))
+        self._pending: list[np.ndarray] = []  # (22, 3) canonical poses not yet written
+        self._rest: RestPose | None = None
+        self._count_at = 0  # byte offset of the Frames: value
+        self._last: np.ndarray | None = None
+        self.frames_written = 0
+        self.skipped_frames = 0  # non-finite frames (previous row repeated)
+        self.write_errors = 0
+        self._summary = np.empty((1024, 12))  # per frame: t, root xy, contacts, heights, ankle xy
+        self._summary_n = 0
+
+    def send(self, pose: PoseFrame, timetag_s: float) -> None:
+        """Record one frame (``timetag_s`` is unused: BVH time is the frame index). Never raises."""
+        joints = np.asarray(pose.joints_m, dtype=np.float64)
+        if not np.all(np.isfinite(joints)):
+            self.skipped_frames += 1
+            if self._last is None:
+                return
+            pos_c = self._last
+        else:
+            pos_c = runtime_to_canonical(joints)
+            self._last = pos_c
+            self._add_summary(self._summary_row(pose.t_s, joints, pose.contact))
+        self._pending.append(pos_c)
+        if self._rest is None and len(self._pending) >= self._fit_frames:
+            self._start()
+        elif self._rest is not None and len(self._pending) >= self._chunk_frames:
+            self._flush()
+
+    def _add_summary(self, row: np.ndarray) -> None:
+        if self._summary_n == len(self._summary):  # grow by doubling: ~100 B/frame, 11 MB per hour at 30 Hz
+            self._summary = np.concatenate([self._summary, np.empty_like(self._summary)])
+        self._summary[self._summary_n] = row
+        self._summary_n += 1
+
+    @staticmethod
+    def _summary_row(t_s: float, joints: np.ndarray, contact: np.ndarray) -> np.ndarray:
+        lf, rf = JOINT_INDEX["LeftFoot"], JOINT_INDEX["RightFoot"]
+        return np.array([t_s, joints[0, 0], joints[0, 1], float(contact[0]), float(contact[1]), joints[0, 2],
+                         joints[lf, 2], joints[rf, 2], joints[lf, 0], joints[lf, 1], joints[rf, 0], joints[rf, 1]])  # fmt: skip
+
+    def _start(self) -> None:
+        estimator = RestPoseEstimator(max_frames=len(self._pending))
+        for p in self._pending:
+            estimator.update(p)
+        self._rest = estimator.rest
+        header = format_header(self._rest, self.frame_time_s)
+        self._count_at = header.index("Frames: ") + len("Frames: ")
+        self._write(header.encode("ascii"))
+        self._flush()
+
+    def _write(self, data: bytes) -> bool:
+        if self._fd is None:
+            return False
+        try:
+            os.write(self._fd, data)
+            return True
+        except OSError as e:  # disk full, removed card: stop recording, keep the runtime running
+            self.write_errors += 1
+            log.error("recording to %s stopped: %s", self.path, e)
+            self._close_fd()
+            return False
+
+    def _flush(self) -> None:
+        if not self._pending or self._rest is None or self._fd is None:
+            self._pending.clear()
+            return
+        rows = motion_rows(np.stack(self._pending), self._rest)
+        text = "\n".join(" ".join(f"{v:.5f}" for v in row) for row in rows) + "\n"
+        self._pending.clear()
+        if not self._write(text.encode("ascii")):
+            return
+        try:
+            os.fsync(self._fd)
+            self.frames_written += len(rows)
+            os.pwrite(self._fd, f"{self.frames_written:<{COUNT_WIDTH}d}".encode("ascii"), self._count_at)
+            os.fsync(self._fd)
+        except OSError as e:
+            self.write_errors += 1
+            log.error("recording to %s stopped: %s", self.path, e)
+            self._close_fd()
+
+    def _close_fd(self) -> None:
+        if self._fd is not None:
+            try:
+                os.close(self._fd)
+            except OSError:
+                pass
+            self._fd = None
+
+    def close(self) -> None:
+        """Write what is pending (fitting the rest pose on it if the take was shorter), then the PNG."""
+        if self._rest is None and self._pending:
+            self._start()
+        self._flush()
+        self._close_fd()
+        log.info("recorded %d frames to %s (%d skipped)", self.frames_written, self.path, self.skipped_frames)
+        if self.cfg.summary_png and self._summary_n:
+            self.write_png(self.path.with_suffix(".png"))
+
+    def write_png(self, path: Path) -> None:
+        """The session summary picture (see :mod:`edge.sinks.png_summary`); logged, never raised, on failure."""
+        s = self._summary[: self._summary_n]
+        try:
+            write_summary_png(path, t_s=s[:, 0], root_xy=s[:, 1:3], contact=s[:, 3:5] > 0.5, heights=s[:, 5:8],
+                              ankle_xy=s[:, 8:12].reshape(-1, 2, 2), title=f"{self.path.stem}: {len(s)} FRAMES")  # fmt: skip
+        except OSError as e:
+            log.error("cannot write %s: %s", path, e)
