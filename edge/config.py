@@ -194,7 +194,8 @@ class FootLockConfig:
     def __post_init__(self) -> None:
         _check(0.0 <= self.blend_out_s <= 2.0, "foot_lock.blend_out_s", self.blend_out_s, "0..2 s")
         _check(self.follow_tau_s >= 0.0, "foot_lock.follow_tau_s", self.follow_tau_s, ">= 0")
-        _check(0.0 < self.max_correction_m <= 1.0, "foot_lock.max_correction_m", self.max_correction_m, "0..1 m")
+        corr_m = self.max_correction_m
+        _check(0.0 < corr_m <= 1.0, "foot_lock.max_correction_m", corr_m, "0..1 m")
         _check(0.0 < self.heel_lift_m <= 0.2, "foot_lock.heel_lift_m", self.heel_lift_m, "0..0.2 m")
 
 

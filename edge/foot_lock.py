@@ -44,19 +44,27 @@ LEGS: tuple[tuple[int, int, int, int], ...] = tuple(
 _FORWARD = np.array([1.0, 0.0, 0.0])
 
 
-def two_bone_ik(hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def two_bone_ik(
+    hip: np.ndarray, knee: np.ndarray, ankle: np.ndarray, target: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """New (knee, ankle) (3,) reaching ``target`` from ``hip`` with |hip-knee| and |knee-ankle| kept.
 
-    The knee stays on the side of the hip-target line where the given knee is (its bend plane); a target out
-    of reach is clamped to the nearest reachable point on the hip-target line.
+    The knee bends the way the given knee bends off the given hip-ankle line (its bend direction, made
+    perpendicular to the new hip-target line); a target out of reach is clamped to the nearest reachable point
+    on the hip-target line.
     """  # fmt: skip
     l1, l2 = float(np.linalg.norm(knee - hip)), float(np.linalg.norm(ankle - knee))
     v = target - hip
     dist = float(np.linalg.norm(v))
     u = v / dist if dist > 1e-9 else (ankle - hip) / max(float(np.linalg.norm(ankle - hip)), 1e-9)
     dist = min(max(dist, abs(l1 - l2) + 1e-6), l1 + l2 - 1e-6)
-    pole = (knee - hip) - float(np.dot(knee - hip, u)) * u
-    if float(np.linalg.norm(pole)) < 1e-6:  # straight predicted leg: bend forward
+    leg = ankle - hip
+    axis = leg / max(float(np.linalg.norm(leg)), 1e-9)
+    bend = (knee - hip) - float(np.dot(knee - hip, axis)) * axis  # the predicted knee's bend direction
+    if float(np.linalg.norm(bend)) < 1e-6:  # straight predicted leg: bend forward
+        bend = _FORWARD
+    pole = bend - float(np.dot(bend, u)) * u
+    if float(np.linalg.norm(pole)) < 1e-6:
         pole = _FORWARD - float(np.dot(_FORWARD, u)) * u
     pole /= max(float(np.linalg.norm(pole)), 1e-9)
     x = (l1 * l1 - l2 * l2 + dist * dist) / (2.0 * dist)
@@ -122,7 +130,9 @@ class FootLock:
                 out[toe] = joints[toe] + d[1] + (out[ankle] - target)  # follows the ankle if it fell short
         return dataclasses.replace(pose, joints_m=out.astype(np.float32))
 
-    def _correction(self, foot: _Foot, joints: np.ndarray, leg: tuple[int, ...], contact: bool, dt: float) -> np.ndarray:
+    def _correction(
+        self, foot: _Foot, joints: np.ndarray, leg: tuple[int, ...], contact: bool, dt: float
+    ) -> np.ndarray:
         """(2, 3) ankle and toe translations of this foot for this frame; updates the foot's pin state."""  # fmt: skip
         ankle, toe = joints[leg[2]], joints[leg[3]]
         cfg = self.cfg

@@ -214,7 +214,9 @@ def solve_rotations(positions_c: np.ndarray, rest: RestPose) -> np.ndarray:
                 glob[..., j, :, :] = frame_rotation(seen, secondary, off[child], _HINGES[j][2])
             elif j in _SPINE_TWIST:
                 w = _SPINE_TWIST[j]
-                glob[..., j, :, :] = frame_rotation(seen, (1 - w) * hip_line + w * shoulder_line, off[child], _X)
+                glob[..., j, :, :] = frame_rotation(
+                    seen, (1 - w) * hip_line + w * shoulder_line, off[child], _X
+                )
             else:
                 glob[..., j, :, :] = shortest_arc(inherited @ off[child], seen) @ inherited
     return glob

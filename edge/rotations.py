@@ -161,13 +161,15 @@ def kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return v @ (fix[..., :, None] * ut)
 
 
-def frame_rotation(primary: np.ndarray, secondary: np.ndarray, rest_primary: np.ndarray,
-                   rest_secondary: np.ndarray) -> np.ndarray:
+def frame_rotation(
+    primary: np.ndarray, secondary: np.ndarray, rest_primary: np.ndarray, rest_secondary: np.ndarray
+) -> np.ndarray:
     """Rotations (..., 3, 3) taking ``rest_primary`` exactly onto ``primary`` and the plane of the rest pair
     onto the plane of ``(primary, secondary)`` (the secondary fixes the twist about the primary axis).
 
     All inputs (..., 3); secondaries need only not be parallel to their primaries.
     """  # fmt: skip
+
     def basis(p: np.ndarray, s: np.ndarray) -> np.ndarray:
         e0 = normalize(p)
         e1 = normalize(s - np.sum(s * e0, axis=-1, keepdims=True) * e0)

@@ -9,8 +9,9 @@ first ``record.rest_fit_s``); rotations are solved so FK reproduces the position
 bone lengths equal the means). One row per received frame, ``Frame Time`` = 1 / the output rate; a frame with
 non-finite joints repeats the previous row (counted) to keep the timing.
 
-Crash safety: rows are written with one ``os.write`` and ``fsync``ed every ``record.flush_period_s`` of data,
-then the ``Frames:`` count, a fixed-width (10 characters, space padded) field in the header, is rewritten in
+Never blocks the frame loop: every ``record.flush_period_s`` of data the pending poses go to a writer thread,
+which solves and formats them (one batched solve per chunk) and does the file I/O. Crash safety: each chunk is
+written with one ``os.write`` and ``fsync``ed, then the ``Frames:`` count, a fixed-width (10 characters, space padded) field in the header, is rewritten in
 place and fsynced. A ``kill -9`` therefore leaves a valid BVH whose count is the last completed chunk (at most
 one flush period lost; a chunk written but not yet counted can add rows beyond the count, which count-trusting
 readers ignore). The header itself is written after the first ``rest_fit_s`` of data.
@@ -20,6 +21,8 @@ from __future__ import annotations
 
 import logging
 import os
+import queue
+import threading
 import time
 from pathlib import Path
 
@@ -27,7 +30,13 @@ import numpy as np
 
 from edge.config import RecordConfig
 from edge.errors import ConfigError
-from edge.kinematics import RestPose, RestPoseEstimator, local_rotations, runtime_to_canonical, solve_rotations
+from edge.kinematics import (
+    RestPose,
+    RestPoseEstimator,
+    local_rotations,
+    runtime_to_canonical,
+    solve_rotations,
+)
 from edge.pose import PoseFrame
 from edge.rotations import euler_from_matrix
 from edge.sinks.png_summary import write_summary_png
@@ -49,7 +58,11 @@ def format_header(rest: RestPose, frame_time_s: float, frames: int = 0) -> str:
         off = (0.0, 0.0, 0.0) if j == 0 else rest.offsets_c[j]
         lines.extend([f"{pad}{'ROOT' if j == 0 else 'JOINT'} {JOINT_NAMES[j]}", f"{pad}{{"])
         lines.append(f"{pad}  OFFSET {off[0]:.6f} {off[1]:.6f} {off[2]:.6f}")
-        lines.append(f"{pad}  CHANNELS 6 Xposition Yposition Zposition {_ROT}" if j == 0 else f"{pad}  CHANNELS 3 {_ROT}")
+        lines.append(
+            f"{pad}  CHANNELS 6 Xposition Yposition Zposition {_ROT}"
+            if j == 0
+            else f"{pad}  CHANNELS 3 {_ROT}"
+        )
         kids = [c for c in range(NUM_JOINTS) if PARENTS[c] == j]
         for c in kids:
             emit(c, depth + 1)
@@ -92,18 +105,22 @@ class BvhSink:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         except OSError as e:
-            raise ConfigError(f"config record.dir = {cfg.dir!r}: cannot create {self.path}: {e.strerror}") from e
-        self._fit_frames = max(1, int(round(cfg.rest_fit_s * frame_rate_hz)))
-        self._chunk_frames = max(1, int(round(cfg.flush_period_s * frame_rate_hz)))
+            raise ConfigError(
+                f"config record.dir = {cfg.dir!r}: cannot create {self.path}: {e.strerror}"
+            ) from e
+        self._fit_frames = max(1, round(cfg.rest_fit_s * frame_rate_hz))
+        self._chunk_frames = max(1, round(cfg.flush_period_s * frame_rate_hz))
         self._pending: list[np.ndarray] = []  # (22, 3) canonical poses not yet written
         self._rest: RestPose | None = None
-        self._count_at = 0  # byte offset of the Frames: value
         self._last: np.ndarray | None = None
         self.frames_written = 0
         self.skipped_frames = 0  # non-finite frames (previous row repeated)
         self.write_errors = 0
         self._summary = np.empty((1024, 12))  # per frame: t, root xy, contacts, heights, ankle xy
         self._summary_n = 0
+        self._queue: queue.Queue[tuple[str, object]] = queue.Queue()
+        self._thread = threading.Thread(target=self._writer_loop, name=f"bvh-{name}", daemon=True)
+        self._thread.start()
 
     def send(self, pose: PoseFrame, timetag_s: float) -> None:
         """Record one frame (``timetag_s`` is unused: BVH time is the frame index). Never raises."""
@@ -140,41 +157,49 @@ class BvhSink:
         for p in self._pending:
             estimator.update(p)
         self._rest = estimator.rest
-        header = format_header(self._rest, self.frame_time_s)
-        self._count_at = header.index("Frames: ") + len("Frames: ")
-        self._write(header.encode("ascii"))
+        self._queue.put(("header", format_header(self._rest, self.frame_time_s)))
         self._flush()
 
-    def _write(self, data: bytes) -> bool:
-        if self._fd is None:
-            return False
-        try:
-            os.write(self._fd, data)
-            return True
-        except OSError as e:  # disk full, removed card: stop recording, keep the runtime running
-            self.write_errors += 1
-            log.error("recording to %s stopped: %s", self.path, e)
-            self._close_fd()
-            return False
-
     def _flush(self) -> None:
-        if not self._pending or self._rest is None or self._fd is None:
-            self._pending.clear()
-            return
-        rows = motion_rows(np.stack(self._pending), self._rest)
-        text = "\n".join(" ".join(f"{v:.5f}" for v in row) for row in rows) + "\n"
-        self._pending.clear()
-        if not self._write(text.encode("ascii")):
-            return
-        try:
-            os.fsync(self._fd)
-            self.frames_written += len(rows)
-            os.pwrite(self._fd, f"{self.frames_written:<{COUNT_WIDTH}d}".encode("ascii"), self._count_at)
-            os.fsync(self._fd)
-        except OSError as e:
-            self.write_errors += 1
-            log.error("recording to %s stopped: %s", self.path, e)
-            self._close_fd()
+        """Hand the pending poses to the writer thread (solving, formatting, write and fsync happen there)."""
+        if self._pending and self._rest is not None:
+            self._queue.put(("rows", np.stack(self._pending)))
+        self._pending = []
+
+    def _writer_loop(self) -> None:
+        """Writer thread: header, then per chunk rows -> write -> fsync -> count rewritten in place -> fsync."""
+        count_at = 0
+        while True:
+            kind, item = self._queue.get()
+            try:
+                if kind == "stop":
+                    return
+                if self._fd is None:
+                    continue  # recording stopped after an error: drop the rest
+                if kind == "header":
+                    assert isinstance(item, str)
+                    count_at = item.index("Frames: ") + len("Frames: ")
+                    os.write(self._fd, item.encode("ascii"))
+                elif self._rest is not None and isinstance(item, np.ndarray):
+                    rows = motion_rows(item, self._rest)
+                    os.write(
+                        self._fd,
+                        ("\n".join(" ".join(f"{v:.5f}" for v in r) for r in rows) + "\n").encode("ascii"),
+                    )
+                    os.fsync(self._fd)
+                    self.frames_written += len(rows)
+                    os.pwrite(self._fd, f"{self.frames_written:<{COUNT_WIDTH}d}".encode("ascii"), count_at)
+                    os.fsync(self._fd)
+            except OSError as e:  # disk full, removed card: stop recording, keep the runtime running
+                self.write_errors += 1
+                log.error("recording to %s stopped: %s", self.path, e)
+                self._close_fd()
+            finally:
+                self._queue.task_done()
+
+    def drain(self) -> None:
+        """Block until every chunk handed over so far is on disk (tests; :meth:`close` does it too)."""
+        self._queue.join()
 
     def _close_fd(self) -> None:
         if self._fd is not None:
@@ -189,6 +214,8 @@ class BvhSink:
         if self._rest is None and self._pending:
             self._start()
         self._flush()
+        self._queue.put(("stop", None))
+        self._thread.join()
         self._close_fd()
         log.info("recorded %d frames to %s (%d skipped)", self.frames_written, self.path, self.skipped_frames)
         if self.cfg.summary_png and self._summary_n:

@@ -41,7 +41,9 @@ def pack_bundles(
         need = 4 + message_bytes(m)
         if used + need > max_bytes or not groups:
             if BUNDLE_HEADER_BYTES + need > max_bytes:
-                log.warning("OSC message %s is %d bytes: over the %d-byte datagram budget", m.address, need, max_bytes)
+                log.warning(
+                    "OSC message %s is %d bytes: over the %d-byte datagram budget", m.address, need, max_bytes
+                )
             groups.append([])
             used = BUNDLE_HEADER_BYTES
         groups[-1].append(m)

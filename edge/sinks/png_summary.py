@@ -29,14 +29,7 @@ RED, BLUE = (210, 40, 40), (40, 80, 210)
 
 _GLYPHS: dict[str, str] = dict(zip(
     "ABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789.-:/(),= ",
-    "010101111101101 110101110101110 011100100100011 110101101101110 111100110100111 111100110100100 "
-    "011100101101011 101101111101101 111010010010111 001001001101010 101101110101101 100100100100111 "
-    "101111111101101 110101101101101 010101101101010 110101110100100 010101101110011 110101110101101 "
-    "011100010001110 111010010010010 101101101101111 101101101101010 101101111111101 101101010101101 "
-    "101101010010010 111001010100111 111101101101111 010110010010111 110001010100111 110001010001110 "
-    "101101111001001 111100110001110 011100111101111 111001010010010 111101111101111 111101111001110 "
-    "000000000000010 000000111000000 000010000010000 001001010100100 010100100100010 010001001001010 "
-    "000000000010100 000111000111000 000000000000000".split(),
+    ["010101111101101", "110101110101110", "011100100100011", "110101101101110", "111100110100111", "111100110100100", "011100101101011", "101101111101101", "111010010010111", "001001001101010", "101101110101101", "100100100100111", "101111111101101", "110101101101101", "010101101101010", "110101110100100", "010101101110011", "110101110101101", "011100010001110", "111010010010010", "101101101101111", "101101101101010", "101101111111101", "101101010101101", "101101010010010", "111001010100111", "111101101101111", "010110010010111", "110001010100111", "110001010001110", "101101111001001", "111100110001110", "011100111101111", "111001010010010", "111101111101111", "111101111001110", "000000000000010", "000000111000000", "000010000010000", "001001010100100", "010100100100010", "010001001001010", "000000000010100", "000111000111000", "000000000000000"],
 ))  # fmt: skip
 
 
@@ -45,11 +38,21 @@ def encode_png(rgb: np.ndarray) -> bytes:
     h, w, _ = rgb.shape
 
     def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+        return (
+            struct.pack(">I", len(data))
+            + kind
+            + data
+            + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+        )
 
     raw = np.concatenate([np.zeros((h, 1), np.uint8), rgb.reshape(h, w * 3)], axis=1).tobytes()
     ihdr = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", ihdr)
+        + chunk(b"IDAT", zlib.compress(raw, 6))
+        + chunk(b"IEND", b"")
+    )
 
 
 class Canvas:
@@ -66,8 +69,8 @@ class Canvas:
 
     def rect(self, x0: float, y0: float, x1: float, y1: float, color: Color) -> None:
         h, w, _ = self.pixels.shape
-        xa, xb = sorted((int(round(x0)), int(round(x1))))
-        ya, yb = sorted((int(round(y0)), int(round(y1))))
+        xa, xb = sorted((round(x0), round(x1)))
+        ya, yb = sorted((round(y0), round(y1)))
         self.pixels[max(ya, 0) : min(yb + 1, h), max(xa, 0) : min(xb + 1, w)] = color
 
     def polyline(self, x: np.ndarray, y: np.ndarray, color: Color) -> None:
@@ -140,8 +143,14 @@ def _envelope(c: Canvas, p: Panel, t: np.ndarray, v: np.ndarray, color: Color) -
         c.polyline(np.array([x, x]), np.array([lo[x], hi[x]]), color)
 
 
-def render_summary(t_s: np.ndarray, root_xy: np.ndarray, contact: np.ndarray, heights: np.ndarray,
-                   ankle_xy: np.ndarray, title: str) -> np.ndarray:
+def render_summary(
+    t_s: np.ndarray,
+    root_xy: np.ndarray,
+    contact: np.ndarray,
+    heights: np.ndarray,
+    ankle_xy: np.ndarray,
+    title: str,
+) -> np.ndarray:
     """The summary image (760, 1000, 3) uint8.
 
     Args:
@@ -153,26 +162,35 @@ def render_summary(t_s: np.ndarray, root_xy: np.ndarray, contact: np.ndarray, he
     t = t_s - t_s[0] if t_s.size else t_s
     span = np.ptp(root_xy, axis=0) if len(root_xy) else np.zeros(2)
     mid = root_xy.min(axis=0) + span / 2 if len(root_xy) else np.zeros(2)
-    half = max(float(span.max()) / 2 * 1.1, 0.5)
     box = (40, 50, 960, 390)
     aspect = (box[2] - box[0]) / (box[3] - box[1])
+    half = max(float(span[0]) / aspect, float(span[1])) / 2 * 1.1 if len(root_xy) else 0.0
+    half = max(half, 0.5)
     top = Panel(*box, (mid[0] - half * aspect, mid[1] - half), (mid[0] + half * aspect, mid[1] + half))
     _frame(c, top, f"TOP VIEW: ROOT, FOOTFALLS (X FWD, Y LEFT), GRID 1 M, {span[0]:.1f} X {span[1]:.1f} M")
-    for g in np.arange(np.floor(top.lo[0]), top.hi[0] + 1):
+    for g in np.arange(np.ceil(top.lo[0]), top.hi[0]):
         c.polyline(*top.map(np.array([g, g]), np.array(top.lo[1:] + top.hi[1:])), LIGHT)
-    for g in np.arange(np.floor(top.lo[1]), top.hi[1] + 1):
+    for g in np.arange(np.ceil(top.lo[1]), top.hi[1]):
         c.polyline(*top.map(np.array([top.lo[0], top.hi[0]]), np.array([g, g])), LIGHT)
     c.polyline(*top.map(root_xy[:, 0], root_xy[:, 1]), BLACK)
     for side, color in ((0, RED), (1, BLUE)):
-        onset = np.nonzero(contact[1:, side] & ~contact[:-1, side])[0] + 1 if len(contact) > 1 else np.array([], int)
+        onset = (
+            np.nonzero(contact[1:, side] & ~contact[:-1, side])[0] + 1
+            if len(contact) > 1
+            else np.array([], int)
+        )
         c.dots(*top.map(ankle_xy[onset, side, 0], ankle_xy[onset, side, 1]), color)
     t_end = float(t[-1]) if t.size else 1.0
     bars = Panel(40, 430, 960, 480, (0.0, 0.0), (max(t_end, 1e-3), 2.0))
     _frame(c, bars, f"CONTACT L (RED) / R (BLUE), {t_end:.1f} S")
+    col = np.clip(np.round(bars.map(t, np.zeros_like(t))[0]).astype(np.int64), bars.x0, bars.x1)
+    seen = np.zeros(bars.x1 + 1, bool)
+    seen[col] = True
+    last = np.maximum.accumulate(np.where(seen, np.arange(seen.size), 0))  # a column without frames: previous
     for side, color in ((0, RED), (1, BLUE)):
-        x, _ = bars.map(t, np.zeros_like(t))
-        on = np.asarray(contact[:, side], bool)
-        for xi in np.unique(np.round(x[on]).astype(np.int64)):
+        on = np.zeros(bars.x1 + 1, bool)
+        np.logical_or.at(on, col, np.asarray(contact[:, side], bool))
+        for xi in np.nonzero(on[last] & (np.arange(seen.size) >= bars.x0))[0]:
             c.rect(xi, bars.y0 + 4 + side * 23, xi, bars.y0 + 22 + side * 23, color)
     h_lo = float(np.nanmin(heights)) if heights.size else 0.0
     h_hi = float(np.nanmax(heights)) if heights.size else 1.0

@@ -29,7 +29,9 @@ def test_solve_rotations_fk_roundtrip_reproduces_positions() -> None:
 
 def test_solve_rotations_tpose_is_identity_and_single_frame_matches_batch() -> None:
     rest = k.RestPose.default()
-    np.testing.assert_allclose(k.solve_rotations(rest.tpose_positions_c(), rest), np.broadcast_to(np.eye(3), (22, 3, 3)), atol=1e-12)
+    np.testing.assert_allclose(
+        k.solve_rotations(rest.tpose_positions_c(), rest), np.broadcast_to(np.eye(3), (22, 3, 3)), atol=1e-12
+    )
     _, pos = _random_pose(3, 1, rest)
     np.testing.assert_allclose(k.solve_rotations(pos[1], rest), k.solve_rotations(pos, rest)[1], atol=1e-12)
 
@@ -41,7 +43,9 @@ def test_thigh_twist_follows_the_knee_plane() -> None:
     local[J["LeftLeg"]] = matrix_from_euler(np.array([0.0, 0.0, 1.0]), "ZYX")  # knee bent 57 deg
     pos = k.forward_kinematics(local, rest.offsets_c, np.zeros(3))
     glob = k.solve_rotations(pos, rest)
-    np.testing.assert_allclose(glob[J["LeftUpLeg"]], local[J["LeftUpLeg"]], atol=1e-9)  # the hinge fixes twist
+    np.testing.assert_allclose(
+        glob[J["LeftUpLeg"]], local[J["LeftUpLeg"]], atol=1e-9
+    )  # the hinge fixes twist
     np.testing.assert_allclose(k.local_rotations(glob)[J["LeftLeg"]], local[J["LeftLeg"]], atol=1e-9)
 
 
@@ -88,5 +92,7 @@ def test_bone_directions_are_exact_even_when_lengths_differ() -> None:
     stretched[J["LeftFoot"]] = stretched[J["LeftLeg"]] + 1.2 * (pos[0, J["LeftFoot"]] - pos[0, J["LeftLeg"]])
     glob = k.solve_rotations(stretched, rest)
     bone = glob[J["LeftLeg"]] @ rest.offsets_c[J["LeftFoot"]]
-    np.testing.assert_allclose(normalize(bone), normalize(stretched[J["LeftFoot"]] - stretched[J["LeftLeg"]]), atol=1e-9)
+    np.testing.assert_allclose(
+        normalize(bone), normalize(stretched[J["LeftFoot"]] - stretched[J["LeftLeg"]]), atol=1e-9
+    )
     assert PARENTS[J["LeftFoot"]] == J["LeftLeg"]

@@ -125,7 +125,9 @@ def test_vmc_sink_tpose_sends_rest_offsets_and_identity_rotations() -> None:
 
 def test_vmc_sink_nan_frame_is_skipped_and_counted_and_options_apply() -> None:
     frames = ground_truth(3)
-    sink = VmcSink(VmcConfig(host="127.0.0.1", port=9, upper_chest=False, locomotion=False, avatar_height_m=3.386))
+    sink = VmcSink(
+        VmcConfig(host="127.0.0.1", port=9, upper_chest=False, locomotion=False, avatar_height_m=3.386)
+    )
     bad = frames[0].joints_m.copy()
     bad[5] = np.nan
     sink.send(PoseFrame(0, 0.0, bad, frames[0].root_velocity_m_s, frames[0].contact), 0.0)

@@ -33,7 +33,10 @@ def _wait(rx: OscReceiver, datagrams: int) -> None:
 
 
 def test_vrchat_sink_default_and_full_tracker_sets_over_udp() -> None:
-    for cfg_kw, trackers in (({}, [1, 2, 3]), ({"knees": True, "chest": True, "elbows": True}, list(range(1, 9)))):
+    for cfg_kw, trackers in (
+        ({}, [1, 2, 3]),
+        ({"knees": True, "chest": True, "elbows": True}, list(range(1, 9))),
+    ):
         rx = OscReceiver()
         sink = VrchatSink(VrchatConfig(host="127.0.0.1", port=rx.port, **cfg_kw))
         frames = ground_truth(5)
@@ -80,7 +83,9 @@ def test_vrchat_sink_scales_positions_to_user_height() -> None:
     pose = _tpose()
     a = {m.address: np.array([v for _, v in m.args]) for m in plain.messages(pose) or []}
     b = {m.address: np.array([v for _, v in m.args]) for m in tall.messages(pose) or []}
-    np.testing.assert_allclose(b["/tracking/trackers/head/position"], a["/tracking/trackers/head/position"] * 1.2, rtol=1e-5)
+    np.testing.assert_allclose(
+        b["/tracking/trackers/head/position"], a["/tracking/trackers/head/position"] * 1.2, rtol=1e-5
+    )
     assert tall.scale(stature) == pytest.approx(1.2, rel=1e-5) and plain.scale(stature) == 1.0
 
 

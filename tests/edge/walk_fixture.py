@@ -45,7 +45,9 @@ def ground_truth(n_frames: int = 330, rate_hz: float = 30.0, speed: float = 0.9)
             phase, k = cycles % 1.0, np.floor(cycles)
             x, lift, on = _foot(np.array(phase), stride_m)
             hip = p[0] + off[J[f"{name}UpLeg"]]
-            ankle = np.array([stride_m * (k + 0.3) - shift * stride_m + x, hip[1] + 0.01 * (1 - 2 * side), ankle_z + lift])
+            ankle = np.array(
+                [stride_m * (k + 0.3) - shift * stride_m + x, hip[1] + 0.01 * (1 - 2 * side), ankle_z + lift]
+            )
             knee_guess = (hip + ankle) / 2 + [0.05, 0.0, 0.0]
             lengths = np.linalg.norm(off[[J[f"{name}Leg"], J[f"{name}Foot"]]], axis=1)
             knee_seed = hip + (knee_guess - hip) / np.linalg.norm(knee_guess - hip) * lengths[0]
@@ -55,7 +57,12 @@ def ground_truth(n_frames: int = 330, rate_hz: float = 30.0, speed: float = 0.9)
             toe_off = off[J[f"{name}ToeBase"]]
             c, s = np.cos(pitch), np.sin(pitch)
             toe = ankle + [c * toe_off[0] - s * toe_off[2], toe_off[1], s * toe_off[0] + c * toe_off[2]]
-            p[[J[f"{name}UpLeg"], J[f"{name}Leg"], J[f"{name}Foot"], J[f"{name}ToeBase"]]] = [hip, knee, ankle, toe]
+            p[[J[f"{name}UpLeg"], J[f"{name}Leg"], J[f"{name}Foot"], J[f"{name}ToeBase"]]] = [
+                hip,
+                knee,
+                ankle,
+                toe,
+            ]
             contact[side] = bool(on)
         for name in ("Spine", "Spine1", "Spine3", "Neck", "Head", "LeftShoulder", "RightShoulder"):
             parent = {"Spine": "Hips", "Spine1": "Spine", "Spine3": "Spine1", "Neck": "Spine3", "Head": "Neck",

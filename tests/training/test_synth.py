@@ -170,12 +170,12 @@ def test_impact_pulse_arrests_the_touchdown_velocity() -> None:
         # The integral is the arrested velocity plus a small rebound (damped, unilateral contact).
         assert v0 <= dv <= 1.5 * v0, (v0, dv)
         assert np.all(pulse >= 0.0) and pulse.size <= 6  # over within ~50 ms at 20 Hz
-    # Known touchdown speed 0.5 m/s: a heel-pad/shoe spring at 20 Hz, zeta 0.4 peaks at 2 zeta w v0 = 50 m/s^2
-    # (~5 g) at the heel; averaged over a 10 ms sample it reads 2-4 g.
+    # Known touchdown speed 0.5 m/s: a heel-pad/shoe spring at 20 Hz, zeta 0.4 starts at 2 zeta w v0 = 50 m/s^2
+    # and peaks ~8 % above (~5.5 g at the heel); averaged over a 10 ms sample it reads 2-4 g.
     peak = impact_pulse(0.5, 100.0, params).max() / GRAVITY_M_S2
     assert 2.0 <= peak <= 4.0, peak
     fine = impact_pulse(0.5, 1000.0, params).max()
-    assert fine == pytest.approx(2 * 0.4 * 2 * np.pi * 20.0 * 0.5, rel=0.05)
+    assert 1.0 <= fine / (2 * 0.4 * 2 * np.pi * 20.0 * 0.5) <= 1.15, fine
 
 
 def test_impact_transient_on_flat_foot_is_up_the_sole_normal() -> None:

@@ -27,15 +27,31 @@ _LIMITS = """\
 - **Slow walking is barely in the mocap.** Only one CMU `walk` take matches the real slow cadence (~59 steps/min)
   within ±10 %, so the slow-walk figures rest on a handful of cycles of one other person.
 - **Mocap COM and foot kinematics are low-passed** (10 Hz COM, 16 Hz feet) to keep marker noise out of second
-  derivatives. That rounds the double hump of the vertical force: the real fast walk has a 1.35 BW peak and a
-  0.35 BW mid-stance valley that the CMU fast walks do not reach, and the heel-strike / toe-off IMU bursts
-  (acc Z, acc X spikes of several g) are only partly restored by the modelled impact transient.
+  derivatives. That rounds the double hump of the vertical force: the real fast walk has a ~1.3 BW first peak and
+  a ~0.35 BW mid-stance valley that the CMU fast walks do not reach (force corr 0.82 is unchanged by this
+  revision; deriving GRF from foot kinematics was not attempted). Raising the foot cut-off (25/40 Hz) lowers the
+  acc correlations (marker noise), so contact-aware filtering remains open.
+- **Heel-strike timing and the impact transient.** Heel strikes now carry a spring-damper impact (20 Hz,
+  zeta 0.4, literature shoe/heel-pad values) that arrests the heel's touchdown velocity, triggered when the heel
+  reaches the floor. Its midfoot transmission (0.25) is a geometric guess, and it *lowers* acc Z agreement as
+  it grows (transmission 0 / 0.25 / 0.5 / 1: normal acc Z 0.64 / 0.63 / 0.58 / 0.43): in the real walks the
+  large acc Z / acc X burst comes ~40 ms after the force threshold, in the synthetic ones the heel arrives at
+  the threshold sample (soft-contact force tail, smoothed mocap). Toe-off bursts (real acc Z up to 2.7-5 g) are
+  not modelled beyond the kinematics. Slow-walk acc Z (0.17) is the weakest channel: the only slow CMU take
+  has almost none of the real swing structure.
 - **The real insole force is not the true ground reaction force.** Quiet standing reads 10-20 % below the
   cycle-mean force of the same recording (see body-weight table), i.e. the sensor response is non-linear /
-  hysteretic; synthesis uses an ideal linear sensor (force = m (g + a_com,y)).
-- **Foot roll and yaw are weakly observable from a 4-joint leg.** Only ankle, toe base and knee are known, so
-  inversion/eversion (acc Y, gyro X) and toe-out rotation (gyro Z) come from a damped shank-plane roll; these
-  lateral channels are the least realistic (their real-vs-real agreement is also the lowest).
+  hysteretic; synthesis uses an ideal linear sensor (force = m (g + a_com,y)). Not modelled: one subject's
+  standing/cycle ratio is too little to fit a response curve honestly.
+- **Foot roll is a coupling model, not measured.** Only ankle, toe base and knee are known. Roll is now half the
+  damped shank-plane roll plus a subtalar coupling: inversion = 0.35 x |sole pitch| (the oblique MTP break axis,
+  ~20° off transverse, makes plantarflexion about it an inversion of the rear foot; the same coupling inverts
+  the toe-up foot at heel strike). Push-off inversion turns the IMU but not the contact geometry (the foot rolls
+  about the MTP axis, the metatarsal heads stay down). This gives the heel-strike eversion / push-off inversion
+  pattern of gyro X and acc Y, but no separate loading-response pronation and no mocap-measured toe-out.
+- **Cell weights are still the normal-walk fit.** The per-cell weights (synth_force.CELL_WEIGHT) were scaled on
+  the real normal walk in the previous revision and were not re-derived from the literature here; the push-off
+  inversion now shifts slow/fast cell shares (fast 9 -> 8 / 12).
 """
 
 

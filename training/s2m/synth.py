@@ -76,7 +76,7 @@ class SynthConfig:
     com_cutoff_hz: float = 10.0
     foot_cutoff_hz: float = 16.0
     roll_gain: float = 0.5
-    inversion_per_pitch: float = 0.35
+    inversion_per_pitch: float = 0.35  # subtalar coupling: rad of inversion per rad of sole pitch (s2m.synth_kinematics)
     cop_min_force_n: float = 50.0  # the insole reports CoP (0, 0) below this force
     step_force_n: float = 30.0  # step events: force threshold crossings
     contact: ContactParams = field(default_factory=ContactParams)
@@ -202,8 +202,9 @@ def synthesize(clip: MotionClip, cfg: SynthConfig) -> SynthRecording:
         FileNotFoundError: the cell layout file is missing.
     """
     rng = clip_rng(cfg.seed, clip.name) if cfg.realistic else None
-    body = body_track(clip, cfg.rate_hz, cfg.com_cutoff_hz, cfg.foot_cutoff_hz, cfg.roll_gain,
-                      cfg.inversion_per_pitch)
+    body = body_track(
+        clip, cfg.rate_hz, cfg.com_cutoff_hz, cfg.foot_cutoff_hz, cfg.roll_gain, cfg.inversion_per_pitch
+    )
     foot_len = float(np.mean([f.foot_length_m for f in body.feet]))
     size = cfg.insole_size or size_for_foot(cfg.layout_path, foot_len)
     layout = load_layout(cfg.layout_path, size)

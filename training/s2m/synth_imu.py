@@ -104,7 +104,7 @@ def impact_pulse(v0_m_s: float, rate_hz: float, params: ImuParams, t0_frac: floa
     force = w * w * x + 2.0 * z * w * v  # per unit mass
     stop = np.flatnonzero(force[1:] <= 0.0)
     force = force[: stop[0] + 1] if stop.size else force
-    lead = int(round(t0_frac * fine))
+    lead = round(t0_frac * fine)
     padded = np.concatenate([np.zeros(lead), force])
     padded = np.concatenate([padded, np.zeros(-padded.size % fine)])
     return padded.reshape(-1, fine).mean(axis=1)

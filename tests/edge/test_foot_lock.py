@@ -1,0 +1,114 @@
+"""Foot lock on a synthetic walk (ground truth with planted feet + a sliding, jittery 'prediction').
+
+Acceptance (synthetic stand-in for the lead's real-model check): sliding speed of contact feet cut by >= 50 %
+while the leg joint error vs ground truth gets worse by <= 5 %. Leg bone lengths stay constant.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from edge.config import FootLockConfig
+from edge.foot_lock import LEGS, FootLock, two_bone_ik
+from edge.pose import PoseFrame
+from tests.edge.walk_fixture import ground_truth, with_model_error
+
+LEG_JOINTS = [j for leg in LEGS for j in leg]
+
+
+def contact_sliding_m_s(frames: list[PoseFrame]) -> float:
+    """Mean horizontal speed of ankle and toe joints between consecutive frames where that foot is in contact."""
+    speeds = []
+    for a, b in itertools.pairwise(frames):
+        for side, leg in enumerate(LEGS):
+            if a.contact[side] and b.contact[side]:
+                step = (b.joints_m[list(leg[2:]), :2] - a.joints_m[list(leg[2:]), :2]).astype(np.float64)
+                speeds.extend(np.linalg.norm(step, axis=1) / (b.t_s - a.t_s))
+    return float(np.mean(speeds))
+
+
+def leg_error_m(frames: list[PoseFrame], truth: list[PoseFrame]) -> float:
+    """Mean per-joint position error of the 8 leg joints (hip, knee, ankle, toe per side), m."""
+    return float(np.mean([np.linalg.norm(f.joints_m[LEG_JOINTS] - g.joints_m[LEG_JOINTS], axis=1).mean()
+                          for f, g in zip(frames, truth, strict=True)]))  # fmt: skip
+
+
+def _lock(frames: list[PoseFrame], cfg: FootLockConfig | None = None) -> list[PoseFrame]:
+    lock = FootLock(cfg or FootLockConfig())
+    return [lock.update(f) for f in frames]
+
+
+@pytest.mark.parametrize(("slide_m_s", "jitter_m"), [(0.25, 0.006), (0.0, 0.006), (0.25, 0.0)])
+def test_foot_lock_halves_contact_sliding_without_hurting_leg_error(
+    slide_m_s: float, jitter_m: float
+) -> None:
+    truth = ground_truth(330)
+    pred = with_model_error(truth, slide_m_s=slide_m_s, jitter_m=jitter_m, seed=1)
+    locked = _lock(pred)
+    before, after = contact_sliding_m_s(pred), contact_sliding_m_s(locked)
+    assert contact_sliding_m_s(truth) < 1e-6
+    assert after <= 0.5 * before, (before, after)
+    assert leg_error_m(locked, truth) <= 1.05 * leg_error_m(pred, truth)
+
+
+def test_foot_lock_keeps_thigh_and_shin_lengths() -> None:
+    pred = with_model_error(ground_truth(200), seed=2)
+    for p, q in zip(pred, _lock(pred), strict=True):
+        for hip, knee, ankle, _ in LEGS:
+            for a, b in ((hip, knee), (knee, ankle)):
+                assert np.linalg.norm(q.joints_m[a] - q.joints_m[b]) == pytest.approx(
+                    np.linalg.norm(p.joints_m[a] - p.joints_m[b]), abs=2e-5)  # fmt: skip
+        np.testing.assert_array_equal(q.joints_m[[0, *range(9, 22)]], p.joints_m[[0, *range(9, 22)]])
+
+
+def test_foot_lock_leaves_ground_truth_almost_untouched() -> None:
+    truth = ground_truth(200)
+    moved = max(np.abs(a.joints_m - b.joints_m).max() for a, b in zip(truth, _lock(truth), strict=True))
+    assert moved < 1e-3
+
+
+def test_foot_lock_blends_out_after_toe_off_and_never_jumps() -> None:
+    cfg = FootLockConfig(blend_out_s=0.2)
+    pred = with_model_error(ground_truth(200), slide_m_s=0.3, jitter_m=0.0, seed=3)
+    lock = FootLock(cfg)
+    weights, out = [], []
+    for f in pred:
+        out.append(lock.update(f))
+        weights.append(lock.weight[0])
+    left = np.array([f.contact[0] for f in pred])
+    off = int(np.nonzero(left[:-1] & ~left[1:])[0][0]) + 1  # first left toe-off
+    assert (
+        weights[off - 1] == 1.0 and 0.0 < weights[off] < 1.0 and weights[off + 6] == 0.0
+    )  # 0.2 s = 6 frames
+    np.testing.assert_array_equal(out[off + 6].joints_m[list(LEGS[0])], pred[off + 6].joints_m[list(LEGS[0])])
+    ankle = LEGS[0][2]
+    corr = np.array(
+        [np.linalg.norm(o.joints_m[ankle] - p.joints_m[ankle]) for o, p in zip(out, pred, strict=True)]
+    )
+    assert corr[off + 6] < 1e-6 and corr.max() > 0.05
+    assert np.abs(np.diff(corr)).max() < 0.3 * corr.max()  # fades over frames: no single-frame pop
+
+
+def test_two_bone_ik_reaches_keeps_lengths_and_clamps() -> None:
+    hip, knee, ankle = np.array([0.0, 0.0, 0.9]), np.array([0.05, 0.0, 0.48]), np.array([0.0, 0.0, 0.07])
+    l1, l2 = np.linalg.norm(knee - hip), np.linalg.norm(ankle - knee)
+    target = np.array([0.15, 0.05, 0.12])
+    k2, a2 = two_bone_ik(hip, knee, ankle, target)
+    np.testing.assert_allclose(a2, target, atol=1e-12)
+    assert np.linalg.norm(k2 - hip) == pytest.approx(l1) and np.linalg.norm(a2 - k2) == pytest.approx(l2)
+    assert k2[0] > 0.0  # knee stays forward, in its bend plane
+    _, a3 = two_bone_ik(hip, knee, ankle, np.array([0.0, 0.0, -1.0]))  # out of reach
+    assert np.linalg.norm(a3 - hip) == pytest.approx(l1 + l2, abs=1e-5) and a3[2] < hip[2]
+
+
+def test_foot_lock_passes_nan_frames_and_disabled_through() -> None:
+    f = ground_truth(1)[0]
+    bad = f.joints_m.copy()
+    bad[2] = np.nan
+    nan_pose = PoseFrame(0, 0.0, bad, f.root_velocity_m_s, f.contact)
+    lock = FootLock(FootLockConfig())
+    assert lock.update(nan_pose) is nan_pose and lock.passed_through == 1
+    assert FootLock(FootLockConfig(enabled=False)).update(f) is f
