@@ -11,8 +11,8 @@ non-finite joints repeats the previous row (counted) to keep the timing.
 
 Never blocks the frame loop: every ``record.flush_period_s`` of data the pending poses go to a writer thread,
 which solves and formats them (one batched solve per chunk) and does the file I/O. Crash safety: each chunk is
-written with one ``os.write`` and ``fsync``ed, then the ``Frames:`` count, a fixed-width (10 characters, space padded) field in the header, is rewritten in
-place and fsynced. A ``kill -9`` therefore leaves a valid BVH whose count is the last completed chunk (at most
+written with one ``os.write`` and ``fsync``ed, then the ``Frames:`` count, a fixed-width (10 characters, space
+padded) field in the header, is rewritten in place and fsynced. A ``kill -9`` therefore leaves a valid BVH whose count is the last completed chunk (at most
 one flush period lost; a chunk written but not yet counted can add rows beyond the count, which count-trusting
 readers ignore). The header itself is written after the first ``rest_fit_s`` of data.
 """
