@@ -1,6 +1,9 @@
-"""The one adapter around python-osc (STYLE R8): build typed messages and bundles, send them over UDP.
+"""OSC 1.0 encoding and UDP sending for every sink.
 
-Every sink speaks through :class:`OscSender`. A destination that is down or unreachable never stops the
+The encoder is ~40 lines of ``struct`` because python-osc's builder re-parses each message it builds and cost
+~3.5 ms per VMC frame here (a Pi-sized share of a 33 ms frame); its output is byte-identical to python-osc's
+(``tests/edge/test_osc_transport.py`` checks it with python-osc's own builder and parser, which stay the test
+oracle and the receivers of the integration tests). Every sink speaks through :class:`OscSender`. A destination that is down or unreachable never stops the
 runtime: send errors are counted, rate-limited in the log, and the next bundle is tried again.
 """
 
@@ -11,8 +14,7 @@ import socket
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from pythonosc.osc_bundle_builder import OscBundleBuilder
-from pythonosc.osc_message_builder import OscMessageBuilder
+import struct
 
 log = logging.getLogger(__name__)
 
@@ -38,15 +40,50 @@ def ints(address: str, values: Sequence[int]) -> OscMessage:
     return OscMessage(address, tuple(("i", int(v)) for v in values))
 
 
+_NTP_EPOCH_OFFSET_S = 2208988800  # 1900-01-01 to 1970-01-01
+_BUNDLE_TAG = b"#bundle\x00"
+
+
+def _osc_string(text: str) -> bytes:
+    """OSC-string: ASCII/UTF-8, NUL-terminated, padded with NULs to a multiple of 4 bytes."""
+    raw = text.encode("utf-8")
+    return raw + b"\x00" * (4 - len(raw) % 4)
+
+
+def encode_message(message: OscMessage) -> bytes:
+    """One OSC message: address, type-tag string, big-endian int32/float32/string arguments."""
+    tags = "".join(tag for tag, _ in message.args)
+    parts = [_osc_string(message.address), _osc_string("," + tags)]
+    if tags and set(tags) <= {"f"}:
+        parts.append(struct.pack(f">{len(tags)}f", *(v for _, v in message.args)))
+    else:
+        for tag, value in message.args:
+            if tag == "f":
+                parts.append(struct.pack(">f", value))
+            elif tag == "i":
+                parts.append(struct.pack(">i", value))
+            elif tag == "s":
+                parts.append(_osc_string(str(value)))
+            else:
+                raise ValueError(f"OSC type tag {tag!r} for {message.address}: expected f, i or s")
+    return b"".join(parts)
+
+
+def ntp_timetag(unix_s: float) -> bytes:
+    """64-bit NTP timetag of a Unix time (0 = "immediately", the OSC special value 1)."""
+    if unix_s == 0:
+        return struct.pack(">Q", 1)
+    return struct.pack(">Q", int((unix_s + _NTP_EPOCH_OFFSET_S) * 4294967296.0))
+
+
 def encode_bundle(messages: Sequence[OscMessage], timetag_s: float) -> bytes:
     """One OSC bundle datagram; ``timetag_s`` is Unix time in seconds (converted to an NTP timetag)."""
-    bundle = OscBundleBuilder(timetag_s)  # type: ignore[arg-type]  # python-osc takes float seconds
+    parts = [_BUNDLE_TAG, ntp_timetag(timetag_s)]
     for m in messages:
-        builder = OscMessageBuilder(address=m.address)
-        for tag, value in m.args:
-            builder.add_arg(value, tag)
-        bundle.add_content(builder.build())
-    return bundle.build().dgram
+        body = encode_message(m)
+        parts.append(struct.pack(">i", len(body)))
+        parts.append(body)
+    return b"".join(parts)
 
 
 class OscSender:

@@ -1,0 +1,58 @@
+"""Our OSC encoder is byte-identical to python-osc's builder (the oracle) and parses with python-osc."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pythonosc.osc_bundle import OscBundle
+from pythonosc.osc_bundle_builder import OscBundleBuilder
+from pythonosc.osc_message_builder import OscMessageBuilder
+
+from edge.sinks.osc_transport import OscMessage, encode_bundle, floats, ints
+
+
+def _oracle(messages: list[OscMessage], timetag_s: float) -> bytes:
+    bundle = OscBundleBuilder(timetag_s)  # type: ignore[arg-type]
+    for m in messages:
+        b = OscMessageBuilder(address=m.address)
+        for tag, value in m.args:
+            b.add_arg(value, tag)
+        bundle.add_content(b.build())
+    return bundle.build().dgram
+
+
+def test_encode_bundle_golden_bytes() -> None:
+    got = encode_bundle([ints("/a", [1]), floats("/bc", [0.5])], 0)
+    assert got == (
+        b"#bundle\x00" + b"\x00" * 7 + b"\x01"
+        + b"\x00\x00\x00\x0c" + b"/a\x00\x00" + b",i\x00\x00" + b"\x00\x00\x00\x01"
+        + b"\x00\x00\x00\x0c" + b"/bc\x00" + b",f\x00\x00" + b"\x3f\x00\x00\x00"
+    )  # fmt: skip
+
+
+_args = st.lists(
+    st.one_of(
+        st.tuples(st.just("f"), st.floats(-1e6, 1e6, width=32)),
+        st.tuples(st.just("i"), st.integers(-(2**31), 2**31 - 1)),
+        st.tuples(st.just("s"), st.text(alphabet="abcXYZ_09", max_size=9)),
+    ),
+    max_size=20,
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.tuples(st.from_regex(r"/[a-z]{1,8}(/[a-z0-9]{1,6}){0,3}", fullmatch=True), _args), min_size=1, max_size=5),
+    st.floats(1.6e9, 2.0e9),
+)
+def test_encode_bundle_matches_python_osc(msgs: list, timetag_s: float) -> None:
+    messages = [OscMessage(a, tuple(args)) for a, args in msgs]
+    ours = encode_bundle(messages, timetag_s)
+    assert ours == _oracle(messages, timetag_s)
+    parsed = OscBundle(ours)
+    assert parsed.num_contents == len(messages)
+    for m, content in zip(messages, parsed, strict=True):
+        assert content.address == m.address
+        for (tag, value), got in zip(m.args, content.params, strict=True):
+            assert got == value if tag != "f" else np.float32(got) == np.float32(value)
