@@ -227,3 +227,23 @@ def test_s2m_overfits_one_batch() -> None:
         opt.step()
         losses.append(loss.item())
     assert losses[-1] < 0.1 * losses[0], (losses[0], losses[-1])
+
+
+def test_zero_terminal_snr_schedule_ends_at_pure_noise_and_keeps_t0() -> None:
+    paper = S2MDenoiser(PoseConfig(**SMALL)).schedule.alpha_bar
+    zero = S2MDenoiser(PoseConfig(zero_terminal_snr=True, **SMALL)).schedule.alpha_bar
+    assert zero[-1].item() == 0.0 and zero[0].item() == pytest.approx(paper[0].item(), rel=1e-6)
+    assert torch.all(zero[1:] < zero[:-1])
+    x0, t, ins = _inputs()
+    model = S2MDenoiser(PoseConfig(zero_terminal_snr=True, **SMALL)).eval()
+    assert torch.isfinite(ddim_sample(model, ins, 200, generator=torch.Generator().manual_seed(0))).all()
+
+
+def test_history_mask_is_a_prefix_of_bounded_length() -> None:
+    from s2m.data import history_mask
+
+    g = torch.Generator().manual_seed(0)
+    m = history_mask(64, W, 1.0, 5, g)
+    h = m.sum(1)
+    assert torch.all((h >= 1) & (h <= 5)) and torch.equal(m, torch.arange(W)[None] < h[:, None])
+    assert not history_mask(64, W, 0.0, 5, g).any()

@@ -238,6 +238,20 @@ def yaw_rotate(batch: dict[str, Tensor], angle: Tensor) -> dict[str, Tensor]:
     return out
 
 
+def prepare(raw: dict[str, Tensor], stats: NormStats, combined: bool) -> tuple[Tensor, Tensor, Tensor]:
+    """Raw batch -> (insole (B, W, 50), pose state (B, W, 66 | 69 with combined disp), disp (B, W, 3)), normalised."""
+    disp = stats.norm_disp(raw["root_disp"])
+    pose = stats.norm_joints(raw["joints"])
+    return stats.norm_insole(raw["insole"]), torch.cat([pose, disp], -1) if combined else pose, disp
+
+
+def history_mask(B: int, W: int, prob: float, max_len: int, g: torch.Generator) -> Tensor:
+    """(B, W) bool on g's device: the first H frames known, H ~ U{1..max_len} with probability prob, else 0."""
+    on = torch.rand(B, generator=g, device=g.device) < prob
+    h = torch.randint(1, max_len + 1, (B,), generator=g, device=g.device) * on
+    return torch.arange(W, device=g.device)[None, :] < h[:, None]
+
+
 def synthetic_split(n_takes: int, frames: int, seed: int) -> Split:
     """A learnable stand-in split: gait-phase-driven legs/arms, phase-locked pressure, IMU and root motion.
 

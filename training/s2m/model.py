@@ -69,6 +69,9 @@ class PoseConfig:
     beta_start: float = 1e-4
     beta_end: float = 0.02
     combined_disp: bool = False  # "Combined" ablation: the diffusion state also carries the root displacement
+    # Rescale the schedule to zero terminal SNR (Lin et al. 2024). The paper's schedule ends at abar = 0.13, so
+    # sampling from pure noise mismatches training and a model that reads the pose from x_t fails at few steps.
+    zero_terminal_snr: bool = False
 
     def __post_init__(self) -> None:
         _check_common("pose", self.window, self.d_model, self.d_ff, self.n_layer, self.n_head, self.dropout)
@@ -219,12 +222,16 @@ class DenoiserBlock(EncoderBlock):
 
 
 class Schedule(nn.Module):
-    """Linear-beta DDPM schedule, t = 0..T-1 (t = 0 is the least noisy step)."""
+    """Linear-beta DDPM schedule, t = 0..T-1 (t = 0 is the least noisy step), optionally zero-terminal-SNR."""
 
-    def __init__(self, steps: int, beta_start: float, beta_end: float) -> None:
+    def __init__(self, steps: int, beta_start: float, beta_end: float, zero_terminal_snr: bool = False) -> None:
         super().__init__()
         betas = torch.linspace(beta_start, beta_end, steps, dtype=torch.float64)
-        self.register_buffer("alpha_bar", torch.cumprod(1.0 - betas, 0).float(), persistent=False)  # (T,)
+        alpha_bar = torch.cumprod(1.0 - betas, 0)
+        if zero_terminal_snr:  # shift/scale sqrt(abar) so that it keeps its first value and ends at 0
+            r = alpha_bar.sqrt()
+            alpha_bar = ((r - r[-1]) * r[0] / (r[0] - r[-1])) ** 2
+        self.register_buffer("alpha_bar", alpha_bar.float(), persistent=False)  # (T,)
 
     @property
     def steps(self) -> int:
@@ -262,7 +269,7 @@ class S2MDenoiser(nn.Module):
         )
         self.ln_f = nn.LayerNorm(d)
         self.part_out = nn.ModuleList(nn.Linear(d, n) for n in self.part_dims)
-        self.schedule = Schedule(cfg.diffusion_steps, cfg.beta_start, cfg.beta_end)
+        self.schedule = Schedule(cfg.diffusion_steps, cfg.beta_start, cfg.beta_end, cfg.zero_terminal_snr)
 
     def encode_condition(self, insole: Tensor) -> list[tuple[Tensor, Tensor]]:
         """insole (B, W, 50) -> per layer (k, v), each (B, 8, W, d/8). Independent of x_t and t."""

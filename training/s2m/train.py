@@ -33,7 +33,7 @@ from tqdm import tqdm
 from edge.errors import ConfigError
 from s2m.baselines import double_integration
 from s2m.data import DataConfig, NormStats, WindowDataset, compute_stats, epoch_batches, eval_batches
-from s2m.data import Split, load_split, synthetic_split, yaw_rotate
+from s2m.data import Split, history_mask, load_split, prepare, synthetic_split, yaw_rotate
 from s2m.model import DISP_INPUTS, POSE_DIM, DispConfig, PoseConfig, S2MDenoiser, build_disp_model
 from s2m.model import build_pose_model, ddim_sample, displacement_loss, masked_mae
 
@@ -209,21 +209,6 @@ def step_seed(seed: int, rank: int, step: int) -> int:
     return (seed * 1_000_003 + rank * 7_919 + step) % (2**63)
 
 
-def prepare(raw: dict[str, Tensor], stats: NormStats, combined: bool) -> tuple[Tensor, Tensor, Tensor]:
-    """Raw batch -> (insole (B, W, 50), pose state (B, W, 66|69), disp (B, W, 3)), all normalised."""
-    disp = stats.norm_disp(raw["root_disp"])
-    pose = stats.norm_joints(raw["joints"])
-    return stats.norm_insole(raw["insole"]), torch.cat([pose, disp], -1) if combined else pose, disp
-
-
-def history_mask(B: int, W: int, cfg: TrainConfig, g: torch.Generator, device: torch.device) -> Tensor:
-    """(B, W) bool: the first H frames known, H ~ U{1..history_max} with probability history_prob, else 0."""
-    hmax = cfg.history_max or W - 1
-    on = torch.rand(B, generator=g, device=device) < cfg.history_prob
-    h = torch.randint(1, hmax + 1, (B,), generator=g, device=device) * on
-    return torch.arange(W, device=device)[None, :] < h[:, None]
-
-
 def stage_loss(stage: Stage, net: nn.Module, model: nn.Module, batch: tuple[Tensor, Tensor, Tensor],
                cfg: Config, g: torch.Generator) -> Tensor:  # fmt: skip
     """The stage's training loss; `net` is the (possibly DDP-wrapped) `model`."""
@@ -233,7 +218,7 @@ def stage_loss(stage: Stage, net: nn.Module, model: nn.Module, batch: tuple[Tens
     if not isinstance(model, S2MDenoiser):
         return masked_mae(net(ins), x0)
     B, W, _ = x0.shape
-    mask = history_mask(B, W, cfg.train, g, x0.device)
+    mask = history_mask(B, W, cfg.train.history_prob, cfg.train.history_max or W - 1, g)
     t = torch.randint(0, model.schedule.steps, (B,), generator=g, device=x0.device)
     x_t = model.schedule.q_sample(x0, t, torch.randn(x0.shape, generator=g, device=x0.device))
     x_t = torch.where(mask[..., None], x0, x_t)
