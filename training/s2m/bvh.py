@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from edge.rotations import axis_rotations, kabsch, shortest_arc
 from edge.skeleton import JOINT_NAMES, PARENTS
 from s2m.motion import MotionClip
 
@@ -237,16 +238,6 @@ def read_bvh(path: str | Path) -> BvhMotion:
     return parse_bvh(path.read_text(encoding="utf-8", errors="replace"), str(path))
 
 
-def axis_rotations(axis: int, angles_rad: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) about a principal axis (0=X, 1=Y, 2=Z) by ``angles_rad`` (...)."""
-    c, s = np.cos(angles_rad), np.sin(angles_rad)
-    m = np.zeros((*angles_rad.shape, 3, 3))
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    m[..., axis, axis] = 1.0
-    m[..., i, i], m[..., j, j], m[..., i, j], m[..., j, i] = c, c, -s, s
-    return m
-
-
 def local_transforms(motion: BvhMotion) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame local rotations (T, J, 3, 3) and translations (T, J, 3, file units) of every joint."""
     skel, vals = motion.skeleton, motion.values
@@ -326,32 +317,6 @@ def write_bvh(motion: BvhMotion, path: str | Path, precision: int = 6) -> None:
     log.debug("wrote %s (%d frames)", path, motion.num_frames)
 
 
-def _shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotations (..., 3, 3) taking directions ``a`` to ``b`` (..., 3) by the smallest angle."""
-    a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), 1e-12)
-    b = b / np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-12)
-    v, c = np.cross(a, b), np.sum(a * b, axis=-1)
-    k = np.zeros((*v.shape[:-1], 3, 3))
-    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    k -= np.swapaxes(k, -1, -2)
-    out = np.eye(3) + k + k @ k / np.maximum(1.0 + c, 1e-12)[..., None, None]
-    flip = c < -1.0 + 1e-9  # antiparallel: half turn about any axis perpendicular to a
-    if np.any(flip):
-        perp = np.cross(a[flip], np.where(np.abs(a[flip, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
-        perp /= np.linalg.norm(perp, axis=-1, keepdims=True)
-        out[flip] = 2 * perp[:, :, None] * perp[:, None, :] - np.eye(3)
-    return out
-
-
-def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotations (T, 3, 3) best mapping vector sets ``a`` onto ``b`` (T, K, 3), least squares."""
-    u, _, vt = np.linalg.svd(np.einsum("tki,tkj->tij", a, b))
-    d = np.sign(np.linalg.det(np.swapaxes(vt, 1, 2) @ np.swapaxes(u, 1, 2)))
-    fix = np.ones((len(d), 3))
-    fix[:, 2] = d
-    return np.swapaxes(vt, 1, 2) @ (fix[:, :, None] * np.swapaxes(u, 1, 2))
-
-
 def _rest_offsets(pos: np.ndarray, children: list[list[int]]) -> np.ndarray:
     """(22, 3) rest offsets: mean bone vectors in each frame's heading frame (left hip on +X), mean lengths.
 
@@ -397,7 +362,7 @@ def clip_to_bvh(clip: MotionClip, order: str = "ZYX") -> BvhMotion:
             spread = (
                 np.linalg.matrix_rank(offsets[kids] - offsets[kids].mean(0), tol=1e-4) if len(kids) > 1 else 0
             )
-            delta = _kabsch(rest, seen) if spread >= 1 else _shortest_arc(rest.sum(1), seen.sum(1))
+            delta = kabsch(rest, seen) if spread >= 1 else shortest_arc(rest.sum(1), seen.sum(1))
             glob_r[:, j] = delta @ inherited
         local[:, j] = np.swapaxes(inherited, 1, 2) @ glob_r[:, j]
     eul = (
