@@ -12,7 +12,7 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from edge.errors import ConfigError
 
@@ -100,6 +100,26 @@ class WindowConfig:
             f">= window.window_frames ({self.window_frames})",
         )
         _check(self.stale_after_s > 0.0, "window.stale_after_s", self.stale_after_s, "> 0")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The pose model artifact and its streaming schedule (edge/model.py, edge/pose_stream.py)."""
+
+    dir: str = ""  # model directory holding manifest.json; "" = models/default in the repository
+    steps: int = 4  # DDIM denoising steps K per hop (1..the manifest's diffusion_steps)
+    hop_frames: int = 5  # a new window is run every hop_frames frames; each run emits hop_frames poses
+    lookahead_frames: int = 5  # the newest pose is for window frame W-1-lookahead (future context, adds latency)
+    threads: int = 1  # onnxruntime intra-op threads per graph
+    precision: Literal["float", "int8"] = "float"  # int8 = the manifest's dynamically quantized graphs
+    noise_seed: int = 0  # the fixed initial noise x_T (drawn once, reused every hop: deterministic output)
+
+    def __post_init__(self) -> None:
+        _check(1 <= self.steps <= 1000, "model.steps", self.steps, "1..1000")
+        _check(self.hop_frames >= 1, "model.hop_frames", self.hop_frames, ">= 1")
+        _check(self.lookahead_frames >= 0, "model.lookahead_frames", self.lookahead_frames, ">= 0")
+        _check(1 <= self.threads <= 64, "model.threads", self.threads, "1..64")
+        _check(self.precision in ("float", "int8"), "model.precision", self.precision, '"float" or "int8"')
 
 
 @dataclass(frozen=True)
@@ -217,6 +237,7 @@ class EdgeConfig:
     serial: SerialConfig = field(default_factory=SerialConfig)
     orientation: OrientationConfig = field(default_factory=OrientationConfig)
     window: WindowConfig = field(default_factory=WindowConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
     osc: OscConfig = field(default_factory=OscConfig)
     gait: GaitConfig = field(default_factory=GaitConfig)
     vrchat: VrchatConfig = field(default_factory=VrchatConfig)

@@ -1,9 +1,15 @@
 """The model artifacts on the Pi: manifest verification and the onnxruntime adapter (STYLE R8/R10).
 
 A model directory ``models/<name>/`` holds ``manifest.json`` and the ONNX files it lists, each with its
-sha256. Loading verifies the format version, the skeleton and joint order, the rates and window against the
-runtime config, and every file's checksum; any mismatch raises :class:`ModelArtifactError` naming the file
-and the field.
+sha256 (written by ``s2m-export``, training/s2m/export.py). Loading verifies the format version, the skeleton
+and joint order, the rates and window against the runtime config, every file's checksum and every graph's
+input/output names and shapes; any mismatch raises :class:`ModelArtifactError` naming the file and the field.
+
+Graphs (batch 1, W = window_frames, D = 66, d = model width, L = layers):
+    encoder   insole (1, W, 50) normalised -> k0, v0, ..., k{L-1}, v{L-1} (1, 8, W, d/8), once per window
+    denoiser  x_t (1, W, D), t (1,) timestep as float, known_mask (1, W) 0/1, k*/v* -> x0 (1, W, D), K times
+    disp      disp_input (1, W, 12) normalised IMU channels (manifest disp_input_channels) -> disp (1, W, 3) normalised root displacement per frame
+``*_int8`` roles are the same graphs with dynamically quantized MatMuls.
 """
 
 from __future__ import annotations
@@ -18,8 +24,9 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
+from edge.config import ModelConfig, WindowConfig
 from edge.errors import ModelArtifactError
-from edge.skeleton import JOINT_NAMES
+from edge.skeleton import JOINT_NAMES, NUM_JOINTS
 
 log = logging.getLogger(__name__)
 
@@ -127,11 +134,191 @@ class OnnxGraph:
         self.path = path
         self.input_names = [i.name for i in self.session.get_inputs()]
         self.output_names = [o.name for o in self.session.get_outputs()]
+        self.shapes: dict[str, list[int | str]] = {
+            a.name: list(a.shape) for a in [*self.session.get_inputs(), *self.session.get_outputs()]
+        }
 
     def run(self, **inputs: np.ndarray) -> dict[str, np.ndarray]:
         missing = set(self.input_names) - set(inputs)
         if missing:
             raise ModelArtifactError(f"{self.path}: missing inputs {sorted(missing)}")
         feeds = {k: np.ascontiguousarray(inputs[k], dtype=np.float32) for k in self.input_names}
-        outs = self.session.run(self.output_names, feeds)
+        try:
+            outs = self.session.run(self.output_names, feeds)
+        except Exception as e:  # wrong shapes, kernels failing on a corrupt graph
+            raise ModelArtifactError(f"{self.path}: onnxruntime run failed: {e}") from e
         return dict(zip(self.output_names, outs, strict=True))
+
+
+# --- normalisation (STYLE R11: the one implementation; training's NormStats calls these) -----------------
+
+
+def standardize(x: Any, mean: Any, std: Any) -> Any:
+    """(x - mean) / std per channel (last axis); numpy arrays here, torch tensors in training."""
+    return (x - mean) / std
+
+
+def destandardize(x: Any, mean: Any, std: Any) -> Any:
+    """Inverse of :func:`standardize`: x * std + mean."""
+    return x * std + mean
+
+
+NORM_KEYS = ("insole_mean", "insole_std", "joints_mean", "joints_std", "disp_mean", "disp_std")
+NORM_SIZES = {"insole": 50, "joints": 3 * NUM_JOINTS, "disp": 3}
+
+
+@dataclass(frozen=True)
+class Normalization:
+    """The training split's per-channel statistics, float32: insole (50,), joints (66,) m, disp (3,) m/frame."""
+
+    insole_mean: np.ndarray
+    insole_std: np.ndarray
+    joints_mean: np.ndarray
+    joints_std: np.ndarray
+    disp_mean: np.ndarray
+    disp_std: np.ndarray
+
+    @classmethod
+    def from_manifest(cls, manifest: ModelManifest) -> Normalization:
+        """Raises ModelArtifactError when a statistic is missing, mis-sized, non-finite or a std is <= 0."""
+        stats = manifest.normalization
+        for key in NORM_KEYS:
+            n = NORM_SIZES[key.split("_")[0]]
+            a = stats.get(key)
+            if a is None or a.shape != (n,) or not np.isfinite(a).all() or (key.endswith("std") and (a <= 0).any()):
+                raise ModelArtifactError(f"{manifest.path}: normalization.{key} must be {n} finite values"
+                                         f"{' > 0' if key.endswith('std') else ''}")  # fmt: skip
+        return cls(**{k: stats[k] for k in NORM_KEYS})
+
+    def norm_insole(self, x: np.ndarray) -> np.ndarray:
+        """(..., 50) raw model channels (edge.window layout) -> normalised."""
+        return np.asarray(standardize(x, self.insole_mean, self.insole_std), dtype=np.float32)
+
+    def denorm_joints(self, x: np.ndarray) -> np.ndarray:
+        """(..., 66) normalised -> (..., 22, 3) root-relative joint positions, m."""
+        j = np.asarray(destandardize(x, self.joints_mean, self.joints_std), dtype=np.float32)
+        return j.reshape(*j.shape[:-1], NUM_JOINTS, 3)
+
+    def denorm_disp(self, x: np.ndarray) -> np.ndarray:
+        """(..., 3) normalised -> root displacement per frame, m, world frame."""
+        return np.asarray(destandardize(x, self.disp_mean, self.disp_std), dtype=np.float32)
+
+
+# --- the pose model: three graphs and the DDIM sampler ------------------------------------------------------
+
+GRAPH_ROLES = ("encoder", "denoiser", "disp")
+
+
+def ddim_timesteps(total: int, steps: int) -> list[int]:
+    """Descending timesteps of a K-step DDIM pass over a T-step schedule (same as s2m.model.ddim_timesteps)."""
+    if not 1 <= steps <= total:
+        raise ValueError(f"DDIM steps = {steps}: expected 1 <= steps <= {total}")
+    if steps == 1:
+        return [total - 1]
+    return [round((total - 1) * (1.0 - i / (steps - 1))) for i in range(steps)]
+
+
+def _check_compatible(m: ModelManifest, cfg: ModelConfig, window: WindowConfig | None) -> None:
+    """Manifest vs runtime config; ModelArtifactError naming the manifest and both values."""
+    for key in ("steps", "hop", "lookahead", "diffusion", "io", "disp_input_channels"):
+        _require(m.raw, key, m.path)
+    w, total = m.window_frames, len(m.raw["diffusion"]["alpha_bar"])
+    problems = []
+    if window is not None and window.window_frames != w:
+        problems.append(f"window_frames {w} but window.window_frames is {window.window_frames}")
+    if window is not None and abs(window.rate_hz - m.rate_hz) > 1e-6:
+        problems.append(f"rate_hz {m.rate_hz} but window.rate_hz is {window.rate_hz}")
+    if cfg.hop_frames + cfg.lookahead_frames >= w:
+        problems.append(f"window_frames {w} leaves no history for model.hop_frames {cfg.hop_frames} + "
+                        f"model.lookahead_frames {cfg.lookahead_frames} (expected a sum < {w})")  # fmt: skip
+    if cfg.steps > total:
+        problems.append(f"diffusion schedule has {total} steps but model.steps is {cfg.steps}")
+    roles = [r + ("_int8" if cfg.precision == "int8" else "") for r in GRAPH_ROLES]
+    if missing := [r for r in roles if r not in m.files]:
+        problems.append(f"model.precision = {cfg.precision!r} needs files {missing} (has {sorted(m.files)})")
+    if problems:
+        raise ModelArtifactError(f"{m.path}: " + "; ".join(problems))
+    if cfg.steps != int(m.raw["steps"]):
+        log.warning("model.steps = %d but %s was validated at K = %s", cfg.steps, m.path, m.raw["steps"])
+
+
+def _check_io(graph: OnnxGraph, role: str, m: ModelManifest) -> None:
+    """The loaded graph's input/output names and shapes equal the manifest's io[role]."""
+    spec = m.raw["io"].get(role.removesuffix("_int8"), {})
+    want = {**spec.get("inputs", {}), **spec.get("outputs", {})}
+    have = {k: [int(d) if isinstance(d, int) else d for d in v] for k, v in graph.shapes.items()}
+    if want != have:
+        raise ModelArtifactError(f"{graph.path}: inputs/outputs {have} differ from manifest io.{role} {want}")
+
+
+class PoseModel:
+    """Encoder + K-step DDIM denoiser + displacement regressor of one model directory (batch 1, numpy).
+
+    Shapes: W = manifest window_frames, D = state_dim (66: 22 joints x xyz, normalised root-relative).
+    The encoder runs once per window, the one-step denoiser K times, DDIM (eta = 0) arithmetic here.
+    """
+
+    def __init__(self, manifest: ModelManifest, cfg: ModelConfig, window: WindowConfig | None = None) -> None:
+        _check_compatible(manifest, cfg, window)
+        self.manifest, self.cfg = manifest, cfg
+        suffix = "_int8" if cfg.precision == "int8" else ""
+        graphs = {}
+        for role in GRAPH_ROLES:
+            graphs[role] = OnnxGraph(manifest.file_path(role + suffix), threads=cfg.threads)
+            _check_io(graphs[role], role + suffix, manifest)
+        self.encoder, self.denoiser, self.disp = (graphs[r] for r in GRAPH_ROLES)
+        self.norm = Normalization.from_manifest(manifest)
+        self.window_frames = manifest.window_frames
+        self.state_dim = int(manifest.raw["state_dim"])
+        self.alpha_bar = np.asarray(manifest.raw["diffusion"]["alpha_bar"], dtype=np.float64)  # (T,)
+        self.timesteps = ddim_timesteps(len(self.alpha_bar), cfg.steps)
+        self.disp_channels = [int(c) for c in manifest.raw["disp_input_channels"]]  # 12 IMU channels
+        rng = np.random.default_rng(cfg.noise_seed)
+        self.noise = rng.standard_normal((self.window_frames, self.state_dim)).astype(np.float32)  # x_T (W, D)
+
+    @classmethod
+    def from_config(cls, cfg: ModelConfig, window: WindowConfig) -> PoseModel:
+        """Load and verify ``cfg.dir`` ("" = :func:`default_model_dir`) against both configs."""
+        model_dir = Path(cfg.dir) if cfg.dir else default_model_dir()
+        return cls(load_manifest(model_dir, rate_hz=window.rate_hz), cfg, window)
+
+    def encode(self, insole_norm: np.ndarray) -> dict[str, np.ndarray]:
+        """(W, 50) normalised insole window -> cross-attention keys/values by name, each (1, 8, W, d/8)."""
+        return self.encoder.run(insole=insole_norm[None])
+
+    def denoise(self, x_t: np.ndarray, t: int, cond: dict[str, np.ndarray], known: np.ndarray) -> np.ndarray:
+        """One x0 prediction: x_t (W, D), timestep t, cond from :meth:`encode`, known (W,) bool -> (W, D)."""
+        feeds = {"x_t": x_t[None], "t": np.array([t], np.float32), "known_mask": known[None].astype(np.float32)}
+        return self.denoiser.run(**feeds, **cond)["x0"][0]
+
+    def sample(self, insole_norm: np.ndarray, known: np.ndarray | None = None,
+               known_x0: np.ndarray | None = None, noise: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+        """K-step DDIM with known-frame replacement (s2m.model.ddim_sample on one window).
+
+        Args:
+            insole_norm: (W, 50) normalised insole window.
+            known: (W,) bool frames given clean (streaming history); known_x0 (W, D) their normalised values.
+            noise: (W, D) x_T; default the fixed :attr:`noise` (deterministic).
+        Returns:
+            (W, D) normalised x0, equal to known_x0 on known frames.
+        """
+        W = self.window_frames
+        mask = np.zeros(W, dtype=bool) if known is None or known_x0 is None else known.astype(bool)
+        keep = mask[:, None]
+        x = (self.noise if noise is None else noise).astype(np.float32)
+        x0_known = known_x0 if known_x0 is not None else x
+        cond = self.encode(insole_norm)
+        ts, ab = self.timesteps, self.alpha_bar
+        for i, t in enumerate(ts):
+            x = np.where(keep, x0_known, x)
+            x0 = self.denoise(x, t, cond, mask)
+            if i + 1 == len(ts):
+                x = x0
+                break
+            eps = (x - np.sqrt(ab[t]) * x0) / np.sqrt(1.0 - ab[t])
+            x = (np.sqrt(ab[ts[i + 1]]) * x0 + np.sqrt(1.0 - ab[ts[i + 1]]) * eps).astype(np.float32)
+        return np.where(keep, x0_known, x).astype(np.float32)
+
+    def displacement(self, insole_norm: np.ndarray) -> np.ndarray:
+        """(W, 50) normalised insole window -> (W, 3) normalised root displacement per frame."""
+        return self.disp.run(disp_input=insole_norm[None][..., self.disp_channels])["disp"][0]

@@ -21,6 +21,7 @@ import torch
 from torch import Tensor
 
 from edge.errors import ConfigError, FormatError
+from edge.model import destandardize, standardize
 from edge.skeleton import NUM_JOINTS
 from edge.window import MODEL_CHANNELS_PER_FOOT, SL_ACC_WORLD
 
@@ -175,22 +176,23 @@ class NormStats:
     def to(self, device: torch.device | str) -> NormStats:
         return NormStats(**{k: v.to(device) for k, v in self.state_dict().items()})
 
+    # The arithmetic is edge.model's (STYLE R11: the runtime's one implementation, applied to tensors here).
     def norm_insole(self, x: Tensor) -> Tensor:
-        return (x - self.insole_mean) / self.insole_std
+        return standardize(x, self.insole_mean, self.insole_std)
 
     def norm_joints(self, j: Tensor) -> Tensor:
         """(..., 22, 3) m -> (..., 66) normalised."""
-        return (j.flatten(-2) - self.joints_mean) / self.joints_std
+        return standardize(j.flatten(-2), self.joints_mean, self.joints_std)
 
     def denorm_joints(self, x: Tensor) -> Tensor:
         """(..., 66) normalised -> (..., 22, 3) m."""
-        return (x * self.joints_std + self.joints_mean).unflatten(-1, (NUM_JOINTS, 3))
+        return destandardize(x, self.joints_mean, self.joints_std).unflatten(-1, (NUM_JOINTS, 3))
 
     def norm_disp(self, d: Tensor) -> Tensor:
-        return d / self.disp_std
+        return standardize(d, 0.0, self.disp_std)
 
     def denorm_disp(self, x: Tensor) -> Tensor:
-        return x * self.disp_std
+        return destandardize(x, 0.0, self.disp_std)
 
 
 def _yaw_symmetric(mean: np.ndarray, sq: np.ndarray, xy: list[tuple[int, int]]) -> None:

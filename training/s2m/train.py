@@ -32,10 +32,32 @@ from tqdm import tqdm
 
 from edge.errors import ConfigError
 from s2m.baselines import double_integration
-from s2m.data import DataConfig, NormStats, WindowDataset, compute_stats, epoch_batches, eval_batches
-from s2m.data import Split, history_mask, load_split, prepare, synthetic_split, yaw_rotate
-from s2m.model import DISP_INPUTS, POSE_DIM, DispConfig, PoseConfig, S2MDenoiser, build_disp_model
-from s2m.model import build_pose_model, ddim_sample, displacement_loss, masked_mae
+from s2m.data import (
+    DataConfig,
+    NormStats,
+    Split,
+    WindowDataset,
+    compute_stats,
+    epoch_batches,
+    eval_batches,
+    history_mask,
+    load_split,
+    prepare,
+    synthetic_split,
+    yaw_rotate,
+)
+from s2m.model import (
+    DISP_INPUTS,
+    POSE_DIM,
+    DispConfig,
+    PoseConfig,
+    S2MDenoiser,
+    build_disp_model,
+    build_pose_model,
+    ddim_sample,
+    displacement_loss,
+    masked_mae,
+)
 
 log = logging.getLogger("s2m.train")
 Stage = Literal["pose", "disp"]

@@ -1,0 +1,157 @@
+"""edge.pose_stream: one pose per input frame after warm-up, history inpainting, continuous root, determinism."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from edge.config import WindowConfig
+from edge.model import PoseModel, load_manifest
+from edge.pose import PoseFrame
+from edge.pose_stream import StreamingPoseEstimator
+from edge.window import IX_CONTACT, AlignedFrame, InsoleWindow, WindowBuffer
+from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir  # noqa: F401 - shared fixture
+
+RATE_HZ = 30.0
+WINDOW = WindowConfig(rate_hz=RATE_HZ, window_frames=TINY_WINDOW)
+
+
+def _estimator(model_dir: Path, precision: str = "float") -> StreamingPoseEstimator:
+    run = dataclasses.replace(TINY_RUN, precision=precision)  # type: ignore[arg-type]
+    return StreamingPoseEstimator(PoseModel(load_manifest(model_dir, rate_hz=RATE_HZ), run, WINDOW))
+
+
+def _frames(model: PoseModel, n: int, seed: int = 0, skip: range = range(0)) -> list[AlignedFrame]:
+    """n aligned frames on the 30 Hz grid (index k at t = k / 30), insole channels drawn around the stats."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n):
+        if k in skip:
+            continue
+        feet = np.zeros((2, 30), np.float32)
+        ch = model.norm.insole_mean + model.norm.insole_std * rng.normal(size=50)
+        feet[:, :25] = ch.reshape(2, 25)
+        feet[:, IX_CONTACT] = [(k // 10) % 2, 1 - (k // 10) % 2]
+        out.append(AlignedFrame(index=k, t_s=k / RATE_HZ, feet=feet, stale=np.zeros(2, bool)))
+    return out
+
+
+def _stream(est: StreamingPoseEstimator, frames: list[AlignedFrame]) -> list[PoseFrame]:
+    """Feed frames through a WindowBuffer; update once the window is full, then every hop_frames frames."""
+    buf, poses, since = WindowBuffer(WINDOW), [], 0
+    for f in frames:
+        buf.append(f)
+        since += 1
+        window = buf.latest()
+        if window is not None and (est.windows_run == 0 or since >= est.hop_frames):
+            poses += est.update(window)
+            since = 0
+    return poses
+
+
+def test_stream_one_pose_per_frame_after_warmup(tiny_model_dir: Path) -> None:  # noqa: F811
+    est = _estimator(tiny_model_dir)
+    frames = _frames(est.model, 60)
+    poses = _stream(est, frames)
+    L = TINY_RUN.lookahead_frames
+    assert [p.index for p in poses] == list(range(60 - L))
+    assert [p.t_s for p in poses] == [f.t_s for f in frames[: 60 - L]]
+    assert all(p.joints_m.shape == (22, 3) and np.isfinite(p.joints_m).all() for p in poses)
+    assert est.windows_run == 1 + (60 - TINY_WINDOW) // TINY_RUN.hop_frames and est.restarts == 0
+    np.testing.assert_array_equal(poses[15].contact, frames[15].feet[:, IX_CONTACT] > 0.5)
+
+
+def test_stream_root_is_integrated_displacement_across_hops(tiny_model_dir: Path) -> None:  # noqa: F811
+    est = _estimator(tiny_model_dir)
+    poses = _stream(est, _frames(est.model, 60))
+    roots = np.stack([p.root_m for p in poses]).astype(np.float64)
+    vel = np.stack([p.root_velocity_m_s for p in poses]).astype(np.float64)
+    np.testing.assert_allclose(np.diff(roots, axis=0), vel[1:] / RATE_HZ, atol=1e-5)  # no jump at hop seams
+    assert roots[0, :2].tolist() == [0.0, 0.0]
+    assert poses[0].joints_m[:, 2].min() == pytest.approx(0.0, abs=1e-5)  # lowest joint starts on the floor
+
+
+def test_stream_history_is_previous_output(tiny_model_dir: Path) -> None:  # noqa: F811
+    est = _estimator(tiny_model_dir)
+    calls: list[dict[str, Any]] = []
+    sample = est.model.sample
+
+    def spy(ins: np.ndarray, known: np.ndarray, known_x0: np.ndarray) -> np.ndarray:
+        out = sample(ins, known, known_x0)
+        calls.append({"known": known.copy(), "known_x0": known_x0.copy(), "x0": out})
+        return out
+
+    est.model.sample = spy  # type: ignore[method-assign]
+    _stream(est, _frames(est.model, TINY_WINDOW + 2 * TINY_RUN.hop_frames))
+    hop, H = TINY_RUN.hop_frames, TINY_WINDOW - TINY_RUN.lookahead_frames - TINY_RUN.hop_frames
+    assert not calls[0]["known"].any() and len(calls) == 3
+    for prev, cur in zip(calls, calls[1:]):
+        assert cur["known"].sum() == H and cur["known"][:H].all()
+        np.testing.assert_array_equal(cur["known_x0"][:H], prev["x0"][hop : hop + H])
+        np.testing.assert_array_equal(cur["x0"][:H], prev["x0"][hop : hop + H])  # inpainted frames kept
+
+
+def test_stream_is_deterministic(tiny_model_dir: Path) -> None:  # noqa: F811
+    runs = [_stream(_estimator(tiny_model_dir), _frames(_estimator(tiny_model_dir).model, 40)) for _ in range(2)]
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a.joints_m, b.joints_m)
+
+
+def test_stream_gap_indices_follow_device_time(tiny_model_dir: Path) -> None:  # noqa: F811
+    est = _estimator(tiny_model_dir)
+    poses = _stream(est, _frames(est.model, 100, skip=range(40, 68)))  # no frame for 0.93 s
+    assert all(p.index == round(p.t_s * RATE_HZ) for p in poses)
+    idx = [p.index for p in poses]
+    assert idx == sorted(set(idx)) and idx[-1] == 100 - 1 - TINY_RUN.lookahead_frames
+    assert not set(range(40, 68)) & set(idx) and est.restarts == 0  # windows still share emitted frames
+
+
+def _window_at(first_frame: int) -> InsoleWindow:
+    feet = np.zeros((TINY_WINDOW, 2, 30), np.float32)
+    t_s = (first_frame + np.arange(TINY_WINDOW)) / RATE_HZ
+    return InsoleWindow(t_s=t_s, feet=feet, stale=np.zeros((TINY_WINDOW, 2), bool))
+
+
+def test_stream_long_gap_or_clock_reset_restarts_history(tiny_model_dir: Path) -> None:  # noqa: F811
+    est, L = _estimator(tiny_model_dir), TINY_RUN.lookahead_frames
+    first = est.update(_window_at(0))
+    later = est.update(_window_at(100))  # shares no frame with the last window: no history
+    assert est.restarts == 1 and len(later) == TINY_WINDOW - L
+    assert later[0].index == 100 and later[0].index - first[-1].index == 100 - (TINY_WINDOW - L - 1)
+    np.testing.assert_allclose(later[0].root_m - first[-1].root_m, later[0].root_velocity_m_s / RATE_HZ, atol=1e-5)
+    reset = est.update(_window_at(-50))  # device clock restarted: times went back
+    assert est.restarts == 2 and len(reset) == TINY_WINDOW - L and reset[0].index == later[-1].index + 1
+
+
+def test_stream_stale_frame_marks_hop_degraded(tiny_model_dir: Path) -> None:  # noqa: F811
+    est = _estimator(tiny_model_dir)
+    frames = _frames(est.model, 40)
+    frames[30] = dataclasses.replace(frames[30], stale=np.array([True, False]))
+    poses = _stream(est, frames)
+    assert not any(p.degraded for p in poses[:22])  # from windows that ended before frame 30
+    assert poses[-1].degraded
+
+
+def test_stream_wrong_window_length_and_repeat_window(tiny_model_dir: Path) -> None:  # noqa: F811
+    est = _estimator(tiny_model_dir)
+    feet = np.zeros((TINY_WINDOW, 2, 30), np.float32)
+    window = InsoleWindow(t_s=np.arange(TINY_WINDOW) / RATE_HZ, feet=feet, stale=np.zeros((TINY_WINDOW, 2), bool))
+    assert len(est.update(window)) == TINY_WINDOW - TINY_RUN.lookahead_frames
+    assert est.update(window) == []  # no new frame: nothing to emit, no model run
+    short = InsoleWindow(t_s=window.t_s[:10], feet=feet[:10], stale=window.stale[:10])
+    with pytest.raises(ValueError, match="needs window_frames = 24"):
+        est.update(short)
+
+
+def test_stream_int8_close_to_float(tiny_model_dir: Path) -> None:  # noqa: F811
+    f32, i8 = _estimator(tiny_model_dir), _estimator(tiny_model_dir, "int8")
+    frames = _frames(f32.model, 48)
+    a, b = _stream(f32, frames), _stream(i8, frames)
+    rel = [(p.joints_m - p.root_m) for p in a], [(p.joints_m - p.root_m) for p in b]
+    err_m = np.mean([np.linalg.norm(x - y, axis=-1).mean() for x, y in zip(*rel, strict=True)])
+    spread_m = np.mean([np.linalg.norm(x, axis=-1).mean() for x in rel[0]])
+    assert 0.0 < err_m < 0.05 * spread_m

@@ -1,0 +1,239 @@
+"""s2m-eval: window plan, autoregressive inpainting wiring, checkpoint loading, the CLI modes (evaluate.py,
+eval_report.py). Models are tiny and untrained (weights from a fixed seed), so the tests check plumbing and
+invariants, never accuracy."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from s2m import evaluate as ev
+from s2m.data import compute_stats, save_split, synthetic_split
+from s2m.eval_report import mean_curve, split_takes
+from s2m.model import build_disp_model, build_pose_model
+from s2m.train import load_config
+
+W = 12
+TINY = ["data.window=12", "pose.d_model=16", "pose.d_ff=16", "pose.n_layer=1", "disp.d_model=16", "disp.d_ff=16",
+        "disp.n_layer=1", "train.eval_ddim_steps=2", "pose.zero_terminal_snr=true"]  # fmt: skip
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread() -> object:
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def write_run(run_dir: Path, overrides: list[str] = (), with_disp: bool = True) -> Path:
+    """A run dir in s2m-train's checkpoint format (config, model_args, norm_stats, step), random weights."""
+    cfg = load_config(None, TINY + list(overrides))
+    stats = compute_stats(synthetic_split(3, 60, 1), True).state_dict()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(0)
+    stages = [("pose", build_pose_model(cfg.pose), cfg.pose)]
+    if with_disp:
+        stages.append(("disp", build_disp_model(cfg.disp), cfg.disp))
+    for stage, model, model_cfg in stages:
+        payload = {"stage": stage, "step": 7, "model_args": model_cfg.__dict__, "config": cfg.as_dict(),
+                   "model": model.state_dict() if model is not None else {}, "norm_stats": stats}  # fmt: skip
+        torch.save(payload, run_dir / f"{stage}.pt")
+    return run_dir
+
+
+@pytest.mark.parametrize(
+    ("frames", "history", "plan"),
+    [
+        (5, 6, [(0, 0)]),  # shorter than the window: one padded window
+        (12, 6, [(0, 0)]),
+        (20, 6, [(0, 0), (6, 6), (8, 10)]),  # the last window ends at the take's end, knowing 10 frames
+        (30, 6, [(0, 0), (6, 6), (12, 6), (18, 6)]),
+        (13, 0, [(0, 0), (1, 11)]),
+    ],
+)
+def test_window_plan_by_hand(frames: int, history: int, plan: list[tuple[int, int]]) -> None:
+    got = ev.window_plan(frames, W, history)
+    assert got == plan
+    covered = {f for s, k in got for f in range(s + k, s + W)}
+    assert covered >= set(range(frames))
+
+
+def test_window_plan_history_not_below_window() -> None:
+    with pytest.raises(ValueError, match="history"):
+        ev.window_plan(30, W, W)
+
+
+def test_reconstruct_shapes_and_batching_do_not_change_results(tmp_path: Path) -> None:
+    recon = ev.TorchReconstructor(write_run(tmp_path / "r"), history=4)
+    takes = [synthetic_split(1, n, 5).insole for n in (7, 12, 31)]
+    together = recon.reconstruct(takes)
+    assert [r.joints_m.shape for r in together] == [(7, 22, 3), (12, 22, 3), (31, 22, 3)]
+    assert all(
+        r.root_disp_m is not None and r.root_disp_m.shape == (len(x), 3) for r, x in zip(together, takes)
+    )
+    alone = recon.reconstruct(takes[:1])[0]  # the first take alone has the same take index and noise
+    np.testing.assert_allclose(alone.joints_m, together[0].joints_m, atol=1e-5)
+    again = recon.reconstruct(takes)
+    np.testing.assert_array_equal(again[2].joints_m, together[2].joints_m)  # seeded
+
+
+def test_reconstruct_gives_the_previous_window_as_known_history(tmp_path: Path, monkeypatch) -> None:
+    calls: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
+    real = ev.ddim_sample
+
+    def spy(model, insole, steps, known_mask=None, known_x0=None, noise=None, generator=None):  # type: ignore[no-untyped-def]
+        out = real(model, insole, steps, known_mask=known_mask, known_x0=known_x0, noise=noise)
+        calls.append((known_mask.clone(), known_x0.clone(), out.clone()))
+        return out
+
+    monkeypatch.setattr(ev, "ddim_sample", spy)
+    recon = ev.TorchReconstructor(write_run(tmp_path / "r"), steps=3, history=5)
+    recon.reconstruct([synthetic_split(1, 20, 3).insole])  # plan (0, 0), (7, 5), (8, 11)
+    assert [int(c[0].sum()) for c in calls] == [0, 5, 11]
+    first, second = calls[0][2][0], calls[1][2][0]
+    np.testing.assert_array_equal(calls[1][1][0, :5], first[7:12])
+    np.testing.assert_array_equal(calls[2][1][0, :11], torch.cat([first[8:12], second[5:12]]))
+    assert torch.equal(calls[2][2][0, :11], calls[2][1][0, :11])  # known frames come back unchanged
+
+
+def test_describe_names_the_paper_rows(tmp_path: Path) -> None:
+    assert ev.TorchReconstructor(write_run(tmp_path / "a")).describe() == "Ours / Ours (only IMU)"
+    mlp = write_run(tmp_path / "b", ["pose.kind=mlp", "pose.mlp_hidden=8", "disp.kind=double_integration"])
+    assert ev.TorchReconstructor(mlp).describe() == "MLP / Double Integration"
+    comb = ev.TorchReconstructor(write_run(tmp_path / "c", ["pose.combined_disp=true"], with_disp=False))
+    assert comb.describe() == "Ours / Combined" and comb.has_disp
+    assert ev.TorchReconstructor(write_run(tmp_path / "d", with_disp=False)).describe() == "Ours / no disp"
+
+
+def test_regression_and_double_integration_reconstruct(tmp_path: Path) -> None:
+    run = write_run(tmp_path / "r", ["pose.kind=transformer", "disp.kind=double_integration"])
+    r = ev.TorchReconstructor(run).reconstruct([synthetic_split(1, 25, 3).insole])[0]
+    assert r.joints_m.shape == (25, 22, 3) and np.isfinite(r.root_disp_m).all()
+
+
+def test_missing_run_dir_is_an_evaluation_error(tmp_path: Path) -> None:
+    with pytest.raises(ev.EvaluationError, match="no pose.pt"):
+        ev.open_reconstructor(tmp_path, None, None, 0, "best")
+
+
+class TorchPoseModel:
+    """PoseModel-shaped stand-in (edge.model.PoseModel's interface) over a tiny torch run: no ONNX export needed."""
+
+    def __init__(self, recon: ev.TorchReconstructor, hop: int, lookahead: int) -> None:
+        from types import SimpleNamespace
+
+        from edge.config import ModelConfig
+
+        self.r, st = recon, recon.stats
+        self.window_frames, self.state_dim = recon.window, recon.pose_cfg.state_dim
+        self.cfg = ModelConfig(steps=2, hop_frames=hop, lookahead_frames=lookahead)
+        self.manifest = SimpleNamespace(rate_hz=30.0)
+        self.norm = SimpleNamespace(
+            norm_insole=lambda x: st.norm_insole(torch.from_numpy(x)).numpy(),
+            denorm_joints=lambda x: st.denorm_joints(torch.from_numpy(x)).numpy(),
+            denorm_disp=lambda x: recon.disp_stats.denorm_disp(torch.from_numpy(x)).numpy(),
+        )
+
+    def sample(self, ins: np.ndarray, known: np.ndarray, known_x0: np.ndarray) -> np.ndarray:
+        g = torch.Generator().manual_seed(0)
+        x = ev.ddim_sample(self.r.pose, torch.from_numpy(ins)[None], 2, torch.from_numpy(known)[None],
+                           torch.from_numpy(known_x0)[None], generator=g)  # fmt: skip
+        return x[0].numpy()
+
+    def displacement(self, ins: np.ndarray) -> np.ndarray:
+        from s2m.model import DISP_INPUTS
+
+        with torch.no_grad():
+            return self.r.disp(torch.from_numpy(ins)[None][..., list(DISP_INPUTS["imu"])])[0].numpy()
+
+
+def test_streaming_adapter_runs_the_runtime_estimator_over_whole_takes(tmp_path: Path) -> None:
+    pytest.importorskip("edge.pose_stream")
+    recon = ev.TorchReconstructor(write_run(tmp_path / "r"))
+    stream = ev.StreamingReconstructor(TorchPoseModel(recon, hop=2, lookahead=3), "stream")
+    assert stream.history == W - 2 - 3
+    takes = [synthetic_split(1, n, 4).insole for n in (5, 23)]
+    recs = stream.reconstruct(takes)
+    for r, x in zip(recs, takes):
+        assert r.joints_m.shape == (len(x), 22, 3) and np.isfinite(r.joints_m).all()  # every frame emitted
+        np.testing.assert_allclose(r.joints_m[:, 0], 0.0, atol=1e-6)  # root-relative
+        assert r.root_disp_m is not None and r.root_disp_m[0].tolist() == [0.0, 0.0, 0.0]
+    # 23 frames + padding W + hop + L = 40: first window at frame 12, then one per hop until frame 22 is out
+    assert stream.windows_run > 0
+
+
+def test_manifest_dir_is_opened_as_an_exported_model(tmp_path: Path) -> None:
+    from edge.errors import ModelArtifactError
+
+    (tmp_path / "manifest.json").write_text("{}", encoding="utf-8")
+    with pytest.raises(ModelArtifactError, match="format_version"):
+        ev.open_reconstructor(tmp_path, None, None, 0, "best")
+
+
+def test_cli_split_writes_tables_figures_and_json_last_line(tmp_path: Path, capsys) -> None:
+    save_split(tmp_path / "test.npz", synthetic_split(3, 40, 9))
+    run_a = write_run(tmp_path / "a")
+    run_b = write_run(tmp_path / "b", ["pose.kind=mlp", "pose.mlp_hidden=8"])
+    out = tmp_path / "out"
+    rc = ev.main([str(run_a), str(run_b), "--data", str(tmp_path), "--out", str(out), "--reference", "1"])
+    assert rc == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    labels = list(result["models"])
+    assert labels[0] == "a: Ours / Ours (only IMU)" and labels[-1] == "ground truth (mocap)"
+    assert sum("K=200 (1 takes" in k for k in labels) == 1 and sum("K=2 (1 takes" in k for k in labels) == 1
+    m = result["models"][labels[0]]
+    assert m["metrics"]["mpjpe_cm"]["n"] == 3 and m["cost"]["steps"] == 2 and m["pose_step"] == 7
+    text = (out / "eval.md").read_text(encoding="utf-8")
+    assert "| b: MLP / Ours (only IMU) |" in text and "Table 3" in text
+    assert (out / "root_error.png").stat().st_size > 0 and (out / "leg_trajectories.png").stat().st_size > 0
+
+
+def test_split_takes_groups_categories() -> None:
+    split = synthetic_split(2, 30, 1)
+    object.__setattr__(split, "take_category", np.array(["walk", "dance (Indian)"]))
+    assert [t["group"] for t in split_takes(split, None)] == ["locomotion", "dance"]
+    assert len(split_takes(split, 1)) == 1
+
+
+def test_mean_curve_stops_where_too_few_takes_remain() -> None:
+    m = mean_curve([np.array([1.0, 2.0, 3.0]), np.array([3.0])], min_takes=1)
+    assert m.tolist() == [2.0, 2.0, 3.0]
+    assert mean_curve([np.array([1.0, 2.0, 3.0]), np.array([3.0])], min_takes=2).tolist() == [2.0]
+
+
+def test_json_ready_turns_nan_into_null() -> None:
+    assert (
+        json.dumps(ev.json_ready({"a": math.nan, "b": [np.float32(1.5)]}), allow_nan=False)
+        == '{"a": null, "b": [1.5]}'
+    )
+
+
+def test_clip_mode_runs_the_runtime_pipeline(tmp_path: Path) -> None:
+    from s2m.bvh import clip_to_bvh, write_bvh
+
+    from tests.training.synth_clips import standing_clip
+
+    bvh = tmp_path / "stand.bvh"
+    write_bvh(clip_to_bvh(standing_clip(3.0, fps=60.0)), bvh)
+    recon = ev.TorchReconstructor(write_run(tmp_path / "r"))
+    res = ev.reconstruct_clip(bvh, recon)
+    assert res["frames"] > 60 and res["mpjpe_cm"] > 0.0 and math.isfinite(res["mrpe_cm"])
+    assert res["skating_cm_s"] >= 0.0  # standing: both insoles loaded, contact frames exist
+
+
+MOTICON = ev.MOTICON_DIR / "230927_102231.txt"
+
+
+@pytest.mark.skipif(not MOTICON.is_file(), reason="shared Moticon recordings not present")
+def test_gait_check_on_a_real_walk_writes_bvh_and_reports(tmp_path: Path) -> None:
+    recon = ev.TorchReconstructor(write_run(tmp_path / "r"))
+    res = ev.gait_check(MOTICON, recon, tmp_path)
+    assert res["strikes_ref"] == 10 and res["cadence_ref_spm"] > 100.0  # the file's heel strikes (11, 21)
+    assert isinstance(res["pass"], bool) and Path(res["bvh"]).stat().st_size > 0

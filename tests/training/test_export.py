@@ -1,0 +1,123 @@
+"""s2m-export: ONNX vs torch parity, the manifest's fields and provenance, checkpoint checks, one normalisation."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from edge import model as edge_model  # noqa: E402
+from edge.errors import ModelArtifactError  # noqa: E402
+from edge.model import MANIFEST_FORMAT_VERSION, PoseModel, load_manifest, sha256_of  # noqa: E402
+from edge.skeleton import JOINT_NAMES  # noqa: E402
+from s2m import model as s2m_model  # noqa: E402
+from s2m.data import NormStats  # noqa: E402
+from s2m.export import FLOAT_TOLERANCE, find_checkpoints, load_models, main  # noqa: E402
+from s2m.train import load_checkpoint, save_checkpoint  # noqa: E402
+from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir, write_tiny_checkpoints  # noqa: E402,F401
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread() -> object:
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _torch_models(model_dir: Path) -> tuple[s2m_model.S2MDenoiser, torch.nn.Module, NormStats]:
+    m = json.loads((model_dir / "manifest.json").read_text(encoding="utf-8"))
+    ck = find_checkpoints(Path(m["training"]["pose_checkpoint"]["path"]).parent)
+    return load_models(ck)
+
+
+def test_export_float_sampler_matches_torch(tiny_model_dir: Path) -> None:  # noqa: F811
+    pose, disp, _ = _torch_models(tiny_model_dir)
+    rt = PoseModel(load_manifest(tiny_model_dir), TINY_RUN)
+    g = torch.Generator().manual_seed(3)
+    ins, x0_known = torch.randn(1, TINY_WINDOW, 50, generator=g), torch.randn(1, TINY_WINDOW, 66, generator=g)
+    known = torch.arange(TINY_WINDOW)[None] < 10
+    for steps in (1, 2, 4):
+        rt.timesteps = edge_model.ddim_timesteps(200, steps)
+        ref = s2m_model.ddim_sample(pose, ins, steps, known, x0_known, torch.from_numpy(rt.noise)[None])[0].numpy()
+        out = rt.sample(ins[0].numpy(), known[0].numpy(), x0_known[0].numpy())
+        assert np.abs(out - ref).max() <= FLOAT_TOLERANCE * np.abs(ref).max(), steps
+    with torch.no_grad():
+        ref_d = disp(ins[..., list(s2m_model.IMU_CHANNELS)])[0].numpy()
+    np.testing.assert_allclose(rt.displacement(ins[0].numpy()), ref_d, rtol=0, atol=1e-5 * np.abs(ref_d).max())
+
+
+def test_export_denoiser_one_step_matches_torch_at_every_timestep(tiny_model_dir: Path) -> None:  # noqa: F811
+    pose, _, _ = _torch_models(tiny_model_dir)
+    rt = PoseModel(load_manifest(tiny_model_dir), TINY_RUN)
+    ins, x_t = torch.randn(1, TINY_WINDOW, 50), torch.randn(1, TINY_WINDOW, 66)
+    known = torch.arange(TINY_WINDOW)[None] < 5
+    cond = rt.encode(ins[0].numpy())
+    for t in (0, 57, 199):
+        with torch.no_grad():
+            ref = pose.denoise(x_t, torch.tensor([t]), pose.encode_condition(ins), known)[0].numpy()
+        out = rt.denoise(x_t[0].numpy(), t, cond, known[0].numpy())
+        assert np.abs(out - ref).max() <= FLOAT_TOLERANCE * np.abs(ref).max(), t
+
+
+def test_export_manifest_fields_and_checksums(tiny_model_dir: Path) -> None:  # noqa: F811
+    m = json.loads((tiny_model_dir / "manifest.json").read_text(encoding="utf-8"))
+    assert m["format_version"] == MANIFEST_FORMAT_VERSION and tuple(m["joint_names"]) == JOINT_NAMES
+    assert (m["rate_hz"], m["window_frames"], m["state_dim"], m["opset"]) == (30.0, TINY_WINDOW, 66, 17)
+    assert (m["steps"], m["hop"], m["lookahead"]) == (2, 4, 2)
+    assert m["disp_input_channels"] == list(s2m_model.IMU_CHANNELS)
+    assert {k: len(v) for k, v in m["normalization"].items()} == {
+        "insole_mean": 50, "insole_std": 50, "joints_mean": 66, "joints_std": 66, "disp_mean": 3, "disp_std": 3}
+    assert m["io"]["encoder"]["outputs"] == {f"{kv}{i}": [1, 8, TINY_WINDOW, 2] for i in (0, 1) for kv in "kv"}
+    assert m["io"]["denoiser"]["inputs"]["x_t"] == [1, TINY_WINDOW, 66] and m["io"]["disp"]["outputs"]["disp"] == [1, TINY_WINDOW, 3]
+    assert m["quantization"]["int8"]["op_types"] == ["MatMul"] and m["quantization"]["float"] is None
+    assert m["training"]["config"]["data"]["source"] == "synthetic" and m["training"]["pose_checkpoint"]["step"] == 1
+    assert "sha" in m["git"] and len(m["diffusion"]["alpha_bar"]) == 200 and m["diffusion"]["alpha_bar"][-1] == 0.0
+    for role, f in m["files"].items():
+        assert sha256_of(tiny_model_dir / f["path"]) == f["sha256"], role
+    size = sum((tiny_model_dir / f["path"]).stat().st_size for f in m["files"].values())
+    assert size < 2_000_000
+    par = m["evaluation"]["export_parity"]
+    assert par["float"]["x0_max_rel_err"] <= FLOAT_TOLERANCE and par["int8"]["mpjpe_vs_float_cm"] > 0.0
+
+
+def test_export_cli_writes_model_dir(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    write_tiny_checkpoints(tmp_path / "ckpt", seed=1)
+    rc = main([str(tmp_path / "ckpt"), "--out", str(tmp_path / "m"), "--steps", "1", "--hop", "3",
+               "--lookahead", "0", "--parity-windows", "1"])  # fmt: skip
+    assert rc == 0 and json.loads(capsys.readouterr().out.strip().splitlines()[-1])["steps"] == 1
+    m = load_manifest(tmp_path / "m")
+    assert sorted(m.files) == ["denoiser", "disp", "encoder"] and m.raw["quantization"]["int8"] is None
+    assert not (tmp_path / "m.tmp").exists()
+
+
+def test_export_mismatched_norm_stats_raise(tmp_path: Path) -> None:
+    write_tiny_checkpoints(tmp_path / "ckpt")
+    ck = load_checkpoint(tmp_path / "ckpt" / "disp_best.pt")
+    ck["norm_stats"]["insole_std"] = ck["norm_stats"]["insole_std"] * 2.0
+    save_checkpoint(tmp_path / "ckpt" / "disp_best.pt", ck)
+    with pytest.raises(ModelArtifactError, match=r"disp_best\.pt: norm_stats\.insole_std differs"):
+        find_checkpoints(tmp_path / "ckpt")
+    with pytest.raises(ModelArtifactError, match=r"pose\.pt not found"):
+        find_checkpoints(tmp_path / "ckpt", latest=True)
+
+
+def test_norm_stats_use_the_runtime_normalisation(tiny_model_dir: Path) -> None:  # noqa: F811
+    """STYLE R11: training's torch NormStats and the runtime's numpy Normalization give the same arrays."""
+    _, _, stats = _torch_models(tiny_model_dir)
+    norm = edge_model.Normalization.from_manifest(load_manifest(tiny_model_dir))
+    x = np.random.default_rng(0).normal(size=(TINY_WINDOW, 50)).astype(np.float32)
+    np.testing.assert_array_equal(stats.norm_insole(torch.from_numpy(x)).numpy(), norm.norm_insole(x))
+    y = np.random.default_rng(1).normal(size=(TINY_WINDOW, 66)).astype(np.float32)
+    np.testing.assert_array_equal(stats.denorm_joints(torch.from_numpy(y)).numpy(), norm.denorm_joints(y))
+    d = y[:, :3]
+    np.testing.assert_array_equal(stats.denorm_disp(torch.from_numpy(d)).numpy(), norm.denorm_disp(d))
+
+
+@pytest.mark.parametrize("steps", [1, 2, 3, 4, 10, 200])
+def test_ddim_timesteps_runtime_equals_training(steps: int) -> None:
+    assert edge_model.ddim_timesteps(200, steps) == s2m_model.ddim_timesteps(200, steps)

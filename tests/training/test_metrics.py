@@ -1,0 +1,151 @@
+"""s2m.metrics: every metric against values computed by hand on tiny analytic motions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from s2m.metrics import (
+    cadence_spm,
+    foot_contact,
+    foot_skating_cm_s,
+    heel_strikes_s,
+    jitter_m_s3,
+    joint_errors_cm,
+    joint_velocity_errors_cm_s,
+    match_offsets_s,
+    root_drift_percent,
+    root_errors_cm,
+    step_times_s,
+    summarize,
+    take_metrics,
+)
+
+FPS = 30.0
+
+
+def _still(frames: int = 5) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    pose = rng.normal(0.0, 0.3, (22, 3))
+    return np.repeat(pose[None], frames, axis=0)
+
+
+def test_mpjpe_one_joint_off_by_5cm_averages_over_21_joints() -> None:
+    true = _still()
+    pred = true.copy()
+    pred[:, 1] += (0.03, 0.04, 0.0)  # |(3, 4, 0)| cm = 5 cm on one of the 21 non-root joints
+    assert joint_errors_cm(pred, true).mean() == pytest.approx(5.0 / 21.0)
+
+
+def test_mpjpe_root_offset_is_aligned_away() -> None:
+    true = _still()
+    assert joint_errors_cm(true + (0.5, -0.2, 1.0), true).max() == pytest.approx(0.0, abs=1e-9)
+
+
+def test_mpjpe_legs_counts_only_the_eight_leg_joints() -> None:
+    true = _still()
+    pred = true.copy()
+    pred[:, 3] += (0.0, 0.0, 0.08)  # LeftFoot, 8 cm
+    pred[:, 13] += (1.0, 0.0, 0.0)  # Head: not a leg joint
+    assert joint_errors_cm(pred, true, (1, 2, 3, 4, 5, 6, 7, 8)).mean() == pytest.approx(1.0)
+
+
+def test_mpjve_joint_drifting_1cm_per_frame_is_30cm_s() -> None:
+    true = _still(4)
+    pred = true.copy()
+    pred[:, 7, 0] += 0.01 * np.arange(4)  # RightFoot moves 1 cm/frame = 30 cm/s, the truth stands still
+    err = joint_velocity_errors_cm_s(pred, true, FPS)
+    assert err.shape == (3, 8)
+    assert err[:, 6] == pytest.approx([30.0] * 3)  # RightFoot is the 7th leg joint
+    assert err.mean() == pytest.approx(30.0 / 8)
+
+
+def test_mrpe_integrates_a_constant_displacement_bias() -> None:
+    true = np.zeros((4, 3))
+    pred = true + (0.01, 0.0, 0.0)  # 1 cm/frame: the root is off by 1, 2, 3, 4 cm
+    assert root_errors_cm(pred, true) == pytest.approx([1.0, 2.0, 3.0, 4.0])
+    assert root_errors_cm(pred, true).mean() == pytest.approx(2.5)
+
+
+def test_root_drift_is_end_error_over_path_length() -> None:
+    true = np.zeros((11, 3))
+    true[1:, 0] = 0.1  # 1 m straight ahead
+    pred = true.copy()
+    pred[5, 1] = 0.05  # one sideways slip of 5 cm
+    assert root_drift_percent(pred, true) == pytest.approx(5.0)
+    assert math.isnan(root_drift_percent(pred, true * 0.5))  # 0.5 m travelled: below the 1 m floor
+
+
+def test_foot_contact_thresholds_each_foot_force_channel() -> None:
+    insole = np.zeros((3, 50))
+    insole[:, 22] = (10.0, 31.0, 500.0)  # left total force
+    insole[:, 47] = (40.0, 0.0, 30.0)  # right total force (30 N is not above the threshold)
+    assert foot_contact(insole).tolist() == [[False, True], [True, False], [True, False]]
+
+
+def test_foot_skating_uses_the_slower_of_ankle_and_toe_in_contact() -> None:
+    world = np.zeros((4, 22, 3))
+    world[:, 3, 0] = 0.01 * np.arange(4)  # left ankle slides 1 cm/frame = 30 cm/s, left toe pinned
+    world[:, 7, 1] = world[:, 8, 1] = 0.02 * np.arange(4)  # right ankle and toe both slide 60 cm/s
+    contact = np.array([[True, True]] * 3 + [[True, False]])
+    # pairs: left 3 (pivot speed 0), right 2 (frames 0-1, 1-2: 60 cm/s) -> (0 * 3 + 60 * 2) / 5
+    assert foot_skating_cm_s(world, contact, FPS) == pytest.approx(24.0)
+    assert math.isnan(foot_skating_cm_s(world, np.zeros((4, 2), bool), FPS))
+
+
+def test_jitter_of_a_cubic_is_its_constant_jerk() -> None:
+    t = np.arange(6) / FPS
+    world = np.zeros((6, 22, 3))
+    world[..., 2] = (t**3)[:, None]  # jerk d^3/dt^3 t^3 = 6 m/s^3 for every joint
+    assert jitter_m_s3(world, FPS) == pytest.approx(6.0, rel=1e-6)
+    assert math.isnan(jitter_m_s3(world[:3], FPS))
+
+
+def _walking_ankles(seconds: float = 6.0, step_hz: float = 1.8) -> np.ndarray:
+    """Hips on +-Y, facing +X; ankles swing +-0.3 m forward in antiphase, one stride = 2 steps."""
+    t = np.arange(int(seconds * FPS)) / FPS
+    j = np.zeros((t.size, 22, 3))
+    j[:, 1, 1], j[:, 5, 1] = 0.1, -0.1  # LeftUpLeg, RightUpLeg
+    ph = 2 * np.pi * step_hz / 2 * t
+    j[:, 3, 0], j[:, 7, 0] = 0.3 * np.cos(ph), -0.3 * np.cos(ph)
+    return j
+
+
+def test_heel_strikes_at_forward_peaks_give_the_cadence() -> None:
+    left, right = heel_strikes_s(_walking_ankles(), FPS)
+    # left peaks at t = k / 0.9 s, right half a stride later; cadence 1.8 steps/s = 108 steps/min
+    assert np.diff(left) == pytest.approx([1 / 0.9] * (left.size - 1), abs=1.5 / FPS)
+    assert cadence_spm(np.concatenate([left, right])) == pytest.approx(108.0, rel=0.03)
+
+
+def test_heel_strikes_none_while_standing() -> None:
+    left, right = heel_strikes_s(_still(90), FPS)
+    assert left.size == right.size == 0
+
+
+def test_cadence_step_times_and_event_matching_by_hand() -> None:
+    strikes = np.array([1.0, 0.5, 1.5, 2.0])
+    assert cadence_spm(strikes) == pytest.approx(60.0 * 3 / 1.5)
+    assert step_times_s(strikes) == pytest.approx([0.5, 0.5, 0.5])
+    assert math.isnan(cadence_spm(np.array([1.0])))
+    assert match_offsets_s(np.array([1.0, 2.0, 9.0]), np.array([1.1, 1.95])) == pytest.approx([0.1, -0.05])
+
+
+def test_summarize_skips_nans_and_uses_population_std() -> None:
+    s = summarize([1.0, 3.0, math.nan])
+    assert (s.mean, s.std, s.n, str(s)) == (2.0, 1.0, 2, "2.0(1.0)")
+    assert summarize([math.nan]).n == 0 and str(summarize([])) == "n/a"
+
+
+def test_take_metrics_perfect_prediction_is_zero_error() -> None:
+    j = _walking_ankles(2.0)
+    disp = np.zeros((j.shape[0], 3))
+    disp[1:, 0] = 0.04
+    m = take_metrics(j, j, disp, disp, np.zeros((j.shape[0], 50)), FPS)
+    assert (
+        m["mpjpe_cm"] == m["mpjpe_legs_cm"] == m["mpjve_legs_cm_s"] == m["mrpe_cm"] == m["drift_pct"] == 0.0
+    )
+    assert math.isnan(m["skating_cm_s"])  # no force, no contact
+    without = take_metrics(j, j, None, disp, np.zeros((j.shape[0], 50)), FPS)
+    assert math.isnan(without["mrpe_cm"]) and without["jitter_m_s3"] == pytest.approx(m["jitter_m_s3"])

@@ -1,0 +1,415 @@
+"""``s2m-eval``: arbitrary-length reconstruction of held-out takes and the paper's tables and figures (§4).
+
+    s2m-eval RUN_DIR [RUN_DIR ...] [--split test] [--steps K] [--history H] [--out docs/results] [--limit N]
+             [--reference N]                    # also a K = T (200-step) pass over the first N takes
+    s2m-eval --clip BVH --model PATH            # one mocap clip: synth insoles -> runtime -> model -> metrics
+    s2m-eval --moticon [TXT ...] --model PATH   # real OpenGo walks: cadence/step times vs the file's events, BVH
+
+Reconstruction (paper §3.5, inpainting after [LDR*22; MDH*24]): a take of F frames is cut into windows of W
+frames; window n+1 starts H frames before window n ends and those H frames are given to the sampler as known
+history (DDIM inpainting: ``known_mask``/``known_x0``), the last window is aligned to the take's end (its known
+prefix is then longer than H). Displacements come from the displacement model on the same windows, each frame
+taken from the first window that predicts it as new, and are integrated over the whole take. A take shorter
+than W is edge-padded to W and cropped. Regression baselines (mlp, transformer) use the same windows without
+history. K defaults to the checkpoint's ``train.eval_ddim_steps`` (the few-step sampler the runtime uses).
+
+Every run prints one JSON object on its last line (STYLE R15). Metric definitions: :mod:`s2m.metrics`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import time
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from edge.errors import EdgeError
+from s2m.baselines import double_integration
+from s2m.data import NormStats, load_split
+from s2m.eval_report import ground_truth_row, split_takes, summary_of
+from s2m.eval_single import gait_check, reconstruct_clip
+from s2m.metrics import take_metrics
+from s2m.model import (
+    DISP_INPUTS,
+    POSE_DIM,
+    DispConfig,
+    PoseConfig,
+    S2MDenoiser,
+    build_disp_model,
+    build_pose_model,
+    ddim_sample,
+)
+from s2m.synth import DEFAULT_SHARED
+from s2m.train import load_checkpoint
+
+log = logging.getLogger(__name__)
+POSE_LABELS = {
+    "s2m": "Ours",
+    "s2m_std_xattn": "Ours w/o Insole MHA",
+    "mlp": "MLP",
+    "transformer": "Transformer",
+}
+DISP_LABELS = {"imu": "only IMU", "pressure": "only Pressure", "pressure_imu": "Pressure+IMU"}
+BATCH_WINDOWS = 64
+MOTICON_DIR = DEFAULT_SHARED / "data" / "insole" / "moticon_opengo"  # real walks, no ground truth
+
+
+class EvaluationError(EdgeError):
+    """A run directory, model directory or input that cannot be evaluated (names the path and the reason)."""
+
+
+@dataclass(frozen=True)
+class Reconstruction:
+    """One reconstructed take: joints_m (F, 22, 3) root-relative m (runtime world); root_disp_m (F, 3) m per
+    frame, None when the model has no displacement predictor."""
+
+    joints_m: np.ndarray
+    root_disp_m: np.ndarray | None
+
+
+class TakeReconstructor(Protocol):
+    """Anything that turns whole takes of raw insole frames (F, 50) at ``fps`` into reconstructions."""
+
+    label: str
+    window: int
+    fps: float
+    windows_run: int  # model windows run so far (cost accounting)
+
+    def reconstruct(self, insoles: Sequence[np.ndarray]) -> list[Reconstruction]: ...
+
+
+def window_plan(n_frames: int, window: int, history: int) -> list[tuple[int, int]]:
+    """(start, n_known) of every window covering frames 0..n_frames-1 (a take shorter than window: one padded
+    window at 0). Window n+1 starts ``history`` frames before window n ends; the last one ends at n_frames."""
+    if not 0 <= history < window:
+        raise ValueError(f"history = {history}: expected 0 <= history < window ({window})")
+    plan, done = [(0, 0)], window
+    while done < n_frames:
+        start = min(done - history, n_frames - window)
+        plan.append((start, done - start))
+        done = start + window
+    return plan
+
+
+def _pick_checkpoint(run_dir: Path, stage: str, which: str) -> Path | None:
+    names = [f"{stage}_best.pt", f"{stage}.pt"] if which == "best" else [f"{stage}.pt"]
+    return next((run_dir / n for n in names if (run_dir / n).is_file()), None)
+
+
+class TorchReconstructor:
+    """A training run dir (``pose[_best].pt`` + optional ``disp[_best].pt``) with K-step DDIM inpainting."""
+
+    def __init__(self, run_dir: str | Path, steps: int | None = None, history: int | None = None,
+                 seed: int = 0, checkpoint: str = "best") -> None:  # fmt: skip
+        run_dir = Path(run_dir)
+        pose_path = _pick_checkpoint(run_dir, "pose", checkpoint)
+        if pose_path is None:
+            raise EvaluationError(f"{run_dir}: no pose.pt / pose_best.pt (not a s2m-train run directory?)")
+        ck = load_checkpoint(pose_path)
+        self.pose_cfg = PoseConfig(**ck["model_args"])
+        self.pose = build_pose_model(self.pose_cfg)
+        self.pose.load_state_dict(ck["model"])
+        self.pose.eval()
+        self.stats = NormStats.from_state_dict(ck["norm_stats"])
+        self.config: dict[str, Any] = ck["config"]
+        self.pose_step = int(ck["step"])
+        self.window, self.fps = self.pose_cfg.window, float(self.config["data"]["fps"])
+        self.steps = steps if steps is not None else int(self.config["train"]["eval_ddim_steps"])
+        self.history = history if history is not None else self.window // 2
+        self.seed, self.windows_run = seed, 0
+        self.disp_cfg: DispConfig | None = None
+        self.disp: torch.nn.Module | None = None
+        self.disp_step: int | None = None
+        disp_path = _pick_checkpoint(run_dir, "disp", checkpoint)
+        if disp_path is not None:
+            dk = load_checkpoint(disp_path)
+            self.disp_cfg, self.disp_step = DispConfig(**dk["model_args"]), int(dk["step"])
+            self.disp = build_disp_model(self.disp_cfg)
+            self.disp_stats = NormStats.from_state_dict(dk["norm_stats"])
+            if self.disp is not None:
+                self.disp.load_state_dict(dk["model"])
+                self.disp.eval()
+        self.label = f"{run_dir.name}: {self.describe()}"
+
+    def describe(self) -> str:
+        """The paper's name of this pose/displacement combination (Tables 1-2)."""
+        pose = POSE_LABELS[self.pose_cfg.kind]
+        if self.pose_cfg.combined_disp:
+            return f"{pose} / Combined"
+        d = self.disp_cfg
+        if d is None:
+            return f"{pose} / no disp"
+        if d.kind != "transformer":
+            return f"{pose} / {'Double Integration' if d.kind == 'double_integration' else 'MLP'}"
+        return f"{pose} / Ours ({DISP_LABELS[d.inputs]}{', w/o Cumsum' if d.cumsum_weight == 0 else ''})"
+
+    @property
+    def has_disp(self) -> bool:
+        return self.pose_cfg.combined_disp or self.disp_cfg is not None
+
+    def _noise(self, take: int, win: int) -> torch.Tensor:
+        g = torch.Generator().manual_seed(zlib.crc32(f"{self.seed}/{take}/{win}".encode()))
+        return torch.randn(self.window, self.pose_cfg.state_dim, generator=g)
+
+    @torch.no_grad()
+    def _windows(self, ins_raw: np.ndarray, known: torch.Tensor, known_x0: torch.Tensor,
+                 noise: torch.Tensor) -> tuple[torch.Tensor, np.ndarray | None]:  # fmt: skip
+        """(B, W, 50) raw insole, (B, W) mask, (B, W, D) normalised history, (B, W, D) x_T ->
+        normalised pose state (B, W, D) and displacement (B, W, 3) m (None without a predictor)."""
+        ins = self.stats.norm_insole(torch.from_numpy(ins_raw))
+        if isinstance(self.pose, S2MDenoiser):
+            x = ddim_sample(self.pose, ins, self.steps, known_mask=known, known_x0=known_x0, noise=noise)
+        else:
+            x = self.pose(ins)
+        if self.pose_cfg.combined_disp:
+            return x, self.stats.denorm_disp(x[..., POSE_DIM:]).numpy()
+        if self.disp_cfg is None:
+            return x, None
+        if self.disp is None:
+            return x, double_integration(ins_raw, self.fps)
+        d_ins = self.disp_stats.norm_insole(torch.from_numpy(ins_raw))[
+            ..., list(DISP_INPUTS[self.disp_cfg.inputs])
+        ]
+        return x, self.disp_stats.denorm_disp(self.disp(d_ins)).numpy()
+
+    def reconstruct(self, insoles: Sequence[np.ndarray]) -> list[Reconstruction]:
+        """Reconstruct whole takes; the n-th windows of all takes run as one batch (takes are independent)."""
+        W, D = self.window, self.pose_cfg.state_dim
+        plans = [window_plan(len(x), W, self.history) for x in insoles]
+        padded = [
+            np.pad(x, ((0, max(0, W - len(x))), (0, 0)), mode="edge").astype(np.float32) for x in insoles
+        ]
+        state = [torch.zeros(len(p), D) for p in padded]
+        disp = [np.zeros((len(p), 3), np.float32) for p in padded]
+        for n in range(max(len(p) for p in plans)):
+            active = [i for i, p in enumerate(plans) if n < len(p)]
+            self.windows_run += len(active)
+            for c in range(0, len(active), BATCH_WINDOWS):
+                chunk = active[c : c + BATCH_WINDOWS]
+                se = [plans[i][n] for i in chunk]
+                known = torch.arange(W)[None, :] < torch.tensor([k for _, k in se])[:, None]
+                x, d = self._windows(np.stack([padded[i][s : s + W] for i, (s, _) in zip(chunk, se)]), known,
+                                     torch.stack([state[i][s : s + W] for i, (s, _) in zip(chunk, se)]),
+                                     torch.stack([self._noise(i, n) for i in chunk]))  # fmt: skip
+                for b, (i, (s, k)) in enumerate(zip(chunk, se)):
+                    state[i][s + k : s + W] = x[b, k:]
+                    if d is not None:
+                        disp[i][s + k : s + W] = d[b, k:]
+        out = []
+        for x, st, dp in zip(insoles, state, disp):
+            joints = self.stats.denorm_joints(st[: len(x), :POSE_DIM]).numpy()
+            out.append(Reconstruction(joints, dp[: len(x)] if self.has_disp else None))
+        return out
+
+
+class StreamingReconstructor:
+    """The runtime's path: an exported model (``edge.model.PoseModel``, ONNX + manifest.json) driven hop by hop
+    by ``edge.pose_stream.StreamingPoseEstimator`` exactly as edge-run streams (K, hop, lookahead from
+    ``edge.config.ModelConfig``). Takes are edge-padded at the end so the lookahead's last frames get emitted.
+
+    ``model`` is anything PoseModel-shaped (window_frames, cfg, manifest.rate_hz, norm, sample, displacement).
+    """
+
+    def __init__(self, model: Any, label: str) -> None:
+        self.model, self.label = model, label
+        self.window, self.fps = int(model.window_frames), float(model.manifest.rate_hz)
+        self.hop, self.lookahead, self.steps = (
+            model.cfg.hop_frames,
+            model.cfg.lookahead_frames,
+            model.cfg.steps,
+        )
+        self.history = self.window - self.hop - self.lookahead
+        self.windows_run = 0
+
+    @classmethod
+    def from_dir(cls, model_dir: str | Path, steps: int | None) -> StreamingReconstructor:
+        """Load and verify ``model_dir`` against the runtime's default window/model config (K = --steps)."""
+        from edge.config import ModelConfig, WindowConfig
+        from edge.model import PoseModel
+
+        cfg = ModelConfig(dir=str(model_dir), **({"steps": steps} if steps is not None else {}))
+        return cls(
+            PoseModel.from_config(cfg, WindowConfig()), f"{Path(model_dir).name}: onnx stream K={cfg.steps}"
+        )
+
+    def reconstruct(self, insoles: Sequence[np.ndarray]) -> list[Reconstruction]:
+        from edge.config import WindowConfig
+        from edge.pose_stream import StreamingPoseEstimator
+        from edge.window import FOOT_VECTOR_SIZE, IX_CONTACT, IX_FORCE, SL_QUAT, AlignedFrame, WindowBuffer
+
+        W, out = self.window, []
+        for x in insoles:
+            est = StreamingPoseEstimator(self.model)
+            buf = WindowBuffer(WindowConfig(rate_hz=self.fps, window_frames=W, capacity_frames=2 * W))
+            world = np.full((len(x), 22, 3), np.nan, np.float32)
+            for f, row in enumerate(np.pad(x, ((0, W + self.hop + self.lookahead), (0, 0)), mode="edge")):
+                feet = np.zeros((2, FOOT_VECTOR_SIZE), np.float32)
+                feet[:, :25] = row.reshape(2, 25)
+                feet[:, SL_QUAT.start] = 1.0  # identity orientation: the channels hold world acc already
+                feet[:, IX_CONTACT] = feet[:, IX_FORCE] > 30.0
+                buf.append(AlignedFrame(f, f / self.fps, feet, np.zeros(2, bool)))
+                if f + 1 >= W and (f + 1 - W) % self.hop == 0:
+                    self.windows_run += 1
+                    for p in est.update(buf.latest()):
+                        if p.index < len(x):
+                            world[p.index] = p.joints_m
+                    if np.isfinite(world[-1, 0, 0]):
+                        break
+            root = world[:, 0]
+            disp = np.zeros_like(root)
+            disp[1:] = np.diff(root, axis=0)
+            out.append(Reconstruction(world - root[:, None], disp))
+        return out
+
+
+def open_reconstructor(path: str | Path, steps: int | None, history: int | None, seed: int,
+                       checkpoint: str) -> TakeReconstructor:  # fmt: skip
+    """A training run dir (torch) or an exported model dir (manifest.json: ONNX via edge.pose_stream)."""
+    p = Path(path)
+    if (p / "manifest.json").is_file():
+        return StreamingReconstructor.from_dir(p, steps)
+    return TorchReconstructor(p, steps, history, seed, checkpoint)
+
+
+def evaluate_takes(recon: TakeReconstructor, takes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Reconstruct and score every take; per-take metrics, Summary per metric (over takes) and cost."""
+    t0, w0 = time.perf_counter(), recon.windows_run
+    recs = recon.reconstruct([t["insole"] for t in takes])
+    wall, n_win = time.perf_counter() - t0, recon.windows_run - w0
+    per_take = []
+    for t, r in zip(takes, recs):
+        m = take_metrics(r.joints_m, t["joints"], r.root_disp_m, t["root_disp"], t["insole"], recon.fps)
+        per_take.append({"name": t["name"], "group": t["group"], "frames": len(t["insole"]), **m})
+    cost = {"wall_s": round(wall, 3), "s_per_take": round(wall / max(len(takes), 1), 4),
+            "ms_per_window": round(1000 * wall / max(n_win, 1), 2), "windows": n_win,
+            "s_per_data_minute": round(wall / max(sum(p["frames"] for p in per_take) / recon.fps / 60, 1e-9), 2)}  # fmt: skip
+    return {"label": recon.label, "per_take": per_take, "recs": recs, "cost": cost,
+            "summary": summary_of(per_take)}  # fmt: skip
+
+
+def _results(paths: list[str], args: argparse.Namespace, takes: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Few-step results of every model, plus the K = T reference rows over the first ``--reference`` takes."""
+    results = []
+    for p in paths:
+        recon = open_reconstructor(p, args.steps, args.history, args.seed, args.checkpoint)
+        res = evaluate_takes(recon, takes)
+        res["cost"].update(steps=getattr(recon, "steps", None), history=getattr(recon, "history", None))
+        res["meta"] = {
+            "pose_step": getattr(recon, "pose_step", None),
+            "disp_step": getattr(recon, "disp_step", None),
+        }
+        results.append(res)
+        log.info("%s: %s", recon.label, {k: str(v) for k, v in res["summary"].items()})
+        if args.reference and isinstance(recon, TorchReconstructor) and isinstance(recon.pose, S2MDenoiser):
+            pick = sorted(
+                {int(i) for i in np.linspace(0, len(takes) - 1, min(args.reference, len(takes))).round()}
+            )
+            per = [res["per_take"][i] for i in pick]  # spread over the split: both categories
+            tag = f"({len(pick)} takes spread over the split)"
+            results.append({"label": f"{recon.label} K={recon.steps} {tag}", "cost": {}, "per_take": per,
+                            "summary": summary_of(per)})  # fmt: skip
+            recon.steps = recon.pose_cfg.diffusion_steps
+            ref = evaluate_takes(recon, [takes[i] for i in pick])
+            ref["label"] = f"{recon.label} K={recon.steps} {tag}"
+            ref["cost"].update(steps=recon.steps, history=recon.history)
+            ref.pop("recs")
+            results.append(ref)
+    return results
+
+
+def _run_split(args: argparse.Namespace) -> dict[str, Any]:
+    from s2m.eval_report import json_summary, write_report
+
+    first = open_reconstructor(args.runs[0], args.steps, args.history, args.seed, args.checkpoint)
+    data_dir = Path(args.data or getattr(first, "config", {}).get("data", {}).get("dir", "datasets/synth_v1"))
+    takes = split_takes(load_split(data_dir / f"{args.split}.npz"), args.limit)
+    results = _results(args.runs, args, takes) + [ground_truth_row(takes, first.fps)]
+    header = (f"# s2m-eval: {data_dir}/{args.split}.npz, {len(takes)} takes, "
+              f"{sum(len(t['insole']) for t in takes) / first.fps / 60:.1f} min\n\n"
+              "Whole takes reconstructed with autoregressive DDIM inpainting (window W, history H); metric "
+              "definitions in training/s2m/metrics.py. mean(std) over takes.")  # fmt: skip
+    files = write_report(results, takes, first.fps, Path(args.out), header)
+    return {
+        "split": args.split,
+        "takes": len(takes),
+        "models": json_summary(results),
+        "files": [str(f) for f in files],
+    }
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="s2m-eval", description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="*", help="training run dirs (or exported model dirs) to compare")
+    ap.add_argument("--split", default="test", help="split npz under the data dir (default test)")
+    ap.add_argument("--data", help="data dir (default: the first checkpoint's data.dir)")
+    ap.add_argument(
+        "--steps", type=int, help="DDIM steps K (default: the checkpoint's train.eval_ddim_steps)"
+    )
+    ap.add_argument("--history", type=int, help="inpainting history H, frames (default W // 2)")
+    ap.add_argument(
+        "--reference", type=int, default=0, metavar="N", help="also K = T steps on the first N takes"
+    )
+    ap.add_argument("--limit", type=int, help="only the first N takes")
+    ap.add_argument("--checkpoint", choices=("best", "latest"), default="best")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    ap.add_argument("--out", default="docs/results", help="folder for eval.md, PNGs and BVHs")
+    ap.add_argument("--clip", type=Path, help="one mocap BVH end to end (needs --model)")
+    ap.add_argument(
+        "--moticon", nargs="*", type=Path, help="real OpenGo exports (none given: the shared walks)"
+    )
+    ap.add_argument("--model", help="run dir or exported model dir for --clip / --moticon")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point (``s2m-eval``); see the module docstring."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    torch.set_num_threads(args.threads)
+    try:
+        if args.clip is not None or args.moticon is not None:
+            if not args.model:
+                raise EvaluationError("--clip / --moticon need --model RUN_DIR|MODEL_DIR")
+            recon = open_reconstructor(args.model, args.steps, args.history, args.seed, args.checkpoint)
+            if args.clip is not None:
+                result: dict[str, Any] = reconstruct_clip(args.clip, recon, args.seed)
+            else:
+                files = args.moticon or sorted(Path(MOTICON_DIR).glob("*.txt"))
+                out = Path(args.out) / "moticon"
+                out.mkdir(parents=True, exist_ok=True)
+                walks = [gait_check(f, recon, out) for f in files]
+                result = {"model": recon.label, "walks": walks, "pass": all(w["pass"] for w in walks)}
+        elif args.runs:
+            result = _run_split(args)
+        else:
+            raise EvaluationError("give RUN_DIR(s), or --clip BVH / --moticon with --model")
+    except (EdgeError, OSError, ValueError) as e:
+        log.error("%s", e)
+        return 2
+    print(json.dumps(json_ready(result), allow_nan=False))
+    return 0
+
+
+def json_ready(o: object) -> object:
+    """o with NaN/inf floats as None and numpy scalars as Python ones (strict JSON, STYLE R15)."""
+    if isinstance(o, dict):
+        return {str(k): json_ready(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [json_ready(v) for v in o]
+    if isinstance(o, np.generic):
+        o = o.item()
+    return None if isinstance(o, float) and not math.isfinite(o) else o
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

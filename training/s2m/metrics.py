@@ -1,0 +1,211 @@
+"""Evaluation metrics of Step2Motion (paper §4.2) plus drift, foot skating, jitter and gait timing, in numpy.
+
+Conventions (every function): frames at ``fps`` Hz; joints ``(F, 22, 3)`` metres in the runtime world frame
+(X forward, Y left, Z up), :data:`edge.skeleton.JOINT_NAMES` order; root displacement ``(F, 3)`` metres per
+frame (row f = root(f) - root(f - 1), row 0 = 0 at a take's start); insole ``(F, 50)`` raw channels.
+
+Pose metrics are *root aligned* (paper §4.2): each pose is made root-relative (the root joint subtracted)
+before comparison, so the root itself never counts and MPJPE averages the J - 1 = 21 other joints.
+- MPJPE (cm): mean over frames and the 21 non-root joints of |p_hat - p|.
+- MPJPE_legs (cm): the same over the 8 leg joints (hip, knee, ankle, toe of each leg).
+- MPJVE_legs (cm/s): mean over frame pairs and leg joints of |v_hat - v|, v = (p(f+1) - p(f)) * fps.
+- MRPE (cm): mean over frames of |r_hat(f) - r(f)|, r(f) = sum_{i<=f} d(i) integrated over the whole take.
+- root drift (%): horizontal |r_hat(F-1) - r(F-1)| over the horizontal path length of r, x 100; NaN for takes
+  that travel less than ``min_distance_m`` (in-place dance would divide by ~0).
+- foot skating (cm/s): mean over in-contact frame pairs (insole total force > 30 N on both frames, the runtime's
+  ``orientation.contact_force_n``) of the horizontal speed of that foot's pivot, min(ankle, toe) speed.
+- jitter (m/s^3): mean over frames and all 22 joints of the jerk magnitude |third difference| * fps^3.
+- heel strikes: per foot, the peaks of the ankle's forward offset from the root along the body heading (Zeni
+  et al. 2008, the foot is furthest ahead of the pelvis at heel strike); cadence and step times follow.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import find_peaks
+
+from edge.skeleton import JOINT_INDEX, LEFT_LEG_JOINTS, NUM_JOINTS, RIGHT_LEG_JOINTS
+from edge.window import IX_FORCE, MODEL_CHANNELS_PER_FOOT
+
+NON_ROOT_JOINTS: tuple[int, ...] = tuple(range(1, NUM_JOINTS))
+LEG_JOINTS: tuple[int, ...] = LEFT_LEG_JOINTS + RIGHT_LEG_JOINTS
+FOOT_JOINTS: tuple[tuple[int, int], ...] = (  # (ankle, toe) per foot, left then right
+    (JOINT_INDEX["LeftFoot"], JOINT_INDEX["LeftToeBase"]),
+    (JOINT_INDEX["RightFoot"], JOINT_INDEX["RightToeBase"]),
+)
+CONTACT_FORCE_N = 30.0  # = edge OrientationConfig.contact_force_n
+FORCE_CHANNELS: tuple[int, int] = (IX_FORCE, MODEL_CHANNELS_PER_FOOT + IX_FORCE)
+
+
+def root_aligned(joints_m: np.ndarray) -> np.ndarray:
+    """(F, 22, 3) -> (F, 22, 3): every pose minus its own root joint."""
+    return joints_m - joints_m[:, :1, :]
+
+
+def joint_errors_cm(
+    pred_m: np.ndarray, true_m: np.ndarray, joints: tuple[int, ...] = NON_ROOT_JOINTS
+) -> np.ndarray:
+    """(F, len(joints)) root-aligned Euclidean joint errors, cm."""
+    diff = root_aligned(pred_m)[:, joints] - root_aligned(true_m)[:, joints]
+    return np.linalg.norm(diff, axis=-1) * 100.0
+
+
+def joint_velocity_errors_cm_s(pred_m: np.ndarray, true_m: np.ndarray, fps: float,
+                               joints: tuple[int, ...] = LEG_JOINTS) -> np.ndarray:  # fmt: skip
+    """(F - 1, len(joints)) root-aligned joint velocity errors, cm/s (forward differences)."""
+    v_pred = np.diff(root_aligned(pred_m)[:, joints], axis=0) * fps
+    v_true = np.diff(root_aligned(true_m)[:, joints], axis=0) * fps
+    return np.linalg.norm(v_pred - v_true, axis=-1) * 100.0
+
+
+def root_positions_m(root_disp_m: np.ndarray) -> np.ndarray:
+    """(F, 3) root trajectory from per-frame displacements: r(f) = sum_{i<=f} d(i), r starts at d(0)."""
+    return np.cumsum(root_disp_m.astype(np.float64), axis=0)
+
+
+def root_errors_cm(pred_disp_m: np.ndarray, true_disp_m: np.ndarray) -> np.ndarray:
+    """(F,) accumulated root position error over the take, cm (the Fig. 6 curve; its mean is the MRPE)."""
+    return np.linalg.norm(root_positions_m(pred_disp_m) - root_positions_m(true_disp_m), axis=-1) * 100.0
+
+
+def root_drift_percent(
+    pred_disp_m: np.ndarray, true_disp_m: np.ndarray, min_distance_m: float = 1.0
+) -> float:
+    """Horizontal end-of-take root error as % of the horizontal distance travelled; NaN below min_distance_m."""
+    path_m = float(np.linalg.norm(true_disp_m[:, :2].astype(np.float64), axis=-1).sum())
+    if path_m < min_distance_m:
+        return math.nan
+    end_err = root_positions_m(pred_disp_m)[-1, :2] - root_positions_m(true_disp_m)[-1, :2]
+    return float(np.linalg.norm(end_err)) / path_m * 100.0
+
+
+def global_joints_m(rel_joints_m: np.ndarray, root_disp_m: np.ndarray) -> np.ndarray:
+    """(F, 22, 3) world joints: root-relative pose + the integrated root trajectory (starting at the origin)."""
+    return rel_joints_m + root_positions_m(root_disp_m)[:, None, :]
+
+
+def foot_contact(insole: np.ndarray, threshold_n: float = CONTACT_FORCE_N) -> np.ndarray:
+    """(F, 2) bool, left/right: the insole's total force channel above threshold_n (N)."""
+    return insole[:, list(FORCE_CHANNELS)] > threshold_n
+
+
+def foot_skating_cm_s(world_joints_m: np.ndarray, contact: np.ndarray, fps: float) -> float:
+    """Mean horizontal speed (cm/s) of each foot's pivot, min(ankle, toe), over its in-contact frame pairs.
+
+    Args:
+        world_joints_m: (F, 22, 3) global joints (root trajectory included).
+        contact: (F, 2) bool per foot; a pair (f, f+1) counts when the foot is in contact on both.
+    Returns:
+        cm/s, NaN when no foot is ever in contact for two consecutive frames.
+    """
+    speeds = []
+    for foot, (ankle, toe) in enumerate(FOOT_JOINTS):
+        both = contact[:-1, foot] & contact[1:, foot]
+        v = np.linalg.norm(np.diff(world_joints_m[:, [ankle, toe], :2], axis=0), axis=-1) * fps  # (F-1, 2)
+        speeds.append(v.min(axis=1)[both])
+    pooled = np.concatenate(speeds)
+    return float(pooled.mean() * 100.0) if pooled.size else math.nan
+
+
+def jitter_m_s3(world_joints_m: np.ndarray, fps: float) -> float:
+    """Mean jerk magnitude over frames and joints, m/s^3 (third finite difference x fps^3); NaN if F < 4."""
+    if world_joints_m.shape[0] < 4:
+        return math.nan
+    jerk = np.diff(world_joints_m.astype(np.float64), n=3, axis=0) * fps**3
+    return float(np.linalg.norm(jerk, axis=-1).mean())
+
+
+def heading_rad(joints_m: np.ndarray) -> np.ndarray:
+    """(F,) body heading about Z from the hip line (left hip - right hip is the body's +Y), as edge.pose."""
+    left_minus_right = joints_m[:, LEFT_LEG_JOINTS[0]] - joints_m[:, RIGHT_LEG_JOINTS[0]]
+    return np.arctan2(-left_minus_right[:, 0], left_minus_right[:, 1])
+
+
+def heel_strikes_s(joints_m: np.ndarray, fps: float, min_interval_s: float = 0.35,
+                   prominence_m: float = 0.08) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Heel-strike times (s from frame 0) of the (left, right) foot from a reconstructed pose sequence.
+
+    Zeni's coordinate method: a foot strikes when its ankle is furthest ahead of the root along the body
+    heading. Peaks must be ``prominence_m`` high (standing makes none) and ``min_interval_s`` apart (a stride
+    is two steps, so this is loose). The heading is smoothed over 1 s to ignore the pelvis' own yaw swing.
+    """
+    rel = root_aligned(joints_m)
+    yaw = heading_rad(rel)
+    k = max(1, round(fps))
+    c = np.convolve(np.cos(yaw), np.ones(k) / k, mode="same")
+    s = np.convolve(np.sin(yaw), np.ones(k) / k, mode="same")
+    fwd = np.stack([c, s], axis=1) / np.maximum(np.hypot(c, s), 1e-9)[:, None]  # (F, 2) unit heading
+    out = []
+    for ankle, _ in FOOT_JOINTS:
+        ahead = np.einsum("fk,fk->f", rel[:, ankle, :2], fwd)
+        peaks, _ = find_peaks(ahead, prominence=prominence_m, distance=max(1, int(min_interval_s * fps)))
+        out.append(peaks / fps)
+    return out[0], out[1]
+
+
+def cadence_spm(strikes_s: np.ndarray) -> float:
+    """Steps per minute from the merged heel-strike times of both feet: 60 (n - 1) / span; NaN if n < 2."""
+    t = np.sort(np.asarray(strikes_s, dtype=np.float64))
+    if t.size < 2 or t[-1] <= t[0]:
+        return math.nan
+    return 60.0 * (t.size - 1) / (t[-1] - t[0])
+
+
+def step_times_s(strikes_s: np.ndarray) -> np.ndarray:
+    """(n - 1,) times between consecutive heel strikes of either foot, s."""
+    return np.diff(np.sort(np.asarray(strikes_s, dtype=np.float64)))
+
+
+def match_offsets_s(reference_s: np.ndarray, detected_s: np.ndarray, tolerance_s: float = 0.25) -> np.ndarray:
+    """(n_matched,) detected - reference time of each reference event's nearest detection within tolerance."""
+    if detected_s.size == 0:
+        return np.zeros(0)
+    idx = np.abs(detected_s[None, :] - reference_s[:, None]).argmin(axis=1)
+    off = detected_s[idx] - reference_s
+    return off[np.abs(off) <= tolerance_s]
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Mean and standard deviation (population, ddof 0) of per-take values, NaNs skipped; n counted values."""
+
+    mean: float
+    std: float
+    n: int
+
+    def __str__(self) -> str:
+        return "n/a" if self.n == 0 else f"{self.mean:.1f}({self.std:.1f})"
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {"mean": round(self.mean, 4), "std": round(self.std, 4), "n": self.n}
+
+
+def summarize(values: list[float] | np.ndarray) -> Summary:
+    """Summary over the finite entries of values."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return Summary(math.nan, math.nan, 0)
+    return Summary(float(v.mean()), float(v.std()), int(v.size))
+
+
+def take_metrics(pred_joints_m: np.ndarray, true_joints_m: np.ndarray, pred_disp_m: np.ndarray | None,
+                 true_disp_m: np.ndarray, insole: np.ndarray, fps: float) -> dict[str, float]:  # fmt: skip
+    """Every metric of one take (keys carry the unit). Without a displacement model the root-dependent
+    metrics (MRPE, drift) are NaN and skating/jitter use the ground-truth root trajectory."""
+    disp = pred_disp_m if pred_disp_m is not None else true_disp_m
+    world = global_joints_m(pred_joints_m, disp)
+    nan = math.nan
+    vel = joint_velocity_errors_cm_s(pred_joints_m, true_joints_m, fps)
+    return {
+        "mpjpe_cm": float(joint_errors_cm(pred_joints_m, true_joints_m).mean()),
+        "mpjpe_legs_cm": float(joint_errors_cm(pred_joints_m, true_joints_m, LEG_JOINTS).mean()),
+        "mpjve_legs_cm_s": float(vel.mean()) if vel.size else nan,
+        "mrpe_cm": float(root_errors_cm(pred_disp_m, true_disp_m).mean()) if pred_disp_m is not None else nan,
+        "drift_pct": root_drift_percent(pred_disp_m, true_disp_m) if pred_disp_m is not None else nan,
+        "skating_cm_s": foot_skating_cm_s(world, foot_contact(insole), fps),
+        "jitter_m_s3": jitter_m_s3(world, fps),
+    }
