@@ -1,9 +1,17 @@
-"""``edge-run --bench``: per-stage latency and throughput on the bundled (or configured) recording.
+"""``edge-run --bench``: per-stage latency, end-to-end latency, real-time factor and peak RSS.
 
-Stages are timed separately with ``perf_counter``: ingest (text parse + source delivery, per sample),
-orientation (per sample), alignment (per sample), sink (OSC encode + UDP send, per output frame). The run
-is as fast as possible (speed 0), repeated until ``min_data_s`` of data went through. The last line printed
-is one JSON object. Run it pinned to one core: ``taskset -c 0 edge-run --bench``.
+Two passes over the bundled (or configured) recording, with the runtime's own stages:
+
+1. **Compute** (as fast as possible, one thread, every stage timed with ``perf_counter``): ingest (text parse
+   + source delivery, per sample), orientation and alignment (per sample), telemetry OSC (per frame),
+   inference (model per hop: encoder + K denoising steps + displacement), pose sinks (foot lock + /loco pose +
+   VRChat + VMC encode and UDP send, per pose). ``compute_per_frame`` adds, per output frame, a hop's
+   inference divided by the hop plus one pose's sinks plus the frame's share of ingest/orientation/alignment.
+2. **Real time** (speed 1, the threaded pose worker as ``edge-run`` runs it): end-to-end latency from the
+   read of the sample that completes a hop to the last pose sink's send. The hop and lookahead add
+   ``(hop + lookahead) / rate`` of data delay on top; it is reported separately.
+
+The last line printed is one JSON object. Pin it to one core: ``taskset -c 0 edge-run --bench --threads 1``.
 """
 
 from __future__ import annotations
@@ -15,100 +23,171 @@ import resource
 import socket
 import time
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
-from edge.config import EdgeConfig, OscConfig
+from edge.config import EdgeConfig
+from edge.foot_lock import FootLock
+from edge.kinematics import PoseSolver
+from edge.model import PoseModel
 from edge.orientation import OrientationFilter
+from edge.pose_stream import StreamingPoseEstimator
 from edge.sinks.osc_loco_sink import LocoOscSink
+from edge.sinks.osc_pose_sink import LocoPoseSink
+from edge.sinks.osc_vmc_sink import VmcSink
+from edge.sinks.osc_vrchat_sink import VrchatSink
 from edge.sources import open_source
-from edge.window import FootAligner, foot_vector
+from edge.window import FootAligner, WindowBuffer, foot_vector
 
 
-def _percentiles_us(values_s: list[float]) -> dict[str, float]:
+def _percentiles_ms(values_s: list[float]) -> dict[str, float]:
     if not values_s:
-        return {"p50_us": 0.0, "p95_us": 0.0, "p99_us": 0.0, "n": 0}
-    a = np.asarray(values_s) * 1e6
+        return {"p50_ms": 0.0, "p95_ms": 0.0, "p99_ms": 0.0, "mean_ms": 0.0, "n": 0}
+    a = np.asarray(values_s) * 1e3
     return {
-        "p50_us": round(float(np.percentile(a, 50)), 2),
-        "p95_us": round(float(np.percentile(a, 95)), 2),
-        "p99_us": round(float(np.percentile(a, 99)), 2),
-        "mean_us": round(float(a.mean()), 2),
+        "p50_ms": round(float(np.percentile(a, 50)), 3),
+        "p95_ms": round(float(np.percentile(a, 95)), 3),
+        "p99_ms": round(float(np.percentile(a, 99)), 3),
+        "mean_ms": round(float(a.mean()), 3),
         "n": int(a.size),
     }
 
 
-def run_bench(cfg: EdgeConfig, min_data_s: float = 120.0) -> int:
-    """Run the benchmark and print its JSON; returns the process exit code."""
-    cfg = replace(cfg, source=replace(cfg.source, speed=0.0))
-    # A local UDP receiver that nobody reads keeps sendto() realistic without ICMP errors.
-    sink_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sink_sock.bind(("127.0.0.1", 0))
-    sink = LocoOscSink(OscConfig(host="127.0.0.1", port=sink_sock.getsockname()[1], telemetry=True))
-    t_ingest: list[float] = []
-    t_orient: list[float] = []
-    t_align: list[float] = []
-    t_sink: list[float] = []
+def _bench_cfg(cfg: EdgeConfig, port: int, speed: float) -> EdgeConfig:
+    """Every OSC sink on (to a local socket nobody reads), no recording, the given replay speed."""
+    return replace(
+        cfg,
+        source=replace(cfg.source, speed=speed),
+        osc=replace(cfg.osc, host="127.0.0.1", port=port, telemetry=True, pose=True),
+        vrchat=replace(cfg.vrchat, host="127.0.0.1", port=port),
+        vmc=replace(cfg.vmc, host="127.0.0.1", port=port),
+        record=replace(cfg.record, dir=""),
+    )
+
+
+def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
+    times: dict[str, list[float]] = {k: [] for k in ("ingest", "orientation", "align", "telemetry", "inference",
+                                                     "pose_sinks")}  # fmt: skip
+    model = PoseModel.from_config(cfg.model, cfg.window)
+    telemetry = LocoOscSink(cfg.osc)
+    solver = PoseSolver()
+    pose_sinks = [LocoPoseSink(cfg.osc, cfg.gait, solver), VrchatSink(cfg.vrchat, solver), VmcSink(cfg.vmc, solver)]
     data_s = wall_s = 0.0
-    samples = frames = 0
+    samples = frames = poses = 0
+    hop_totals: list[tuple[float, int]] = []  # (inference + that hop's pose sinks, poses emitted)
     while data_s < min_data_s:
         t0 = time.perf_counter()
         source = open_source(cfg.source.url, cfg)
         source.open()
         parse_s = time.perf_counter() - t0
-        orientation = OrientationFilter(cfg.orientation)
-        aligner = FootAligner(cfg.window)
-        run_start = time.perf_counter()
-        first_t = last_t = None
-        batch_samples = []
+        orientation, aligner = OrientationFilter(cfg.orientation), FootAligner(cfg.window)
+        windows, estimator, lock = WindowBuffer(cfg.window), StreamingPoseEstimator(model), FootLock(cfg.foot_lock)
+        start, first_t, last_t, since_hop, reads = time.perf_counter(), None, None, 0, []
         while not source.exhausted:
             a = time.perf_counter()
             batch = source.read(0.0)
-            b = time.perf_counter()
-            batch_samples.append((b - a, len(batch)))
+            reads.append((time.perf_counter() - a, len(batch)))
             for sample in batch:
                 c = time.perf_counter()
                 state = orientation.update(sample)
                 d = time.perf_counter()
                 done = aligner.push(sample.side, sample.t_s, foot_vector(state))
-                e = time.perf_counter()
-                t_orient.append(d - c)
-                t_align.append(e - d)
-                for frame in done:
-                    f = time.perf_counter()
-                    sink.send_frame(frame, time.time())
-                    t_sink.append(time.perf_counter() - f)
-                    frames += 1
+                times["orientation"].append(d - c)
+                times["align"].append(time.perf_counter() - d)
                 first_t = sample.t_s if first_t is None else first_t
                 last_t = sample.t_s
+                for frame in done:
+                    f = time.perf_counter()
+                    telemetry.send_frame(frame, time.time())
+                    times["telemetry"].append(time.perf_counter() - f)
+                    windows.append(frame)
+                    frames += 1
+                    since_hop += 1
+                    window = windows.latest() if since_hop >= cfg.model.hop_frames else None
+                    if window is None:
+                        continue
+                    since_hop = 0
+                    g = time.perf_counter()
+                    out = estimator.update(window)
+                    times["inference"].append(time.perf_counter() - g)
+                    for pose in out:
+                        h = time.perf_counter()
+                        locked = lock.update(pose)
+                        for sink in pose_sinks:
+                            sink.send(locked, time.time())
+                        times["pose_sinks"].append(time.perf_counter() - h)
+                    hop_totals.append((time.perf_counter() - g, len(out)))
+                    poses += len(out)
             samples += len(batch)
-        n = sum(k for _, k in batch_samples) or 1
-        per_sample_parse = parse_s / n
-        t_ingest.extend(dt / k + per_sample_parse for dt, k in batch_samples if k for _ in range(k))
-        wall_s += time.perf_counter() - run_start + parse_s
-        data_s += (last_t - first_t) if first_t is not None else 0.0
+        n = sum(k for _, k in reads) or 1
+        times["ingest"].extend(dt / k + parse_s / n for dt, k in reads if k for _ in range(k))
+        wall_s += time.perf_counter() - start + parse_s
+        data_s += (last_t - first_t) if first_t is not None and last_t is not None else 0.0
         source.close()
         if first_t is None:
             break
-    sink.close()
-    sink_sock.close()
-    ingest_orient_s = sum(t_ingest) + sum(t_orient)
-    result = {
-        "bench": "ingest",
-        "machine": platform.machine(),
-        "cpu_affinity": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+    for sink in [telemetry, *pose_sinks]:
+        sink.close()
+    # Compute per output frame: a hop's model + pose-sink work shared by the poses it emitted, plus the
+    # frame's share of ingest/orientation/alignment (~3.3 samples per frame at 100 -> 30 Hz) and telemetry.
+    fixed_s = sum(float(np.sum(times[k])) for k in ("ingest", "orientation", "align", "telemetry")) / max(frames, 1)
+    per_frame = [total / n + fixed_s for total, n in hop_totals if n > 0]
+    ingest_orient_s = float(np.sum(times["ingest"]) + np.sum(times["orientation"]))
+    return {
         "data_s": round(data_s, 2),
         "samples": samples,
         "frames": frames,
-        "stages": {
-            "ingest": _percentiles_us(t_ingest),
-            "orientation": _percentiles_us(t_orient),
-            "align": _percentiles_us(t_align),
-            "sink_osc": _percentiles_us(t_sink),
-        },
-        "throughput_samples_per_s": round(samples / wall_s, 1) if wall_s else 0.0,
-        "realtime_factor_total": round(data_s / wall_s, 1) if wall_s else 0.0,
+        "poses": poses,
+        "stages": {k: _percentiles_ms(v) for k, v in times.items()},
+        "compute_per_frame": _percentiles_ms(per_frame),
+        "realtime_factor": round(data_s / wall_s, 2) if wall_s else 0.0,
         "realtime_factor_ingest_orientation": round(data_s / ingest_orient_s, 1) if ingest_orient_s else 0.0,
+        "output_rate_hz_capacity": round(poses / wall_s, 1) if wall_s else 0.0,
+    }
+
+
+def _realtime_pass(cfg: EdgeConfig, duration_s: float) -> dict[str, Any]:
+    from edge.run import build_outputs, run  # run.py wires; the bench reuses its wiring for the live pass
+
+    cfg = replace(cfg, run=replace(cfg.run, duration_s=duration_s))
+    outputs = build_outputs(cfg)
+    source = open_source(cfg.source.url, cfg)
+    t0 = time.perf_counter()
+    stats = run(cfg, source, outputs)
+    outputs.close()
+    wall = time.perf_counter() - t0
+    w = outputs.worker.stats if outputs.worker is not None else None
+    return {
+        "data_s": round(stats.data_duration_s, 2),
+        "wall_s": round(wall, 2),
+        "output_rate_hz": round(w.poses_out / wall, 1) if w and wall else 0.0,
+        "end_to_end": _percentiles_ms(w.end_to_end_s if w else []),
+        "inference_threaded": _percentiles_ms(w.inference_s if w else []),
+        "windows_dropped": w.windows_dropped if w else 0,
+        "worker_errors": w.errors if w else 0,
+        "data_delay_ms": round(1e3 * (cfg.model.hop_frames + cfg.model.lookahead_frames) / cfg.window.rate_hz, 1),
+    }
+
+
+def run_bench(cfg: EdgeConfig, min_data_s: float = 60.0, realtime_s: float = 15.0) -> int:
+    """Run both passes and print their JSON; returns the process exit code."""
+    sink_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink_sock.bind(("127.0.0.1", 0))
+    sink_sock.setblocking(False)
+    port = sink_sock.getsockname()[1]
+    compute = _compute_pass(_bench_cfg(cfg, port, speed=0.0), min_data_s)
+    realtime = _realtime_pass(_bench_cfg(cfg, port, speed=1.0), realtime_s) if realtime_s > 0 else {}
+    sink_sock.close()
+    result = {
+        "bench": "edge-run",
+        "machine": platform.machine(),
+        "cpu_affinity": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+        "model": {"dir": cfg.model.dir or "models/default", "steps": cfg.model.steps, "hop": cfg.model.hop_frames,
+                  "lookahead": cfg.model.lookahead_frames, "threads": cfg.model.threads,
+                  "precision": cfg.model.precision},  # fmt: skip
+        "compute": compute,
+        "realtime": realtime,
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
     }
     print(json.dumps(result))

@@ -72,7 +72,9 @@ class ModelManifest:
 
     def file_path(self, role: str) -> Path:
         if role not in self.raw["files"]:
-            raise ModelArtifactError(f"{self.path}: manifest lists no {role!r} file (has {sorted(self.files)})")
+            raise ModelArtifactError(
+                f"{self.path}: manifest lists no {role!r} file (has {sorted(self.files)})"
+            )
         return self.path.parent / self.raw["files"][role]["path"]
 
 
@@ -98,7 +100,9 @@ def load_manifest(model_dir: Path, rate_hz: float | None = None, verify_files: b
         raise ModelArtifactError(f"{path}: not valid JSON (line {e.lineno}: {e.msg})") from e
     version = _require(raw, "format_version", path)
     if version != MANIFEST_FORMAT_VERSION:
-        raise ModelArtifactError(f"{path}: format_version {version}, this runtime reads {MANIFEST_FORMAT_VERSION}")
+        raise ModelArtifactError(
+            f"{path}: format_version {version}, this runtime reads {MANIFEST_FORMAT_VERSION}"
+        )
     joints = tuple(_require(raw, "joint_names", path))
     if joints != JOINT_NAMES:
         raise ModelArtifactError(f"{path}: joint_names differ from the runtime skeleton (edge/skeleton.py)")
@@ -128,7 +132,9 @@ class OnnxGraph:
         opts.inter_op_num_threads = 1
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         try:
-            self.session = ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
+            self.session = ort.InferenceSession(
+                str(path), sess_options=opts, providers=["CPUExecutionProvider"]
+            )
         except Exception as e:  # onnxruntime raises its own untyped errors: wrap them here, once
             raise ModelArtifactError(f"{path}: onnxruntime cannot load it: {e}") from e
         self.path = path
@@ -185,7 +191,12 @@ class Normalization:
         for key in NORM_KEYS:
             n = NORM_SIZES[key.split("_")[0]]
             a = stats.get(key)
-            if a is None or a.shape != (n,) or not np.isfinite(a).all() or (key.endswith("std") and (a <= 0).any()):
+            if (
+                a is None
+                or a.shape != (n,)
+                or not np.isfinite(a).all()
+                or (key.endswith("std") and (a <= 0).any())
+            ):
                 raise ModelArtifactError(f"{manifest.path}: normalization.{key} must be {n} finite values"
                                          f"{' > 0' if key.endswith('std') else ''}")  # fmt: skip
         return cls(**{k: stats[k] for k in NORM_KEYS})
@@ -274,7 +285,9 @@ class PoseModel:
         self.timesteps = ddim_timesteps(len(self.alpha_bar), cfg.steps)
         self.disp_channels = [int(c) for c in manifest.raw["disp_input_channels"]]  # 12 IMU channels
         rng = np.random.default_rng(cfg.noise_seed)
-        self.noise = rng.standard_normal((self.window_frames, self.state_dim)).astype(np.float32)  # x_T (W, D)
+        self.noise = rng.standard_normal((self.window_frames, self.state_dim)).astype(
+            np.float32
+        )  # x_T (W, D)
 
     @classmethod
     def from_config(cls, cfg: ModelConfig, window: WindowConfig) -> PoseModel:
@@ -288,7 +301,11 @@ class PoseModel:
 
     def denoise(self, x_t: np.ndarray, t: int, cond: dict[str, np.ndarray], known: np.ndarray) -> np.ndarray:
         """One x0 prediction: x_t (W, D), timestep t, cond from :meth:`encode`, known (W,) bool -> (W, D)."""
-        feeds = {"x_t": x_t[None], "t": np.array([t], np.float32), "known_mask": known[None].astype(np.float32)}
+        feeds = {
+            "x_t": x_t[None],
+            "t": np.array([t], np.float32),
+            "known_mask": known[None].astype(np.float32),
+        }
         return self.denoiser.run(**feeds, **cond)["x0"][0]
 
     def sample(self, insole_norm: np.ndarray, known: np.ndarray | None = None,

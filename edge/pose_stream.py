@@ -65,7 +65,9 @@ class StreamingPoseEstimator:
         if self._prev_x0 is None:
             return 0, known_x0
         if t_s[-1] < self._prev_t_s[-1] - tol:
-            log.info("window time went back %.3f s: restarting the pose history", self._prev_t_s[-1] - t_s[-1])
+            log.info(
+                "window time went back %.3f s: restarting the pose history", self._prev_t_s[-1] - t_s[-1]
+            )
             self._last_emit_t_s = -np.inf
         H = int(np.searchsorted(t_s, self._last_emit_t_s + tol))  # t_s[:H] <= newest emitted time
         pos = np.clip(np.searchsorted(self._prev_t_s, t_s[:H] - tol), 0, W - 1)
@@ -90,14 +92,20 @@ class StreamingPoseEstimator:
         """
         W, L = self.window_frames, self.lookahead_frames
         if window.t_s.shape != (W,):
-            raise ValueError(f"InsoleWindow has {window.t_s.shape[0]} frames: the model needs window_frames = {W}")
+            raise ValueError(
+                f"InsoleWindow has {window.t_s.shape[0]} frames: the model needs window_frames = {W}"
+            )
         t_s = window.t_s.astype(np.float64)
         if self._prev_x0 is not None and abs(t_s[-1] - self._prev_t_s[-1]) < 0.5 / self.rate_hz:
             return []
         H, known_x0 = self._history(t_s)
         ins = self.model.norm.norm_insole(window.model_channels())  # (W, 50)
-        x0 = self.model.sample(ins, np.arange(W) < H, known_x0)  # (W, D) normalised, = known_x0 on known frames
-        disp_m = self.model.norm.denorm_disp(self.model.displacement(ins)).astype(np.float64)  # (W, 3) m/frame
+        x0 = self.model.sample(
+            ins, np.arange(W) < H, known_x0
+        )  # (W, D) normalised, = known_x0 on known frames
+        disp_m = self.model.norm.denorm_disp(self.model.displacement(ins)).astype(
+            np.float64
+        )  # (W, 3) m/frame
         joints_rel_m = self.model.norm.denorm_joints(x0)  # (W, 22, 3) root-relative, m
         joints_rel_m[:, 0] = 0.0  # the representation's root is the origin by definition
         if self._root_m is None:  # very first window: start on the floor at the origin
@@ -115,7 +123,11 @@ class StreamingPoseEstimator:
         degraded = bool(window.stale.any())  # any stale frame in the window shaped this hop's poses
         roots = self._root_m + np.cumsum(disp_m[start:stop], axis=0)  # (n, 3) m
         contact = window.feet[:, :, IX_CONTACT] > 0.5  # (W, 2)
-        t0_s = self._last_emit_t_s if np.isfinite(self._last_emit_t_s) else window.t_s[start] - 1.0 / self.rate_hz
+        t0_s = (
+            self._last_emit_t_s
+            if np.isfinite(self._last_emit_t_s)
+            else window.t_s[start] - 1.0 / self.rate_hz
+        )
         frames = []
         for k, j in enumerate(range(start, stop)):
             frames.append(PoseFrame(

@@ -1,7 +1,9 @@
 """``edge-run``: the only module that wires every stage (STYLE R1).
 
-source -> samples -> orientation -> aligner/window -> sinks. One loop on one thread: a source read, then each
-sample through orientation and the aligner, then every completed frame to the sinks.
+source -> samples -> orientation -> aligner/window -> [model -> pose -> foot lock] -> sinks.
+The I/O thread reads the source, runs orientation and the aligner and sends telemetry; every ``hop_frames``
+frames it hands the newest window to the pose worker thread (edge/pose_worker.py), which runs the model and
+the pose sinks. Ingest never waits for inference.
 """
 
 from __future__ import annotations
@@ -13,12 +15,22 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 from edge.config import EdgeConfig, OscConfig, load_config
-from edge.errors import ConfigError, EdgeError
+from edge.errors import ConfigError, EdgeError, ModelArtifactError
+from edge.foot_lock import FootLock
+from edge.kinematics import PoseSolver
+from edge.model import PoseModel, default_model_dir
 from edge.orientation import OrientationFilter
+from edge.pose_stream import StreamingPoseEstimator
+from edge.pose_worker import PoseSinkFn, PoseWorker
 from edge.samples import InsoleSample
+from edge.sinks.bvh_sink import BvhSink
 from edge.sinks.osc_loco_sink import LocoOscSink
+from edge.sinks.osc_pose_sink import LocoPoseSink
+from edge.sinks.osc_vmc_sink import VmcSink
+from edge.sinks.osc_vrchat_sink import VrchatSink
 from edge.sources import InsoleSource, bundled_recording, open_source
 from edge.window import AlignedFrame, FootAligner, WindowBuffer, foot_vector
 
@@ -83,18 +95,64 @@ def _status_line(source: InsoleSource, pipe: Pipeline, wall_s: float) -> str:
     )
 
 
+@dataclass
+class Outputs:
+    """Every sink of a run, built from the config before the source is opened."""
+
+    telemetry: LocoOscSink | None = None
+    pose_sinks: list[Any] = field(default_factory=list)
+    worker: PoseWorker | None = None
+
+    def close(self) -> None:
+        if self.worker is not None:
+            self.worker.close()
+        for sink in self.pose_sinks:
+            sink.close()
+        if self.telemetry is not None:
+            self.telemetry.close()
+
+
+def build_outputs(cfg: EdgeConfig, threaded: bool = True) -> Outputs:
+    """Telemetry sink, pose sinks and (when any pose sink is on) the model worker.
+
+    Raises:
+        ModelArtifactError: a pose sink is on but the model directory is missing, corrupt or incompatible.
+        ConfigError: a recording folder cannot be created.
+    """
+    out = Outputs()
+    if cfg.osc.host and cfg.osc.telemetry:
+        out.telemetry = LocoOscSink(cfg.osc)
+    solver = PoseSolver()
+    if cfg.osc.host and cfg.osc.pose:
+        out.pose_sinks.append(LocoPoseSink(cfg.osc, cfg.gait, solver))
+    if cfg.vrchat.host:
+        out.pose_sinks.append(VrchatSink(cfg.vrchat, solver))
+    if cfg.vmc.host:
+        out.pose_sinks.append(VmcSink(cfg.vmc, solver))
+    if cfg.record.dir:
+        out.pose_sinks.append(BvhSink(cfg.record, frame_rate_hz=cfg.window.rate_hz))
+    if out.pose_sinks:
+        model = PoseModel.from_config(cfg.model, cfg.window)
+        sinks: list[PoseSinkFn] = [sink.send for sink in out.pose_sinks]
+        out.worker = PoseWorker(StreamingPoseEstimator(model), FootLock(cfg.foot_lock), sinks, threaded=threaded)
+    return out
+
+
 def run(
     cfg: EdgeConfig,
     source: InsoleSource,
-    sinks: list[Callable[[AlignedFrame, float], None]],
+    outputs: Outputs,
     status: Callable[[str], None] | None = None,
 ) -> RunStats:
     """Open ``source`` and run the pipeline until it ends or ``cfg.run.duration_s`` of data have passed."""
     pipe = Pipeline(cfg)
+    hop = cfg.model.hop_frames
+    frames_since_hop = 0
     wall_start = last_status = last_data = time.monotonic()
     with source:
         while not source.exhausted:
             batch = source.read(timeout_s=0.05)
+            read_s = time.perf_counter()
             limit_reached = False
             if cfg.run.duration_s > 0 and batch:
                 start = pipe.stats.data_start_s if pipe.stats.data_start_s is not None else batch[0].t_s
@@ -108,9 +166,14 @@ def run(
                 log.info("no data for %.1f s: ending the run (run.idle_exit_s)", mono - last_data)
                 break
             for frame in frames:
-                now = time.time()
-                for sink in sinks:
-                    sink(frame, now)
+                if outputs.telemetry is not None:
+                    outputs.telemetry.send_frame(frame, time.time())
+            frames_since_hop += len(frames)
+            if outputs.worker is not None and frames_since_hop >= hop:
+                window = pipe.windows.latest()
+                if window is not None:
+                    outputs.worker.submit(window, read_s)
+                    frames_since_hop = 0
             if status is not None and mono - last_status >= cfg.run.status_period_s:
                 status(_status_line(source, pipe, mono - wall_start))
                 last_status = mono
@@ -133,34 +196,85 @@ def _host_port(text: str, default_port: int | None, flag: str) -> tuple[str, int
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="edge-run", description=__doc__.split("\n")[0])
     p.add_argument("--source", help="serial:PORT | udp:PORT | udp:HOST:PORT | replay:FILE (default: bundled)")
-    p.add_argument("--osc", metavar="HOST:PORT", help="send /loco/... OSC bundles here")
-    p.add_argument("--telemetry", action="store_true", help="include per-foot telemetry in /loco/...")
+    p.add_argument("--osc", metavar="HOST:PORT", help="creative /loco/... OSC (pose; + --telemetry)")
+    p.add_argument("--telemetry", action="store_true", help="per-foot /loco/foot/... telemetry on --osc")
+    p.add_argument("--no-pose", action="store_true", help="telemetry only: no model, no /loco pose messages")
+    p.add_argument("--vrchat", metavar="HOST[:PORT]", help="VRChat OSC trackers (default port 9000)")
+    p.add_argument("--vmc", metavar="HOST[:PORT]", help="VMC protocol performer (default port 39539)")
+    p.add_argument("--record", metavar="DIR", help="record the session: BVH + PNG summary in DIR")
+    p.add_argument("--model", metavar="DIR", help="model directory with manifest.json (default: models/default)")
+    p.add_argument("--steps", type=int, help="denoising steps K per hop")
+    p.add_argument("--threads", type=int, help="onnxruntime threads")
     p.add_argument("--speed", type=float, help="replay/sim pacing: N x real time (0 = as fast as possible)")
     p.add_argument("--duration", type=float, help="stop after S seconds of data")
     p.add_argument("--config", help="TOML override file (see deploy/edge.example.toml)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="config override")
-    p.add_argument("--demo", action="store_true", help="bundled recording -> OSC telemetry on 127.0.0.1:9000")
+    p.add_argument("--demo", action="store_true",
+                   help="bundled recording -> OSC pose+telemetry on 127.0.0.1:9000, BVH+PNG in out/demo")  # fmt: skip
     p.add_argument("--bench", action="store_true", help="latency/throughput benchmark; JSON on the last line")
     p.add_argument("--quiet", action="store_true", help="no status line")
     return p
 
 
 def config_from_args(args: argparse.Namespace) -> EdgeConfig:
+    """The config file + --set overrides, then the explicit flags (flags win)."""
     cfg = load_config(args.config, args.set)
     if args.demo:
-        cfg = replace(cfg, osc=replace(cfg.osc, host="127.0.0.1", telemetry=True))
+        cfg = replace(cfg, osc=replace(cfg.osc, host="127.0.0.1", telemetry=True),
+                      record=replace(cfg.record, dir=cfg.record.dir or "out/demo"))  # fmt: skip
     src = replace(cfg.source, url=args.source if args.source is not None else cfg.source.url)
     if args.speed is not None:
         src = replace(src, speed=args.speed)
     cfg = replace(cfg, source=src)
     if args.osc:
         host, port = _host_port(args.osc, None, "--osc")
-        cfg = replace(cfg, osc=OscConfig(host=host, port=port, telemetry=args.telemetry or cfg.osc.telemetry))
-    elif args.telemetry:
+        cfg = replace(cfg, osc=replace(cfg.osc, host=host, port=port))
+    if args.telemetry:
         cfg = replace(cfg, osc=replace(cfg.osc, telemetry=True))
+    if args.no_pose:
+        cfg = replace(cfg, osc=replace(cfg.osc, pose=False))
+    if args.vrchat:
+        host, port = _host_port(args.vrchat, 9000, "--vrchat")
+        cfg = replace(cfg, vrchat=replace(cfg.vrchat, host=host, port=port))
+    if args.vmc:
+        host, port = _host_port(args.vmc, 39539, "--vmc")
+        cfg = replace(cfg, vmc=replace(cfg.vmc, host=host, port=port))
+    if args.record:
+        cfg = replace(cfg, record=replace(cfg.record, dir=args.record))
+    model = cfg.model
+    if args.model:
+        model = replace(model, dir=args.model)
+    if args.steps is not None:
+        model = replace(model, steps=args.steps)
+    if args.threads is not None:
+        model = replace(model, threads=args.threads)
+    cfg = replace(cfg, model=model)
     if args.duration is not None:
         cfg = replace(cfg, run=replace(cfg.run, duration_s=args.duration))
     return cfg
+
+
+def _summary(cfg: EdgeConfig, stats: RunStats, source: InsoleSource, outputs: Outputs) -> dict[str, Any]:
+    summary: dict[str, Any] = {
+        "source": cfg.source.url or f"replay:{bundled_recording()}",
+        "data_s": round(stats.data_duration_s, 3),
+        "samples": stats.samples_in,
+        "frames": stats.frames_out,
+        "degraded_frames": stats.degraded_frames,
+        "stale_frames": stats.stale_frames,
+        "health": source.health.as_dict(),
+    }
+    if outputs.telemetry is not None:
+        summary["osc_datagrams"] = outputs.telemetry.sender.datagrams_sent
+        summary["osc_errors"] = outputs.telemetry.sender.send_errors
+    if outputs.worker is not None:
+        w = outputs.worker.stats
+        summary["poses"] = w.poses_out
+        summary["pose_windows"] = {"in": w.windows_in, "dropped": w.windows_dropped, "errors": w.errors}
+    for sink in outputs.pose_sinks:
+        if isinstance(sink, BvhSink):
+            summary["recording"] = {"bvh": str(sink.path), "frames": sink.frames_written}
+    return summary
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -177,33 +291,22 @@ def main(argv: list[str] | None = None) -> int:
 
         return run_bench(cfg)
     log.info("config: %s", json.dumps(cfg.as_dict(), sort_keys=True))
-    sinks: list[Callable[[AlignedFrame, float], None]] = []
-    loco = LocoOscSink(cfg.osc) if cfg.osc.host else None
-    if loco is not None:
-        sinks.append(loco.send_frame)
+    try:
+        outputs = build_outputs(cfg)
+    except (ConfigError, ModelArtifactError) as e:
+        print(f"edge-run: {e}", file=sys.stderr)
+        return 2
     status = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     try:
-        stats = run(cfg, source, sinks, status)
+        stats = run(cfg, source, outputs, status)
     except EdgeError as e:
         print(f"edge-run: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130
     finally:
-        if loco is not None:
-            loco.close()
-    summary = {
-        "source": cfg.source.url or f"replay:{bundled_recording()}",
-        "data_s": round(stats.data_duration_s, 3),
-        "samples": stats.samples_in,
-        "frames": stats.frames_out,
-        "degraded_frames": stats.degraded_frames,
-        "stale_frames": stats.stale_frames,
-        "health": source.health.as_dict(),
-        "osc_datagrams": loco.sender.datagrams_sent if loco else 0,
-        "osc_errors": loco.sender.send_errors if loco else 0,
-    }
-    print(json.dumps(summary))
+        outputs.close()
+    print(json.dumps(_summary(cfg, stats, source, outputs)))
     return 0
 
 

@@ -41,7 +41,9 @@ def write_tiny_checkpoints(ckpt_dir: Path, seed: int = 0) -> None:
     for stage, model_cfg in (("pose", cfg.pose), ("disp", cfg.disp)):
         torch.manual_seed(seed)
         assert isinstance(model_cfg, (PoseConfig, DispConfig))
-        model = build_pose_model(model_cfg) if isinstance(model_cfg, PoseConfig) else build_disp_model(model_cfg)
+        model = (
+            build_pose_model(model_cfg) if isinstance(model_cfg, PoseConfig) else build_disp_model(model_cfg)
+        )
         assert model is not None
         save_checkpoint(ckpt_dir / f"{stage}_best.pt", {
             "stage": stage, "step": 1, "total_steps": 1, "best_val": 99.0,
@@ -116,7 +118,9 @@ def test_pose_model_swapped_graph_with_valid_sha_fails_io_check(model_copy: Path
     shutil.copy(model_copy / "disp.onnx", model_copy / "encoder.onnx")  # a valid graph in the wrong role
     raw["files"]["encoder"]["sha256"] = sha256_of(model_copy / "encoder.onnx")
     _edit_manifest(model_copy, files=raw["files"])
-    with pytest.raises(ModelArtifactError, match=r"encoder\.onnx: inputs/outputs .* differ from manifest io\.encoder"):
+    with pytest.raises(
+        ModelArtifactError, match=r"encoder\.onnx: inputs/outputs .* differ from manifest io\.encoder"
+    ):
         PoseModel(load_manifest(model_copy), TINY_RUN, _window())
 
 
@@ -124,8 +128,16 @@ def test_pose_model_swapped_graph_with_valid_sha_fails_io_check(model_copy: Path
     ("window", "run", "match"),
     [
         (_window(60), TINY_RUN, r"window_frames 24 but window\.window_frames is 60"),
-        (WindowConfig(rate_hz=25.0, window_frames=TINY_WINDOW), TINY_RUN, r"rate_hz 30\.0 but window\.rate_hz is 25"),
-        (_window(), dataclasses.replace(TINY_RUN, hop_frames=20, lookahead_frames=4), r"no history for model\.hop"),
+        (
+            WindowConfig(rate_hz=25.0, window_frames=TINY_WINDOW),
+            TINY_RUN,
+            r"rate_hz 30\.0 but window\.rate_hz is 25",
+        ),
+        (
+            _window(),
+            dataclasses.replace(TINY_RUN, hop_frames=20, lookahead_frames=4),
+            r"no history for model\.hop",
+        ),
         (_window(), dataclasses.replace(TINY_RUN, steps=201), r"200 steps but model\.steps is 201"),
     ],
 )

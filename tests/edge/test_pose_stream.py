@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from pathlib import Path
 from typing import Any
 
@@ -89,14 +90,16 @@ def test_stream_history_is_previous_output(tiny_model_dir: Path) -> None:  # noq
     _stream(est, _frames(est.model, TINY_WINDOW + 2 * TINY_RUN.hop_frames))
     hop, H = TINY_RUN.hop_frames, TINY_WINDOW - TINY_RUN.lookahead_frames - TINY_RUN.hop_frames
     assert not calls[0]["known"].any() and len(calls) == 3
-    for prev, cur in zip(calls, calls[1:]):
+    for prev, cur in itertools.pairwise(calls):
         assert cur["known"].sum() == H and cur["known"][:H].all()
         np.testing.assert_array_equal(cur["known_x0"][:H], prev["x0"][hop : hop + H])
         np.testing.assert_array_equal(cur["x0"][:H], prev["x0"][hop : hop + H])  # inpainted frames kept
 
 
 def test_stream_is_deterministic(tiny_model_dir: Path) -> None:  # noqa: F811
-    runs = [_stream(_estimator(tiny_model_dir), _frames(_estimator(tiny_model_dir).model, 40)) for _ in range(2)]
+    runs = [
+        _stream(_estimator(tiny_model_dir), _frames(_estimator(tiny_model_dir).model, 40)) for _ in range(2)
+    ]
     for a, b in zip(*runs, strict=True):
         np.testing.assert_array_equal(a.joints_m, b.joints_m)
 
@@ -122,7 +125,9 @@ def test_stream_long_gap_or_clock_reset_restarts_history(tiny_model_dir: Path) -
     later = est.update(_window_at(100))  # shares no frame with the last window: no history
     assert est.restarts == 1 and len(later) == TINY_WINDOW - L
     assert later[0].index == 100 and later[0].index - first[-1].index == 100 - (TINY_WINDOW - L - 1)
-    np.testing.assert_allclose(later[0].root_m - first[-1].root_m, later[0].root_velocity_m_s / RATE_HZ, atol=1e-5)
+    np.testing.assert_allclose(
+        later[0].root_m - first[-1].root_m, later[0].root_velocity_m_s / RATE_HZ, atol=1e-5
+    )
     reset = est.update(_window_at(-50))  # device clock restarted: times went back
     assert est.restarts == 2 and len(reset) == TINY_WINDOW - L and reset[0].index == later[-1].index + 1
 
@@ -139,7 +144,9 @@ def test_stream_stale_frame_marks_hop_degraded(tiny_model_dir: Path) -> None:  #
 def test_stream_wrong_window_length_and_repeat_window(tiny_model_dir: Path) -> None:  # noqa: F811
     est = _estimator(tiny_model_dir)
     feet = np.zeros((TINY_WINDOW, 2, 30), np.float32)
-    window = InsoleWindow(t_s=np.arange(TINY_WINDOW) / RATE_HZ, feet=feet, stale=np.zeros((TINY_WINDOW, 2), bool))
+    window = InsoleWindow(
+        t_s=np.arange(TINY_WINDOW) / RATE_HZ, feet=feet, stale=np.zeros((TINY_WINDOW, 2), bool)
+    )
     assert len(est.update(window)) == TINY_WINDOW - TINY_RUN.lookahead_frames
     assert est.update(window) == []  # no new frame: nothing to emit, no model run
     short = InsoleWindow(t_s=window.t_s[:10], feet=feet[:10], stale=window.stale[:10])

@@ -192,6 +192,7 @@ def test_cli_split_writes_tables_figures_and_json_last_line(tmp_path: Path, caps
     assert m["metrics"]["mpjpe_cm"]["n"] == 3 and m["cost"]["steps"] == 2 and m["pose_step"] == 7
     text = (out / "eval.md").read_text(encoding="utf-8")
     assert "| b: MLP / Ours (only IMU) |" in text and "Table 3" in text
+    assert text.count("| ground truth (mocap) |") == 1  # only as the skating/jitter reference
     assert (out / "root_error.png").stat().st_size > 0 and (out / "leg_trajectories.png").stat().st_size > 0
 
 

@@ -10,15 +10,16 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from edge import model as edge_model  # noqa: E402
-from edge.errors import ModelArtifactError  # noqa: E402
-from edge.model import MANIFEST_FORMAT_VERSION, PoseModel, load_manifest, sha256_of  # noqa: E402
-from edge.skeleton import JOINT_NAMES  # noqa: E402
-from s2m import model as s2m_model  # noqa: E402
-from s2m.data import NormStats  # noqa: E402
-from s2m.export import FLOAT_TOLERANCE, find_checkpoints, load_models, main  # noqa: E402
-from s2m.train import load_checkpoint, save_checkpoint  # noqa: E402
-from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir, write_tiny_checkpoints  # noqa: E402,F401
+from s2m import model as s2m_model
+from s2m.data import NormStats
+from s2m.export import FLOAT_TOLERANCE, find_checkpoints, load_models, main
+from s2m.train import load_checkpoint, save_checkpoint
+
+from edge import model as edge_model
+from edge.errors import ModelArtifactError
+from edge.model import MANIFEST_FORMAT_VERSION, PoseModel, load_manifest, sha256_of
+from edge.skeleton import JOINT_NAMES
+from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir, write_tiny_checkpoints  # noqa: F401
 
 
 @pytest.fixture(autouse=True)
@@ -43,12 +44,16 @@ def test_export_float_sampler_matches_torch(tiny_model_dir: Path) -> None:  # no
     known = torch.arange(TINY_WINDOW)[None] < 10
     for steps in (1, 2, 4):
         rt.timesteps = edge_model.ddim_timesteps(200, steps)
-        ref = s2m_model.ddim_sample(pose, ins, steps, known, x0_known, torch.from_numpy(rt.noise)[None])[0].numpy()
+        ref = s2m_model.ddim_sample(pose, ins, steps, known, x0_known, torch.from_numpy(rt.noise)[None])[
+            0
+        ].numpy()
         out = rt.sample(ins[0].numpy(), known[0].numpy(), x0_known[0].numpy())
         assert np.abs(out - ref).max() <= FLOAT_TOLERANCE * np.abs(ref).max(), steps
     with torch.no_grad():
         ref_d = disp(ins[..., list(s2m_model.IMU_CHANNELS)])[0].numpy()
-    np.testing.assert_allclose(rt.displacement(ins[0].numpy()), ref_d, rtol=0, atol=1e-5 * np.abs(ref_d).max())
+    np.testing.assert_allclose(
+        rt.displacement(ins[0].numpy()), ref_d, rtol=0, atol=1e-5 * np.abs(ref_d).max()
+    )
 
 
 def test_export_denoiser_one_step_matches_torch_at_every_timestep(tiny_model_dir: Path) -> None:  # noqa: F811
@@ -71,12 +76,29 @@ def test_export_manifest_fields_and_checksums(tiny_model_dir: Path) -> None:  # 
     assert (m["steps"], m["hop"], m["lookahead"]) == (2, 4, 2)
     assert m["disp_input_channels"] == list(s2m_model.IMU_CHANNELS)
     assert {k: len(v) for k, v in m["normalization"].items()} == {
-        "insole_mean": 50, "insole_std": 50, "joints_mean": 66, "joints_std": 66, "disp_mean": 3, "disp_std": 3}
-    assert m["io"]["encoder"]["outputs"] == {f"{kv}{i}": [1, 8, TINY_WINDOW, 2] for i in (0, 1) for kv in "kv"}
-    assert m["io"]["denoiser"]["inputs"]["x_t"] == [1, TINY_WINDOW, 66] and m["io"]["disp"]["outputs"]["disp"] == [1, TINY_WINDOW, 3]
+        "insole_mean": 50,
+        "insole_std": 50,
+        "joints_mean": 66,
+        "joints_std": 66,
+        "disp_mean": 3,
+        "disp_std": 3,
+    }
+    assert m["io"]["encoder"]["outputs"] == {
+        f"{kv}{i}": [1, 8, TINY_WINDOW, 2] for i in (0, 1) for kv in "kv"
+    }
+    assert m["io"]["denoiser"]["inputs"]["x_t"] == [1, TINY_WINDOW, 66] and m["io"]["disp"]["outputs"][
+        "disp"
+    ] == [1, TINY_WINDOW, 3]
     assert m["quantization"]["int8"]["op_types"] == ["MatMul"] and m["quantization"]["float"] is None
-    assert m["training"]["config"]["data"]["source"] == "synthetic" and m["training"]["pose_checkpoint"]["step"] == 1
-    assert "sha" in m["git"] and len(m["diffusion"]["alpha_bar"]) == 200 and m["diffusion"]["alpha_bar"][-1] == 0.0
+    assert (
+        m["training"]["config"]["data"]["source"] == "synthetic"
+        and m["training"]["pose_checkpoint"]["step"] == 1
+    )
+    assert (
+        "sha" in m["git"]
+        and len(m["diffusion"]["alpha_bar"]) == 200
+        and m["diffusion"]["alpha_bar"][-1] == 0.0
+    )
     for role, f in m["files"].items():
         assert sha256_of(tiny_model_dir / f["path"]) == f["sha256"], role
     size = sum((tiny_model_dir / f["path"]).stat().st_size for f in m["files"].values())

@@ -48,7 +48,8 @@ def ground_truth_row(takes: list[dict[str, Any]], fps: float) -> dict[str, Any]:
     per = [{"name": t["name"], "group": t["group"], "frames": len(t["insole"]),
             **take_metrics(t["joints"], t["joints"], t["root_disp"], t["root_disp"], t["insole"], fps)}
            for t in takes]  # fmt: skip
-    return {"label": "ground truth (mocap)", "per_take": per, "summary": summary_of(per), "cost": {}}
+    return {"label": "ground truth (mocap)", "per_take": per, "summary": summary_of(per), "cost": {},
+            "reference_only": True}  # fmt: skip
 
 
 def _row(label: str, summary: dict[str, Summary], columns: tuple[tuple[str, str], ...]) -> str:
@@ -189,9 +190,10 @@ def write_report(results: list[dict[str, Any]], takes: list[dict[str, Any]], fps
     md = out / "eval.md"
     loco = [i for i, t in enumerate(takes) if t["group"] == "locomotion"] or list(range(len(takes)))
     pick = max(loco, key=lambda i: len(takes[i]["joints"]))
-    text = [header, "", markdown_table(results, POSE_COLUMNS, "Pose accuracy (Table 1 style), mean(std) over takes"),
+    preds = [r for r in results if not r.get("reference_only")]  # the mocap row only in the root/motion table
+    text = [header, "", markdown_table(preds, POSE_COLUMNS, "Pose accuracy (Table 1 style), mean(std) over takes"),
             "", markdown_table(results, ROOT_COLUMNS, "Root and motion quality (Table 2 style), mean(std) over takes"),
-            "", category_table(results), "", cost_table(results), "",
+            "", category_table(preds), "", cost_table(preds), "",
             "![accumulated root error](root_error.png)", "", "![leg trajectories](leg_trajectories.png)", ""]  # fmt: skip
     md.write_text("\n".join(text), encoding="utf-8")
     models = [r for r in results if r.get("recs")]

@@ -89,10 +89,14 @@ def find_checkpoints(ckpt_dir: Path, latest: bool = False, disp: Path | None = N
         raise ModelArtifactError(f"{pose_path}: stage {ck.pose['stage']!r}, kind {pc.kind!r}, combined_disp "
                                  f"{pc.combined_disp}: the runtime needs a diffusion pose model without combined disp")  # fmt: skip
     if ck.disp["stage"] != "disp" or dc.kind == "double_integration":
-        raise ModelArtifactError(f"{disp_path}: stage {ck.disp['stage']!r}, kind {dc.kind!r}: expected a learned disp model")
+        raise ModelArtifactError(
+            f"{disp_path}: stage {ck.disp['stage']!r}, kind {dc.kind!r}: expected a learned disp model"
+        )
     for key, a in ck.pose["norm_stats"].items():
         if not torch.equal(a, ck.disp["norm_stats"][key]):
-            raise ModelArtifactError(f"{disp_path}: norm_stats.{key} differs from {pose_path}'s (other dataset?)")
+            raise ModelArtifactError(
+                f"{disp_path}: norm_stats.{key} differs from {pose_path}'s (other dataset?)"
+            )
     if pc.window != dc.window:
         raise ModelArtifactError(f"{disp_path}: window {dc.window} != pose window {pc.window} ({pose_path})")
     return ck
@@ -148,7 +152,9 @@ def _export(module: nn.Module, args: tuple[Tensor, ...], path: Path, inputs: lis
             "outputs": {n: list(o.shape) for n, o in zip(outputs, outs, strict=True)}}  # fmt: skip
 
 
-def export_graphs(pose: S2MDenoiser, disp: nn.Module, disp_channels: int, out: Path) -> dict[str, dict[str, Any]]:
+def export_graphs(
+    pose: S2MDenoiser, disp: nn.Module, disp_channels: int, out: Path
+) -> dict[str, dict[str, Any]]:
     """Write encoder.onnx, denoiser.onnx, disp.onnx into out; returns io specs by role."""
     W, D, n_layer = pose.cfg.window, pose.cfg.state_dim, pose.cfg.n_layer
     insole = torch.randn(1, W, INSOLE_CHANNELS)
@@ -158,8 +164,12 @@ def export_graphs(pose: S2MDenoiser, disp: nn.Module, disp_channels: int, out: P
         kv = EncoderGraph(pose)(insole)
     known = (torch.arange(W) < W // 2).float()[None]
     args = (torch.randn(1, W, D), torch.tensor([100.0]), known, *kv)
-    io["denoiser"] = _export(DenoiserGraph(pose), args, out / "denoiser.onnx", ["x_t", "t", "known_mask", *kv_names], ["x0"])
-    io["disp"] = _export(disp, (torch.randn(1, W, disp_channels),), out / "disp.onnx", ["disp_input"], ["disp"])
+    io["denoiser"] = _export(
+        DenoiserGraph(pose), args, out / "denoiser.onnx", ["x_t", "t", "known_mask", *kv_names], ["x0"]
+    )
+    io["disp"] = _export(
+        disp, (torch.randn(1, W, disp_channels),), out / "disp.onnx", ["disp_input"], ["disp"]
+    )
     return io
 
 
@@ -183,9 +193,12 @@ def quantize_int8(out: Path) -> None:
 
 def git_revision() -> dict[str, Any]:
     """{"sha", "dirty"} of the repository (read-only git calls); sha None outside a checkout."""
+
     def git(*a: str) -> str | None:
         try:
-            r = subprocess.run(["git", "-C", str(REPO), *a], capture_output=True, text=True, timeout=10, check=True)
+            r = subprocess.run(
+                ["git", "-C", str(REPO), *a], capture_output=True, text=True, timeout=10, check=True
+            )
         except (OSError, subprocess.SubprocessError):
             return None
         return r.stdout.strip()
@@ -259,7 +272,9 @@ def parity(model_dir: Path, ck: Checkpoints, pose: S2MDenoiser, disp: nn.Module,
                 if p == "float" or f"denoiser_{p}" in manifest.files}  # fmt: skip
     noise = torch.from_numpy(runtimes["float"].noise)[None]
     with torch.no_grad():
-        ref = ddim_sample(pose, ins, run.steps, known.expand(len(idx), W), x0_true, noise.expand(len(idx), W, -1))
+        ref = ddim_sample(
+            pose, ins, run.steps, known.expand(len(idx), W), x0_true, noise.expand(len(idx), W, -1)
+        )
         ref_disp = disp(ins[..., runtimes["float"].disp_channels])
     out: dict[str, Any] = {"windows": len(idx), "steps": run.steps, "known_frames": H}
 
@@ -317,8 +332,12 @@ def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``s2m-export``)."""
     ap = argparse.ArgumentParser(prog="s2m-export", description=__doc__.split("\n\n")[0])
     ap.add_argument("checkpoint_dir", type=Path, help="s2m-train output folder (pose_best.pt, disp_best.pt)")
-    ap.add_argument("--out", type=Path, required=True, help="model directory to (re)write, e.g. models/default")
-    ap.add_argument("--steps", type=int, default=ModelConfig.steps, help="DDIM steps K the manifest validates")
+    ap.add_argument(
+        "--out", type=Path, required=True, help="model directory to (re)write, e.g. models/default"
+    )
+    ap.add_argument(
+        "--steps", type=int, default=ModelConfig.steps, help="DDIM steps K the manifest validates"
+    )
     ap.add_argument("--hop", type=int, default=ModelConfig.hop_frames, help="streaming hop, frames")
     ap.add_argument("--lookahead", type=int, default=ModelConfig.lookahead_frames, help="lookahead, frames")
     ap.add_argument("--int8", action="store_true", help="also write MatMul-only dynamic int8 graphs")
