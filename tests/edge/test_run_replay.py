@@ -39,7 +39,8 @@ def test_edge_run_replay_sends_one_frame_per_30hz_tick_and_left_force(moticon_ex
     frames = rx.values("/loco/frame")
     assert abs(len(frames) - duration * 30) <= 2, (len(frames), duration)
     assert [f[0] for f in frames] == list(range(len(frames)))
-    assert rx.bundles == len(frames) and all(m.timetag > 1.6e9 for m in rx.messages[:50])
+    assert all(m.timetag > 1.6e9 for m in rx.messages[:50])  # timetags set (Unix time -> NTP)
+    assert rx.bundles >= len(frames)  # one telemetry bundle per frame (+ the /loco pose bundles)
     for name, types in FOOT_ADDRESSES.items():
         for side in "lr":
             got = [m for m in rx.messages if m.address == f"/loco/foot/{side}/{name}"]

@@ -29,7 +29,7 @@ import torch
 from torch import Tensor, nn
 
 from edge.config import ModelConfig, WindowConfig
-from edge.errors import ConfigError, ModelArtifactError
+from edge.errors import ConfigError, FormatError, ModelArtifactError
 from edge.model import (
     GRAPH_ROLES,
     MANIFEST_FORMAT_VERSION,
@@ -262,7 +262,7 @@ def parity(model_dir: Path, ck: Checkpoints, pose: S2MDenoiser, disp: nn.Module,
     """
     data = DataConfig(**ck.pose["config"]["data"])
     val = WindowDataset(load_data(data)[1], pose.cfg.window, data.val_stride)
-    idx = torch.arange(min(n_windows, len(val)))
+    idx = torch.linspace(0, len(val) - 1, min(n_windows, len(val))).round().long()  # spread over the split
     ins, x0_true, _ = prepare(val.batch(idx), stats, False)  # (N, W, 50), (N, W, 66)
     W, H = pose.cfg.window, pose.cfg.window - run.hop_frames - run.lookahead_frames
     known = torch.arange(W) < H
@@ -349,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         run = ModelConfig(steps=args.steps, hop_frames=args.hop, lookahead_frames=args.lookahead)
         m = export(args.checkpoint_dir, args.out, run, args.int8, args.latest, args.disp, args.parity_windows)
-    except (ConfigError, ModelArtifactError) as e:
+    except (ConfigError, FormatError, ModelArtifactError) as e:  # FormatError: the parity data is unreadable
         log.error("%s", e)
         return 2
     sizes = {r: (args.out / f["path"]).stat().st_size for r, f in m["files"].items()}
