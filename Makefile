@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml training/pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]' -e ./training
+	$(BIN)/pip install -q -e '.[test]' -e './training[torch]'
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -24,9 +24,12 @@ import numpy as np
 
 from edge.model import PoseModel
 from edge.pose import PoseFrame
+from edge.skeleton import JOINT_INDEX
 from edge.window import IX_CONTACT, InsoleWindow
 
 log = logging.getLogger(__name__)
+
+_FOOT_JOINTS = [JOINT_INDEX[n] for n in ("LeftFoot", "LeftToeBase", "RightFoot", "RightToeBase")]
 
 
 class StreamingPoseEstimator:
@@ -123,6 +126,14 @@ class StreamingPoseEstimator:
         degraded = bool(window.stale.any())  # any stale frame in the window shaped this hop's poses
         roots = self._root_m + np.cumsum(disp_m[start:stop], axis=0)  # (n, 3) m
         contact = window.feet[:, :, IX_CONTACT] > 0.5  # (W, 2)
+        # Height: integrating the vertical displacement open loop drifts (measured: +0.5 m in 19 s). While a foot
+        # has pressure contact the floor is known: the lowest foot joint (the toe base, where mocap puts the
+        # floor) stands at z = 0. Only flight phases (no contact) keep the integrated height.
+        for k, j in enumerate(range(start, stop)):
+            if contact[j].any():
+                lowest = float(joints_rel_m[j, _FOOT_JOINTS, 2].min())
+                shift = -lowest - roots[k, 2]
+                roots[k:, 2] += shift
         t0_s = (
             self._last_emit_t_s
             if np.isfinite(self._last_emit_t_s)

@@ -71,9 +71,14 @@ def test_stream_root_is_integrated_displacement_across_hops(tiny_model_dir: Path
     poses = _stream(est, _frames(est.model, 60))
     roots = np.stack([p.root_m for p in poses]).astype(np.float64)
     vel = np.stack([p.root_velocity_m_s for p in poses]).astype(np.float64)
-    np.testing.assert_allclose(np.diff(roots, axis=0), vel[1:] / RATE_HZ, atol=1e-5)  # no jump at hop seams
+    # Horizontally the root is the integrated displacement, with no jump at hop seams.
+    np.testing.assert_allclose(np.diff(roots[:, :2], axis=0), vel[1:, :2] / RATE_HZ, atol=1e-5)
     assert roots[0, :2].tolist() == [0.0, 0.0]
-    assert poses[0].joints_m[:, 2].min() == pytest.approx(0.0, abs=1e-5)  # lowest joint starts on the floor
+    # Vertically, frames with pressure contact stand on the floor: the lowest foot joint at z = 0.
+    feet = [3, 4, 7, 8]
+    for p in poses:
+        if p.contact.any():
+            assert p.joints_m[feet, 2].min() == pytest.approx(0.0, abs=1e-5)
 
 
 def test_stream_history_is_previous_output(tiny_model_dir: Path) -> None:  # noqa: F811
