@@ -312,13 +312,23 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
             raise ConfigError(f"config file {p}: {e}") from e
         cfg = merge(cfg, data, str(p))
     for item in overrides or []:
-        key, sep, raw = item.partition("=")
-        section, dot, name = key.strip().partition(".")
-        if not sep or not dot:
-            raise ConfigError(f"override {item!r}: expected section.key=value, e.g. window.rate_hz=30")
-        try:
-            value = tomllib.loads(f"v = {raw.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = raw.strip()  # bare strings need no quotes on the command line
+        section, name, value = parse_override(item)
         cfg = merge(cfg, {section: {name: value}}, f"override {item!r}")
     return cfg
+
+
+def parse_override(item: str) -> tuple[str, str, Any]:
+    """``section.key=value`` -> (section, key, TOML value); a bare word is taken as a string.
+
+    Raises:
+        ConfigError: no ``=`` or no ``section.`` prefix.
+    """
+    key, sep, raw = item.partition("=")
+    section, dot, name = key.strip().partition(".")
+    if not sep or not dot:
+        raise ConfigError(f"override {item!r}: expected section.key=value, e.g. window.rate_hz=30")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # bare strings need no quotes on the command line
+    return section.strip(), name.strip(), value

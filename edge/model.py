@@ -221,7 +221,10 @@ GRAPH_ROLES = ("encoder", "denoiser", "disp")
 
 
 def ddim_timesteps(total: int, steps: int) -> list[int]:
-    """Descending timesteps of a K-step DDIM pass over a T-step schedule (same as s2m.model.ddim_timesteps)."""
+    """Descending timesteps of a K-step DDIM pass over a T-step schedule: K=1 -> [T-1], K=T -> T-1..0.
+
+    The one implementation: training's sampler (s2m.model.ddim_sample) imports it from here.
+    """
     if not 1 <= steps <= total:
         raise ValueError(f"DDIM steps = {steps}: expected 1 <= steps <= {total}")
     if steps == 1:

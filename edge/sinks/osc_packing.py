@@ -9,7 +9,8 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 
-from edge.sinks.osc_transport import MAX_UDP_PAYLOAD, OscMessage, encode_bundle
+from edge.pose import PoseFrame
+from edge.sinks.osc_transport import MAX_UDP_PAYLOAD, OscMessage, OscSender, encode_bundle
 
 log = logging.getLogger(__name__)
 
@@ -49,3 +50,26 @@ def pack_bundles(
         groups[-1].append(m)
         used += need
     return [encode_bundle(g, timetag_s) for g in groups]
+
+
+class BundledOscSink:
+    """Base of the OSC pose sinks: a subclass builds ``messages(pose)`` (None = skip the frame) and sets
+    ``self.sender``; sending in MTU-sized bundles, counting and closing live here, once."""
+
+    sender: OscSender
+    frames_sent: int = 0
+
+    def messages(self, pose: PoseFrame) -> list[OscMessage] | None:
+        raise NotImplementedError
+
+    def send(self, pose: PoseFrame, timetag_s: float) -> None:
+        """Send one frame (non-blocking UDP; never raises on bad poses or network errors)."""
+        messages = self.messages(pose)
+        if messages is None:
+            return
+        for datagram in pack_bundles(messages, timetag_s):
+            self.sender.send(datagram)
+        self.frames_sent += 1
+
+    def close(self) -> None:
+        self.sender.close()

@@ -28,7 +28,7 @@ from edge.gait import GaitTracker
 from edge.kinematics import PoseSolver, canonical_to_runtime
 from edge.pose import PoseFrame
 from edge.rotations import quat_from_matrix
-from edge.sinks.osc_packing import pack_bundles
+from edge.sinks.osc_packing import BundledOscSink
 from edge.sinks.osc_transport import OscMessage, OscSender, floats
 from edge.skeleton import JOINT_NAMES
 
@@ -44,7 +44,7 @@ def runtime_quats(global_rot_c: np.ndarray) -> np.ndarray:
     return np.concatenate([q[:, :1], canonical_to_runtime(q[:, 1:])], axis=1)
 
 
-class LocoPoseSink:
+class LocoPoseSink(BundledOscSink):
     """Sends the ``/loco/...`` pose bundle to ``osc.host:osc.port``.
 
     Args:
@@ -93,15 +93,3 @@ class LocoPoseSink:
             floats("/loco/gait/speed", [state.speed_m_s]),
         ]
         return out
-
-    def send(self, pose: PoseFrame, timetag_s: float) -> None:
-        """Send one frame (non-blocking UDP; never raises on bad poses or network errors)."""
-        messages = self.messages(pose)
-        if messages is None:
-            return
-        for datagram in pack_bundles(messages, timetag_s):
-            self.sender.send(datagram)
-        self.frames_sent += 1
-
-    def close(self) -> None:
-        self.sender.close()

@@ -25,7 +25,7 @@ from edge.config import VmcConfig
 from edge.kinematics import PoseSolver, canonical_to_unity, canonical_to_unity_quat, local_rotations
 from edge.pose import PoseFrame
 from edge.rotations import quat_from_matrix
-from edge.sinks.osc_packing import pack_bundles
+from edge.sinks.osc_packing import BundledOscSink
 from edge.sinks.osc_transport import OscMessage, OscSender, ints
 from edge.skeleton import JOINT_INDEX, JOINT_NAMES
 
@@ -51,7 +51,7 @@ def named_message(address: str, name: str, values: np.ndarray) -> OscMessage:
     return OscMessage(address, (("s", name), *(("f", float(v)) for v in values)))
 
 
-class VmcSink:
+class VmcSink(BundledOscSink):
     """Sends VMC bundles to ``cfg.host:cfg.port`` (a Marionette: VSeeFace, Warudo, EVMC4U, ...).
 
     Args:
@@ -107,15 +107,3 @@ class VmcSink:
         ]
         out += [named_message("/VMC/Ext/Bone/Pos", name, np.concatenate(pq)) for name, pq in bones.items()]
         return out
-
-    def send(self, pose: PoseFrame, timetag_s: float) -> None:
-        """Send one frame (non-blocking UDP; never raises on bad poses or network errors)."""
-        messages = self.messages(pose)
-        if messages is None:
-            return
-        for datagram in pack_bundles(messages, timetag_s):
-            self.sender.send(datagram)
-        self.frames_sent += 1
-
-    def close(self) -> None:
-        self.sender.close()

@@ -27,7 +27,7 @@ from edge.config import VrchatConfig
 from edge.kinematics import PoseSolver, canonical_to_unity, canonical_to_unity_rotation
 from edge.pose import PoseFrame
 from edge.rotations import unity_euler_deg
-from edge.sinks.osc_packing import pack_bundles
+from edge.sinks.osc_packing import BundledOscSink
 from edge.sinks.osc_transport import OscMessage, OscSender, floats
 from edge.skeleton import JOINT_INDEX
 
@@ -46,7 +46,7 @@ TRACKERS: tuple[tuple[int, str, str, str | None], ...] = (
 )
 
 
-class VrchatSink:
+class VrchatSink(BundledOscSink):
     """Sends VRChat OSC tracker bundles to ``cfg.host:cfg.port``.
 
     Args:
@@ -86,15 +86,3 @@ class VrchatSink:
             yaw_deg = float(np.mod(-np.rad2deg(pose.root_yaw_rad), 360.0))
             out.append(floats("/tracking/trackers/head/rotation", [0.0, yaw_deg, 0.0]))
         return out
-
-    def send(self, pose: PoseFrame, timetag_s: float) -> None:
-        """Send one frame (non-blocking UDP; never raises on bad poses or network errors)."""
-        messages = self.messages(pose)
-        if messages is None:
-            return
-        for datagram in pack_bundles(messages, timetag_s):
-            self.sender.send(datagram)
-        self.frames_sent += 1
-
-    def close(self) -> None:
-        self.sender.close()

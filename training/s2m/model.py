@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from edge.errors import ConfigError
+from edge.model import ddim_timesteps
 from edge.skeleton import LEFT_LEG_JOINTS, NUM_JOINTS, REST_JOINTS, RIGHT_LEG_JOINTS
 from edge.window import IX_FORCE, MODEL_CHANNELS_PER_FOOT, SL_ACC_WORLD, SL_COP, SL_GYRO, SL_PRESSURE
 
@@ -371,15 +372,6 @@ def displacement_loss(pred: Tensor, target: Tensor, cumsum_weight: float) -> Ten
         return mse
     # mean over k of the per-k MSE == mean over (B, W, 3) of the squared cumulative-sum error
     return mse + cumsum_weight * F.mse_loss(pred.cumsum(dim=1), target.cumsum(dim=1))
-
-
-def ddim_timesteps(total: int, steps: int) -> list[int]:
-    """Descending timesteps of a K-step DDIM pass over a T-step schedule: K=1 -> [T-1], K=T -> T-1..0."""
-    if not 1 <= steps <= total:
-        raise ValueError(f"DDIM steps = {steps}: expected 1 <= steps <= {total}")
-    if steps == 1:
-        return [total - 1]
-    return [round((total - 1) * (1.0 - i / (steps - 1))) for i in range(steps)]
 
 
 @torch.no_grad()

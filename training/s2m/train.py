@@ -30,6 +30,7 @@ import torch.distributed as dist
 from torch import Tensor, nn
 from tqdm import tqdm
 
+from edge.config import parse_override
 from edge.errors import ConfigError
 from s2m.baselines import double_integration
 from s2m.data import (
@@ -166,14 +167,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
         except (OSError, tomllib.TOMLDecodeError) as e:
             raise ConfigError(f"config file {path}: {e}") from e
     for item in overrides or []:
-        key, sep, raw = item.partition("=")
-        section, dot, name = key.strip().partition(".")
-        if not sep or not dot:
-            raise ConfigError(f"override {item!r}: expected section.key=value, e.g. train.lr=3e-4")
-        try:
-            value = tomllib.loads(f"v = {raw.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = raw.strip()  # bare strings need no quotes on the command line
+        section, name, value = parse_override(item)
         cfg = merge(cfg, {section: {name: value}}, f"override {item!r}")
     w = cfg.data.window
     cfg = dataclasses.replace(
