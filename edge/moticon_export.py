@@ -1,8 +1,9 @@
 """Reader of Moticon OpenGo text exports (``.txt`` written by the OpenGo desktop software).
 
 Facts (MOTICON_FORMATS.md §1): tab-separated, ``# key: value`` header lines (``Start timestamp`` only in the
-newer "live" export), the last ``#`` line names the columns; ``time`` + 25 channels per foot, then optional
-``steps``, event ``label``/value pairs and ``COP velocity`` columns. Left and right share one time axis; a row
+newer "live" export; older exports, e.g. UnderPressure's, have one ``# Measurement <Weekday>, dd Mon YYYY -
+HH:MM:SS.fff (MM:SS.ff) ... Size N, ...`` line instead), the last ``#`` line names the columns; ``time`` +
+25 channels per foot, then optional ``steps``, event ``label``/value pairs and ``COP velocity`` columns. Left and right share one time axis; a row
 may leave one side empty; the time step is sometimes 20 ms instead of 10 ms.
 
 Structural problems (no column line, missing core columns) raise :class:`FormatError`. Problems in single rows
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -150,6 +152,31 @@ def _parse_duration(text: str) -> float | None:
     for p in parts:
         total = total * 60.0 + p
     return total
+
+
+_MONTHS = ("Jan", "Feb", "Mar", "Apr", "May", "Jun", "Jul", "Aug", "Sep", "Oct", "Nov", "Dec")
+_MEASUREMENT_RE = re.compile(
+    r"^Measurement\s+\w+,\s*(\d{1,2})\s+(\w{3})\w*\s+(\d{4})\s+-\s+(\d{1,2}:\d{2}:\d{2}(?:\.\d+)?)"
+    r"\s*(?:\(([\d:.]+)\))?(.*)$"
+)
+
+
+def _parse_measurement(text: str) -> dict[str, str]:
+    """Header items from an older export's ``Measurement <Weekday>, dd Mon YYYY - HH:MM:SS.fff (MM:SS.ff) ...
+    Size N, ...`` line: ``Start time`` (``dd.mm.YYYY HH:MM:SS.fff``), ``Duration``, ``Size`` where found."""
+    m = _MEASUREMENT_RE.match(text)
+    if m is None:
+        return {}
+    day, month, year, clock, duration, rest = m.groups()
+    items = {}
+    if month.title() in _MONTHS:
+        items["Start time"] = f"{int(day):02d}.{_MONTHS.index(month.title()) + 1:02d}.{year} {clock}"
+    if duration:
+        items["Duration"] = duration
+    size = re.search(r"Size\s+(\d+)", rest)
+    if size:
+        items["Size"] = size.group(1)
+    return items
 
 
 def _parse_header(items: dict[str, str]) -> MoticonHeader:
@@ -316,6 +343,9 @@ def parse_moticon_lines(lines: Iterable[str], path: str = "<text>") -> MoticonRe
                 key, sep, value = body.partition(":")
                 if "\t" in body or body.startswith("time"):
                     columns, header_line = body.split("\t"), line_no
+                elif body.startswith("Measurement "):  # older single-line header; explicit keys win
+                    header_items["Measurement"] = body[len("Measurement ") :]
+                    header_items = _parse_measurement(body) | header_items
                 elif sep:
                     header_items[key.strip()] = value.strip()
                 continue

@@ -112,3 +112,20 @@ def test_parse_without_column_line_raises_format_error() -> None:
         parse_moticon_lines(["# Start time: x", "0.00\t1"], "nocols.txt")
     with pytest.raises(FormatError, match="core column"):
         parse_moticon_lines(["# time\tleft pressure 1[N/cm²]", "0.00\t1"], "short.txt")
+
+
+def test_parse_older_measurement_header_and_external_input_columns() -> None:
+    """UnderPressure-era exports: one ``# Measurement ...`` line, then ``# time...``; extra ``External Input``."""
+    lines = [
+        "# Measurement Thu, 12 Mar 2020 - 10:15:23.456 (00:00.02) Left+Right Size 6, Left SN11, Right SN12",
+        "# " + "\t".join([*CORE_COLUMNS, "External Input 1[V]"]),
+        _row(0.00, extra=["0.5"]),
+        _row(0.01, extra=["0.6"]),
+        _row(0.02, extra=[""]),
+    ]
+    rec = parse_moticon_lines(lines, "old.txt")
+    assert rec.header.start_time == "12.03.2020 10:15:23.456"
+    assert rec.header.duration_s == pytest.approx(0.02) and rec.header.insole_size == 6
+    assert rec.header.extra["Measurement"].startswith("Thu, 12 Mar 2020")
+    assert len(rec.frames) == 3 and rec.rate_hz == 100.0 and not rec.warnings
+    np.testing.assert_allclose(rec.extra_columns["External Input 1[V]"], [0.5, 0.6, np.nan])

@@ -33,6 +33,7 @@ from tqdm import tqdm
 from edge.config import EdgeConfig
 from edge.moticon_export import read_moticon_export
 from edge.run import Pipeline
+from edge.samples import InsoleSample
 from edge.skeleton import JOINT_INDEX
 from edge.window import SL_QUAT
 from s2m.augment import mirror
@@ -105,8 +106,14 @@ def runtime_frames(export: Path, cfg: EdgeConfig) -> tuple[np.ndarray, np.ndarra
     rec = read_moticon_export(export)
     if rec.warnings:
         raise ValueError(f"{export}: the runtime reader warned: {rec.warnings[0]}")
-    pipe = Pipeline(cfg)
-    frames = pipe.process(rec.samples())
+    return pipeline_frames(rec.samples(), cfg)
+
+
+def pipeline_frames(
+    samples: list[InsoleSample], cfg: EdgeConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Samples through a fresh :class:`edge.run.Pipeline`: tick times (F,) s, feet (F, 2, 30), stale (F, 2)."""
+    frames = Pipeline(cfg).process(samples)
     t = np.array([f.t_s for f in frames])
     return t, np.stack([f.feet for f in frames]), np.stack([f.stale for f in frames])
 

@@ -13,6 +13,12 @@ be written back as a canonical BVH that reproduces it exactly (:func:`s2m.bvh.cl
   legs = ``lfemur``/``ltibia``/``lfoot``/``ltoes``.
   Skeletons without a thorax bone (cgspeed, Li et al.: ``lowerneck`` offset 0) use Spine3 = middle of
   ``upperback``→``thorax`` and Neck = ``thorax``.
+* Xsens MVN (UnderPressure): a joint is the origin of its segment. Segment labels (MVNX, newer BVH exports):
+  Hips = ``Pelvis`` (midway between the hip joints), Spine/Spine1/Spine3 = ``L5``/``L3``/``T8``, Neck, Head,
+  LeftShoulder/Arm/ForeArm/Hand = ``LeftShoulder``/``LeftUpperArm``/``LeftForeArm``/``LeftHand``, legs =
+  ``LeftUpperLeg``/``LeftLowerLeg``/``LeftFoot``/``LeftToe``. Classic MVN BVH names: ``Hips``,
+  ``Chest``/``Chest2``/``Chest4``, ``LeftCollar``/``LeftShoulder``/``LeftElbow``/``LeftWrist``,
+  ``LeftHip``/``LeftKnee``/``LeftAnkle``/``LeftToe``.
 * Daz-style cgspeed (acRNN dance): Hips = midpoint of ``lThigh``/``rThigh``, Spine = middle of
   ``hip``→``abdomen``, Spine1 = ``abdomen``, Spine3 = ``chest``, Neck = ``neck``, Head = ``head``,
   LeftShoulder = ``lCollar``, …, LeftToeBase = the ``lFoot`` End Site (the CMU toe base).
@@ -61,6 +67,10 @@ _CGSPEED_TO_ASF = {
 
 _SIDED_ASF = {"UpLeg": "femur", "Leg": "tibia", "Foot": "foot", "ToeBase": "toes", "Shoulder": "clavicle",
               "Arm": "humerus", "ForeArm": "radius", "Hand": "wrist"}  # fmt: skip
+_SIDED_XSENS = {"UpLeg": "UpperLeg", "Leg": "LowerLeg", "Foot": "Foot", "ToeBase": "Toe",
+                "Shoulder": "Shoulder", "Arm": "UpperArm", "ForeArm": "ForeArm", "Hand": "Hand"}  # fmt: skip
+_SIDED_MVN_BVH = {"UpLeg": "Hip", "Leg": "Knee", "Foot": "Ankle", "ToeBase": "Toe", "Shoulder": "Collar",
+                  "Arm": "Shoulder", "ForeArm": "Elbow", "Hand": "Wrist"}  # fmt: skip
 _SIDED_DAZ = {"UpLeg": "Thigh", "Leg": "Shin", "Foot": "Foot", "ToeBase": "Foot/End", "Shoulder": "Collar",
               "Arm": "Shldr", "ForeArm": "ForeArm", "Hand": "Hand"}  # fmt: skip
 
@@ -73,9 +83,11 @@ def _mid(a: str, b: str) -> tuple[tuple[str, float], ...]:
     return ((a, 0.5), (b, 0.5))
 
 
-def _sided(table: dict[str, str]) -> Spec:
+def _sided(table: dict[str, str], full_side: bool = False) -> Spec:
     return {
-        f"{side}{k}": _one(f"{side[0].lower()}{v}") for side in ("Left", "Right") for k, v in table.items()
+        f"{side}{k}": _one(f"{side if full_side else side[0].lower()}{v}")
+        for side in ("Left", "Right")
+        for k, v in table.items()
     }
 
 
@@ -97,13 +109,20 @@ def canonical_spec(skel: BvhSkeleton, source: str = "") -> Spec:
                  "Neck": _one("thorax") if collapsed else _one("lowerneck"),
                  "Head": _one("upperneck")}  # fmt: skip
         return spec
+    if {"Pelvis", "L5", "T8", "LeftUpperLeg"} <= names:  # Xsens segment labels
+        spine = {"Hips": "Pelvis", "Spine": "L5", "Spine1": "L3", "Spine3": "T8", "Neck": "Neck"}
+        return _sided(_SIDED_XSENS, True) | {k: _one(v) for k, v in (spine | {"Head": "Head"}).items()}
+    if {"Chest", "Chest4", "LeftCollar", "LeftHip"} <= names:  # classic Xsens MVN BVH export
+        spine = {"Hips": "Hips", "Spine": "Chest", "Spine1": "Chest2", "Spine3": "Chest4", "Neck": "Neck"}
+        return _sided(_SIDED_MVN_BVH, True) | {k: _one(v) for k, v in (spine | {"Head": "Head"}).items()}
     if {"lThigh", "abdomen", "lCollar"} <= names:
         spec = _sided(_SIDED_DAZ)
         spec |= {"Hips": _mid("lThigh", "rThigh"), "Spine": _mid("hip", "abdomen"), "Spine1": _one("abdomen"),
                  "Spine3": _one("chest"), "Neck": _one("neck"), "Head": _one("head")}  # fmt: skip
         return spec
     raise ValueError(
-        f"{source}: unknown BVH naming (joints {sorted(names)[:12]}…); expected CMU ASF, cgspeed or Daz"
+        f"{source}: unknown BVH naming (joints {sorted(names)[:12]}…); "
+        "expected CMU ASF, cgspeed, Daz or Xsens"
     )
 
 
@@ -192,7 +211,9 @@ def read_manifest(mocap_dir: str | Path) -> dict[str, ManifestEntry]:
 
 def _guess_metres_per_unit(skel: BvhSkeleton) -> float:
     """Units from the header when no manifest says: thigh+shin ≈ 0.8 m."""
-    legs = [n for n in ("ltibia", "lfoot", "LeftLeg", "LeftFoot", "lShin", "lFoot") if n in skel.names]
+    known = ("ltibia", "lfoot", "LeftLeg", "LeftFoot", "lShin", "lFoot")
+    known += ("LeftLowerLeg", "LeftKnee", "LeftAnkle")  # Xsens segment labels / classic MVN BVH
+    legs = [n for n in known if n in skel.names]
     leg = sum(float(np.linalg.norm(skel.offsets[skel.index(n)])) for n in legs[:2]) or 1.0
     return min((1.0, 0.01, 0.001, 0.0254), key=lambda s: abs(np.log(leg * s / 0.8)))
 
