@@ -231,15 +231,16 @@ class StreamingReconstructor:
         self.windows_run = 0
 
     @classmethod
-    def from_dir(cls, model_dir: str | Path, steps: int | None) -> StreamingReconstructor:
-        """Load and verify ``model_dir`` against the runtime's default window/model config (K = --steps)."""
+    def from_dir(cls, model_dir: str | Path, steps: int | None, **overrides: Any) -> StreamingReconstructor:
+        """Load and verify ``model_dir`` against the runtime's window/model config (K = --steps; other
+        ``edge.config.ModelConfig`` fields such as hop_frames, lookahead_frames, precision as keywords)."""
         from edge.config import ModelConfig, WindowConfig
         from edge.model import PoseModel
 
-        cfg = ModelConfig(dir=str(model_dir), **({"steps": steps} if steps is not None else {}))
-        return cls(
-            PoseModel.from_config(cfg, WindowConfig()), f"{Path(model_dir).name}: onnx stream K={cfg.steps}"
-        )
+        cfg = ModelConfig(dir=str(model_dir), **({"steps": steps} if steps is not None else {}), **overrides)
+        label = (f"{Path(model_dir).name}: onnx stream K={cfg.steps} hop={cfg.hop_frames} "
+                 f"L={cfg.lookahead_frames} {cfg.precision}")  # fmt: skip
+        return cls(PoseModel.from_config(cfg, WindowConfig()), label)
 
     def reconstruct(self, insoles: Sequence[np.ndarray]) -> list[Reconstruction]:
         from edge.config import WindowConfig

@@ -1,0 +1,89 @@
+"""``s2m-stream-sweep``: accuracy of the runtime's streaming path over K x hop x lookahead x float/int8.
+
+Every configuration runs the exported ONNX model through ``edge.pose_stream.StreamingPoseEstimator`` exactly
+as edge-run streams it (s2m.evaluate.StreamingReconstructor), on the held-out split; the offline 200-step
+float reference (paper-style autoregressive inpainting, torch) is the first row. Writes a markdown table and
+prints every row as one JSON object on the last line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+from s2m.data import load_split
+from s2m.eval_report import split_takes
+from s2m.evaluate import StreamingReconstructor, TorchReconstructor, evaluate_takes, json_ready
+
+log = logging.getLogger(__name__)
+
+METRICS = ("mpjpe_cm", "mpjpe_legs_cm", "mpjve_legs_cm_s", "mrpe_cm", "drift_pct", "skating_cm_s")
+
+
+def _row(label: str, res: dict[str, Any], **cfg: Any) -> dict[str, Any]:
+    summary = res["summary"]
+    row: dict[str, Any] = {"config": label, **cfg}
+    for m in METRICS:
+        if m in summary:
+            row[m] = summary[m].mean if hasattr(summary[m], "mean") else summary[m]
+    row["ms_per_window"] = res["cost"].get("ms_per_window")
+    return row
+
+
+def sweep(model_dir: Path, run_dir: Path | None, data: Path, split: str, limit: int | None,
+          steps: list[int], hops: list[int], lookaheads: list[int], precisions: list[str]) -> list[dict[str, Any]]:  # fmt: skip
+    """Every configuration's mean metrics over the split (first row: the 200-step offline reference)."""
+    takes = split_takes(load_split(data / f"{split}.npz"), limit)
+    rows = []
+    if run_dir is not None:
+        ref = TorchReconstructor(run_dir, 200, None, 0, "best")
+        rows.append(_row("offline torch K=200 (reference)", evaluate_takes(ref, takes), steps=200, precision="float"))
+    for k, hop, look, prec in itertools.product(steps, hops, lookaheads, precisions):
+        recon = StreamingReconstructor.from_dir(model_dir, k, hop_frames=hop, lookahead_frames=look, precision=prec)
+        res = evaluate_takes(recon, takes)
+        rows.append(_row(recon.label, res, steps=k, hop=hop, lookahead=look, precision=prec))
+        log.info("%s", rows[-1])
+    return rows
+
+
+def write_table(rows: list[dict[str, Any]], path: Path, header: str) -> None:
+    cols = ["config", *METRICS, "ms_per_window"]
+    lines = [header, "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        cells = [r["config"]] + [("" if r.get(c) is None else f"{r[c]:.2f}") for c in cols[1:]]
+        lines.append("| " + " | ".join(cells) + " |")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _ints(text: str) -> list[int]:
+    return [int(v) for v in text.split(",")]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="s2m-stream-sweep", description=__doc__.split("\n\n")[0])
+    ap.add_argument("model", type=Path, help="exported model dir (manifest.json)")
+    ap.add_argument("--run", type=Path, help="training run dir for the offline K=200 reference row")
+    ap.add_argument("--data", type=Path, default=Path("datasets/synth_v1"))
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--limit", type=int, help="only the first N takes")
+    ap.add_argument("--steps", type=_ints, default=[1, 2, 4])
+    ap.add_argument("--hops", type=_ints, default=[1, 5])
+    ap.add_argument("--lookaheads", type=_ints, default=[0, 5])
+    ap.add_argument("--precisions", default="float,int8")
+    ap.add_argument("--out", type=Path, default=Path("docs/results/streaming.md"))
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    rows = sweep(args.model, args.run, args.data, args.split, args.limit, args.steps, args.hops,
+                 args.lookaheads, args.precisions.split(","))  # fmt: skip
+    header = (f"# Streaming accuracy: {args.model} on {args.data}/{args.split}.npz"
+              f"{f' (first {args.limit} takes)' if args.limit else ''}\n\nmean over takes; cm, cm/s; "
+              "regenerate: s2m-stream-sweep " + " ".join(argv if argv is not None else sys.argv[1:]))  # fmt: skip
+    write_table(rows, args.out, header)
+    print(json.dumps(json_ready(rows)))
+    return 0
