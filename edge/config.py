@@ -107,11 +107,11 @@ class ModelConfig:
     """The pose model artifact and its streaming schedule (edge/model.py, edge/pose_stream.py)."""
 
     dir: str = ""  # model directory holding manifest.json; "" = models/default in the repository
-    steps: int = 4  # DDIM denoising steps K per hop (1..the manifest's diffusion_steps)
+    steps: int = 2  # DDIM denoising steps K per hop (docs/results/streaming.md: K=2 is the best few-step)
     hop_frames: int = 5  # a new window is run every hop_frames frames; each run emits hop_frames poses
     lookahead_frames: int = 5  # the newest pose is for window frame W-1-lookahead (future context, adds latency)
     threads: int = 1  # onnxruntime intra-op threads per graph
-    precision: Literal["float", "int8"] = "float"  # int8 = the manifest's dynamically quantized graphs
+    precision: Literal["float", "int8"] = "int8"  # the manifest's dynamically quantized graphs: ~1.2x faster, +0.1 cm
     noise_seed: int = 0  # the fixed initial noise x_T (drawn once, reused every hop: deterministic output)
 
     def __post_init__(self) -> None:

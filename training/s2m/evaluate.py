@@ -219,8 +219,9 @@ class StreamingReconstructor:
     ``model`` is anything PoseModel-shaped (window_frames, cfg, manifest.rate_hz, norm, sample, displacement).
     """
 
-    def __init__(self, model: Any, label: str) -> None:
+    def __init__(self, model: Any, label: str, foot_lock: Any = None) -> None:
         self.model, self.label = model, label
+        self.foot_lock_cfg = foot_lock  # edge.config.FootLockConfig: apply edge.foot_lock.FootLock as edge-run does
         self.window, self.fps = int(model.window_frames), float(model.manifest.rate_hz)
         self.hop, self.lookahead, self.steps = (
             model.cfg.hop_frames,
@@ -237,10 +238,11 @@ class StreamingReconstructor:
         from edge.config import ModelConfig, WindowConfig
         from edge.model import PoseModel
 
+        foot_lock = overrides.pop("foot_lock", None)
         cfg = ModelConfig(dir=str(model_dir), **({"steps": steps} if steps is not None else {}), **overrides)
         label = (f"{Path(model_dir).name}: onnx stream K={cfg.steps} hop={cfg.hop_frames} "
-                 f"L={cfg.lookahead_frames} {cfg.precision}")  # fmt: skip
-        return cls(PoseModel.from_config(cfg, WindowConfig()), label)
+                 f"L={cfg.lookahead_frames} {cfg.precision}{' + foot lock' if foot_lock else ''}")  # fmt: skip
+        return cls(PoseModel.from_config(cfg, WindowConfig()), label, foot_lock)
 
     def reconstruct(self, insoles: Sequence[np.ndarray]) -> list[Reconstruction]:
         from edge.config import WindowConfig
@@ -248,8 +250,11 @@ class StreamingReconstructor:
         from edge.window import FOOT_VECTOR_SIZE, IX_CONTACT, IX_FORCE, SL_QUAT, AlignedFrame, WindowBuffer
 
         W, out = self.window, []
+        from edge.foot_lock import FootLock
+
         for x in insoles:
             est = StreamingPoseEstimator(self.model)
+            lock = FootLock(self.foot_lock_cfg) if self.foot_lock_cfg is not None else None
             buf = WindowBuffer(WindowConfig(rate_hz=self.fps, window_frames=W, capacity_frames=2 * W))
             world = np.full((len(x), 22, 3), np.nan, np.float32)
             for f, row in enumerate(np.pad(x, ((0, W + self.hop + self.lookahead), (0, 0)), mode="edge")):
@@ -261,6 +266,7 @@ class StreamingReconstructor:
                 if f + 1 >= W and (f + 1 - W) % self.hop == 0:
                     self.windows_run += 1
                     for p in est.update(buf.latest()):
+                        p = lock.update(p) if lock is not None else p
                         if p.index < len(x):
                             world[p.index] = p.joints_m
                     if np.isfinite(world[-1, 0, 0]):

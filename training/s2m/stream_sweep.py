@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from edge.config import FootLockConfig, ModelConfig
 from s2m.data import load_split
 from s2m.eval_report import split_takes
 from s2m.evaluate import StreamingReconstructor, TorchReconstructor, evaluate_takes, json_ready
@@ -36,7 +37,8 @@ def _row(label: str, res: dict[str, Any], **cfg: Any) -> dict[str, Any]:
 
 
 def sweep(model_dir: Path, run_dir: Path | None, data: Path, split: str, limit: int | None,
-          steps: list[int], hops: list[int], lookaheads: list[int], precisions: list[str]) -> list[dict[str, Any]]:  # fmt: skip
+          steps: list[int], hops: list[int], lookaheads: list[int], precisions: list[str],
+          foot_lock: bool = False) -> list[dict[str, Any]]:  # fmt: skip
     """Every configuration's mean metrics over the split (first row: the 200-step offline reference)."""
     takes = split_takes(load_split(data / f"{split}.npz"), limit)
     rows = []
@@ -48,6 +50,12 @@ def sweep(model_dir: Path, run_dir: Path | None, data: Path, split: str, limit: 
         res = evaluate_takes(recon, takes)
         rows.append(_row(recon.label, res, steps=k, hop=hop, lookahead=look, precision=prec))
         log.info("%s", rows[-1])
+    if foot_lock:  # the shipped configuration (edge-run defaults) with and without the foot lock
+        cfg = ModelConfig()
+        for lock in (None, FootLockConfig()):
+            recon = StreamingReconstructor.from_dir(model_dir, cfg.steps, precision=cfg.precision, foot_lock=lock)
+            rows.append(_row(recon.label, evaluate_takes(recon, takes), steps=cfg.steps, foot_lock=lock is not None))
+            log.info("%s", rows[-1])
     return rows
 
 
@@ -76,11 +84,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hops", type=_ints, default=[1, 5])
     ap.add_argument("--lookaheads", type=_ints, default=[0, 5])
     ap.add_argument("--precisions", default="float,int8")
+    ap.add_argument("--foot-lock", action="store_true", help="also: edge-run's defaults with/without foot lock")
     ap.add_argument("--out", type=Path, default=Path("docs/results/streaming.md"))
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     rows = sweep(args.model, args.run, args.data, args.split, args.limit, args.steps, args.hops,
-                 args.lookaheads, args.precisions.split(","))  # fmt: skip
+                 args.lookaheads, args.precisions.split(","), args.foot_lock)  # fmt: skip
     header = (f"# Streaming accuracy: {args.model} on {args.data}/{args.split}.npz"
               f"{f' (first {args.limit} takes)' if args.limit else ''}\n\nmean over takes; cm, cm/s; "
               "regenerate: s2m-stream-sweep " + " ".join(argv if argv is not None else sys.argv[1:]))  # fmt: skip
