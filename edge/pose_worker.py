@@ -37,6 +37,7 @@ class PoseWorkerStats:
     inference_s: list[float] = field(default_factory=list)  # estimator.update per hop
     sinks_s: list[float] = field(default_factory=list)  # foot lock + every sink, per pose
     end_to_end_s: list[float] = field(default_factory=list)  # newest sample read -> last sink sent, per hop
+    # (hops after the first: the first window emits W - lookahead poses at once, a one-off start-up burst)
 
     def trim(self, keep: int = 20000) -> None:
         """Bound memory on long runs: keep the newest ``keep`` samples of each latency list."""
@@ -105,7 +106,7 @@ class PoseWorker:
                     sink(locked, now)
                 self.stats.sinks_s.append(time.perf_counter() - c)
             self.stats.inference_s.append(b - a)
-            if poses:
+            if 0 < len(poses) <= self.estimator.hop_frames:  # the first window's start-up burst is not latency
                 self.stats.end_to_end_s.append(time.perf_counter() - sample_read_s)
             self.stats.poses_out += len(poses)
             self.stats.trim()

@@ -19,7 +19,7 @@ from edge.errors import ModelArtifactError
 from edge.model import MANIFEST_NAME, Normalization, PoseModel, ddim_timesteps, load_manifest, sha256_of
 
 TINY_WINDOW = 24
-TINY_RUN = ModelConfig(steps=2, hop_frames=4, lookahead_frames=2)
+TINY_RUN = ModelConfig(steps=2, hop_frames=4, lookahead_frames=2, precision="float")
 
 
 def write_tiny_checkpoints(ckpt_dir: Path, seed: int = 0) -> None:
