@@ -14,6 +14,7 @@ from edge.samples import InsoleSample, Side
 from edge.sources import InsoleSource, open_source
 from edge.sources.serial_source import SerialSource
 from firmware_bridge.sim import BridgeSimulator, FaultPlan, TimeWindow, synthetic_samples
+from tests.bridge_helpers import read_until_finished as read_samples_until_finished
 
 FAST = SerialConfig(reconnect_period_s=0.1)
 SimFactory = Callable[..., BridgeSimulator]
@@ -40,17 +41,8 @@ def sim_factory(tmp_path: Path) -> Iterator[Callable[..., BridgeSimulator]]:
         assert sim.join(5.0)
 
 
-def read_until_finished(
-    source: SerialSource, sim: BridgeSimulator, timeout_s: float = 15.0
-) -> list[InsoleSample]:
-    out: list[InsoleSample] = []
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        got = source.read(0.05)
-        out += got
-        if sim.finished and not got:
-            return out
-    raise AssertionError(f"simulator not finished within {timeout_s} s")
+def read_until_finished(source: SerialSource, sim: BridgeSimulator, timeout_s: float = 15.0) -> list[InsoleSample]:
+    return read_samples_until_finished(source.read, sim, timeout_s)
 
 
 def test_open_source_serial_url_gives_serial_source_satisfying_protocol() -> None:

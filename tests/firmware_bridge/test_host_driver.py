@@ -20,6 +20,7 @@ from firmware_bridge import device_encoder as dev
 from firmware_bridge import protocol as p
 from firmware_bridge.host_driver import BridgeDriver, DeviceClock, SequenceTracker, Verdict
 from firmware_bridge.sim import BridgeIdentity, BridgeSimulator, FaultPlan, TimeWindow, synthetic_samples
+from tests.bridge_helpers import read_until_finished
 
 FAST = SerialConfig(hello_timeout_s=2.0, reconnect_period_s=0.1)
 StartSim = Callable[..., BridgeSimulator]
@@ -92,14 +93,7 @@ def test_open_silent_port_times_out_naming_what_was_expected() -> None:
 
 def collect(driver: BridgeDriver, sim: BridgeSimulator, timeout_s: float = 20.0) -> list[InsoleSample]:
     """Poll until the simulator has finished and the link went quiet (bounded by timeout_s)."""
-    out: list[InsoleSample] = []
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        got = driver.poll(0.05)
-        out += got
-        if sim.finished and not got:
-            return out
-    raise AssertionError(f"simulator not finished within {timeout_s} s")
+    return read_until_finished(driver.poll, sim, timeout_s)
 
 
 def expected_packets(samples: list[InsoleSample]) -> dict[Side, list[p.SamplePacket]]:

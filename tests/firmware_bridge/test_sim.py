@@ -16,20 +16,14 @@ from edge.config import SerialConfig
 from edge.samples import IngestHealth, InsoleSample, Side
 from firmware_bridge.host_driver import BridgeDriver
 from firmware_bridge.sim import BridgeSimulator, TimeWindow, iter_source, synthetic_samples
+from tests.bridge_helpers import read_until_finished
 
 StartSim = Callable[..., BridgeSimulator]
 SIM_CMD = [sys.executable, "-c", "import sys; from firmware_bridge.sim import main; sys.exit(main())"]
 
 
 def drain(driver: BridgeDriver, sim: BridgeSimulator, timeout_s: float = 15.0) -> list[InsoleSample]:
-    out: list[InsoleSample] = []
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        got = driver.poll(0.05)
-        out += got
-        if sim.finished and not got:
-            return out
-    raise AssertionError(f"simulator not finished within {timeout_s} s")
+    return read_until_finished(driver.poll, sim, timeout_s)
 
 
 @pytest.mark.parametrize("text", ["1", "a:1", "1:0", "-1:2", "1:inf", ""])

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from s2m.dataset import TEST_SUBJECTS, VAL_SUBJECTS, build_dataset, plan_takes, split_of
 
 

@@ -24,12 +24,6 @@ TINY = ["data.window=12", "pose.d_model=16", "pose.d_ff=16", "pose.n_layer=1", "
         "disp.n_layer=1", "train.eval_ddim_steps=2", "pose.zero_terminal_snr=true"]  # fmt: skip
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread() -> object:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def write_run(run_dir: Path, overrides: list[str] = (), with_disp: bool = True) -> Path:

@@ -19,15 +19,7 @@ from edge import model as edge_model
 from edge.errors import ModelArtifactError
 from edge.model import MANIFEST_FORMAT_VERSION, PoseModel, load_manifest, sha256_of
 from edge.skeleton import JOINT_NAMES
-from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir, write_tiny_checkpoints  # noqa: F401
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread() -> object:
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir, write_tiny_checkpoints
 
 
 def _torch_models(model_dir: Path) -> tuple[s2m_model.S2MDenoiser, torch.nn.Module, NormStats]:
@@ -36,7 +28,7 @@ def _torch_models(model_dir: Path) -> tuple[s2m_model.S2MDenoiser, torch.nn.Modu
     return load_models(ck)
 
 
-def test_export_float_sampler_matches_torch(tiny_model_dir: Path) -> None:  # noqa: F811
+def test_export_float_sampler_matches_torch(tiny_model_dir: Path) -> None:
     pose, disp, _ = _torch_models(tiny_model_dir)
     rt = PoseModel(load_manifest(tiny_model_dir), TINY_RUN)
     g = torch.Generator().manual_seed(3)
@@ -56,7 +48,7 @@ def test_export_float_sampler_matches_torch(tiny_model_dir: Path) -> None:  # no
     )
 
 
-def test_export_denoiser_one_step_matches_torch_at_every_timestep(tiny_model_dir: Path) -> None:  # noqa: F811
+def test_export_denoiser_one_step_matches_torch_at_every_timestep(tiny_model_dir: Path) -> None:
     pose, _, _ = _torch_models(tiny_model_dir)
     rt = PoseModel(load_manifest(tiny_model_dir), TINY_RUN)
     ins, x_t = torch.randn(1, TINY_WINDOW, 50), torch.randn(1, TINY_WINDOW, 66)
@@ -69,7 +61,7 @@ def test_export_denoiser_one_step_matches_torch_at_every_timestep(tiny_model_dir
         assert np.abs(out - ref).max() <= FLOAT_TOLERANCE * np.abs(ref).max(), t
 
 
-def test_export_manifest_fields_and_checksums(tiny_model_dir: Path) -> None:  # noqa: F811
+def test_export_manifest_fields_and_checksums(tiny_model_dir: Path) -> None:
     m = json.loads((tiny_model_dir / "manifest.json").read_text(encoding="utf-8"))
     assert m["format_version"] == MANIFEST_FORMAT_VERSION and tuple(m["joint_names"]) == JOINT_NAMES
     assert (m["rate_hz"], m["window_frames"], m["state_dim"], m["opset"]) == (30.0, TINY_WINDOW, 66, 17)
@@ -128,7 +120,7 @@ def test_export_mismatched_norm_stats_raise(tmp_path: Path) -> None:
         find_checkpoints(tmp_path / "ckpt", latest=True)
 
 
-def test_norm_stats_use_the_runtime_normalisation(tiny_model_dir: Path) -> None:  # noqa: F811
+def test_norm_stats_use_the_runtime_normalisation(tiny_model_dir: Path) -> None:
     """STYLE R11: training's torch NormStats and the runtime's numpy Normalization give the same arrays."""
     _, _, stats = _torch_models(tiny_model_dir)
     norm = edge_model.Normalization.from_manifest(load_manifest(tiny_model_dir))

@@ -10,18 +10,10 @@ import pytest
 torch = pytest.importorskip("torch")
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread() -> object:
-    """Tiny models run fastest (and most predictably on a shared box) on one intra-op thread."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
-from edge.skeleton import NUM_JOINTS  # noqa: E402
-from s2m.baselines import GRAVITY_M_S2, double_integration  # noqa: E402
-from s2m.data import ACC_XY, compute_stats, synthetic_split, yaw_rotate  # noqa: E402
-from s2m.model import (  # noqa: E402
+from s2m.baselines import GRAVITY_M_S2, double_integration
+from s2m.data import ACC_XY, compute_stats, synthetic_split, yaw_rotate
+from s2m.model import (
     DISP_INPUTS,
     IMU_CHANNELS,
     INSOLE_GROUPS,
@@ -35,6 +27,8 @@ from s2m.model import (  # noqa: E402
     displacement_loss,
     masked_mae,
 )
+
+from edge.skeleton import NUM_JOINTS
 
 B, W = 3, 12
 SMALL = {"window": W, "d_model": 32, "d_ff": 48, "dropout": 0.0, "mlp_hidden": 64}

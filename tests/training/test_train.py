@@ -16,17 +16,11 @@ import pytest
 torch = pytest.importorskip("torch")
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread() -> object:
-    """Tiny models run fastest (and most predictably on a shared box) on one intra-op thread."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
-from edge.errors import ConfigError, FormatError  # noqa: E402
-from s2m.data import WindowDataset, epoch_batches, load_split, window_starts  # noqa: E402
-from s2m.train import Config, load_config, load_checkpoint, main, run  # noqa: E402
+from s2m.data import WindowDataset, epoch_batches, load_split, window_starts
+from s2m.train import Config, load_checkpoint, load_config, main, run
+
+from edge.errors import ConfigError, FormatError
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = REPO / "training" / "configs"
