@@ -7,9 +7,10 @@ Two passes over the bundled (or configured) recording, with the runtime's own st
    inference (model per hop: encoder + K denoising steps + displacement), pose sinks (foot lock + /loco pose +
    VRChat + VMC encode and UDP send, per pose). ``compute_per_frame`` adds, per output frame, a hop's
    inference divided by the hop plus one pose's sinks plus the frame's share of ingest/orientation/alignment.
-2. **Real time** (speed 1, the threaded pose worker as ``edge-run`` runs it): end-to-end latency from the
-   read of the sample that completes a hop to the last pose sink's send. The hop and lookahead add
-   ``(hop + lookahead) / rate`` of data delay on top; it is reported separately.
+2. **Real time** (speed 1, the threaded pose worker as ``edge-run`` runs it, poses paced one per frame):
+   ``end_to_end`` per pose, from the read of the sample that completed the pose's own frame to its last sink
+   send (= ``data_delay_ms`` = (hop - 1 + lookahead) frames, plus processing), against the budget of 15 ms +
+   (hop + lookahead) frames; ``processing`` per pose from the read of the sample that released it.
 
 The last line printed is one JSON object. Pin it to one core: ``taskset -c 0 edge-run --bench --threads 1``.
 """
@@ -68,11 +69,15 @@ def _bench_cfg(cfg: EdgeConfig, port: int, speed: float) -> EdgeConfig:
 
 def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
     times: dict[str, list[float]] = {k: [] for k in ("ingest", "orientation", "align", "telemetry", "inference",
-                                                     "pose_sinks")}  # fmt: skip
+                                                     "pose_prepare", "pose_sinks")}  # fmt: skip
     model = PoseModel.from_config(cfg.model, cfg.window)
     telemetry = LocoOscSink(cfg.osc)
     solver = PoseSolver()
-    pose_sinks = [LocoPoseSink(cfg.osc, cfg.gait, solver), VrchatSink(cfg.vrchat, solver), VmcSink(cfg.vmc, solver)]
+    pose_sinks = [
+        LocoPoseSink(cfg.osc, cfg.gait, solver),
+        VrchatSink(cfg.vrchat, solver),
+        VmcSink(cfg.vmc, solver),
+    ]
     data_s = wall_s = 0.0
     samples = frames = poses = 0
     hop_totals: list[tuple[float, int]] = []  # (inference + that hop's pose sinks, poses emitted)
@@ -82,7 +87,11 @@ def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
         source.open()
         parse_s = time.perf_counter() - t0
         orientation, aligner = OrientationFilter(cfg.orientation), FootAligner(cfg.window)
-        windows, estimator, lock = WindowBuffer(cfg.window), StreamingPoseEstimator(model), FootLock(cfg.foot_lock)
+        windows, estimator, lock = (
+            WindowBuffer(cfg.window),
+            StreamingPoseEstimator(model),
+            FootLock(cfg.foot_lock),
+        )
         start, first_t, last_t, since_hop, reads = time.perf_counter(), None, None, 0, []
         while not source.exhausted:
             a = time.perf_counter()
@@ -111,11 +120,14 @@ def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
                     g = time.perf_counter()
                     out = estimator.update(window)
                     times["inference"].append(time.perf_counter() - g)
-                    for pose in out:
+                    h = time.perf_counter()
+                    locked = [lock.update(pose) for pose in out]
+                    solver.prepare(locked)  # as the pose worker does: one batched rotation solve per hop
+                    times["pose_prepare"].append(time.perf_counter() - h)
+                    for pose in locked:
                         h = time.perf_counter()
-                        locked = lock.update(pose)
                         for sink in pose_sinks:
-                            sink.send(locked, time.time())
+                            sink.send(pose, time.time())
                         times["pose_sinks"].append(time.perf_counter() - h)
                     hop_totals.append((time.perf_counter() - g, len(out)))
                     poses += len(out)
@@ -131,7 +143,9 @@ def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
         sink.close()
     # Compute per output frame: a hop's model + pose-sink work shared by the poses it emitted, plus the
     # frame's share of ingest/orientation/alignment (~3.3 samples per frame at 100 -> 30 Hz) and telemetry.
-    fixed_s = sum(float(np.sum(times[k])) for k in ("ingest", "orientation", "align", "telemetry")) / max(frames, 1)
+    fixed_s = sum(float(np.sum(times[k])) for k in ("ingest", "orientation", "align", "telemetry")) / max(
+        frames, 1
+    )
     per_frame = [total / n + fixed_s for total, n in hop_totals if n > 0]
     ingest_orient_s = float(np.sum(times["ingest"]) + np.sum(times["orientation"]))
     return {
@@ -158,15 +172,24 @@ def _realtime_pass(cfg: EdgeConfig, duration_s: float) -> dict[str, Any]:
     outputs.close()
     wall = time.perf_counter() - t0
     w = outputs.worker.stats if outputs.worker is not None else None
+    e2e = _percentiles_ms(w.end_to_end_s if w else [])
+    # The acceptance budget: 15 ms of processing on top of the data delay the hop and lookahead impose.
+    budget_ms = 15.0 + 1e3 * (cfg.model.hop_frames + cfg.model.lookahead_frames) / cfg.window.rate_hz
     return {
         "data_s": round(stats.data_duration_s, 2),
         "wall_s": round(wall, 2),
         "output_rate_hz": round(w.poses_out / wall, 1) if w and wall else 0.0,
-        "end_to_end": _percentiles_ms(w.end_to_end_s if w else []),
+        "end_to_end": e2e,
+        "end_to_end_budget_ms": round(budget_ms, 1),
+        "end_to_end_within_budget": bool(e2e["n"]) and e2e["p99_ms"] <= budget_ms,
+        "processing": _percentiles_ms(w.processing_s if w else []),
         "inference_threaded": _percentiles_ms(w.inference_s if w else []),
         "windows_dropped": w.windows_dropped if w else 0,
+        "poses_late": w.poses_late if w else 0,
         "worker_errors": w.errors if w else 0,
-        "data_delay_ms": round(1e3 * (cfg.model.hop_frames + cfg.model.lookahead_frames) / cfg.window.rate_hz, 1),
+        "data_delay_ms": round(
+            1e3 * (cfg.model.hop_frames - 1 + cfg.model.lookahead_frames) / cfg.window.rate_hz, 1
+        ),
     }
 
 
@@ -183,9 +206,14 @@ def run_bench(cfg: EdgeConfig, min_data_s: float = 60.0, realtime_s: float = 15.
         "bench": "edge-run",
         "machine": platform.machine(),
         "cpu_affinity": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
-        "model": {"dir": cfg.model.dir or "models/default", "steps": cfg.model.steps, "hop": cfg.model.hop_frames,
-                  "lookahead": cfg.model.lookahead_frames, "threads": cfg.model.threads,
-                  "precision": cfg.model.precision},  # fmt: skip
+        "model": {
+            "dir": cfg.model.dir or "models/default",
+            "steps": cfg.model.steps,
+            "hop": cfg.model.hop_frames,
+            "lookahead": cfg.model.lookahead_frames,
+            "threads": cfg.model.threads,
+            "precision": cfg.model.precision,
+        },  # fmt: skip
         "compute": compute,
         "realtime": realtime,
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),

@@ -7,6 +7,7 @@ name the file, the key, the value and what was expected.
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 import tomllib
 import types
 import typing
@@ -133,6 +134,7 @@ class OscConfig:
     joints_packed: bool = True  # ... /loco/joints 66f
     joints_named: bool = False  # ... /loco/joint/<name> fff (22 messages)
     rotations: bool = True  # ... /loco/rotations 88f (global joint quaternions vs the T-pose)
+    status: bool = True  # /loco/status/... heartbeat every run.status_period_s (edge/status.py)
 
     def __post_init__(self) -> None:
         _check(0 < self.port < 65536, "osc.port", self.port, "a UDP port 1..65535")
@@ -195,6 +197,7 @@ class RecordConfig:
     flush_period_s: float = 1.0  # frames are written and fsynced this often (what a kill -9 can lose)
     rest_fit_s: float = 1.0  # the BVH rest pose (bone lengths) is fitted on the first frames of this span
     summary_png: bool = True  # write <take>.png (trajectory, contacts, joint curves) on close
+    autostart: bool = True  # record from the start; false: wait for /loco/control/record/start
 
     def __post_init__(self) -> None:
         _check(0.05 <= self.flush_period_s <= 60.0, "record.flush_period_s", self.flush_period_s, "0.05..60")
@@ -210,6 +213,7 @@ class FootLockConfig:
     follow_tau_s: float = 1.0  # the pin creeps toward the prediction with this time constant (0 = rigid)
     max_correction_m: float = 0.15  # a pin further than this from the prediction is dragged along
     heel_lift_m: float = 0.03  # ankle rise (vs the toe, since contact) over which the pivot moves to the toe
+    body_share: float = 0.5  # fraction of a stance foot's horizontal correction that moves the whole body
 
     def __post_init__(self) -> None:
         _check(0.0 <= self.blend_out_s <= 2.0, "foot_lock.blend_out_s", self.blend_out_s, "0..2 s")
@@ -217,6 +221,32 @@ class FootLockConfig:
         corr_m = self.max_correction_m
         _check(0.0 < corr_m <= 1.0, "foot_lock.max_correction_m", corr_m, "0..1 m")
         _check(0.0 < self.heel_lift_m <= 0.2, "foot_lock.heel_lift_m", self.heel_lift_m, "0..0.2 m")
+        _check(0.0 <= self.body_share <= 1.0, "foot_lock.body_share", self.body_share, "0..1")
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """OSC control input (calibrate, record start/stop; edge/control.py). Off unless ``enabled``."""
+
+    enabled: bool = False
+    bind: str = "127.0.0.1"  # IP address of the interface to listen on (an address, never a name to resolve)
+    port: int = 9001
+    allow: list[str] = field(default_factory=lambda: ["127.0.0.1"])  # sender IPs / CIDR networks accepted
+    max_commands_per_s: float = 5.0  # a flood beyond this is dropped (counted)
+
+    def __post_init__(self) -> None:
+        _check(0 < self.port < 65536, "control.port", self.port, "a UDP port 1..65535")
+        try:
+            ipaddress.ip_address(self.bind)
+        except ValueError:
+            _check(False, "control.bind", self.bind, "an IP address of this machine's interface, e.g. 127.0.0.1")
+        for item in self.allow:
+            try:
+                ipaddress.ip_network(item, strict=False)
+            except (ValueError, TypeError):
+                _check(False, "control.allow", item, "IP addresses or networks such as 192.168.4.0/24")
+        rate = self.max_commands_per_s
+        _check(0.0 < rate <= 100.0, "control.max_commands_per_s", rate, "0 < rate <= 100")
 
 
 @dataclass(frozen=True)
@@ -226,6 +256,7 @@ class RunConfig:
     duration_s: float = 0.0  # stop after this many seconds of data; 0 = until the source ends
     status_period_s: float = 1.0  # one status line on stderr at most this often
     idle_exit_s: float = 0.0  # end the run when a live source delivered nothing for this long (wall s); 0 = never
+    open_retry_s: float = 0.0  # a source that cannot be opened is retried every 1 s for this long; -1 = forever
     log_level: str = "INFO"
 
 
@@ -244,6 +275,7 @@ class EdgeConfig:
     vmc: VmcConfig = field(default_factory=VmcConfig)
     record: RecordConfig = field(default_factory=RecordConfig)
     foot_lock: FootLockConfig = field(default_factory=FootLockConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
     def as_dict(self) -> dict[str, Any]:

@@ -15,6 +15,11 @@ Per foot:
   and are dragged along once more than ``max_correction_m`` away.
 - *toe-off* (contact ends): the last correction fades out over ``blend_out_s`` (smoothstep).
 
+Body share (``body_share``, 0..1): that fraction of the stance feet's horizontal correction (their mean in
+double support) moves the whole body instead, accumulated as an offset every later frame keeps, as mocap
+clean-up tools let the root follow a planted foot. The pose itself (root-relative) is then unchanged by it and
+the root trajectory gains the stance foot's odometry; only the rest goes through the leg IK.
+
 The corrected ankle is reached by analytic two-bone IK from the predicted hip: thigh and shin keep this
 frame's predicted lengths, the knee stays in the predicted knee plane; an unreachable target is clamped to the
 stretched leg (the toe then moves with the ankle). Thigh and shin keep their lengths exactly; the foot keeps
@@ -42,6 +47,7 @@ LEGS: tuple[tuple[int, int, int, int], ...] = tuple(
     for side in ("Left", "Right")
 )
 _FORWARD = np.array([1.0, 0.0, 0.0])
+_HORIZONTAL = np.array([1.0, 1.0, 0.0])
 
 
 def two_bone_ik(
@@ -97,6 +103,7 @@ class FootLock:
     def reset(self) -> None:
         self._feet = [_Foot(), _Foot()]
         self._t_s: float | None = None
+        self._body_offset_m = np.zeros(3)  # (3,) horizontal translation the body share has added, m
         self.passed_through = 0  # non-finite frames returned unchanged
 
     @property
@@ -119,9 +126,23 @@ class FootLock:
             return pose
         dt = 0.0 if self._t_s is None else max(pose.t_s - self._t_s, 0.0)
         self._t_s = pose.t_s
+        joints = joints + self._body_offset_m  # the body where earlier stances put it
+        corrections = [self._correction(foot, joints, LEGS[side], bool(pose.contact[side]), dt)
+                       for side, foot in enumerate(self._feet)]  # fmt: skip
+        # Body share: the horizontal part of the stance feet's mean correction moves the whole body (root
+        # included), so the pose itself is kept and only the remainder bends the legs.
+        stance = [d for d, foot in zip(corrections, self._feet) if foot.in_contact]
+        if stance and self.cfg.body_share > 0.0:
+            shift = self.cfg.body_share * np.mean([d[1] for d in stance], axis=0) * _HORIZONTAL
+            self._body_offset_m = self._body_offset_m + shift
+            joints = joints + shift
+            for d, foot in zip(corrections, self._feet):
+                if foot.in_contact:
+                    d -= shift
+                    foot.release = d
         out = joints.copy()
         for side, foot in enumerate(self._feet):
-            d = self._correction(foot, joints, LEGS[side], bool(pose.contact[side]), dt)
+            d = corrections[side]
             foot.correction = d
             if np.any(d != 0.0):
                 hip, knee, ankle, toe = LEGS[side]

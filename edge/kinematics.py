@@ -264,22 +264,32 @@ class PoseSolver:
     """Solves each :class:`~edge.pose.PoseFrame` once, however many sinks ask (pass one instance to all).
 
     The rest pose is learnt from the first ``rest_frames`` valid frames (:class:`RestPoseEstimator`).
+    :meth:`prepare` solves a hop's poses in one vectorised pass (the per-joint loop costs the same for 1 or
+    n frames), so the sinks that then ask for each pose find it ready.
     """
 
     def __init__(self, rest_frames: int = 300) -> None:
         self.estimator = RestPoseEstimator(rest_frames)
-        self._last: tuple[PoseFrame, SolvedPose | None] | None = None
+        self._ready: list[tuple[PoseFrame, SolvedPose | None]] = []  # the last prepared/solved poses
+
+    def prepare(self, poses: list[PoseFrame]) -> None:
+        """Solve ``poses`` (oldest first) together; later :meth:`solve` calls for them are lookups."""
+        finite = [p for p in poses if np.all(np.isfinite(p.joints_m))]
+        ready: dict[int, SolvedPose | None] = {}
+        if finite:
+            pos_c = runtime_to_canonical(np.stack([p.joints_m for p in finite]))  # (n, 22, 3)
+            for one in pos_c:
+                self.estimator.update(one)
+            rest = self.estimator.rest
+            rot = solve_rotations(pos_c, rest)  # (n, 22, 3, 3)
+            for k, p in enumerate(finite):
+                ready[id(p)] = SolvedPose(pos_c[k], rot[k], rest) if np.all(np.isfinite(rot[k])) else None
+        self._ready = [(p, ready.get(id(p))) for p in poses]
 
     def solve(self, pose: PoseFrame) -> SolvedPose | None:
         """The solved pose, or None when the frame has non-finite joints (the caller counts the skip)."""
-        if self._last is not None and self._last[0] is pose:
-            return self._last[1]
-        solved = None
-        if np.all(np.isfinite(pose.joints_m)):
-            pos_c = runtime_to_canonical(pose.joints_m)
-            self.estimator.update(pos_c)
-            rest = self.estimator.rest
-            rot = solve_rotations(pos_c, rest)
-            solved = SolvedPose(pos_c, rot, rest) if np.all(np.isfinite(rot)) else None
-        self._last = (pose, solved)
-        return solved
+        for known, solved in self._ready:
+            if known is pose:
+                return solved
+        self.prepare([pose])
+        return self._ready[0][1]

@@ -1,18 +1,31 @@
-"""The model half of the runtime on its own thread: windows in, poses out to the pose sinks.
+"""The model half of the runtime on its own thread: windows in, poses out to the pose sinks at the output rate.
 
 The I/O loop (source -> orientation -> aligner) must never wait for inference, so it hands every hop's window
-to :class:`PoseWorker` through a bounded queue and returns at once. When inference falls behind, the OLDEST
-queued window is dropped (counted): the newest data always wins and memory stays bounded; the streaming
-estimator bridges the gap with what the windows share. onnxruntime releases the GIL while it runs, so the
-I/O thread keeps reading meanwhile.
+to :class:`PoseWorker` and returns at once; onnxruntime releases the GIL while it runs, so the I/O thread keeps
+reading meanwhile. When inference falls behind, the OLDEST waiting window is dropped (counted): the newest data
+always wins and memory stays bounded; the streaming estimator bridges the gap with what the windows share.
+
+Pacing: a hop's model pass finishes ``hop`` poses at once, but receivers (VRChat, VMC, a renderer) want one pose
+per output frame, evenly spaced. So the worker releases ONE pose per aligned frame the I/O loop produces: the
+first of a hop when its window is done, the others on the next frames' ticks (:meth:`PoseWorker.tick`). Every
+pose therefore leaves a constant ``hop - 1 + lookahead`` frames after its own frame's data arrived, plus the
+processing time, instead of in bursts; a new window flushes whatever of the previous hop is still waiting
+(those poses are late, never dropped). Pacing follows the data, so it holds at any replay speed.
+
+Latency, per pose (seconds, ``perf_counter``):
+
+- ``processing_s``: read of the sample that released the pose (its hop's window, or its tick) -> last sink sent.
+  For the first pose of a hop this holds the inference.
+- ``end_to_end_s``: read of the sample that completed the pose's OWN frame -> last sink sent: the sample->OSC
+  latency a receiver sees, = (hop - 1 + lookahead) frames of data delay + processing.
 """
 
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -24,6 +37,9 @@ from edge.window import InsoleWindow
 log = logging.getLogger(__name__)
 
 PoseSinkFn = Callable[[PoseFrame, float], None]
+PreparePosesFn = Callable[[list[PoseFrame]], None]
+
+_FRAME_TIMES_KEPT = 512  # (frame time, read time) pairs remembered for end_to_end_s: > window + queue
 
 
 @dataclass
@@ -33,22 +49,28 @@ class PoseWorkerStats:
     windows_in: int = 0
     windows_dropped: int = 0
     poses_out: int = 0
+    poses_late: int = 0  # released by a newer window instead of their tick (inference or ticks fell behind)
     errors: int = 0
     inference_s: list[float] = field(default_factory=list)  # estimator.update per hop
-    sinks_s: list[float] = field(default_factory=list)  # foot lock + every sink, per pose
-    end_to_end_s: list[float] = field(default_factory=list)  # newest sample read -> last sink sent, per hop
-    # (hops after the first: the first window emits W - lookahead poses at once, a one-off start-up burst)
+    sinks_s: list[float] = field(default_factory=list)  # every sink, per pose
+    processing_s: list[float] = field(
+        default_factory=list
+    )  # releasing sample read -> last sink sent, per pose
+    end_to_end_s: list[float] = field(
+        default_factory=list
+    )  # own frame's sample read -> last sink sent, per pose
 
     def trim(self, keep: int = 20000) -> None:
         """Bound memory on long runs: keep the newest ``keep`` samples of each latency list."""
-        for name in ("inference_s", "sinks_s", "end_to_end_s"):
+        for name in ("inference_s", "sinks_s", "processing_s", "end_to_end_s"):
             values = getattr(self, name)
             if len(values) > keep:
                 del values[: len(values) - keep]
 
 
 class PoseWorker:
-    """Runs ``estimator`` on submitted windows and sends each pose through foot lock to ``sinks``."""
+    """Runs ``estimator`` on submitted windows; each pose goes through foot lock and ``prepare`` (e.g. one
+    batched rotation solve per hop) and then, paced by :meth:`tick`, to ``sinks``."""
 
     def __init__(
         self,
@@ -57,12 +79,22 @@ class PoseWorker:
         sinks: Sequence[PoseSinkFn],
         queue_size: int = 2,
         threaded: bool = True,
+        prepare: PreparePosesFn | None = None,
     ) -> None:
         self.estimator = estimator
         self.foot_lock = foot_lock
         self.sinks = list(sinks)
+        self.prepare = prepare
         self.stats = PoseWorkerStats()
-        self._queue: queue.Queue[tuple[InsoleWindow, float] | None] = queue.Queue(maxsize=queue_size)
+        self._queue_size = queue_size
+        self._windows: deque[tuple[InsoleWindow, float]] = deque()  # waiting windows, oldest first
+        self._ticks: deque[float] = deque(
+            maxlen=4 * max(estimator.hop_frames, 1)
+        )  # read times of frame ticks
+        self._frame_read_s: deque[tuple[float, float]] = deque(maxlen=_FRAME_TIMES_KEPT)  # (frame t_s, read)
+        self._pending: deque[PoseFrame] = deque()  # poses finished by the model, waiting for their tick
+        self._cv = threading.Condition()
+        self._closing = False
         self._threaded = threaded
         self._thread: threading.Thread | None = None
         if threaded:
@@ -72,52 +104,118 @@ class PoseWorker:
     def submit(self, window: InsoleWindow, sample_read_s: float) -> None:
         """Hand over one hop's window (``sample_read_s``: perf_counter when its newest sample was read)."""
         self.stats.windows_in += 1
+        self._note_frame(float(window.t_s[-1]), sample_read_s)
         if not self._threaded:
-            self._process(window, sample_read_s)
+            self._process_window(window, sample_read_s)
             return
-        while True:
-            try:
-                self._queue.put_nowait((window, sample_read_s))
-                return
-            except queue.Full:
-                try:
-                    self._queue.get_nowait()
-                    self.stats.windows_dropped += 1
-                except queue.Empty:
-                    pass
+        with self._cv:
+            self._windows.append((window, sample_read_s))
+            while len(self._windows) > self._queue_size:
+                self._windows.popleft()
+                self.stats.windows_dropped += 1
+            self._cv.notify()
+
+    def tick(self, frame_t_s: float, sample_read_s: float) -> None:
+        """One aligned frame (device time ``frame_t_s``) that completed no hop: release the next waiting pose."""
+        self._note_frame(frame_t_s, sample_read_s)
+        if not self._threaded:
+            self._release(sample_read_s, 1)
+            return
+        with self._cv:
+            self._ticks.append(sample_read_s)
+            self._cv.notify()
+
+    def _note_frame(self, frame_t_s: float, sample_read_s: float) -> None:
+        self._frame_read_s.append((frame_t_s, sample_read_s))  # deque.append is atomic: no lock needed
 
     def _loop(self) -> None:
         while True:
-            item = self._queue.get()
+            with self._cv:
+                while not (self._windows or self._ticks or self._closing):
+                    self._cv.wait()
+                if self._windows:
+                    item: tuple[InsoleWindow, float] | float | None = self._windows.popleft()
+                elif self._ticks:
+                    item = self._ticks.popleft()
+                else:
+                    item = None
             if item is None:
+                self._release(
+                    time.perf_counter(), len(self._pending), measure=False
+                )  # closing: send the rest
                 return
-            self._process(*item)
+            if isinstance(item, tuple):
+                self._process_window(*item)
+            else:
+                self._release(item, 1)
 
-    def _process(self, window: InsoleWindow, sample_read_s: float) -> None:
+    def _process_window(self, window: InsoleWindow, sample_read_s: float) -> None:
         try:
+            if self._pending:  # the previous hop's poses are late: send them now, in order
+                self.stats.poses_late += len(self._pending)
+                self._release(sample_read_s, len(self._pending))
             a = time.perf_counter()
             poses = self.estimator.update(window)
-            b = time.perf_counter()
-            for pose in poses:
+            self.stats.inference_s.append(time.perf_counter() - a)
+            locked = [self.foot_lock.update(pose) for pose in poses]
+            if self.prepare is not None and locked:
+                self.prepare(locked)
+            self._pending.extend(locked)
+            # The first window (and the first after a gap longer than its history) emits up to W - lookahead
+            # poses at once, with no earlier output to pace against: all but one hop of them go now, as a
+            # start-up burst kept out of the latency figures, and the output settles into one pose per frame.
+            burst = len(locked) - self.estimator.hop_frames
+            if burst > 0:
+                self._release(sample_read_s, burst, measure=False)
+            self._release(sample_read_s, 1)
+        except Exception:  # noqa: BLE001 - a model or sink bug must not kill the live output thread
+            self._count_error()
+
+    def _release(self, sample_read_s: float, count: int, measure: bool = True) -> None:
+        """Send up to ``count`` waiting poses; latencies (if ``measure``) are measured from ``sample_read_s``."""
+        for _ in range(min(count, len(self._pending))):
+            pose = self._pending.popleft()
+            try:
                 c = time.perf_counter()
-                locked = self.foot_lock.update(pose)
                 now = time.time()
                 for sink in self.sinks:
-                    sink(locked, now)
-                self.stats.sinks_s.append(time.perf_counter() - c)
-            self.stats.inference_s.append(b - a)
-            if 0 < len(poses) <= self.estimator.hop_frames:  # the first window's start-up burst is not latency
-                self.stats.end_to_end_s.append(time.perf_counter() - sample_read_s)
-            self.stats.poses_out += len(poses)
-            self.stats.trim()
-        except Exception:  # a sink or model bug must not kill the live output thread: count and go on
-            self.stats.errors += 1
-            if self.stats.errors in (1, 10, 100):
-                log.exception("pose worker error (%d so far)", self.stats.errors)
+                    sink(pose, now)
+                done = time.perf_counter()
+            except Exception:  # noqa: BLE001 - one failing sink must not stop the others or the thread
+                self._count_error()
+                continue
+            self.stats.poses_out += 1
+            if not measure:
+                continue
+            self.stats.sinks_s.append(done - c)
+            self.stats.processing_s.append(done - sample_read_s)
+            own = self._frame_read(pose.t_s)
+            if own is not None:
+                self.stats.end_to_end_s.append(done - own)
+        self.stats.trim()
+
+    def _frame_read(self, frame_t_s: float) -> float | None:
+        """Read time of the sample that completed the aligned frame at device time ``frame_t_s``, if known."""
+        tol_s = 0.25 / self.estimator.rate_hz
+        for t_s, read_s in reversed(list(self._frame_read_s)):  # a snapshot: the I/O thread appends meanwhile
+            if abs(t_s - frame_t_s) < tol_s:
+                return read_s
+            if t_s < frame_t_s - tol_s:
+                return None
+        return None
+
+    def _count_error(self) -> None:
+        self.stats.errors += 1
+        if self.stats.errors in (1, 10, 100):
+            log.exception("pose worker error (%d so far)", self.stats.errors)
 
     def close(self, timeout_s: float = 10.0) -> None:
-        """Finish the queued windows, then stop the thread."""
+        """Finish the waiting windows, send every pose they made, then stop the thread."""
         if self._thread is not None:
-            self._queue.put(None)
+            with self._cv:
+                self._closing = True
+                self._cv.notify()
             self._thread.join(timeout=timeout_s)
             self._thread = None
+        else:
+            self._release(time.perf_counter(), len(self._pending), measure=False)

@@ -3,7 +3,9 @@
 source -> samples -> orientation -> aligner/window -> [model -> pose -> foot lock] -> sinks.
 The I/O thread reads the source, runs orientation and the aligner and sends telemetry; every ``hop_frames``
 frames it hands the newest window to the pose worker thread (edge/pose_worker.py), which runs the model and
-the pose sinks. Ingest never waits for inference.
+the pose sinks, one pose per frame. Ingest never waits for inference. The I/O thread also polls the OSC
+control input (edge/control.py, off by default), pings the systemd watchdog and, once per status period,
+sends the run status (edge/status.py) to stderr, OSC and systemd.
 """
 
 from __future__ import annotations
@@ -17,21 +19,27 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from edge.config import EdgeConfig, OscConfig, load_config
-from edge.errors import ConfigError, EdgeError, ModelArtifactError
+import numpy as np
+
+from edge.config import EdgeConfig, load_config
+from edge.control import ControlCommand, ControlServer
+from edge.errors import ConfigError, EdgeError, ModelArtifactError, SourceError
 from edge.foot_lock import FootLock
 from edge.kinematics import PoseSolver
-from edge.model import PoseModel, default_model_dir
+from edge.model import PoseModel
 from edge.orientation import OrientationFilter
 from edge.pose_stream import StreamingPoseEstimator
 from edge.pose_worker import PoseSinkFn, PoseWorker
+from edge.recording import RecordingControl
 from edge.samples import InsoleSample
-from edge.sinks.bvh_sink import BvhSink
+from edge.sd_notify import SystemdNotifier
 from edge.sinks.osc_loco_sink import LocoOscSink
 from edge.sinks.osc_pose_sink import LocoPoseSink
+from edge.sinks.osc_transport import OscSender
 from edge.sinks.osc_vmc_sink import VmcSink
 from edge.sinks.osc_vrchat_sink import VrchatSink
 from edge.sources import InsoleSource, bundled_recording, open_source
+from edge.status import RuntimeStatus, status_messages
 from edge.window import AlignedFrame, FootAligner, WindowBuffer, foot_vector
 
 log = logging.getLogger("edge.run")
@@ -62,6 +70,7 @@ class Pipeline:
         self.aligner = FootAligner(cfg.window)
         self.windows = WindowBuffer(cfg.window)
         self.stats = RunStats()
+        self.last_stale = [False, False]  # per foot: the newest frame held that foot's values (no data)
 
     def process(self, samples: list[InsoleSample]) -> list[AlignedFrame]:
         frames: list[AlignedFrame] = []
@@ -80,19 +89,8 @@ class Pipeline:
             self.stats.degraded_frames += int(frame.degraded)
             for i in (0, 1):
                 self.stats.stale_frames[i] += int(frame.stale[i])
+                self.last_stale[i] = bool(frame.stale[i])
         return frames
-
-
-def _status_line(source: InsoleSource, pipe: Pipeline, wall_s: float) -> str:
-    h = source.health
-    s = pipe.stats
-    rate = [n / wall_s if wall_s > 0 else 0.0 for n in s.samples_in]
-    return (
-        f"t={s.data_duration_s:7.2f}s in L/R {rate[0]:6.1f}/{rate[1]:6.1f} Hz "
-        f"out {s.frames_out / wall_s if wall_s > 0 else 0.0:5.1f} Hz frames={s.frames_out} "
-        f"lost L/R {h.lost[0]}/{h.lost[1]} dup {h.duplicates[0]}/{h.duplicates[1]} rej {h.rejected} "
-        f"reconn {h.reconnects} stale L/R {pipe.aligner.stale_frames[0]}/{pipe.aligner.stale_frames[1]}"
-    )
 
 
 @dataclass
@@ -100,7 +98,9 @@ class Outputs:
     """Every sink of a run, built from the config before the source is opened."""
 
     telemetry: LocoOscSink | None = None
+    status: OscSender | None = None  # /loco/status/... heartbeat
     pose_sinks: list[Any] = field(default_factory=list)
+    recording: RecordingControl | None = None  # also in pose_sinks
     worker: PoseWorker | None = None
 
     def close(self) -> None:
@@ -108,12 +108,13 @@ class Outputs:
             self.worker.close()
         for sink in self.pose_sinks:
             sink.close()
-        if self.telemetry is not None:
-            self.telemetry.close()
+        for sender in (self.telemetry, self.status):
+            if sender is not None:
+                sender.close()
 
 
 def build_outputs(cfg: EdgeConfig, threaded: bool = True) -> Outputs:
-    """Telemetry sink, pose sinks and (when any pose sink is on) the model worker.
+    """Telemetry sink, status heartbeat, pose sinks and (when any pose sink is on) the model worker.
 
     Raises:
         ModelArtifactError: a pose sink is on but the model directory is missing, corrupt or incompatible.
@@ -122,6 +123,8 @@ def build_outputs(cfg: EdgeConfig, threaded: bool = True) -> Outputs:
     out = Outputs()
     if cfg.osc.host and cfg.osc.telemetry:
         out.telemetry = LocoOscSink(cfg.osc)
+    if cfg.osc.host and cfg.osc.status:
+        out.status = OscSender(cfg.osc.host, cfg.osc.port)
     solver = PoseSolver()
     if cfg.osc.host and cfg.osc.pose:
         out.pose_sinks.append(LocoPoseSink(cfg.osc, cfg.gait, solver))
@@ -130,12 +133,103 @@ def build_outputs(cfg: EdgeConfig, threaded: bool = True) -> Outputs:
     if cfg.vmc.host:
         out.pose_sinks.append(VmcSink(cfg.vmc, solver))
     if cfg.record.dir:
-        out.pose_sinks.append(BvhSink(cfg.record, frame_rate_hz=cfg.window.rate_hz))
+        out.recording = RecordingControl(cfg.record, cfg.window.rate_hz, autostart=cfg.record.autostart)
+        out.pose_sinks.append(out.recording)
     if out.pose_sinks:
         model = PoseModel.from_config(cfg.model, cfg.window)
         sinks: list[PoseSinkFn] = [sink.send for sink in out.pose_sinks]
-        out.worker = PoseWorker(StreamingPoseEstimator(model), FootLock(cfg.foot_lock), sinks, threaded=threaded)
+        out.worker = PoseWorker(StreamingPoseEstimator(model), FootLock(cfg.foot_lock), sinks, threaded=threaded,
+                                prepare=solver.prepare)  # fmt: skip
     return out
+
+
+class StatusTracker:
+    """Takes a :class:`RuntimeStatus` snapshot per status period: rates over the period, counters so far."""
+
+    def __init__(self, source: InsoleSource, pipe: Pipeline, outputs: Outputs) -> None:
+        self.source, self.pipe, self.outputs = source, pipe, outputs
+        self.start_s = time.monotonic()
+        self._last_s = self.start_s
+        self._last = (
+            list(pipe.stats.samples_in),
+            pipe.stats.frames_out,
+            0,
+            0,
+        )  # samples, frames, poses, e2e n
+        self.seq = 0
+
+    def _silent(self, foot: int, samples: int) -> bool:
+        """That insole is silent now: its newest frame was held, or none of its samples came this period."""
+        return self.pipe.last_stale[foot] or samples == self._last[0][foot]
+
+    def snapshot(self) -> RuntimeStatus:
+        now = time.monotonic()
+        dt = max(now - self._last_s, 1e-9)
+        st, h, w = self.pipe.stats, self.source.health, self.outputs.worker
+        poses = w.stats.poses_out if w is not None else 0
+        e2e = w.stats.end_to_end_s if w is not None else []
+        n_e2e = len(e2e)
+        recent = e2e[-min(max(n_e2e - self._last[3], 0), n_e2e) :] if n_e2e > self._last[3] else []
+        rec = self.outputs.recording
+        status = RuntimeStatus(
+            seq=self.seq,
+            uptime_s=now - self.start_s,
+            data_s=st.data_duration_s,
+            input_rate_hz=(
+                (st.samples_in[0] - self._last[0][0]) / dt,
+                (st.samples_in[1] - self._last[0][1]) / dt,
+            ),
+            frame_rate_hz=(st.frames_out - self._last[1]) / dt,
+            pose_rate_hz=(poses - self._last[2]) / dt,
+            frames=st.frames_out,
+            lost=(h.lost[0], h.lost[1]),
+            duplicates=(h.duplicates[0], h.duplicates[1]),
+            rejected=h.rejected,
+            reconnects=h.reconnects,
+            stale=(self._silent(0, st.samples_in[0]), self._silent(1, st.samples_in[1])),
+            pose_windows_dropped=w.stats.windows_dropped if w is not None else 0,
+            latency_p99_ms=float(np.percentile(recent, 99)) * 1e3 if len(recent) else 0.0,
+            battery_v=-1.0,
+            battery_pct=-1.0,
+            recording=rec is not None and rec.active is not None,
+            record_errors=rec.write_errors if rec is not None else 0,
+            pelvis=0,
+        )
+        self._last_s, self._last = now, (list(st.samples_in), st.frames_out, poses, n_e2e)
+        self.seq += 1
+        return status
+
+
+def _open_with_retry(cfg: EdgeConfig, source: InsoleSource, notifier: SystemdNotifier) -> None:
+    """Open ``source``; with ``run.open_retry_s`` keep retrying (the bridge may be plugged in after boot),
+    pinging the systemd watchdog meanwhile. Raises the last SourceError when the retry time is used up."""
+    deadline = None if cfg.run.open_retry_s < 0 else time.monotonic() + cfg.run.open_retry_s
+    warned = False
+    while True:
+        try:
+            source.open()
+            return
+        except SourceError as e:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise
+            if not warned:
+                log.warning("%s: retrying every 1 s (run.open_retry_s = %s)", e, cfg.run.open_retry_s)
+                warned = True
+            notifier.status(f"waiting for the source: {e}")
+            notifier.watchdog()
+            time.sleep(1.0)
+
+
+def _apply_command(command: ControlCommand, pipe: Pipeline, outputs: Outputs) -> None:
+    if command.name == "calibrate":
+        pipe.orientation.calibrate()
+    elif command.name == "record_start":
+        if outputs.recording is None:
+            log.warning("OSC control record/start ignored: no record.dir configured")
+        else:
+            outputs.recording.start(command.take)
+    elif command.name == "record_stop" and outputs.recording is not None:
+        outputs.recording.stop()
 
 
 def run(
@@ -143,13 +237,26 @@ def run(
     source: InsoleSource,
     outputs: Outputs,
     status: Callable[[str], None] | None = None,
+    notifier: SystemdNotifier | None = None,
 ) -> RunStats:
-    """Open ``source`` and run the pipeline until it ends or ``cfg.run.duration_s`` of data have passed."""
+    """Open ``source`` and run the pipeline until it ends or ``cfg.run.duration_s`` of data have passed.
+
+    Once per ``run.status_period_s`` a :class:`RuntimeStatus` goes to ``status`` (the stderr line), to the
+    OSC heartbeat and to systemd (``notifier``: READY once the source is open, WATCHDOG pings, STATUS).
+    """
+    notifier = notifier if notifier is not None else SystemdNotifier({})
     pipe = Pipeline(cfg)
     hop = cfg.model.hop_frames
     frames_since_hop = 0
-    wall_start = last_status = last_data = time.monotonic()
-    with source:
+    control = ControlServer(cfg.control) if cfg.control.enabled else None
+    watchdog_s = notifier.watchdog_interval_s()
+    _open_with_retry(cfg, source, notifier)
+    try:
+        if control is not None:
+            control.open()
+        notifier.ready()
+        tracker = StatusTracker(source, pipe, outputs)
+        last_status = last_data = last_ping = time.monotonic()
         while not source.exhausted:
             batch = source.read(timeout_s=0.05)
             read_s = time.perf_counter()
@@ -169,19 +276,43 @@ def run(
                 if outputs.telemetry is not None:
                     outputs.telemetry.send_frame(frame, time.time())
             frames_since_hop += len(frames)
-            if outputs.worker is not None and frames_since_hop >= hop:
-                window = pipe.windows.latest()
+            window = pipe.windows.latest() if outputs.worker is not None and frames_since_hop >= hop else None
+            if outputs.worker is not None:
+                # One pose leaves per aligned frame: the newest frame of a hop submits its window (which
+                # releases that hop's first pose), every other frame ticks the next one out.
+                for frame in frames[:-1] if window is not None else frames:
+                    outputs.worker.tick(frame.t_s, read_s)
                 if window is not None:
                     outputs.worker.submit(window, read_s)
                     frames_since_hop = 0
-            if status is not None and mono - last_status >= cfg.run.status_period_s:
-                status(_status_line(source, pipe, mono - wall_start))
+            if control is not None:
+                for command in control.poll():
+                    _apply_command(command, pipe, outputs)
+            if watchdog_s is not None and mono - last_ping >= watchdog_s:
+                notifier.watchdog()
+                last_ping = mono
+            if mono - last_status >= cfg.run.status_period_s:
+                _report(tracker.snapshot(), outputs, status, notifier)
                 last_status = mono
             if limit_reached:
                 break
-        if status is not None:
-            status(_status_line(source, pipe, max(time.monotonic() - wall_start, 1e-9)))
+        _report(tracker.snapshot(), outputs, status, notifier)
+    finally:
+        notifier.stopping()
+        if control is not None:
+            control.close()
+        source.close()
     return pipe.stats
+
+
+def _report(snapshot: RuntimeStatus, outputs: Outputs, status: Callable[[str], None] | None,
+            notifier: SystemdNotifier) -> None:  # fmt: skip
+    line = snapshot.line()
+    if status is not None:
+        status(line)
+    notifier.status(line)
+    if outputs.status is not None:
+        outputs.status.send_bundle(status_messages(snapshot), time.time())
 
 
 def _host_port(text: str, default_port: int | None, flag: str) -> tuple[str, int]:
@@ -202,7 +333,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vrchat", metavar="HOST[:PORT]", help="VRChat OSC trackers (default port 9000)")
     p.add_argument("--vmc", metavar="HOST[:PORT]", help="VMC protocol performer (default port 39539)")
     p.add_argument("--record", metavar="DIR", help="record the session: BVH + PNG summary in DIR")
-    p.add_argument("--model", metavar="DIR", help="model directory with manifest.json (default: models/default)")
+    p.add_argument(
+        "--model", metavar="DIR", help="model directory with manifest.json (default: models/default)"
+    )
     p.add_argument("--steps", type=int, help="denoising steps K per hop")
     p.add_argument("--threads", type=int, help="onnxruntime threads")
     p.add_argument("--speed", type=float, help="replay/sim pacing: N x real time (0 = as fast as possible)")
@@ -213,6 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bundled recording -> OSC pose+telemetry on 127.0.0.1:9000, BVH+PNG in out/demo")  # fmt: skip
     p.add_argument("--bench", action="store_true", help="latency/throughput benchmark; JSON on the last line")
     p.add_argument("--quiet", action="store_true", help="no status line")
+    p.add_argument("--check-config", action="store_true", help="validate the config and exit (0 OK, 2 error)")
     return p
 
 
@@ -271,9 +405,11 @@ def _summary(cfg: EdgeConfig, stats: RunStats, source: InsoleSource, outputs: Ou
         w = outputs.worker.stats
         summary["poses"] = w.poses_out
         summary["pose_windows"] = {"in": w.windows_in, "dropped": w.windows_dropped, "errors": w.errors}
-    for sink in outputs.pose_sinks:
-        if isinstance(sink, BvhSink):
-            summary["recording"] = {"bvh": str(sink.path), "frames": sink.frames_written}
+    if outputs.status is not None:
+        summary["status_datagrams"] = outputs.status.datagrams_sent
+    if outputs.recording is not None:
+        summary["recording"] = {"takes": [str(p) for p in outputs.recording.takes],
+                                "errors": outputs.recording.write_errors}  # fmt: skip
     return summary
 
 
@@ -285,6 +421,15 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"edge-run: {e}", file=sys.stderr)
         return 2
+    if args.check_config:  # deploy/setup.sh runs this before (re)starting the service
+        try:
+            if cfg.osc.host and cfg.osc.pose or cfg.vrchat.host or cfg.vmc.host or cfg.record.dir:
+                PoseModel.from_config(cfg.model, cfg.window)  # verifies the manifest and every file's sha256
+        except ModelArtifactError as e:
+            print(f"edge-run: {e}", file=sys.stderr)
+            return 2
+        print(f"config OK: {args.config or 'defaults'}")
+        return 0
     logging.basicConfig(level=cfg.run.log_level, format="%(levelname)s %(name)s: %(message)s")
     if args.bench:
         from edge.bench import run_bench
@@ -297,8 +442,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"edge-run: {e}", file=sys.stderr)
         return 2
     status = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    notifier = SystemdNotifier()  # a no-op unless started by systemd (deploy/step2motion-edge.service)
     try:
-        stats = run(cfg, source, outputs, status)
+        stats = run(cfg, source, outputs, status, notifier)
+    except ConfigError as e:  # e.g. the control port is taken: restarting will not help (exit 2)
+        print(f"edge-run: {e}", file=sys.stderr)
+        return 2
     except EdgeError as e:
         print(f"edge-run: {e}", file=sys.stderr)
         return 1
@@ -306,6 +455,7 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     finally:
         outputs.close()
+        notifier.close()
     print(json.dumps(_summary(cfg, stats, source, outputs)))
     return 0
 

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import logging
 import socket
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import struct
+from pythonosc.osc_message import OscMessage as PyOscMessage
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +85,20 @@ def encode_bundle(messages: Sequence[OscMessage], timetag_s: float) -> bytes:
         parts.append(struct.pack(">i", len(body)))
         parts.append(body)
     return b"".join(parts)
+
+
+def decode_message(datagram: bytes) -> tuple[str, list[object]]:
+    """(address, arguments) of one OSC message datagram (python-osc's parser: the one adapter for it).
+
+    Raises:
+        ValueError: the datagram is not a well-formed OSC message (python-osc's several error types are
+            folded into this one, so callers handle junk with a single except).
+    """
+    try:
+        message = PyOscMessage(datagram)
+        return message.address, list(message.params)
+    except Exception as e:  # noqa: BLE001 - ParseError, IndexError, struct.error, UnicodeDecodeError ...
+        raise ValueError(f"not an OSC message: {e}") from e
 
 
 class OscSender:

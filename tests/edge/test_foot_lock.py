@@ -37,7 +37,9 @@ def leg_error_m(frames: list[PoseFrame], truth: list[PoseFrame]) -> float:
 
 
 def _lock(frames: list[PoseFrame], cfg: FootLockConfig | None = None) -> list[PoseFrame]:
-    lock = FootLock(cfg or FootLockConfig())
+    """Through a FootLock; by default the leg-IK part alone (``body_share`` = 0), which these fixtures test:
+    their predicted root is right and only the feet slide (the body share is tested on its own below)."""
+    lock = FootLock(cfg or FootLockConfig(body_share=0.0))
     return [lock.update(f) for f in frames]
 
 
@@ -71,7 +73,7 @@ def test_foot_lock_leaves_ground_truth_almost_untouched() -> None:
 
 
 def test_foot_lock_blends_out_after_toe_off_and_never_jumps() -> None:
-    cfg = FootLockConfig(blend_out_s=0.2)
+    cfg = FootLockConfig(blend_out_s=0.2, body_share=0.0)
     pred = with_model_error(ground_truth(200), slide_m_s=0.3, jitter_m=0.0, seed=3)
     lock = FootLock(cfg)
     weights, out = [], []
@@ -112,3 +114,23 @@ def test_foot_lock_passes_nan_frames_and_disabled_through() -> None:
     lock = FootLock(FootLockConfig())
     assert lock.update(nan_pose) is nan_pose and lock.passed_through == 1
     assert FootLock(FootLockConfig(enabled=False)).update(f) is f
+
+
+def _root_relative(frames: list[PoseFrame]) -> np.ndarray:
+    return np.stack([f.joints_m - f.joints_m[0] for f in frames])
+
+
+@pytest.mark.parametrize("share", [0.5, 1.0])
+def test_body_share_moves_the_body_with_the_planted_foot_and_keeps_the_pose(share: float) -> None:
+    """A body whose whole trajectory slides (a displacement error): the body share takes the slide out of the
+    root instead of bending the legs, so the root-relative pose stays as predicted."""
+    truth = ground_truth(330)
+    pred = with_model_error(truth, slide_m_s=0.25, jitter_m=0.0, seed=4)
+    rigid = _lock(pred, FootLockConfig(body_share=0.0))
+    shared = _lock(pred, FootLockConfig(body_share=share))
+    assert contact_sliding_m_s(shared) <= 0.5 * contact_sliding_m_s(pred)
+    assert contact_sliding_m_s(shared) <= contact_sliding_m_s(rigid)
+    pose_change = lambda frames: float(np.abs(_root_relative(frames) - _root_relative(pred)).mean())  # noqa: E731
+    assert pose_change(shared) < pose_change(rigid)
+    steps = [np.linalg.norm(b.joints_m[0, :2] - a.joints_m[0, :2]) for a, b in itertools.pairwise(shared)]
+    assert max(steps) < 0.1  # the root moves continuously: no jumps at contact changes (3 m/s at 30 Hz)

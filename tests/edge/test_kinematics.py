@@ -96,3 +96,29 @@ def test_bone_directions_are_exact_even_when_lengths_differ() -> None:
         normalize(bone), normalize(stretched[J["LeftFoot"]] - stretched[J["LeftLeg"]]), atol=1e-9
     )
     assert PARENTS[J["LeftFoot"]] == J["LeftLeg"]
+
+
+def test_pose_solver_prepare_solves_a_hop_at_once_like_one_by_one() -> None:
+    rest = k.RestPose.default()
+    _, pos_c = _random_pose(6, 3, rest)
+    joints = k.canonical_to_runtime(pos_c).astype(np.float32)
+    poses = [
+        PoseFrame(i, i / 30, joints[i], np.zeros(3, np.float32), np.array([True, False])) for i in range(6)
+    ]
+    bad = joints[2].copy()
+    bad[0, 0] = np.inf
+    poses[2] = PoseFrame(2, 2 / 30, bad, np.zeros(3, np.float32), np.array([True, False]))
+    frozen = k.PoseSolver(rest_frames=0)  # rest pose = the default: batch and single solves see the same rest
+    frozen.prepare(poses)
+    assert frozen.estimator.frames == 0
+    prepared = [frozen.solve(p) for p in poses]
+    assert prepared[2] is None
+    single = k.PoseSolver(rest_frames=0)
+    for p, got in zip(poses, prepared):
+        want = single.solve(p)
+        if want is None:
+            assert got is None
+            continue
+        assert got is not None
+        np.testing.assert_allclose(got.global_rot_c, want.global_rot_c, atol=1e-12)
+    assert prepared[0] is frozen.solve(poses[0])  # a lookup, not a new solve

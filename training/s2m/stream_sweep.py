@@ -9,14 +9,17 @@ prints every row as one JSON object on the last line.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import logging
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from edge.config import FootLockConfig, ModelConfig
+from edge.config import EdgeConfig, FootLockConfig, ModelConfig, merge, parse_override
+from edge.errors import ConfigError
 from s2m.data import load_split
 from s2m.eval_report import split_takes
 from s2m.evaluate import StreamingReconstructor, TorchReconstructor, evaluate_takes, json_ready
@@ -38,23 +41,34 @@ def _row(label: str, res: dict[str, Any], **cfg: Any) -> dict[str, Any]:
 
 def sweep(model_dir: Path, run_dir: Path | None, data: Path, split: str, limit: int | None,
           steps: list[int], hops: list[int], lookaheads: list[int], precisions: list[str],
-          foot_lock: bool = False) -> list[dict[str, Any]]:  # fmt: skip
+          foot_lock: bool = False, lock_variants: Sequence[dict[str, Any]] = ()) -> list[dict[str, Any]]:  # fmt: skip
     """Every configuration's mean metrics over the split (first row: the 200-step offline reference)."""
     takes = split_takes(load_split(data / f"{split}.npz"), limit)
     rows = []
     if run_dir is not None:
         ref = TorchReconstructor(run_dir, 200, None, 0, "best")
-        rows.append(_row("offline torch K=200 (reference)", evaluate_takes(ref, takes), steps=200, precision="float"))
+        rows.append(
+            _row("offline torch K=200 (reference)", evaluate_takes(ref, takes), steps=200, precision="float")
+        )
     for k, hop, look, prec in itertools.product(steps, hops, lookaheads, precisions):
-        recon = StreamingReconstructor.from_dir(model_dir, k, hop_frames=hop, lookahead_frames=look, precision=prec)
+        recon = StreamingReconstructor.from_dir(
+            model_dir, k, hop_frames=hop, lookahead_frames=look, precision=prec
+        )
         res = evaluate_takes(recon, takes)
         rows.append(_row(recon.label, res, steps=k, hop=hop, lookahead=look, precision=prec))
         log.info("%s", rows[-1])
     if foot_lock:  # the shipped configuration (edge-run defaults) with and without the foot lock
         cfg = ModelConfig()
-        for lock in (None, FootLockConfig()):
-            recon = StreamingReconstructor.from_dir(model_dir, cfg.steps, precision=cfg.precision, foot_lock=lock)
-            rows.append(_row(recon.label, evaluate_takes(recon, takes), steps=cfg.steps, foot_lock=lock is not None))
+        variants = [None, {}, *lock_variants]
+        for variant in variants:
+            lock = None if variant is None else dataclasses.replace(FootLockConfig(), **variant)
+            recon = StreamingReconstructor.from_dir(
+                model_dir, cfg.steps, precision=cfg.precision, foot_lock=lock
+            )
+            label = recon.label + "".join(f" {k}={v}" for k, v in (variant or {}).items())
+            rows.append(
+                _row(label, evaluate_takes(recon, takes), steps=cfg.steps, foot_lock=lock is not None)
+            )
             log.info("%s", rows[-1])
     return rows
 
@@ -67,6 +81,18 @@ def write_table(rows: list[dict[str, Any]], path: Path, header: str) -> None:
         lines.append("| " + " | ".join(cells) + " |")
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _lock_variant(text: str) -> dict[str, Any]:
+    """``body_share=0,follow_tau_s=0.5`` -> {"body_share": 0.0, ...}, typed and checked like edge-run's --set."""
+    try:
+        raw = dict(parse_override(f"foot_lock.{item}")[1:] for item in text.split(","))
+        lock = merge(
+            EdgeConfig(), {"foot_lock": raw}, f"--foot-lock-variant {text!r}"
+        ).foot_lock  # typed, checked
+    except ConfigError as e:
+        raise argparse.ArgumentTypeError(str(e)) from e
+    return {key: getattr(lock, key) for key in raw}
 
 
 def _ints(text: str) -> list[int]:
@@ -84,12 +110,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--hops", type=_ints, default=[1, 5])
     ap.add_argument("--lookaheads", type=_ints, default=[0, 5])
     ap.add_argument("--precisions", default="float,int8")
-    ap.add_argument("--foot-lock", action="store_true", help="also: edge-run's defaults with/without foot lock")
+    ap.add_argument(
+        "--foot-lock", action="store_true", help="also: edge-run's defaults with/without foot lock"
+    )
+    ap.add_argument(
+        "--foot-lock-variant",
+        action="append",
+        default=[],
+        type=_lock_variant,
+        metavar="KEY=V,...",
+        help="with --foot-lock: one more row with these [foot_lock] overrides (repeatable)",
+    )
     ap.add_argument("--out", type=Path, default=Path("docs/results/streaming.md"))
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     rows = sweep(args.model, args.run, args.data, args.split, args.limit, args.steps, args.hops,
-                 args.lookaheads, args.precisions.split(","), args.foot_lock)  # fmt: skip
+                 args.lookaheads, args.precisions.split(","), args.foot_lock, args.foot_lock_variant)  # fmt: skip
     header = (f"# Streaming accuracy: {args.model} on {args.data}/{args.split}.npz"
               f"{f' (first {args.limit} takes)' if args.limit else ''}\n\nmean over takes; cm, cm/s; "
               "regenerate: s2m-stream-sweep " + " ".join(argv if argv is not None else sys.argv[1:]))  # fmt: skip

@@ -1,0 +1,93 @@
+"""Session recording that can be switched on and off while the run goes on (OSC control, edge/control.py).
+
+:class:`RecordingControl` is the pose sink the worker sees for ``--record DIR``: it forwards poses to the
+current :class:`~edge.sinks.bvh_sink.BvhSink` take, if any. ``start``/``stop`` come from the I/O thread while
+the worker thread sends, so the take is swapped under a lock; a stopped take is closed (BVH finished, PNG
+written) outside it, so live output never waits on the disk.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from pathlib import Path
+
+from edge.config import RecordConfig
+from edge.errors import ConfigError
+from edge.pose import PoseFrame
+from edge.sinks.bvh_sink import BvhSink
+
+log = logging.getLogger(__name__)
+
+
+class RecordingControl:
+    """The ``--record`` pose sink: one take at a time, started at once unless ``autostart`` is False."""
+
+    def __init__(self, cfg: RecordConfig, frame_rate_hz: float, autostart: bool = True) -> None:
+        self.cfg = cfg
+        self.frame_rate_hz = frame_rate_hz
+        self._lock = threading.Lock()
+        self._take: BvhSink | None = None
+        self.takes: list[Path] = []  # every take started, oldest first
+        self.start_errors = 0
+        if autostart:
+            self._take = self._open(None, raise_errors=True)
+
+    def _unique_name(self, name: str | None) -> str:
+        """``name`` (default ``take-YYYYmmdd-HHMMSS``), suffixed ``-2``, ``-3``... if that take exists: a new
+        take never overwrites an earlier one (two starts in one second, or a reused name)."""
+        base = name or time.strftime("take-%Y%m%d-%H%M%S")
+        candidate, n = base, 1
+        while (Path(self.cfg.dir) / f"{candidate}.bvh").exists():
+            n += 1
+            candidate = f"{base}-{n}"
+        return candidate
+
+    def _open(self, name: str | None, raise_errors: bool) -> BvhSink | None:
+        try:
+            take = BvhSink(self.cfg, self.frame_rate_hz, name=self._unique_name(name))
+        except ConfigError as e:
+            if raise_errors:  # at start-up a bad record.dir is a config error (exit 2)
+                raise
+            self.start_errors += 1
+            log.error("recording not started: %s", e)
+            return None
+        self.takes.append(take.path)
+        log.info("recording to %s", take.path)
+        return take
+
+    @property
+    def active(self) -> BvhSink | None:
+        """The take being written, or None."""
+        return self._take
+
+    @property
+    def write_errors(self) -> int:
+        """Failed starts plus the current take's write errors."""
+        take = self._take
+        return self.start_errors + (take.write_errors if take is not None else 0)
+
+    def start(self, name: str | None = None) -> bool:
+        """Begin a new take (finishing the current one first); False when it could not be created."""
+        self.stop()
+        take = self._open(name, raise_errors=False)
+        with self._lock:
+            self._take = take
+        return take is not None
+
+    def stop(self) -> None:
+        """Finish the current take (no-op without one)."""
+        with self._lock:
+            take, self._take = self._take, None
+        if take is not None:
+            take.close()
+
+    def send(self, pose: PoseFrame, timetag_s: float) -> None:
+        with self._lock:
+            take = self._take
+            if take is not None:
+                take.send(pose, timetag_s)
+
+    def close(self) -> None:
+        self.stop()

@@ -1,0 +1,130 @@
+"""PoseWorker: poses paced one per aligned frame, late poses flushed in order, latency bookkeeping, and a
+failing sink that never stops the output thread."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from edge.config import FootLockConfig
+from edge.foot_lock import FootLock
+from edge.pose import PoseFrame
+from edge.pose_worker import PoseWorker
+from edge.window import InsoleWindow
+
+RATE_HZ, HOP, W, LOOKAHEAD = 30.0, 5, 20, 3
+
+
+class FakeEstimator:
+    """StreamingPoseEstimator's shape: each window emits its frames newer than the last emitted, up to W-1-L."""
+
+    hop_frames, rate_hz, lookahead_frames = HOP, RATE_HZ, LOOKAHEAD
+
+    def __init__(self) -> None:
+        self.last_t_s = -np.inf
+
+    def update(self, window: InsoleWindow) -> list[PoseFrame]:
+        ts = [t for t in window.t_s[: W - LOOKAHEAD] if t > self.last_t_s + 1e-6]
+        if ts:
+            self.last_t_s = ts[-1]
+        return [PoseFrame(round(t * RATE_HZ), float(t), np.zeros((22, 3), np.float32), np.zeros(3, np.float32),
+                          np.zeros(2, bool)) for t in ts]  # fmt: skip
+
+
+def window_ending_at(frame: int) -> InsoleWindow:
+    t_s = (np.arange(frame - W + 1, frame + 1) / RATE_HZ).astype(np.float64)
+    return InsoleWindow(t_s, np.zeros((W, 2, 30), np.float32), np.zeros((W, 2), bool))
+
+
+class Recorder:
+    def __init__(self) -> None:
+        self.sent: list[tuple[int, float]] = []  # (pose index, perf_counter at send)
+
+    def __call__(self, pose: PoseFrame, _now: float) -> None:
+        self.sent.append((pose.index, time.perf_counter()))
+
+
+def drive(worker: PoseWorker, frames: range) -> None:
+    """What edge.run does: every HOP-th frame submits the window, every other frame ticks."""
+    for f in frames:
+        if (f + 1) >= W and (f + 1 - W) % HOP == 0:
+            worker.submit(window_ending_at(f), time.perf_counter())
+        else:
+            worker.tick(f / RATE_HZ, time.perf_counter())
+
+
+def test_one_pose_leaves_per_frame_after_the_start_up_burst() -> None:
+    rec = Recorder()
+    worker = PoseWorker(FakeEstimator(), FootLock(FootLockConfig(enabled=False)), [rec], threaded=False)
+    drive(worker, range(W))  # first window at frame W-1 emits W-L poses: all but the last hop go at once
+    assert len(rec.sent) == W - LOOKAHEAD - HOP + 1
+    before = len(rec.sent)
+    for f in range(W, W + 3 * HOP):
+        drive(worker, range(f, f + 1))
+        assert len(rec.sent) == before + (f - W + 1), f"frame {f}: exactly one pose per frame"
+    indices = [i for i, _ in rec.sent]
+    assert indices == sorted(indices) and len(set(indices)) == len(indices)
+    assert worker.stats.poses_late == 0 and worker.stats.errors == 0
+    # Pose f leaves at frame f + HOP - 1 + L: the data delay is constant.
+    assert rec.sent[-1][0] == W + 3 * HOP - 1 - (HOP - 1 + LOOKAHEAD)
+
+
+def test_a_new_window_flushes_the_poses_still_waiting_in_order_and_counts_them_late() -> None:
+    rec = Recorder()
+    worker = PoseWorker(FakeEstimator(), FootLock(FootLockConfig(enabled=False)), [rec], threaded=False)
+    drive(worker, range(W))
+    worker.submit(window_ending_at(W - 1 + HOP), time.perf_counter())  # the hop's ticks never came
+    assert worker.stats.poses_late == HOP - 1
+    indices = [i for i, _ in rec.sent]
+    assert indices == list(range(indices[0], indices[0] + len(indices)))
+    worker.close()
+    assert worker.stats.poses_out == len(rec.sent) == W - LOOKAHEAD + HOP
+
+
+def test_threaded_worker_measures_end_to_end_from_each_pose_own_frame() -> None:
+    rec = Recorder()
+    worker = PoseWorker(FakeEstimator(), FootLock(FootLockConfig(enabled=False)), [rec])
+    for f in range(W + 4 * HOP):
+        drive(worker, range(f, f + 1))
+        time.sleep(0.002)  # frames 2 ms apart: the data delay of HOP-1+L frames is ~14 ms
+    worker.close()
+    e2e = np.array(worker.stats.end_to_end_s)
+    assert e2e.size == 1 + 4 * HOP  # the first hop's paced pose, then one per frame; not the burst or close
+    assert np.all(e2e >= (HOP - 1 + LOOKAHEAD) * 0.002 * 0.9)
+    assert np.all(np.array(worker.stats.processing_s) < e2e)
+    assert worker.stats.poses_out == W - LOOKAHEAD + 4 * HOP  # close sends the poses still waiting
+
+
+def test_a_failing_sink_is_counted_and_the_other_poses_still_go_out() -> None:
+    rec = Recorder()
+    calls = {"n": 0}
+
+    def flaky(pose: PoseFrame, now: float) -> None:
+        calls["n"] += 1
+        if calls["n"] % 3 == 0:
+            raise OSError("network is unreachable")
+
+    worker = PoseWorker(
+        FakeEstimator(), FootLock(FootLockConfig(enabled=False)), [flaky, rec], threaded=False
+    )
+    drive(worker, range(W + 2 * HOP))
+    worker.close()
+    assert worker.stats.errors == calls["n"] // 3 > 0
+    assert len(rec.sent) == calls["n"] - worker.stats.errors
+
+
+@pytest.mark.parametrize("queue_size", [1, 2])
+def test_windows_beyond_the_queue_drop_the_oldest(queue_size: int) -> None:
+    class SlowEstimator(FakeEstimator):
+        def update(self, window: InsoleWindow) -> list[PoseFrame]:
+            time.sleep(0.05)
+            return super().update(window)
+
+    worker = PoseWorker(SlowEstimator(), FootLock(FootLockConfig(enabled=False)), [Recorder()], queue_size)
+    for k in range(6):
+        worker.submit(window_ending_at(W - 1 + k * HOP), time.perf_counter())
+    worker.close()
+    assert worker.stats.windows_dropped >= 6 - 1 - queue_size
+    assert worker.stats.windows_in == 6
