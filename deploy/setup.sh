@@ -171,18 +171,22 @@ install_data() {
     install_file 0644 "$SOURCE_DIR/deploy/README.md" "$PREFIX/README.md"
 }
 
-# A fresh config is the documented example with the two paths a service install needs filled in:
-# the bridge's udev symlink and the installed model (the repo-relative default does not exist here).
+# A fresh config is the documented example with what a service install needs filled in: the bridge's udev
+# symlink, the installed model (the repo-relative default does not exist here), recording into the state
+# directory (in the field nobody starts a recording by hand) and retrying the bridge forever (the box may
+# boot before the insoles' bridge is plugged in).
 # Fails if the example no longer has those lines, rather than silently installing a config that cannot work.
 render_config() {
-    awk -v model="$PREFIX/models/default" '
+    awk -v model="$PREFIX/models/default" -v recordings="$STATE_DIR/recordings" '
         /^\[/ { section = $1 }
         section == "[source]" && /^url = ""/ { sub(/""/, "\"serial:/dev/insole-bridge\""); n++ }
         section == "[model]" && /^dir = ""/ { sub(/""/, "\"" model "\""); n++ }
+        section == "[record]" && /^dir = ""/ { sub(/""/, "\"" recordings "\""); n++ }
+        section == "[run]" && /^open_retry_s = 0.0/ { sub(/0.0/, "-1.0"); n++ }
         { print }
-        END { exit n == 2 ? 0 : 1 }
+        END { exit n == 4 ? 0 : 1 }
     ' "$SOURCE_DIR/deploy/edge.example.toml" || {
-        echo "setup.sh: edge.example.toml has no [source] url / [model] dir line to fill in" >&2
+        echo "setup.sh: edge.example.toml lacks a [source] url, [model] dir, [record] dir or [run] open_retry_s line" >&2
         return 1
     }
 }

@@ -110,9 +110,13 @@ class ModelConfig:
     dir: str = ""  # model directory holding manifest.json; "" = models/default in the repository
     steps: int = 2  # DDIM denoising steps K per hop (docs/results/streaming.md: K=2 is the best few-step)
     hop_frames: int = 5  # a new window is run every hop_frames frames; each run emits hop_frames poses
-    lookahead_frames: int = 5  # the newest pose is for window frame W-1-lookahead (future context, adds latency)
+    lookahead_frames: int = (
+        5  # the newest pose is for window frame W-1-lookahead (future context, adds latency)
+    )
     threads: int = 1  # onnxruntime intra-op threads per graph
-    precision: Literal["float", "int8"] = "int8"  # the manifest's dynamically quantized graphs: ~1.2x faster, +0.1 cm
+    precision: Literal["float", "int8"] = (
+        "int8"  # the manifest's dynamically quantized graphs: ~1.2x faster, +0.1 cm
+    )
     noise_seed: int = 0  # the fixed initial noise x_T (drawn once, reused every hop: deterministic output)
 
     def __post_init__(self) -> None:
@@ -239,7 +243,9 @@ class ControlConfig:
         try:
             ipaddress.ip_address(self.bind)
         except ValueError:
-            _check(False, "control.bind", self.bind, "an IP address of this machine's interface, e.g. 127.0.0.1")
+            _check(
+                False, "control.bind", self.bind, "an IP address of this machine's interface, e.g. 127.0.0.1"
+            )
         for item in self.allow:
             try:
                 ipaddress.ip_network(item, strict=False)
@@ -250,13 +256,76 @@ class ControlConfig:
 
 
 @dataclass(frozen=True)
+class I2cConfig:
+    """Optional I2C devices on the Pi (edge/i2c/) and the pelvis-IMU heading fusion (edge/heading_fusion)."""
+
+    # auto: use what is found; on: as auto, but absence is a warning; off: never open the bus.
+    enabled: Literal["auto", "on", "off"] = "auto"
+    bus: int = 1  # /dev/i2c-<bus>; 1 = the Pi header's GPIO2/GPIO3
+    pelvis_imu: Literal["auto", "bno055", "none"] = "auto"  # auto: also probe the other BNO055 address
+    pelvis_address: int = 0x28  # BNO055 0x28 (ADR low) or 0x29
+    pelvis_mode: Literal["ndof", "imu"] = "ndof"  # ndof: + magnetometer, absolute heading; imu: drifts slowly
+    pelvis_placement: str = "P1"  # BNO055 mounting P0..P7 (datasheet 3.4): the chip's remapped Z must be up
+    pelvis_poll_hz: float = 50.0  # orientation reads per second (the chip fuses at 100 Hz)
+    battery: Literal["auto", "max17048", "none"] = "auto"  # gauge at 0x36; answers only with a cell attached
+    battery_poll_s: float = 5.0  # one battery read per this many seconds
+    retry_s: float = 1.0  # after 3 errors in a row: re-initialise after this long (doubling up to 30 s)
+    error_log_period_s: float = 30.0  # at most one error log line per device per this period
+    heading_fusion: bool = True  # correct the root heading drift with the pelvis IMU (when one is present)
+    heading_tau_s: float = 30.0  # complementary-filter time constant: far slower than gait's ~1 Hz swing
+    heading_capture_s: float = 2.0  # mount offset = mean IMU-vs-pose heading difference over the first N s
+    heading_stale_s: float = 0.5  # no IMU reading this recent: correction frozen, frames flagged stale
+    heading_max_step_deg: float = 30.0  # innovation clamp: one outlier moves the estimate <= this * dt / tau
+    heading_pose_lag_s: float = 0.167  # frame -> read time when no per-frame read times are given (lookahead)
+    heading_min_calib_sys: int = 0  # ignore readings below this BNO055 system calibration level (0..3)
+
+    def __post_init__(self) -> None:
+        _check(self.enabled in ("auto", "on", "off"), "i2c.enabled", self.enabled, '"auto", "on" or "off"')
+        _check(0 <= self.bus <= 255, "i2c.bus", self.bus, "a bus number 0..255 (/dev/i2c-N)")
+        _check(self.pelvis_imu in ("auto", "bno055", "none"), "i2c.pelvis_imu", self.pelvis_imu,
+               '"auto", "bno055" or "none"')  # fmt: skip
+        addr = self.pelvis_address
+        _check(addr in (0x28, 0x29), "i2c.pelvis_address", addr, "0x28 or 0x29 (40 or 41)")
+        _check(self.pelvis_mode in ("ndof", "imu"), "i2c.pelvis_mode", self.pelvis_mode, '"ndof" or "imu"')
+        placements = ", ".join(f"P{i}" for i in range(8))  # BNO055 datasheet 3.4 (edge/i2c/bno055.py)
+        _check(
+            self.pelvis_placement in placements.split(", "),
+            "i2c.pelvis_placement",
+            self.pelvis_placement,
+            placements,
+        )
+        rate_hz = self.pelvis_poll_hz
+        _check(0.0 < rate_hz <= 200.0, "i2c.pelvis_poll_hz", rate_hz, "0 < rate <= 200")
+        _check(self.battery in ("auto", "max17048", "none"), "i2c.battery", self.battery,
+               '"auto", "max17048" or "none"')  # fmt: skip
+        _check(0.1 <= self.battery_poll_s <= 3600.0, "i2c.battery_poll_s", self.battery_poll_s, "0.1..3600 s")
+        _check(0.0 < self.retry_s <= 60.0, "i2c.retry_s", self.retry_s, "0 < s <= 60")
+        _check(self.error_log_period_s >= 0.0, "i2c.error_log_period_s", self.error_log_period_s, ">= 0")
+        tau_s = self.heading_tau_s
+        _check(1.0 <= tau_s <= 3600.0, "i2c.heading_tau_s", tau_s, "1..3600 s (tens of seconds: above gait)")
+        capture_s = self.heading_capture_s
+        _check(0.0 <= capture_s <= 60.0, "i2c.heading_capture_s", capture_s, "0..60 s")
+        _check(0.0 < self.heading_stale_s <= 10.0, "i2c.heading_stale_s", self.heading_stale_s, "0 < s <= 10")
+        step = self.heading_max_step_deg
+        _check(0.0 < step <= 180.0, "i2c.heading_max_step_deg", step, "0 < deg <= 180")
+        lag = self.heading_pose_lag_s
+        _check(0.0 <= lag <= 5.0, "i2c.heading_pose_lag_s", lag, "0..5 s")
+        calib = self.heading_min_calib_sys
+        _check(calib in (0, 1, 2, 3), "i2c.heading_min_calib_sys", calib, "a calibration level 0..3")
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """Run-level settings."""
 
     duration_s: float = 0.0  # stop after this many seconds of data; 0 = until the source ends
     status_period_s: float = 1.0  # one status line on stderr at most this often
-    idle_exit_s: float = 0.0  # end the run when a live source delivered nothing for this long (wall s); 0 = never
-    open_retry_s: float = 0.0  # a source that cannot be opened is retried every 1 s for this long; -1 = forever
+    idle_exit_s: float = (
+        0.0  # end the run when a live source delivered nothing for this long (wall s); 0 = never
+    )
+    open_retry_s: float = (
+        0.0  # a source that cannot be opened is retried every 1 s for this long; -1 = forever
+    )
     log_level: str = "INFO"
 
 
@@ -276,6 +345,7 @@ class EdgeConfig:
     record: RecordConfig = field(default_factory=RecordConfig)
     foot_lock: FootLockConfig = field(default_factory=FootLockConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
+    i2c: I2cConfig = field(default_factory=I2cConfig)
     run: RunConfig = field(default_factory=RunConfig)
 
     def as_dict(self) -> dict[str, Any]:

@@ -38,6 +38,7 @@ log = logging.getLogger(__name__)
 
 PoseSinkFn = Callable[[PoseFrame, float], None]
 PreparePosesFn = Callable[[list[PoseFrame]], None]
+CorrectPosesFn = Callable[[list[PoseFrame], list[float | None]], list[PoseFrame]]  # (poses, own-frame read s)
 
 _FRAME_TIMES_KEPT = 512  # (frame time, read time) pairs remembered for end_to_end_s: > window + queue
 
@@ -69,8 +70,8 @@ class PoseWorkerStats:
 
 
 class PoseWorker:
-    """Runs ``estimator`` on submitted windows; each pose goes through foot lock and ``prepare`` (e.g. one
-    batched rotation solve per hop) and then, paced by :meth:`tick`, to ``sinks``."""
+    """Runs ``estimator`` on submitted windows; each hop's poses go through ``correct`` (optional), foot lock
+    and ``prepare`` (e.g. one batched rotation solve per hop) and then, paced by :meth:`tick`, to ``sinks``."""
 
     def __init__(
         self,
@@ -80,11 +81,13 @@ class PoseWorker:
         queue_size: int = 2,
         threaded: bool = True,
         prepare: PreparePosesFn | None = None,
+        correct: CorrectPosesFn | None = None,
     ) -> None:
         self.estimator = estimator
         self.foot_lock = foot_lock
         self.sinks = list(sinks)
         self.prepare = prepare
+        self.correct = correct  # e.g. the pelvis-IMU heading (edge/pelvis_heading.py), before foot lock
         self.stats = PoseWorkerStats()
         self._queue_size = queue_size
         self._windows: deque[tuple[InsoleWindow, float]] = deque()  # waiting windows, oldest first
@@ -157,6 +160,8 @@ class PoseWorker:
             a = time.perf_counter()
             poses = self.estimator.update(window)
             self.stats.inference_s.append(time.perf_counter() - a)
+            if self.correct is not None and poses:
+                poses = self.correct(poses, [self._frame_read(p.t_s) for p in poses])
             locked = [self.foot_lock.update(pose) for pose in poses]
             if self.prepare is not None and locked:
                 self.prepare(locked)

@@ -11,8 +11,10 @@ sends the run status (edge/status.py) to stderr, OSC and systemd.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -25,9 +27,12 @@ from edge.config import EdgeConfig, load_config
 from edge.control import ControlCommand, ControlServer
 from edge.errors import ConfigError, EdgeError, ModelArtifactError, SourceError
 from edge.foot_lock import FootLock
+from edge.i2c.bus import I2cBus, open_bus
+from edge.i2c.devices import I2cPoller
 from edge.kinematics import PoseSolver
 from edge.model import PoseModel
 from edge.orientation import OrientationFilter
+from edge.pelvis_heading import PelvisHeading
 from edge.pose_stream import StreamingPoseEstimator
 from edge.pose_worker import PoseSinkFn, PoseWorker
 from edge.recording import RecordingControl
@@ -102,10 +107,14 @@ class Outputs:
     pose_sinks: list[Any] = field(default_factory=list)
     recording: RecordingControl | None = None  # also in pose_sinks
     worker: PoseWorker | None = None
+    i2c: I2cPoller | None = None  # pelvis IMU and/or battery gauge, when found
+    pelvis: PelvisHeading | None = None  # the worker's heading stage, when a pelvis IMU is fused
 
     def close(self) -> None:
         if self.worker is not None:
             self.worker.close()
+        if self.i2c is not None:
+            self.i2c.close()
         for sink in self.pose_sinks:
             sink.close()
         for sender in (self.telemetry, self.status):
@@ -113,8 +122,11 @@ class Outputs:
                 sender.close()
 
 
-def build_outputs(cfg: EdgeConfig, threaded: bool = True) -> Outputs:
-    """Telemetry sink, status heartbeat, pose sinks and (when any pose sink is on) the model worker.
+def build_outputs(
+    cfg: EdgeConfig, threaded: bool = True, i2c_bus_factory: Callable[[int], I2cBus] = open_bus
+) -> Outputs:
+    """Telemetry sink, status heartbeat, pose sinks, the model worker (when any pose sink is on) and the I2C
+    poller (``i2c_bus_factory``: the real bus, or a software twin such as edge/i2c/fake_bus.py in tests).
 
     Raises:
         ModelArtifactError: a pose sink is on but the model directory is missing, corrupt or incompatible.
@@ -135,11 +147,17 @@ def build_outputs(cfg: EdgeConfig, threaded: bool = True) -> Outputs:
     if cfg.record.dir:
         out.recording = RecordingControl(cfg.record, cfg.window.rate_hz, autostart=cfg.record.autostart)
         out.pose_sinks.append(out.recording)
+    out.i2c = I2cPoller.from_config(cfg.i2c, i2c_bus_factory)  # None: off, no bus, or nothing on it
     if out.pose_sinks:
         model = PoseModel.from_config(cfg.model, cfg.window)
         sinks: list[PoseSinkFn] = [sink.send for sink in out.pose_sinks]
-        out.worker = PoseWorker(StreamingPoseEstimator(model), FootLock(cfg.foot_lock), sinks, threaded=threaded,
-                                prepare=solver.prepare)  # fmt: skip
+        estimator = StreamingPoseEstimator(model)
+        if out.i2c is not None and out.i2c.has_pelvis and cfg.i2c.heading_fusion:
+            out.pelvis = PelvisHeading(cfg.i2c, out.i2c, estimator)
+        out.worker = PoseWorker(estimator, FootLock(cfg.foot_lock), sinks, threaded=threaded,
+                                prepare=solver.prepare, correct=out.pelvis.correct if out.pelvis else None)  # fmt: skip
+    if out.i2c is not None:
+        out.i2c.start()
     return out
 
 
@@ -171,6 +189,7 @@ class StatusTracker:
         n_e2e = len(e2e)
         recent = e2e[-min(max(n_e2e - self._last[3], 0), n_e2e) :] if n_e2e > self._last[3] else []
         rec = self.outputs.recording
+        battery = self.outputs.i2c.latest_battery() if self.outputs.i2c is not None else None
         status = RuntimeStatus(
             seq=self.seq,
             uptime_s=now - self.start_s,
@@ -189,11 +208,11 @@ class StatusTracker:
             stale=(self._silent(0, st.samples_in[0]), self._silent(1, st.samples_in[1])),
             pose_windows_dropped=w.stats.windows_dropped if w is not None else 0,
             latency_p99_ms=float(np.percentile(recent, 99)) * 1e3 if len(recent) else 0.0,
-            battery_v=-1.0,
-            battery_pct=-1.0,
+            battery_v=battery.voltage_v if battery is not None else -1.0,
+            battery_pct=battery.soc_pct if battery is not None else -1.0,
             recording=rec is not None and rec.active is not None,
             record_errors=rec.write_errors if rec is not None else 0,
-            pelvis=0,
+            pelvis=self.outputs.pelvis.state_code if self.outputs.pelvis is not None else 0,
         )
         self._last_s, self._last = now, (list(st.samples_in), st.frames_out, poses, n_e2e)
         self.seq += 1
@@ -223,6 +242,8 @@ def _open_with_retry(cfg: EdgeConfig, source: InsoleSource, notifier: SystemdNot
 def _apply_command(command: ControlCommand, pipe: Pipeline, outputs: Outputs) -> None:
     if command.name == "calibrate":
         pipe.orientation.calibrate()
+        if outputs.pelvis is not None:
+            outputs.pelvis.request_calibration()
     elif command.name == "record_start":
         if outputs.recording is None:
             log.warning("OSC control record/start ignored: no record.dir configured")
@@ -265,7 +286,10 @@ def run(
                 start = pipe.stats.data_start_s if pipe.stats.data_start_s is not None else batch[0].t_s
                 kept = [s for s in batch if s.t_s - start <= cfg.run.duration_s]
                 limit_reached, batch = len(kept) < len(batch), kept
+            was_calibrated = pipe.orientation.calibrated
             frames = pipe.process(batch)
+            if outputs.pelvis is not None and pipe.orientation.calibrated and not was_calibrated:
+                outputs.pelvis.request_calibration()  # the auto calibration re-zeroed the insole heading
             mono = time.monotonic()
             if batch:
                 last_data = mono
@@ -407,6 +431,11 @@ def _summary(cfg: EdgeConfig, stats: RunStats, source: InsoleSource, outputs: Ou
         summary["pose_windows"] = {"in": w.windows_in, "dropped": w.windows_dropped, "errors": w.errors}
     if outputs.status is not None:
         summary["status_datagrams"] = outputs.status.datagrams_sent
+    if outputs.i2c is not None:
+        summary["i2c"] = [dataclasses.asdict(s) for s in outputs.i2c.stats()]
+    if outputs.pelvis is not None and outputs.pelvis.status is not None:
+        summary["pelvis_heading"] = {"state": outputs.pelvis.status.state.value,
+                                     "correction_deg": round(math.degrees(outputs.pelvis.status.correction_rad), 2)}  # fmt: skip
     if outputs.recording is not None:
         summary["recording"] = {"takes": [str(p) for p in outputs.recording.takes],
                                 "errors": outputs.recording.write_errors}  # fmt: skip

@@ -77,7 +77,7 @@ def test_fake_root_install_puts_every_file_in_place(tmp_path: Path, fake_path: F
     assert not (root / "opt/step2motion/venv").exists()  # --skip-venv
 
 
-def test_fresh_config_is_the_example_with_bridge_and_model_paths(tmp_path: Path, fake_path: FakePath) -> None:
+def test_fresh_config_is_the_example_with_the_service_values_filled_in(tmp_path: Path, fake_path: FakePath) -> None:
     env, _ = fake_path
     root = tmp_path / "root"
     _install(env, root)
@@ -85,9 +85,14 @@ def test_fresh_config_is_the_example_with_bridge_and_model_paths(tmp_path: Path,
     example = load_config(REPO / "deploy/edge.example.toml")
     assert installed.source.url == "serial:/dev/insole-bridge"
     assert installed.model.dir == "/opt/step2motion/models/default"
-    rest = {k: v for k, v in installed.as_dict().items() if k not in ("source", "model")}
-    assert rest == {k: v for k, v in example.as_dict().items() if k not in ("source", "model")}
+    assert installed.record.dir == "/var/lib/step2motion/recordings"
+    assert installed.run.open_retry_s == -1.0
+    changed = ("source", "model", "record", "run")
+    rest = {k: v for k, v in installed.as_dict().items() if k not in changed}
+    assert rest == {k: v for k, v in example.as_dict().items() if k not in changed}
     assert installed.source.speed == example.source.speed and installed.model.steps == example.model.steps
+    assert installed.record.flush_period_s == example.record.flush_period_s
+    assert installed.run.status_period_s == example.run.status_period_s
 
 
 def test_fake_root_runs_nothing_privileged_and_logs_what_it_would(
@@ -162,7 +167,7 @@ def test_example_without_the_lines_to_fill_in_fails_without_a_config(
     root = tmp_path / "root"
     proc = _run(env, "--root", root, "--source-dir", src, "--skip-venv")
     assert proc.returncode != 0
-    assert "no [source] url / [model] dir line" in proc.stderr
+    assert "lacks a [source] url, [model] dir, [record] dir or [run] open_retry_s line" in proc.stderr
     assert not (root / "etc/step2motion/edge.toml").exists()
     assert not (root / "etc/systemd/system/step2motion-edge.service").exists()
 

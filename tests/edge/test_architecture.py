@@ -8,13 +8,14 @@ from pathlib import Path
 EDGE = Path(__file__).resolve().parents[2] / "edge"
 
 # Stage order: a module may import stages to its left (and the shared foundations), never to its right.
-ORDER = ["samples", "moticon_export", "sources", "orientation", "window", "pose", "model", "pose_stream",
-         "foot_lock", "pose_worker", "gait", "sinks"]  # fmt: skip
+ORDER = ["samples", "moticon_export", "sources", "i2c", "orientation", "window", "pose", "model", "pose_stream",
+         "heading_fusion", "pelvis_heading", "foot_lock", "pose_worker", "gait", "sinks"]  # fmt: skip
 # Shared foundations any stage may use (types, config, errors, skeleton and rotation/kinematics math).
 FOUNDATION = {"edge", "edge.config", "edge.errors", "edge.skeleton", "edge.samples", "edge.rotations",
               "edge.kinematics"}  # fmt: skip
 WIRING = {"edge.run", "edge.bench", "edge.orientation_report"}
-ADAPTERS = {"imufusion": "edge.orientation", "onnxruntime": "edge.model", "pythonosc": "edge.sinks", "serial": None}
+ADAPTERS = {"imufusion": "edge.orientation", "onnxruntime": "edge.model", "pythonosc": "edge.sinks",
+            "smbus2": "edge.i2c.bus", "serial": None}  # fmt: skip
 
 
 def _modules() -> dict[str, set[str]]:
