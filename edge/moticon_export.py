@@ -7,18 +7,24 @@ HH:MM:SS.fff (MM:SS.ff) ... Size N, ...`` line instead), the last ``#`` line nam
 may leave one side empty; the time step is sometimes 20 ms instead of 10 ms.
 
 Structural problems (no column line, missing core columns) raise :class:`FormatError`. Problems in single rows
-(unparsable numbers, a truncated row) never lose the rest of the file: the foot's cells on that row are
-skipped and a :class:`FormatWarning` names the file, the line and what was expected.
+(unparsable numbers, a truncated row, a channel value beyond float32, a time that is not finite, not increasing
+or beyond +-1e9 s) never lose the rest of the file: the foot's cells (or the row) are skipped and a
+:class:`FormatWarning` names the file, the line and what was expected. Header values that do not parse are
+kept as ``None``. The bytes are UTF-8 (a BOM is dropped); undecodable bytes become U+FFFD, so such a column
+name no longer matches (a FormatError) and such a cell does not parse (a warning). Nothing else is raised:
+``tests/fuzz/fuzz_inputs.py`` checks that over a million mutated rows and files.
 """
 
 from __future__ import annotations
 
+import io
 import logging
 import math
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -55,6 +61,8 @@ def foot_columns(side: Side) -> tuple[str, ...]:
 CORE_COLUMNS: tuple[str, ...] = ("time", *foot_columns(Side.LEFT), *foot_columns(Side.RIGHT))
 STEP_COLUMNS: tuple[str, str] = ("right steps[]", "left steps[]")
 _KNOWN_RATES_HZ = (10.0, 25.0, 50.0, 100.0, 200.0)
+MAX_ABS_TIME_S = 1e9  # ~32 years: beyond it a 'time' cell is garbage (and seq = t x rate would overflow)
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 @dataclass(frozen=True)
@@ -179,6 +187,11 @@ def _parse_measurement(text: str) -> dict[str, str]:
     return items
 
 
+def _uint(text: str) -> int | None:
+    """A plain ASCII unsigned integer of at most 20 digits, else None (no '²', no 5000-digit strings)."""
+    return int(text) if text.isascii() and text.isdigit() and len(text) <= 20 else None
+
+
 def _parse_header(items: dict[str, str]) -> MoticonHeader:
     left = right = None
     for part in items.get("Sensor insoles", "").split(","):
@@ -193,11 +206,11 @@ def _parse_header(items: dict[str, str]) -> MoticonHeader:
     size = items.get("Size", "").strip()
     return MoticonHeader(
         start_time=items.get("Start time"),
-        start_timestamp_ms=int(ts) if ts.isdigit() else None,
+        start_timestamp_ms=_uint(ts),
         duration_s=_parse_duration(items["Duration"]) if "Duration" in items else None,
         left_serial=left,
         right_serial=right,
-        insole_size=int(size) if size.isdigit() else None,
+        insole_size=_uint(size),
         recording_type=items.get("Recording type"),
         name=items.get("Name"),
         notes=items.get("Notes"),
@@ -253,6 +266,12 @@ def _float(cell: str) -> float | None:
     return value if math.isfinite(value) else None
 
 
+def _channel(cell: str) -> float | None:
+    """A channel value: finite and within float32 range (samples hold float32), else None."""
+    value = _float(cell)
+    return value if value is not None and abs(value) <= _FLOAT32_MAX else None
+
+
 class _RowParser:
     """Turns data rows into frames; keeps per-foot sequence numbers derived from the time axis."""
 
@@ -272,8 +291,9 @@ class _RowParser:
     def add(self, cells: list[str], line: int) -> None:
         lay = self.layout
         t_s = _float(cells[lay.time]) if lay.time < len(cells) else None
-        if t_s is None:
-            self.warn(line, f"row skipped: 'time' is {cells[lay.time]!r} (expected seconds)")
+        if t_s is None or abs(t_s) > MAX_ABS_TIME_S:
+            cell = cells[lay.time] if lay.time < len(cells) else ""
+            self.warn(line, f"row skipped: 'time' is {cell[:40]!r} (expected seconds, |t| <= {MAX_ABS_TIME_S:g})")
             return
         if self.times and t_s <= self.times[-1]:
             self.warn(line, f"row skipped: time {t_s} s not after previous {self.times[-1]} s")
@@ -283,11 +303,11 @@ class _RowParser:
             raw = [cells[i] if i < len(cells) else "" for i in idx]
             if all(c.strip() == "" for c in raw):
                 continue  # one-sided row: this foot has no data here (normal in exports)
-            values = [_float(c) for c in raw]
+            values = [_channel(c) for c in raw]
             bad = [lay_i for lay_i, v in zip(idx, values, strict=True) if v is None]
             if bad:
                 self.warn(line, f"{side.name.lower()} foot skipped: column {bad[0] + 1} is "
-                          f"{(cells[bad[0]] if bad[0] < len(cells) else '')!r} (expected a number)")
+                          f"{(cells[bad[0]] if bad[0] < len(cells) else '')[:40]!r} (expected a number)")
                 continue
             feet[side] = np.array(values, dtype=np.float32)
         step = 0
@@ -379,6 +399,20 @@ def parse_moticon_lines(lines: Iterable[str], path: str = "<text>") -> MoticonRe
     )
 
 
+def _text(raw: BinaryIO) -> io.TextIOWrapper:
+    """The export's bytes as lines: UTF-8 (a leading BOM dropped), undecodable bytes as U+FFFD, line ends kept."""
+    return io.TextIOWrapper(raw, encoding="utf-8-sig", errors="replace", newline="")
+
+
+def parse_moticon_bytes(data: bytes, path: str = "<bytes>") -> MoticonRecording:
+    """Parse an export given as the file's bytes, decoded exactly as :func:`read_moticon_export` decodes a file.
+
+    Raises:
+        FormatError: no column line, or core columns missing.
+    """
+    return parse_moticon_lines(_text(io.BytesIO(data)), path)
+
+
 def read_moticon_export(path: str | Path) -> MoticonRecording:
     """Read an OpenGo text export from disk.
 
@@ -387,5 +421,5 @@ def read_moticon_export(path: str | Path) -> MoticonRecording:
         OSError: the file cannot be read.
     """
     p = Path(path)
-    with p.open("r", encoding="utf-8", errors="replace", newline="") as f:
+    with _text(p.open("rb")) as f:  # closing the text layer closes the file
         return parse_moticon_lines(f, str(p))

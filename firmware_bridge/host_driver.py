@@ -3,6 +3,12 @@
 This is the only module that imports ``serial``; pyserial's exceptions are caught here and nowhere else and are
 re-raised as :mod:`edge.errors` types with ``from``. Data faults never raise (STYLE R5): they are counted in
 :class:`LinkCounters`. A vanished port is reopened every ``reconnect_period_s`` until it comes back.
+
+A bridge that reboots announces a HELLO with a new session (handled as PROTOCOL.md §3). If that HELLO is lost,
+its next HEARTBEAT says it is not streaming and the host repeats the whole handshake (HELLO first, so the new
+session is seen); a link that stays open but delivers no frame at all for ``hello_timeout_s`` (heartbeats
+come every 0.5 s: the bridge hung) also restarts the handshake, which closes and reopens the port when the
+bridge does not answer. So neither wedges the link.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from typing import Self
 import numpy as np
 import serial
 
+from edge import samples as limits
 from edge.config import SerialConfig
 from edge.errors import DeviceDisconnectedError, PortNotOpenError, SourceError
 from edge.samples import InsoleSample
@@ -124,7 +131,8 @@ class FootCounters:
     duplicates: int = 0
     reorders: int = 0
     restarts: int = 0
-    implausible: int = 0  # CRC-valid samples outside the sensor's range, dropped
+    implausible: int = 0  # CRC-valid samples outside the sensor's range (InsoleSample.is_plausible), dropped
+    saturated: int = 0  # delivered samples with an acc or gyro axis at the int16 rail (full scale): kept
 
 
 @dataclass
@@ -135,6 +143,8 @@ class LinkCounters:
     feet: tuple[FootCounters, FootCounters] = field(default_factory=lambda: (FootCounters(), FootCounters()))
     reconnects: int = 0
     sessions: int = 0  # distinct bridge boots seen
+    reboots: int = 0  # a HELLO with a new session after the first: the bridge restarted
+    handshake_restarts: int = 0  # streaming stopped on its own, or the link went silent: handshake repeated
     pending_dropped: int = 0  # samples received before HELLO that overflowed the holding queue
 
 
@@ -146,19 +156,53 @@ class State(enum.Enum):
     STREAMING = "streaming"
 
 
+# (25,) float32 LSB per channel in the sample's channel order: 16 pressure, 3 acc, 3 gyro, force, 2 CoP.
+_CHANNEL_LSB = np.array(
+    [p.PRESSURE_LSB_NCM2] * 16 + [p.ACC_LSB_G] * 3 + [p.GYRO_LSB_DPS] * 3 + [p.FORCE_LSB_N] + [p.COP_LSB] * 2,
+    dtype=np.float32,
+)
+_INT16_SPAN = p.INT16_LIMIT + 1  # |raw| of any int16 field
+# Every int16 acc/gyro/CoP value is within InsoleSample.is_plausible's limits (16 g, 2300 dps, 0.501), so for a
+# wire sample plausibility depends on pressure and force only: packet_is_plausible is then exact.
+_WIRE_IMU_COP_ALWAYS_PLAUSIBLE = (
+    _INT16_SPAN * p.ACC_LSB_G <= limits.ACC_LIMIT_G
+    and _INT16_SPAN * p.GYRO_LSB_DPS <= limits.GYRO_LIMIT_DPS
+    and _INT16_SPAN * p.COP_LSB <= 0.5 + 1e-3
+)
+_PRESSURE_RAW_LIMIT = limits.PRESSURE_LIMIT_NCM2 / p.PRESSURE_LSB_NCM2  # raw 400 = 100 N/cm^2
+_FORCE_RAW_LIMIT = limits.FORCE_LIMIT_N / p.FORCE_LSB_N
+
+
 def sample_from_packet(packet: p.SamplePacket, t_s: float) -> InsoleSample:
-    """The data contract's sample of a decoded packet (physical units, float32 arrays)."""
+    """The data contract's sample of a decoded packet (physical units, float32 arrays).
+
+    The arrays are views of one (25,) float32 array: raw value x its LSB, in float32 (bit-exact per channel).
+    """
+    raw = (*packet.pressure_raw, *packet.acc_raw, *packet.gyro_raw, packet.force_raw, *packet.cop_raw)
+    c = np.array(raw, dtype=np.float32) * _CHANNEL_LSB
     return InsoleSample(
         side=packet.side,
         t_s=t_s,
         seq=packet.seq,
-        pressure_ncm2=np.asarray(packet.pressure_raw, np.float32) * np.float32(p.PRESSURE_LSB_NCM2),
-        acc_g=np.asarray(packet.acc_raw, np.float32) * np.float32(p.ACC_LSB_G),
-        gyro_dps=np.asarray(packet.gyro_raw, np.float32) * np.float32(p.GYRO_LSB_DPS),
+        pressure_ncm2=c[0:16],
+        acc_g=c[16:19],
+        gyro_dps=c[19:22],
         force_n=float(packet.force_raw) * p.FORCE_LSB_N,
-        cop=np.asarray(packet.cop_raw, np.float32) * np.float32(p.COP_LSB),
+        cop=c[23:25],
         step_event=packet.step_event,
     )
+
+
+def packet_is_plausible(packet: p.SamplePacket, sample: InsoleSample) -> bool:
+    """``sample.is_plausible()`` for the sample of ``packet``, from the raw integers when that is exact."""
+    if not _WIRE_IMU_COP_ALWAYS_PLAUSIBLE:
+        return sample.is_plausible()
+    return max(packet.pressure_raw) <= _PRESSURE_RAW_LIMIT and packet.force_raw <= _FORCE_RAW_LIMIT
+
+
+def _at_rail(raw: tuple[int, ...]) -> bool:
+    """True when an int16 axis sits at the encoder's clamp (+-32767; -32768 is never sent)."""
+    return any(v >= p.INT16_LIMIT or v <= -p.INT16_LIMIT for v in raw)
 
 
 class BridgeDriver:
@@ -183,6 +227,7 @@ class BridgeDriver:
         self._early: list[InsoleSample] = []
         self._command_id = 0
         self._deadline = self._resend_at = self._retry_at = 0.0
+        self._last_frame_at = 0.0  # time.monotonic() of the newest good frame
         self._reopened = False  # the port was reopened after a loss; the next ack completes a reconnect
 
     @property
@@ -254,6 +299,10 @@ class BridgeDriver:
             self._serial = None
             raise SourceError(f"serial port {self.port}: cannot open at {self.cfg.baud} baud: {e}") from e
         self._decoder.reset_buffer()
+        self._await_hello()
+
+    def _await_hello(self) -> None:
+        """Send HELLO_REQUEST (repeated every reconnect_period_s) and wait up to hello_timeout_s for HELLO."""
         self.state = State.AWAIT_HELLO
         self._deadline = time.monotonic() + self.cfg.hello_timeout_s
         self._request_hello()
@@ -288,13 +337,14 @@ class BridgeDriver:
     # -- link state machine ------------------------------------------------------------------------------------
 
     def _pump(self, end: float) -> list[InsoleSample]:
-        """Read until ``end`` or until samples or a state change arrive; run handshake timers."""
+        """Read until ``end`` or until samples or a state change arrive; run handshake timers.
+
+        The timers (handshake deadline, silent-link watchdog) are checked after the read, and a deadline only
+        once the input is drained: an answer that queued up while this process was busy still counts.
+        """
         now = time.monotonic()
         wait = end - now
         if self.state in (State.AWAIT_HELLO, State.AWAIT_ACK):
-            if now >= self._deadline:
-                self._fail_handshake()
-                return []
             if now >= self._resend_at:
                 self._resend()
             wait = min(wait, self._resend_at - now, self._deadline - now)
@@ -304,10 +354,32 @@ class BridgeDriver:
             self._lose_port(e)
             return []
         out: list[InsoleSample] = []
-        for packet in self._decoder.feed(chunk):
+        packets = self._decoder.feed(chunk)
+        for packet in packets:
             self._handle(packet, out)
         self.counters.frames = self._decoder.counts
+        now = time.monotonic()
+        if packets:
+            self._last_frame_at = now
+        drained = (
+            len(chunk) < self.cfg.read_chunk_bytes
+        )  # (a flood cannot postpone it by more than a timeout)
+        late = now >= self._deadline and (drained or now >= self._deadline + self.cfg.hello_timeout_s)
+        if self.state in (State.AWAIT_HELLO, State.AWAIT_ACK) and late:
+            self._fail_handshake()
+        elif (
+            self.state is State.STREAMING
+            and not packets
+            and now - self._last_frame_at > self.cfg.hello_timeout_s
+        ):
+            self._restart_handshake(f"no frame for {now - self._last_frame_at:.1f} s")
         return out
+
+    def _restart_handshake(self, why: str) -> None:
+        """The bridge stopped streaming or went quiet: repeat the handshake from HELLO (finds a reboot)."""
+        log.warning("serial port %s: %s; repeating the handshake", self.port, why)
+        self.counters.handshake_restarts += 1
+        self._await_hello()
 
     def _handle(self, packet: p.Packet, out: list[InsoleSample]) -> None:
         if isinstance(packet, p.SamplePacket):
@@ -324,8 +396,7 @@ class BridgeDriver:
             if isinstance(packet, p.StatusPacket):
                 self.last_status = packet
             elif self.state is State.STREAMING and not packet.streaming:
-                log.warning("serial port %s: bridge stopped streaming on its own; restarting it", self.port)
-                self._await_ack()
+                self._restart_handshake("bridge stopped streaming on its own")
         elif isinstance(packet, p.IncompatibleHello) and self.state is State.AWAIT_HELLO:
             self._fail(
                 f"serial port {self.port}: bridge speaks protocol version {packet.protocol_version}, this "
@@ -345,6 +416,7 @@ class BridgeDriver:
     def _on_hello(self, hello: p.HelloPacket) -> None:
         if self._is_new_session(hello):
             if self.device_info is not None:
+                self.counters.reboots += 1
                 log.warning(
                     "serial port %s: bridge rebooted (session %08x -> %08x); sequence tracking restarted",
                     self.port,
@@ -393,6 +465,7 @@ class BridgeDriver:
         self._reopened = False
         self.last_error = ""
         self.state = State.STREAMING
+        self._last_frame_at = time.monotonic()
 
     def _accept(self, packet: p.SamplePacket, out: list[InsoleSample]) -> None:
         foot = self.counters.feet[packet.side.index]
@@ -404,9 +477,11 @@ class BridgeDriver:
         if verdict in (Verdict.DUPLICATE, Verdict.REORDERED):
             return
         sample = sample_from_packet(packet, t_us * 1e-6)
-        if not sample.is_plausible():
+        if not packet_is_plausible(packet, sample):
             foot.implausible += 1
             return
+        if _at_rail(packet.acc_raw) or _at_rail(packet.gyro_raw):
+            foot.saturated += 1  # a real reading at full scale (the true value is beyond it): kept, counted
         foot.delivered += 1
         out.append(sample)
 

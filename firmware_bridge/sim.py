@@ -25,8 +25,11 @@ from edge.sources import InsoleSource, open_source
 from firmware_bridge import protocol as p
 from firmware_bridge.sim_device import (
     DEFAULT_LINK,
+    BadValue,
+    BadValueRecord,
     BridgeIdentity,
     BridgeSimulator,
+    ClockJump,
     FaultPlan,
     SimStats,
     TimeWindow,
@@ -34,11 +37,15 @@ from firmware_bridge.sim_device import (
 
 __all__ = [
     "DEFAULT_LINK",
+    "BadValue",
+    "BadValueRecord",
     "BridgeIdentity",
     "BridgeSimulator",
+    "ClockJump",
     "FaultPlan",
     "SimStats",
     "TimeWindow",
+    "fault_plan",
     "iter_source",
     "main",
     "synthetic_samples",
@@ -88,6 +95,13 @@ def _window_arg(text: str) -> TimeWindow:
         raise argparse.ArgumentTypeError(str(e)) from e
 
 
+def _jump_arg(text: str) -> ClockJump:
+    try:
+        return ClockJump.parse(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from e
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="bridge-sim", description=__doc__.split("\n\n")[0])
     ap.add_argument(
@@ -103,6 +117,7 @@ def _parser() -> argparse.ArgumentParser:
         ("corrupt", "corrupt each transmitted byte"),
         ("duplicate", "send sample frames twice"),
         ("reorder", "swap a frame with the foot's next"),
+        ("bad-values", "replace sample values: NaN force, 1e9 N/cm2, 1e3 g, 1e9 N in turn,"),
     ):
         ap.add_argument(f"--{flag}", type=float, default=0.0, metavar="P", help=f"{what} with probability P")
     ap.add_argument(
@@ -129,6 +144,23 @@ def _parser() -> argparse.ArgumentParser:
         metavar=("r|l", "AT_S:DUR_S"),
         help="one insole sends nothing for DUR_S (repeatable)",
     )
+    ap.add_argument(
+        "--reboot",
+        action="append",
+        default=[],
+        type=_window_arg,
+        metavar="AT_S:DUR_S",
+        help="the firmware restarts: silent for DUR_S, then HELLO with a new session, sequence numbers and "
+        "clock from 0, streaming off until the host's CONFIG (repeatable; add --disconnect AT_S:DUR_S for USB)",
+    )
+    ap.add_argument(
+        "--clock-jump",
+        action="append",
+        default=[],
+        type=_jump_arg,
+        metavar="AT_S:JUMP_S",
+        help="the device clock steps by JUMP_S seconds at AT_S (negative = backwards; repeatable)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument(
         "--clock-start-us", type=int, default=0, help="initial device clock (test the 2**32 wrap)"
@@ -143,10 +175,13 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Console script ``bridge-sim``: prints the pty path (one line), exits 0 when the source ends."""
+def fault_plan(argv: list[str]) -> FaultPlan:
+    """The FaultPlan that ``bridge-sim`` would run with ``argv`` (argparse exits 2 on bad fault flags)."""
     ap = _parser()
-    args = ap.parse_args(argv)
+    return _faults(ap, ap.parse_args(argv))
+
+
+def _faults(ap: argparse.ArgumentParser, args: argparse.Namespace) -> FaultPlan:
     silent = []
     for side_text, window_text in args.silent_foot:
         if side_text not in ("l", "r"):
@@ -155,23 +190,33 @@ def main(argv: list[str] | None = None) -> int:
             silent.append((Side(side_text), TimeWindow.parse(window_text)))
         except ValueError as e:
             ap.error(f"--silent-foot: {e}")
-    for name in ("drop", "corrupt", "duplicate", "reorder"):
+    for name in ("drop", "corrupt", "duplicate", "reorder", "bad_values"):
         if not 0.0 <= getattr(args, name) <= 1.0:
-            ap.error(f"--{name} {getattr(args, name)}: expected a probability 0..1")
+            ap.error(f"--{name.replace('_', '-')} {getattr(args, name)}: expected a probability 0..1")
+    return FaultPlan(
+        drop_p=args.drop,
+        corrupt_p=args.corrupt,
+        duplicate_p=args.duplicate,
+        reorder_p=args.reorder,
+        delay_bursts=tuple(args.delay_burst),
+        disconnects=tuple(args.disconnect),
+        silent=tuple(silent),
+        seed=args.seed,
+        reboots=tuple(args.reboot),
+        clock_jumps=tuple(args.clock_jump),
+        bad_values_p=args.bad_values,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console script ``bridge-sim``: prints the pty path (one line), exits 0 when the source ends."""
+    ap = _parser()
+    args = ap.parse_args(argv)
+    faults = _faults(ap, args)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("bridge-sim %(levelname)s %(message)s"))
     logging.getLogger("firmware_bridge").addHandler(handler)
     logging.getLogger("firmware_bridge").setLevel(args.log_level.upper())
-    faults = FaultPlan(
-        args.drop,
-        args.corrupt,
-        args.duplicate,
-        args.reorder,
-        tuple(args.delay_burst),
-        tuple(args.disconnect),
-        tuple(silent),
-        args.seed,
-    )
     try:
         if args.source.startswith("synthetic:"):
             samples: Iterable[InsoleSample] = synthetic_samples(

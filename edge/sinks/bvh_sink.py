@@ -15,10 +15,15 @@ written with one ``os.write`` and ``fsync``ed, then the ``Frames:`` count, a fix
 padded) field in the header, is rewritten in place and fsynced. A ``kill -9`` therefore leaves a valid BVH whose count is the last completed chunk (at most
 one flush period lost; a chunk written but not yet counted can add rows beyond the count, which count-trusting
 readers ignore). The header itself is written after the first ``rest_fit_s`` of data.
+
+A write that fails (disk full, card removed: any ``OSError``, a short write included) stops the recording, not
+the runtime: the error is logged once, :attr:`BvhSink.error` says what happened, ``write_errors`` counts it,
+the file keeps the chunks counted so far (still a valid BVH) and later frames are dropped; live output goes on.
 """
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
 import queue
@@ -77,6 +82,16 @@ def format_header(rest: RestPose, frame_time_s: float, frames: int = 0) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _write_all(fd: int, data: bytes) -> None:
+    """``os.write`` until every byte is out; a write that makes no progress raises (ENOSPC)."""
+    view = memoryview(data)
+    while view:
+        written = os.write(fd, view)
+        if written <= 0:
+            raise OSError(errno.ENOSPC, "no progress writing to disk")
+        view = view[written:]
+
+
 def motion_rows(positions_c: np.ndarray, rest: RestPose) -> np.ndarray:
     """(T, 69) channel values (root position m, then ZYX degrees per joint) of (T, 22, 3) canonical poses."""
     local = local_rotations(solve_rotations(positions_c, rest))
@@ -116,6 +131,7 @@ class BvhSink:
         self.frames_written = 0
         self.skipped_frames = 0  # non-finite frames (previous row repeated)
         self.write_errors = 0
+        self.error = ""  # why recording stopped ("" while it runs)
         self._summary = np.empty((1024, 12))  # per frame: t, root xy, contacts, heights, ankle xy
         self._summary_n = 0
         self._queue: queue.Queue[tuple[str, object]] = queue.Queue()
@@ -179,20 +195,21 @@ class BvhSink:
                 if kind == "header":
                     assert isinstance(item, str)
                     count_at = item.index("Frames: ") + len("Frames: ")
-                    os.write(self._fd, item.encode("ascii"))
+                    _write_all(self._fd, item.encode("ascii"))
                 elif self._rest is not None and isinstance(item, np.ndarray):
                     rows = motion_rows(item, self._rest)
-                    os.write(
-                        self._fd,
-                        ("\n".join(" ".join(f"{v:.5f}" for v in r) for r in rows) + "\n").encode("ascii"),
-                    )
+                    text = "\n".join(" ".join(f"{v:.5f}" for v in r) for r in rows) + "\n"
+                    _write_all(self._fd, text.encode("ascii"))
+                    os.fsync(self._fd)
+                    count = f"{self.frames_written + len(rows):<{COUNT_WIDTH}d}".encode("ascii")
+                    if os.pwrite(self._fd, count, count_at) != len(count):
+                        raise OSError(errno.ENOSPC, "short write of the frame count")
                     os.fsync(self._fd)
                     self.frames_written += len(rows)
-                    os.pwrite(self._fd, f"{self.frames_written:<{COUNT_WIDTH}d}".encode("ascii"), count_at)
-                    os.fsync(self._fd)
             except OSError as e:  # disk full, removed card: stop recording, keep the runtime running
                 self.write_errors += 1
-                log.error("recording to %s stopped: %s", self.path, e)
+                self.error = f"{self.path}: {e.strerror or e} after {self.frames_written} frames"
+                log.error("recording stopped (live output continues): %s", self.error)
                 self._close_fd()
             finally:
                 self._queue.task_done()

@@ -8,6 +8,7 @@ they are counted in :attr:`health` and ``read`` returns [] while the driver keep
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass, field
 from typing import Self
 
 from edge.config import SerialConfig
@@ -18,18 +19,38 @@ from firmware_bridge.host_driver import BridgeDriver, LinkCounters
 log = logging.getLogger(__name__)
 
 
+@dataclass(slots=True)
+class SerialHealth(IngestHealth):
+    """:class:`IngestHealth` plus what only the bridge link knows (``as_dict`` carries these keys too).
+
+    ``implausible`` (per foot) are the CRC-valid samples outside the sensor's range that ``rejected`` includes;
+    ``saturated`` (per foot) are delivered samples with an IMU axis at full scale; ``reboots`` counts bridge
+    restarts (a new session id), which are not reconnects (the port may never have vanished).
+    """
+
+    implausible: list[int] = field(default_factory=lambda: [0, 0])
+    saturated: list[int] = field(default_factory=lambda: [0, 0])
+    reboots: int = 0
+
+    def as_dict(self) -> dict[str, object]:
+        out = IngestHealth.as_dict(self)  # (zero-argument super() does not work in slotted dataclasses)
+        out.update(implausible=list(self.implausible), saturated=list(self.saturated), reboots=self.reboots)
+        return out
+
+
 class SerialSource:
     """The firmware bridge on ``port`` (a device such as /dev/ttyACM0, or the simulator's symlink).
 
     Health mapping: ``lost`` = sequence numbers that never arrived, ``duplicates`` = repeated plus late
     (reordered) sequence numbers, ``rejected`` = frames failing COBS/CRC/size/field checks plus CRC-valid samples
-    outside the sensor's range, ``reconnects`` = completed reconnections after the port vanished.
+    outside the sensor's range, ``reconnects`` = completed reconnections after the port vanished; plus the
+    :class:`SerialHealth` extras (implausible and saturated samples per foot, bridge reboots).
     """
 
     def __init__(self, port: str, cfg: SerialConfig) -> None:
         self.port = port
         self._driver = BridgeDriver(port, cfg)
-        self._health = IngestHealth()
+        self._health = SerialHealth()
         self._open = False
 
     def open(self) -> None:
@@ -62,7 +83,7 @@ class SerialSource:
         return False
 
     @property
-    def health(self) -> IngestHealth:
+    def health(self) -> SerialHealth:
         return self._health
 
     @property
@@ -84,3 +105,6 @@ class SerialSource:
         frame_rejects = f.crc_errors + f.cobs_errors + f.oversize + f.malformed
         h.rejected = frame_rejects + sum(foot.implausible for foot in c.feet)
         h.reconnects = c.reconnects
+        h.implausible = [foot.implausible for foot in c.feet]
+        h.saturated = [foot.saturated for foot in c.feet]
+        h.reboots = c.reboots

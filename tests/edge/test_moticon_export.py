@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from edge.errors import FormatError
-from edge.moticon_export import CORE_COLUMNS, parse_moticon_lines, read_moticon_export
+from edge.moticon_export import CORE_COLUMNS, parse_moticon_bytes, parse_moticon_lines, read_moticon_export
 from edge.samples import STEP_EVENT_CODES, Side
 
 
@@ -129,3 +129,22 @@ def test_parse_older_measurement_header_and_external_input_columns() -> None:
     assert rec.header.extra["Measurement"].startswith("Thu, 12 Mar 2020")
     assert len(rec.frames) == 3 and rec.rate_hz == 100.0 and not rec.warnings
     np.testing.assert_allclose(rec.extra_columns["External Input 1[V]"], [0.5, 0.6, np.nan])
+
+
+def test_parse_fuzz_findings_are_warnings_not_exceptions() -> None:
+    """Regressions from tests/fuzz: float32 overflow, times beyond +-1e9 s, 'time' not the first column with a
+    short row, non-ASCII / 5000-digit header integers, a UTF-8 BOM, non-UTF-8 bytes."""
+    big = _row(0.01).split("\t")
+    big[3] = "1e39"  # finite as float64, inf as float32
+    lines = _header(False, []) + [_row(0.00), "\t".join(big), _row(1e300), _row(-1e300), _row(0.02)]
+    rec = parse_moticon_lines(lines, "big.txt")
+    assert [f.t_s for f in rec.frames] == [0.0, 0.01, 0.02] and rec.frames[1].left is None
+    assert all(np.all(np.isfinite(s.channels())) for s in rec.samples())
+    assert [w.line for w in rec.warnings] == [11, 12, 13] and "'1e39'" in str(rec.warnings[0])
+    shifted = ["# Size: ²", "# Start timestamp: " + "9" * 5000, "# x\t" + "\t".join(CORE_COLUMNS), "1", "x\t" + _row(0.0)]
+    rec = parse_moticon_lines(shifted, "shifted.txt")
+    assert rec.header.insole_size is None and rec.header.start_timestamp_ms is None
+    assert len(rec.frames) == 1 and "shifted.txt:4" in str(rec.warnings[0])
+    data = "\n".join(_header(False, []) + [_row(0.0), _row(0.01)]).encode()
+    rec = parse_moticon_bytes(b"\xef\xbb\xbf" + data.replace(b"0.01\t0.00", b"0.01\t\xff\xfe"), "bom.txt")
+    assert len(rec.frames) == 2 and rec.frames[1].left is None and len(rec.warnings) == 1

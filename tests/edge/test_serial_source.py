@@ -74,6 +74,9 @@ def test_serial_source_clean_stream_health_counts_samples(sim_factory: SimFactor
         "duplicates": [0, 0],
         "rejected": 0,
         "reconnects": 0,
+        "implausible": [0, 0],
+        "saturated": [0, 0],
+        "reboots": 0,
     }
 
 

@@ -339,3 +339,93 @@ def test_driver_bridge_reboot_on_uart_restarts_handshake_and_keeps_time_monotoni
     assert times == sorted(times) and times[0] == pytest.approx(50.0)
     assert driver.counters.sessions == 2 and driver.counters.feet[0].lost == 0
     assert driver.counters.reconnects == 0
+
+
+def _streaming_driver(device: ScriptedDevice, cfg: SerialConfig = FAST) -> BridgeDriver:
+    driver = BridgeDriver(device.path, cfg)
+    answering = threading.Thread(target=device.answer)
+    answering.start()
+    driver.open()
+    answering.join(5.0)
+    return driver
+
+
+def _poll_while_answering(driver: BridgeDriver, device: ScriptedDevice) -> list[tuple[object, ...]]:
+    """Let the device answer the host's handshake (HELLO_REQUEST -> HELLO, CONFIG -> ack) while it polls."""
+    commands: list[tuple[object, ...]] = []
+    answering = threading.Thread(target=lambda: commands.extend(device.answer()))
+    answering.start()
+    while answering.is_alive():
+        assert driver.poll(0.05) == []
+    return commands
+
+
+def test_driver_reboot_whose_hello_was_lost_is_found_by_the_heartbeat() -> None:
+    device = ScriptedDevice()
+    driver = _streaming_driver(device)
+    try:
+        device.samples(0, range(5), t0_us=50_000_000)
+        first = driver.poll(1.0)
+        device.session = 0x3333  # rebooted, but its boot HELLO never arrived: only "not streaming" heartbeats
+        os.write(device.master, dev.encode_heartbeat(10_000, False))
+        commands = _poll_while_answering(driver, device)  # the host asks who is there, then configures
+        assert [c[0] for c in commands][:1] == ["hello_request"] and commands[-1][0] == "config"
+        device.samples(0, range(3), t0_us=20_000)
+        second: list[InsoleSample] = []
+        deadline = time.monotonic() + 2.0
+        while len(second) < 3 and time.monotonic() < deadline:
+            second += driver.poll(0.1)
+    finally:
+        driver.close()
+        device.close()
+    c = driver.counters
+    assert (c.sessions, c.reboots, c.handshake_restarts, c.reconnects) == (2, 1, 1, 0)
+    assert [s.seq for s in second] == [0, 1, 2] and c.feet[
+        0
+    ].restarts == 0  # tracking restarted with the session
+    times = [s.t_s for s in first + second]
+    assert times == sorted(times)  # the new session's clock continues after the newest time
+
+
+def test_driver_silent_link_repeats_the_handshake_instead_of_waiting_forever() -> None:
+    device = ScriptedDevice()
+    driver = _streaming_driver(device, SerialConfig(hello_timeout_s=0.4, reconnect_period_s=0.1))
+    try:
+        device.samples(1, range(3), t0_us=1_000)
+        assert len(driver.poll(1.0)) == 3
+        start = time.monotonic()
+        while driver.counters.handshake_restarts == 0 and time.monotonic() - start < 2.0:
+            assert driver.poll(0.05) == []  # nothing at all arrives: no heartbeat either
+        assert 0.4 <= time.monotonic() - start < 1.0
+        commands = _poll_while_answering(driver, device)  # the host asks; the device answers
+        assert [c[0] for c in commands][:1] == ["hello_request"] and commands[-1][0] == "config"
+        device.samples(1, range(3, 6), t0_us=1_000)
+        got: list[InsoleSample] = []
+        deadline = time.monotonic() + 2.0
+        while len(got) < 3 and time.monotonic() < deadline:
+            got += driver.poll(0.1)
+    finally:
+        driver.close()
+        device.close()
+    assert (
+        [s.seq for s in got] == [3, 4, 5] and driver.counters.sessions == 1 and driver.counters.reboots == 0
+    )
+
+
+def test_driver_counts_saturated_imu_samples_and_keeps_them() -> None:
+    device = ScriptedDevice()
+    driver = _streaming_driver(device)
+    try:
+        for k, (acc, gyro) in enumerate((([32767, 0, 2048], [0, 0, 0]), ([0, 0, 2048], [0, -32767, 0]),
+                                         ([0, 0, 2048], [0, 100, 0]))):  # fmt: skip
+            os.write(device.master, dev.encode_sample(0, k, 10_000 * k, [4] * 16, acc, gyro, 300, [0, 0]))
+        got: list[InsoleSample] = []
+        deadline = time.monotonic() + 2.0
+        while len(got) < 3 and time.monotonic() < deadline:
+            got += driver.poll(0.1)
+    finally:
+        driver.close()
+        device.close()
+    assert (
+        len(got) == 3 and driver.counters.feet[0].saturated == 2 and driver.counters.feet[0].implausible == 0
+    )

@@ -15,7 +15,15 @@ import pytest
 from edge.config import SerialConfig
 from edge.samples import IngestHealth, InsoleSample, Side
 from firmware_bridge.host_driver import BridgeDriver
-from firmware_bridge.sim import BridgeSimulator, TimeWindow, iter_source, synthetic_samples
+from firmware_bridge.sim import (
+    BridgeSimulator,
+    ClockJump,
+    FaultPlan,
+    TimeWindow,
+    fault_plan,
+    iter_source,
+    synthetic_samples,
+)
 from tests.bridge_helpers import read_until_finished
 
 StartSim = Callable[..., BridgeSimulator]
@@ -35,6 +43,20 @@ def test_time_window_parse_bad_text_raises_naming_it(text: str) -> None:
 def test_time_window_parse_and_contains() -> None:
     w = TimeWindow.parse("2.5:1")
     assert (w.at_s, w.dur_s) == (2.5, 1.0) and w.contains(2.5) and w.contains(3.49) and not w.contains(3.5)
+
+
+@pytest.mark.parametrize("text", ["1", "a:1", "1:0", "-1:2", "1:inf", "1:3000", ""])
+def test_clock_jump_parse_bad_text_raises_naming_it(text: str) -> None:
+    with pytest.raises(ValueError, match="expected AT_S:JUMP_S"):
+        ClockJump.parse(text)
+
+
+def test_cli_fault_flags_build_the_fault_plan() -> None:
+    plan = fault_plan(["--reboot", "2:0.5", "--clock-jump", "3:-10", "--clock-jump", "4:10", "--bad-values", "0.1",
+                       "--disconnect", "1:1", "--silent-foot", "r", "5:2", "--drop", "0.2", "--seed", "9"])  # fmt: skip
+    assert plan == FaultPlan(drop_p=0.2, disconnects=(TimeWindow(1, 1),), silent=((Side.RIGHT, TimeWindow(5, 2)),),
+                             seed=9, reboots=(TimeWindow(2, 0.5),), clock_jumps=(ClockJump(3, -10), ClockJump(4, 10)),
+                             bad_values_p=0.1)  # fmt: skip
 
 
 def test_synthetic_samples_are_plausible_and_alternate_feet() -> None:
@@ -124,6 +146,9 @@ def test_bridge_sim_cli_prints_pty_serves_the_link_and_exits_0(tmp_path: Path) -
         (["--silent-foot", "x", "1:1"], 2, "expected r or l"),
         (["--disconnect", "soon"], 2, "expected AT_S:DUR_S"),
         (["--drop", "1.5"], 2, "expected a probability"),
+        (["--bad-values", "2"], 2, "--bad-values 2.0: expected a probability"),
+        (["--reboot", "later"], 2, "expected AT_S:DUR_S"),
+        (["--clock-jump", "2:0"], 2, "expected AT_S:JUMP_S"),
         (["--source", "ftp:somewhere"], 1, "unknown scheme"),
         (["--source", "replay:/nonexistent/walk.txt"], 1, "bridge-sim: "),
     ],

@@ -1,0 +1,62 @@
+"""The soak benchmark (``python -m edge.soak``) on one minute of data at high speed: JSON shape, zero errors."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from edge import soak
+
+pytestmark = pytest.mark.slow
+
+
+def test_soak_one_minute_prints_the_summary_json_and_counts_no_errors(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    soak.main(
+        ["--minutes", "1", "--speed", "15", "--rss-period-s", "1", "--json-only"]
+    )  # exit 1 = a criterion
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(summary) >= {
+        "minutes_of_data",
+        "wall_s",
+        "rss_mb",
+        "latency_end_to_end",
+        "windows",
+        "osc_datagrams",
+        "recording",
+        "health",
+        "errors",
+        "pass",
+    }
+    assert summary["minutes_of_data"] == pytest.approx(1.0, abs=0.02) and summary["wall_s"] < 20.0
+    rss = summary["rss_mb"]
+    assert 0 < rss["start"] <= rss["peak"] and rss["end"] <= rss["peak"] and rss["samples"] >= 3
+    assert "warm-up" in rss["basis"] and isinstance(rss["growth_max"], float)
+    lat = summary["latency_end_to_end"]
+    assert (
+        lat["window_min"] == 0.5
+        and lat["last"]["n"] > 0
+        and lat["last"]["p99_ms"] >= lat["last"]["p50_ms"] > 0
+    )
+    assert summary["windows"]["in"] > 0 and 0 <= summary["windows"]["dropped"] <= summary["windows"]["in"]
+    osc = summary["osc_datagrams"]
+    assert osc["sent"] > 1000 and osc["received"] >= 0.9 * osc["sent"] and osc["send_errors"] == 0
+    assert summary["recording"]["frames"] > 0 and summary["recording"]["write_errors"] == 0
+    assert summary["errors"]["total"] == 0, summary["errors"]
+    assert summary["pass"]["zero_crashes"] and set(summary["pass"]) == {
+        "rss_growth",
+        "p99_ratio",
+        "zero_crashes",
+        "all",
+    }
+
+
+def test_bucketed_seconds_is_the_list_and_files_values_by_stream_time() -> None:
+    clock = iter([10.0, 50.0, 95.0, 99.0]).__next__
+    values = soak.BucketedSeconds(clock, total_s=100.0, window_s=20.0)
+    for v in (0.1, 0.2, 0.3, 0.4):
+        values.append(v)
+    del values[:2]  # the worker trims old values: the buckets keep theirs
+    assert list(values) == [0.3, 0.4] and list(values.first) == [0.1] and list(values.last) == [0.3, 0.4]
