@@ -53,6 +53,8 @@ class GaitTracker:
 
     def update(self, t_s: float, contact: np.ndarray, root_velocity_m_s: np.ndarray) -> GaitState:
         """One frame: ``contact`` (2,) bool left/right, ``root_velocity_m_s`` (3,) world frame (Z up)."""
+        if self._t_s is not None and t_s < self._t_s:  # device clock went back (bridge reboot): start over
+            self.reset()
         first = self._t_s is None
         dt = 0.0 if self._t_s is None else max(t_s - self._t_s, 0.0)
         self._t_s = t_s
@@ -78,7 +80,7 @@ class GaitTracker:
 
     def _foot_phase(self, side: int, t_s: float) -> float:
         last, stride = self._last_onset[side], self._stride_s[side]
-        if last is None or stride is None or t_s - last > self.cfg.max_step_s:
+        if last is None or stride is None or stride <= 0.0 or t_s - last > self.cfg.max_step_s:
             return self._phase[side]
         return min(max((t_s - last) / stride, 0.0), _BELOW_ONE)
 

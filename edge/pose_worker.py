@@ -214,13 +214,20 @@ class PoseWorker:
         if self.stats.errors in (1, 10, 100):
             log.exception("pose worker error (%d so far)", self.stats.errors)
 
-    def close(self, timeout_s: float = 10.0) -> None:
-        """Finish the waiting windows, send every pose they made, then stop the thread."""
+    def close(self, timeout_s: float = 30.0) -> None:
+        """Finish the waiting windows, send every pose they made, then stop the thread.
+
+        At most ``queue_size`` windows wait (tens of ms of work); a thread that still does not end in
+        ``timeout_s`` (a machine overloaded by something else) is logged. It is a daemon, but an interpreter
+        exiting under a running onnxruntime call can abort, so the join is worth the wait.
+        """
         if self._thread is not None:
             with self._cv:
                 self._closing = True
                 self._cv.notify()
             self._thread.join(timeout=timeout_s)
+            if self._thread.is_alive():
+                log.error("pose worker did not stop within %.0f s", timeout_s)
             self._thread = None
         else:
             self._release(time.perf_counter(), len(self._pending), measure=False)

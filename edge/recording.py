@@ -31,6 +31,8 @@ class RecordingControl:
         self._take: BvhSink | None = None
         self.takes: list[Path] = []  # every take started, oldest first
         self.start_errors = 0
+        self._finished_write_errors = 0  # write errors of takes already stopped
+        self.last_error: str | None = None  # the newest recording error, for the summary
         if autostart:
             self._take = self._open(None, raise_errors=True)
 
@@ -51,6 +53,7 @@ class RecordingControl:
             if raise_errors:  # at start-up a bad record.dir is a config error (exit 2)
                 raise
             self.start_errors += 1
+            self.last_error = str(e)
             log.error("recording not started: %s", e)
             return None
         self.takes.append(take.path)
@@ -64,9 +67,9 @@ class RecordingControl:
 
     @property
     def write_errors(self) -> int:
-        """Failed starts plus the current take's write errors."""
+        """Failed starts plus the write errors of every take of the run (stopped ones included)."""
         take = self._take
-        return self.start_errors + (take.write_errors if take is not None else 0)
+        return self.start_errors + self._finished_write_errors + (take.write_errors if take is not None else 0)
 
     def start(self, name: str | None = None) -> bool:
         """Begin a new take (finishing the current one first); False when it could not be created."""
@@ -82,6 +85,9 @@ class RecordingControl:
             take, self._take = self._take, None
         if take is not None:
             take.close()
+            self._finished_write_errors += take.write_errors
+            if take.error:
+                self.last_error = take.error
 
     def send(self, pose: PoseFrame, timetag_s: float) -> None:
         with self._lock:

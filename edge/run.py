@@ -58,6 +58,7 @@ class RunStats:
     frames_out: int = 0
     degraded_frames: int = 0
     stale_frames: list[int] = field(default_factory=lambda: [0, 0])  # per foot [left, right]
+    implausible: list[int] = field(default_factory=lambda: [0, 0])  # samples dropped by is_plausible, per foot
     data_start_s: float | None = None
     data_end_s: float = 0.0
 
@@ -81,7 +82,8 @@ class Pipeline:
         frames: list[AlignedFrame] = []
         for sample in samples:
             if not sample.is_plausible():
-                continue  # NaN/saturated/corrupt values: the source counted it; never feed the filters
+                self.stats.implausible[sample.side.index] += 1
+                continue  # NaN/out-of-range/corrupt values: counted here, never fed to the filters
             state = self.orientation.update(sample)
             self.stats.samples_in[sample.side.index] += 1
             if self.stats.data_start_s is None:
@@ -420,6 +422,7 @@ def _summary(cfg: EdgeConfig, stats: RunStats, source: InsoleSource, outputs: Ou
         "frames": stats.frames_out,
         "degraded_frames": stats.degraded_frames,
         "stale_frames": stats.stale_frames,
+        "implausible_samples": stats.implausible,
         "health": source.health.as_dict(),
     }
     if outputs.telemetry is not None:
@@ -437,8 +440,9 @@ def _summary(cfg: EdgeConfig, stats: RunStats, source: InsoleSource, outputs: Ou
         summary["pelvis_heading"] = {"state": outputs.pelvis.status.state.value,
                                      "correction_deg": round(math.degrees(outputs.pelvis.status.correction_rad), 2)}  # fmt: skip
     if outputs.recording is not None:
-        summary["recording"] = {"takes": [str(p) for p in outputs.recording.takes],
-                                "errors": outputs.recording.write_errors}  # fmt: skip
+        rec = outputs.recording
+        summary["recording"] = {"takes": [str(p) for p in rec.takes], "errors": rec.write_errors,
+                                "last_error": rec.last_error}  # fmt: skip
     return summary
 
 

@@ -122,6 +122,10 @@ class _FootTrack:
         out[IX_CONTACT] = 1.0 if out[IX_CONTACT] >= 0.5 else 0.0
         return out
 
+    def next_after(self, t_s: float) -> float:
+        """Time of the first buffered sample later than ``t_s`` (inf when there is none)."""
+        return next((t for t, _ in self.samples if t > t_s), math.inf)
+
     def hold(self) -> np.ndarray | None:
         """The newest known vector (used while this foot is stale)."""
         if self.samples:
@@ -181,11 +185,24 @@ class FootAligner:
             if not all(h or s for h, s in zip(have, late, strict=True)):
                 return frames
             frame = self._make_frame(t_k, late)
-            if frame is None:  # neither foot has ever produced data around t_k (cannot happen once both ran)
-                self._next_index += 1
+            if frame is None:  # neither foot has data around t_k: a gap in both (link down, device clock jump)
+                self._next_index = max(self._next_index + 1, self._first_tick_after_gap(t_k, late, newest))
                 continue
             frames.append(frame)
             self._next_index += 1
+
+    def _first_tick_after_gap(self, t_k: float, late: list[bool], newest: list[float]) -> int:
+        """The first tick at which a frame could exist again, so a long gap is crossed in one step (a 35-min
+        device clock jump would otherwise visit 63,000 empty ticks) without skipping any frame the tick-by-tick
+        walk would emit: until a foot's next sample it stays without data, and a late foot stays late until
+        the other foot's newest sample is less than ``stale_after_s`` ahead."""
+        until = math.inf
+        for i, track in enumerate(self._tracks):
+            until = min(until, newest[1 - i] - self.cfg.stale_after_s if late[i] else track.next_after(t_k))
+        if not math.isfinite(until):
+            return self._next_index + 1
+        assert self._t0 is not None
+        return math.ceil((until - self._t0) * self.cfg.rate_hz - 1e-6)
 
     def _make_frame(self, t_k: float, late: list[bool]) -> AlignedFrame | None:
         feet = np.zeros((2, FOOT_VECTOR_SIZE), dtype=np.float32)

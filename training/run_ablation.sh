@@ -19,4 +19,4 @@ if [[ ${1:-} != --eval-only ]]; then
     train runs/abl_mlp --set 'pose.kind="mlp"' --set 'disp.kind="double_integration"'
     train runs/abl_transformer --set 'pose.kind="transformer"'
 fi
-"$BIN/s2m-eval" runs/cpu runs/abl_s2m runs/abl_std_xattn runs/abl_mlp runs/abl_transformer --out docs/results
+"$BIN/s2m-eval" runs/cpu runs/abl_s2m runs/abl_std_xattn runs/abl_mlp runs/abl_transformer --reference 6 --out docs/results

@@ -50,6 +50,7 @@ from edge.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS
 log = logging.getLogger(__name__)
 
 COUNT_WIDTH = 10
+SUMMARY_ROWS = 8192  # PNG summary rows kept (0.8 MB); a take of 4.5 min or more is thinned to fit
 _ROT = "Zrotation Yrotation Xrotation"
 _LEAVES = tuple(j for j in range(NUM_JOINTS) if j not in PARENTS)
 
@@ -132,8 +133,10 @@ class BvhSink:
         self.skipped_frames = 0  # non-finite frames (previous row repeated)
         self.write_errors = 0
         self.error = ""  # why recording stopped ("" while it runs)
-        self._summary = np.empty((1024, 12))  # per frame: t, root xy, contacts, heights, ankle xy
+        self._summary = np.empty((SUMMARY_ROWS, 12))  # per kept frame: t, root xy, contacts, heights, ankle xy
         self._summary_n = 0
+        self._summary_seen = 0  # frames offered to the summary
+        self._summary_stride = 1  # keep every n-th (doubles whenever the buffer fills)
         self._queue: queue.Queue[tuple[str, object]] = queue.Queue()
         self._thread = threading.Thread(target=self._writer_loop, name=f"bvh-{name}", daemon=True)
         self._thread.start()
@@ -157,8 +160,17 @@ class BvhSink:
             self._flush()
 
     def _add_summary(self, row: np.ndarray) -> None:
-        if self._summary_n == len(self._summary):  # grow by doubling: ~100 B/frame, 11 MB per hour at 30 Hz
-            self._summary = np.concatenate([self._summary, np.empty_like(self._summary)])
+        """Keep every ``_summary_stride``-th frame for the PNG; memory is bounded for takes of any length: when
+        the buffer is full, every other row goes and the stride doubles (a picture needs no more rows)."""
+        self._summary_seen += 1
+        if (self._summary_seen - 1) % self._summary_stride:
+            return
+        if self._summary_n == len(self._summary):
+            kept = self._summary[: self._summary_n : 2].copy()
+            self._summary[: len(kept)] = kept
+            self._summary_n, self._summary_stride = len(kept), self._summary_stride * 2
+            if (self._summary_seen - 1) % self._summary_stride:
+                return
         self._summary[self._summary_n] = row
         self._summary_n += 1
 

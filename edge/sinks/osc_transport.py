@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import socket
 import struct
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -97,26 +98,66 @@ def decode_message(datagram: bytes) -> tuple[str, list[object]]:
     try:
         message = PyOscMessage(datagram)
         return message.address, list(message.params)
-    except Exception as e:  # noqa: BLE001 - ParseError, IndexError, struct.error, UnicodeDecodeError ...
+    except Exception as e:
         raise ValueError(f"not an OSC message: {e}") from e
 
 
 class OscSender:
-    """A UDP destination for OSC datagrams."""
+    """A UDP destination for OSC datagrams; sending never blocks and never raises.
+
+    The destination is resolved once, not per datagram: a numeric address at once, a host name on a
+    background thread (a DNS lookup can take seconds, and the sending thread is the live pose output), retried
+    every :data:`RESOLVE_RETRY_S` until it resolves; datagrams before that are dropped and counted. The socket
+    is connected to the resolved address, so a closed port (ICMP port unreachable) is reported by the kernel
+    on a later send and counted as well.
+    """
+
+    RESOLVE_RETRY_S = 5.0
 
     def __init__(self, host: str, port: int) -> None:
         self.host, self.port = host, port
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setblocking(False)
+        self._sock: socket.socket | None = None
+        self._closed = threading.Event()
         self.datagrams_sent = 0
         self.send_errors = 0
         self.max_datagram_bytes = 0
+        if not self._connect(numeric_only=True):
+            threading.Thread(target=self._resolve_loop, name=f"osc-resolve-{host}", daemon=True).start()
+
+    def _connect(self, numeric_only: bool) -> bool:
+        flags = socket.AI_NUMERICHOST if numeric_only else 0
+        try:
+            family, kind, proto, _, addr = socket.getaddrinfo(self.host, self.port, 0, socket.SOCK_DGRAM, 0, flags)[0]
+            sock = socket.socket(family, kind, proto)
+        except (OSError, UnicodeError) as e:
+            if not numeric_only:
+                log.warning("OSC destination %s:%d does not resolve (%s); retrying", self.host, self.port, e)
+            return False
+        sock.setblocking(False)
+        if family == socket.AF_INET:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)  # x.x.x.255 destinations are allowed
+        try:
+            sock.connect(addr)
+        except OSError as e:  # e.g. no route right now: sends are counted as errors until it works
+            log.warning("OSC destination %s:%d: %s", self.host, self.port, e)
+        if self._closed.is_set():
+            sock.close()
+            return True
+        self._sock = sock
+        return True
+
+    def _resolve_loop(self) -> None:
+        while not self._closed.is_set() and not self._connect(numeric_only=False):
+            self._closed.wait(self.RESOLVE_RETRY_S)
 
     def send(self, datagram: bytes) -> bool:
-        """Send one datagram; False (counted) when the network refused it."""
+        """Send one datagram; False (counted) when it could not go out."""
+        sock = self._sock
         try:
-            self._sock.sendto(datagram, (self.host, self.port))
-        except OSError as e:  # unreachable host, refused port (ICMP), full buffer: never fatal
+            if sock is None:
+                raise OSError(f"{self.host} is not resolved (yet)")
+            sock.send(datagram)
+        except OSError as e:  # unresolved, unreachable, refused port (ICMP), full buffer: never fatal
             self.send_errors += 1
             if self.send_errors in (1, 10, 100) or self.send_errors % 1000 == 0:
                 log.warning("OSC to %s:%d failed (%d so far): %s", self.host, self.port, self.send_errors, e)
@@ -129,4 +170,6 @@ class OscSender:
         return self.send(encode_bundle(messages, timetag_s))
 
     def close(self) -> None:
-        self._sock.close()
+        self._closed.set()
+        if self._sock is not None:
+            self._sock.close()

@@ -13,7 +13,7 @@ ORDER = ["samples", "moticon_export", "sources", "i2c", "orientation", "window",
 # Shared foundations any stage may use (types, config, errors, skeleton and rotation/kinematics math).
 FOUNDATION = {"edge", "edge.config", "edge.errors", "edge.skeleton", "edge.samples", "edge.rotations",
               "edge.kinematics"}  # fmt: skip
-WIRING = {"edge.run", "edge.bench", "edge.orientation_report"}
+WIRING = {"edge.run", "edge.bench", "edge.soak", "edge.orientation_report"}
 ADAPTERS = {"imufusion": "edge.orientation", "onnxruntime": "edge.model", "pythonosc": "edge.sinks",
             "smbus2": "edge.i2c.bus", "serial": None}  # fmt: skip
 

@@ -126,3 +126,19 @@ def test_encode_png_roundtrips_and_summary_has_the_three_panels(tmp_path: Path) 
     for y0, y1 in ((50, 390), (430, 480), (520, 730)):  # trajectory+footfalls, contacts, heights
         assert red[y0:y1].any() and blue[y0:y1].any()
     assert (pic[50:390].sum(axis=2) == 0).sum() > 100  # the black root path
+
+
+def test_png_summary_memory_is_bounded_for_long_takes_and_spans_the_whole_take(tmp_path: Path) -> None:
+    from edge.sinks.bvh_sink import SUMMARY_ROWS
+
+    sink = BvhSink(RecordConfig(dir=str(tmp_path)), 30.0, name="long")
+    try:
+        n = 5 * SUMMARY_ROWS + 123  # ~23 min at 30 Hz
+        for k in range(n):
+            sink._add_summary(np.full(12, float(k)))
+        rows = sink._summary[: sink._summary_n, 0]
+        assert sink._summary.shape[0] == SUMMARY_ROWS and SUMMARY_ROWS // 2 <= sink._summary_n <= SUMMARY_ROWS
+        assert rows[0] == 0.0 and rows[-1] >= n - sink._summary_stride
+        assert np.all(np.diff(rows) == sink._summary_stride)  # evenly thinned, in order
+    finally:
+        sink.close()

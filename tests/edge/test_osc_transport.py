@@ -56,3 +56,29 @@ def test_encode_bundle_matches_python_osc(msgs: list, timetag_s: float) -> None:
         assert content.address == m.address
         for (tag, value), got in zip(m.args, content.params, strict=True):
             assert got == value if tag != "f" else np.float32(got) == np.float32(value)
+
+
+def test_sender_resolves_a_name_once_off_the_sending_thread_and_counts_refused_ports() -> None:
+    import socket as _socket
+    import time as _time
+
+    from edge.sinks.osc_transport import OscSender
+
+    rx = _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(2.0)
+    named = OscSender("localhost", rx.getsockname()[1])
+    deadline = _time.monotonic() + 5.0
+    while not named.send(b"/x\x00\x00,\x00\x00\x00") and _time.monotonic() < deadline:
+        _time.sleep(0.01)  # the background lookup has not finished yet: counted, never blocking
+    assert named.datagrams_sent == 1 and rx.recv(64) == b"/x\x00\x00,\x00\x00\x00"
+    named.close()
+    port = rx.getsockname()[1]
+    rx.close()
+    refused = OscSender("127.0.0.1", port)  # nobody listens any more
+    t0 = _time.perf_counter()
+    for _ in range(20):
+        refused.send(b"/x\x00\x00,\x00\x00\x00")
+        _time.sleep(0.005)
+    assert _time.perf_counter() - t0 < 1.0 and refused.send_errors > 0
+    refused.close()
