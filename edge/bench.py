@@ -178,7 +178,7 @@ def _realtime_pass(cfg: EdgeConfig, duration_s: float) -> dict[str, Any]:
     return {
         "data_s": round(stats.data_duration_s, 2),
         "wall_s": round(wall, 2),
-        "output_rate_hz": round(w.poses_out / wall, 1) if w and wall else 0.0,
+        "output_rate_hz": round(w.paced_rate_hz, 2) if w else 0.0,  # after the first window (2 s of data)
         "end_to_end": e2e,
         "end_to_end_budget_ms": round(budget_ms, 1),
         "end_to_end_within_budget": bool(e2e["n"]) and e2e["p99_ms"] <= budget_ms,

@@ -52,6 +52,9 @@ class PoseWorkerStats:
     poses_out: int = 0
     poses_late: int = 0  # released by a newer window instead of their tick (inference or ticks fell behind)
     errors: int = 0
+    paced_first_s: float = 0.0  # perf_counter of the first paced (measured) pose sent
+    paced_last_s: float = 0.0  # ... and of the newest
+    paced_poses: int = 0  # poses sent at the output rate (after the start-up burst)
     inference_s: list[float] = field(default_factory=list)  # estimator.update per hop
     sinks_s: list[float] = field(default_factory=list)  # every sink, per pose
     processing_s: list[float] = field(
@@ -60,6 +63,12 @@ class PoseWorkerStats:
     end_to_end_s: list[float] = field(
         default_factory=list
     )  # own frame's sample read -> last sink sent, per pose
+
+    @property
+    def paced_rate_hz(self) -> float:
+        """Poses per second sent at the output rate (the start-up burst and the close flush excluded)."""
+        span = self.paced_last_s - self.paced_first_s
+        return (self.paced_poses - 1) / span if self.paced_poses > 1 and span > 0 else 0.0
 
     def trim(self, keep: int = 20000) -> None:
         """Bound memory on long runs: keep the newest ``keep`` samples of each latency list."""
@@ -192,6 +201,10 @@ class PoseWorker:
             self.stats.poses_out += 1
             if not measure:
                 continue
+            if self.stats.paced_poses == 0:
+                self.stats.paced_first_s = done
+            self.stats.paced_last_s = done
+            self.stats.paced_poses += 1
             self.stats.sinks_s.append(done - c)
             self.stats.processing_s.append(done - sample_read_s)
             own = self._frame_read(pose.t_s)

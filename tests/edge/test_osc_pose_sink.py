@@ -119,3 +119,16 @@ def test_gait_tracker_standing_drops_cadence_and_holds_phase() -> None:
     assert states[200].phase == s.phase  # held while standing (no onset for > max_step_s)
     tracker.reset()
     assert tracker.update(0.0, np.array([False, False]), np.zeros(3)).cadence_spm == 0.0
+
+
+def test_gait_tracker_starts_over_when_time_goes_back_instead_of_dividing_by_a_zero_stride() -> None:
+    gait = GaitTracker(GaitConfig())
+    v = np.array([1.2, 0.0, 0.0])
+    for k in range(120):  # 4 s of alternating steps, 1 Hz per foot
+        t = k / 30
+        gait.update(t, np.array([(t % 1.0) < 0.6, ((t + 0.5) % 1.0) < 0.6]), v)
+    assert gait.update(4.0, np.array([True, False]), v).cadence_spm > 0
+    for k in range(60):  # the device clock restarted at 0 (bridge reboot): the same onsets come again
+        t = k / 30
+        state = gait.update(t, np.array([(t % 1.0) < 0.6, ((t + 0.5) % 1.0) < 0.6]), v)
+        assert all(0.0 <= p < 1.0 for p in state.phase) and np.isfinite(state.cadence_spm)

@@ -128,3 +128,12 @@ def test_windows_beyond_the_queue_drop_the_oldest(queue_size: int) -> None:
     worker.close()
     assert worker.stats.windows_dropped >= 6 - 1 - queue_size
     assert worker.stats.windows_in == 6
+
+
+def test_paced_rate_counts_one_pose_per_frame_after_the_burst() -> None:
+    worker = PoseWorker(FakeEstimator(), FootLock(FootLockConfig(enabled=False)), [Recorder()], threaded=False)
+    for f in range(W + 10 * HOP):
+        drive(worker, range(f, f + 1))
+        time.sleep(0.002)
+    assert worker.stats.paced_poses == 1 + 10 * HOP
+    assert 0.6 / 0.002 < worker.stats.paced_rate_hz < 1.05 / 0.002  # one pose per 2 ms frame

@@ -95,3 +95,24 @@ def test_window_buffer_is_bounded_and_returns_newest_in_order() -> None:
     assert w is not None and w.feet.shape == (4, 2, FOOT_VECTOR_SIZE) and w.model_channels().shape == (4, 50)
     assert np.all(np.diff(w.t_s) > 0)
     assert buf.latest(11) is None
+
+
+def test_aligner_crosses_a_35_minute_gap_in_one_step_and_emits_what_the_tick_walk_would() -> None:
+    import time
+
+    def stream(t0: float, t1: float) -> list[tuple[Side, float, float]]:
+        return [(side, round(t, 2), 100.0) for t in np.arange(t0, t1, 0.01) for side in (Side.LEFT, Side.RIGHT)]
+
+    events = stream(0.0, 1.0) + stream(2100.0, 2101.0)  # both feet jump 35 min forward (device clock jump)
+    t_start = time.perf_counter()
+    frames = _feed(FootAligner(WindowConfig()), events)
+    assert time.perf_counter() - t_start < 0.5  # no walk over 63,000 empty ticks
+    times = np.array([f.t_s for f in frames])
+    before, after = times[times < 1.0], times[times >= 2100.0 - 0.1]
+    assert len(before) + len(after) == len(times) and len(after) >= 28  # nothing invented inside the gap
+    np.testing.assert_allclose(np.diff(after), 1 / 30, atol=1e-6)
+    assert not any(f.stale.any() for f in frames if f.t_s >= 2100.0)
+    # Short gaps (one foot late, both silent 0.5 s) are unchanged: frames resume on the first tick with data.
+    small = stream(0.0, 1.0) + stream(1.5, 2.0)
+    ts = np.array([f.t_s for f in _feed(FootAligner(WindowConfig()), small)])
+    assert ts[(ts > 1.0) & (ts < 1.5 - 0.1)].size == 0 and ts[ts >= 1.5].min() < 1.5 + 1 / 30
