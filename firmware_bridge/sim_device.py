@@ -48,6 +48,16 @@ OUT_LIMIT_BYTES = (
 )
 
 
+def _two_numbers(text: str) -> tuple[float, float] | None:
+    """``"A:B"`` -> (A, B) when both are finite numbers, else None (the callers name what they expected)."""
+    a, sep, b = text.partition(":")
+    try:
+        pair = (float(a), float(b))
+    except ValueError:
+        return None
+    return pair if sep and math.isfinite(pair[0] + pair[1]) else None
+
+
 @dataclass(frozen=True)
 class TimeWindow:
     """[at_s, at_s + dur_s) in stream seconds."""
@@ -58,14 +68,10 @@ class TimeWindow:
     @classmethod
     def parse(cls, text: str) -> TimeWindow:
         """``"AT_S:DUR_S"``, e.g. ``"2.5:1"``. Raises ValueError naming the text."""
-        at, sep, dur = text.partition(":")
-        try:
-            window = cls(float(at), float(dur))
-        except ValueError:
-            window = cls(-1.0, -1.0)
-        if not sep or window.at_s < 0 or window.dur_s <= 0 or not math.isfinite(window.at_s + window.dur_s):
+        pair = _two_numbers(text)
+        if pair is None or pair[0] < 0 or pair[1] <= 0:
             raise ValueError(f"{text!r}: expected AT_S:DUR_S with AT_S >= 0 and DUR_S > 0, e.g. 2.5:1")
-        return window
+        return cls(*pair)
 
     def contains(self, t_s: float) -> bool:
         return self.at_s <= t_s < self.at_s + self.dur_s
@@ -84,22 +90,13 @@ class ClockJump:
     @classmethod
     def parse(cls, text: str) -> ClockJump:
         """``"AT_S:JUMP_S"``, e.g. ``"2:10"`` or ``"2:-10"``. Raises ValueError naming the text."""
-        at, sep, jump = text.partition(":")
-        try:
-            value = cls(float(at), float(jump))
-        except ValueError:
-            value = cls(-1.0, 0.0)
-        if (
-            not sep
-            or not math.isfinite(value.at_s + value.jump_s)
-            or value.at_s < 0
-            or not 0 < abs(value.jump_s) < MAX_CLOCK_JUMP_S
-        ):
+        pair = _two_numbers(text)
+        if pair is None or pair[0] < 0 or not 0 < abs(pair[1]) < MAX_CLOCK_JUMP_S:
             raise ValueError(
                 f"{text!r}: expected AT_S:JUMP_S with AT_S >= 0 and 0 < |JUMP_S| < {MAX_CLOCK_JUMP_S:.0f} s, "
                 "e.g. 2:10"
             )
-        return value
+        return cls(*pair)
 
 
 class BadValue(enum.Enum):

@@ -327,10 +327,7 @@ def test_driver_bridge_reboot_on_uart_restarts_handshake_and_keeps_time_monotoni
         assert driver.poll(0.3) == []  # the driver now waits for the ack of its new CONFIG
         assert {c[0] for c in device.answer()} == {"config"}  # resent every reconnect_period_s until acked
         device.samples(0, range(3), t0_us=0)
-        second: list[InsoleSample] = []
-        deadline = time.monotonic() + 2.0
-        while len(second) < 3 and time.monotonic() < deadline:
-            second += driver.poll(0.1)
+        second = _poll_samples(driver, 3)
     finally:
         driver.close()
         device.close()
@@ -339,6 +336,15 @@ def test_driver_bridge_reboot_on_uart_restarts_handshake_and_keeps_time_monotoni
     assert times == sorted(times) and times[0] == pytest.approx(50.0)
     assert driver.counters.sessions == 2 and driver.counters.feet[0].lost == 0
     assert driver.counters.reconnects == 0
+
+
+def _poll_samples(driver: BridgeDriver, count: int, timeout_s: float = 2.0) -> list[InsoleSample]:
+    """Poll until ``count`` samples arrived or ``timeout_s`` passed (the caller asserts on what came)."""
+    got: list[InsoleSample] = []
+    deadline = time.monotonic() + timeout_s
+    while len(got) < count and time.monotonic() < deadline:
+        got += driver.poll(0.1)
+    return got
 
 
 def _streaming_driver(device: ScriptedDevice, cfg: SerialConfig = FAST) -> BridgeDriver:
@@ -371,10 +377,7 @@ def test_driver_reboot_whose_hello_was_lost_is_found_by_the_heartbeat() -> None:
         commands = _poll_while_answering(driver, device)  # the host asks who is there, then configures
         assert [c[0] for c in commands][:1] == ["hello_request"] and commands[-1][0] == "config"
         device.samples(0, range(3), t0_us=20_000)
-        second: list[InsoleSample] = []
-        deadline = time.monotonic() + 2.0
-        while len(second) < 3 and time.monotonic() < deadline:
-            second += driver.poll(0.1)
+        second = _poll_samples(driver, 3)
     finally:
         driver.close()
         device.close()
@@ -400,10 +403,7 @@ def test_driver_silent_link_repeats_the_handshake_instead_of_waiting_forever() -
         commands = _poll_while_answering(driver, device)  # the host asks; the device answers
         assert [c[0] for c in commands][:1] == ["hello_request"] and commands[-1][0] == "config"
         device.samples(1, range(3, 6), t0_us=1_000)
-        got: list[InsoleSample] = []
-        deadline = time.monotonic() + 2.0
-        while len(got) < 3 and time.monotonic() < deadline:
-            got += driver.poll(0.1)
+        got = _poll_samples(driver, 3)
     finally:
         driver.close()
         device.close()
@@ -419,10 +419,7 @@ def test_driver_counts_saturated_imu_samples_and_keeps_them() -> None:
         for k, (acc, gyro) in enumerate((([32767, 0, 2048], [0, 0, 0]), ([0, 0, 2048], [0, -32767, 0]),
                                          ([0, 0, 2048], [0, 100, 0]))):  # fmt: skip
             os.write(device.master, dev.encode_sample(0, k, 10_000 * k, [4] * 16, acc, gyro, 300, [0, 0]))
-        got: list[InsoleSample] = []
-        deadline = time.monotonic() + 2.0
-        while len(got) < 3 and time.monotonic() < deadline:
-            got += driver.poll(0.1)
+        got = _poll_samples(driver, 3)
     finally:
         driver.close()
         device.close()
