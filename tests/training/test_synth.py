@@ -6,9 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from s2m.motion import MotionClip
 from s2m.synth import LAYOUT_RELPATH, SynthConfig, synthesize
 from s2m.synth_force import load_layout
-from s2m.synth_imu import mounting_rotation
+from s2m.synth_imu import ImuParams, mounting_rotation
 from s2m.synth_kinematics import GRAVITY_M_S2
 
 from edge.samples import Side, foot_frame_imu, make_sample
@@ -189,3 +190,77 @@ def test_impact_transient_on_flat_foot_is_up_the_sole_normal() -> None:
     expect = impact_pulse(0.5, rate, params) * params.impact_transmission / GRAVITY_M_S2
     assert np.allclose(acc[10 : 10 + expect.size, 2], expect)  # sole normal (foot Z = world up)
     assert np.allclose(acc[:, :2], 0.0) and np.all(acc[:10] == 0.0) and np.all(gyro == 0.0)
+
+
+def test_smooth_derivative_is_exact_on_polynomials_and_damps_jitter() -> None:
+    from s2m.synth_kinematics import smooth_derivative
+
+    rate = 100.0
+    t = np.arange(200) / rate
+    x = np.stack([0.3 + 1.2 * t - 2.0 * t**2, np.sin(0.0 * t), 4.0 * t], axis=1)  # (T, 3) metres
+    v = smooth_derivative(x, rate)
+    assert np.allclose(v, np.stack([1.2 - 4.0 * t, 0.0 * t, 4.0 + 0.0 * t], axis=1), atol=1e-9)
+    # White position jitter: the SG derivative has a fraction of the finite difference's noise gain.
+    jitter = np.random.default_rng(0).normal(0.0, 1e-3, (2000, 1))
+    raw = np.gradient(np.gradient(jitter, 1 / rate, axis=0), 1 / rate, axis=0)
+    smooth = smooth_derivative(smooth_derivative(jitter, rate), rate)
+    assert smooth.std() < 0.25 * raw.std(), (smooth.std(), raw.std())
+
+
+def _jittery_standing_clip(jitter_m: float) -> MotionClip:
+    from tests.training.synth_clips import clip_from
+
+    clip = standing_clip()
+    noise = np.random.default_rng(1).normal(0.0, jitter_m, clip.positions_m.shape)
+    return clip_from(clip.positions_m + noise, clip.fps, "jittery standing")
+
+
+def test_standing_foot_with_mocap_jitter_reads_gravity_only(layout_path: Path) -> None:
+    """A planted foot is still: 1 mm of joint jitter (CMU-like) must not read as acceleration on the sensor."""
+    clip = _jittery_standing_clip(0.001)
+    held = synthesize(clip, _cfg(layout_path, False))
+    raw = synthesize(clip, _cfg(layout_path, False, imu=ImuParams(still_m_s=0.0, moving_m_s=0.0)))
+    tilt = np.radians(11.0)
+    for side in Side:
+        acc = held.acc_g[side.index, 20:-20]
+        # Tilted sensor at rest: X = -sin 11°, Z = cos 11°, |acc| = 1 g.
+        assert np.allclose(acc.mean(axis=0), [-np.sin(tilt), 0.0, np.cos(tilt)], atol=5e-3)
+        assert np.allclose(np.linalg.norm(acc, axis=1), 1.0, atol=0.02)
+        assert acc.std(axis=0).max() < 0.5 * raw.acc_g[side.index, 20:-20].std(axis=0).max()
+
+
+def test_velocity_hold_keeps_swing_acceleration(layout_path: Path) -> None:
+    """The stance hold acts only below ``moving_m_s``: a sensor point moving at 2 m/s with 10 m/s^2 keeps it."""
+    from s2m.synth_force import IMU_XY_NORM
+    from s2m.synth_imu import ideal_imu
+    from s2m.synth_kinematics import FootTrack
+
+    rate, n = 100.0, 60
+    t = np.arange(n) / rate
+    layout = load_layout(layout_path, 6)
+    # Flat foot (foot X = world X, Y = world -Z, Z = world Y) moving forward: x = 2 t + 5 t^2.
+    rot = np.repeat(np.stack([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]], axis=1)[None], n, axis=0)
+    ankle = np.stack([2.0 * t + 5.0 * t**2, np.full(n, 0.08), np.zeros(n)], axis=1)
+    foot = FootTrack(Side.RIGHT, rot, ankle, ankle + [0.15, -0.05, 0.0], np.zeros(n), 0.08, 0.16)
+    acc, _ = ideal_imu(foot, layout, rate, ImuParams())
+    assert IMU_XY_NORM[0] < 0.0  # the sensor point is not the ankle, but it moves rigidly with it here
+    assert np.allclose(acc[5:-5], [10.0 / GRAVITY_M_S2, 0.0, 1.0], atol=1e-6)
+
+
+def test_impact_above_the_mocap_cutoff_keeps_the_foot_stopped_once() -> None:
+    """With the mocap cut-off the impact only sharpens the touchdown: the net velocity change is ~0 (the
+    smoothed trajectory already stops the foot). A 20 Hz heel-pad resonance lies only partly above a 16 Hz
+    mocap band: a bit under half of the pulse's peak is what the mocap misses and gets added."""
+    from s2m.synth_imu import impact_pulse, impact_transients
+
+    params = ImuParams()
+    n, rate = 80, 100.0
+    rot = np.repeat(np.stack([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]], axis=1)[None], n, axis=0)
+    v = np.array([[0.0, -0.5, 0.0]])
+    full, _ = impact_transients(n, np.array([40]), v, rot, rate, params)
+    sharp, _ = impact_transients(n, np.array([40]), v, rot, rate, params, mocap_cutoff_hz=16.0)
+    dv_full = full[:, 2].sum() / rate * GRAVITY_M_S2
+    dv_sharp = sharp[:, 2].sum() / rate * GRAVITY_M_S2
+    assert np.isclose(dv_full, impact_pulse(0.5, rate, params).sum() / rate * params.impact_transmission)
+    assert abs(dv_sharp) < 0.05 * dv_full, (dv_sharp, dv_full)
+    assert 0.35 * full[40:43, 2].max() < sharp[40:43, 2].max() < 0.6 * full[40:43, 2].max()

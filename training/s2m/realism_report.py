@@ -30,15 +30,20 @@ _LIMITS = """\
   derivatives. That rounds the double hump of the vertical force: the real fast walk has a ~1.3 BW first peak and
   a ~0.35 BW mid-stance valley that the CMU fast walks do not reach (force corr 0.82 is unchanged by this
   revision; deriving GRF from foot kinematics was not attempted). Raising the foot cut-off (25/40 Hz) lowers the
-  acc correlations (marker noise), so contact-aware filtering remains open.
-- **Heel-strike timing and the impact transient.** Heel strikes now carry a spring-damper impact (20 Hz,
-  zeta 0.4, literature shoe/heel-pad values) that arrests the heel's touchdown velocity, triggered when the heel
-  reaches the floor. Its midfoot transmission (0.25) is a geometric guess, and it *lowers* acc Z agreement as
-  it grows (transmission 0 / 0.25 / 0.5 / 1: normal acc Z 0.64 / 0.63 / 0.58 / 0.43): in the real walks the
+  acc correlations (marker noise). The sensor point's velocity is now held at zero while it stands still
+  (the zero-velocity condition of foot-mounted inertial navigation) and differentiated with Savitzky-Golay
+  filters: stance reads gravity only, no marker jitter (acc X normal/fast 0.75/0.79 -> 0.82/0.82).
+- **Heel-strike timing and the impact transient.** Heel strikes carry a spring-damper impact (20 Hz, zeta 0.4,
+  literature shoe/heel-pad values); only its part above the mocap's 16 Hz low-pass is added (the smoothed mocap
+  already brings the foot to rest, so the full pulse would stop it twice). Its midfoot transmission (0.25) is a
+  geometric guess, and larger values still lower the acc agreement: in the real walks the
   large acc Z / acc X burst comes ~40 ms after the force threshold, in the synthetic ones the heel arrives at
   the threshold sample (soft-contact force tail, smoothed mocap). Toe-off bursts (real acc Z up to 2.7-5 g) are
-  not modelled beyond the kinematics. Slow-walk acc Z (0.17) is the weakest channel: the only slow CMU take
-  has almost none of the real swing structure.
+  not modelled beyond the kinematics. Slow-walk acc Z (0.28) is the weakest channel: the only slow CMU take
+  has almost none of the real swing structure. The real late-swing features (acc X trough, acc Z dip, gyro Y)
+  come 3-5 % of the cycle earlier than the synthetic ones: a contact-timing offset, not an IMU-model one. Two
+  Li et al. 2018 takes (walking_49/50, 13 of the 61 matched normal cycles, stance 0.46-0.55) are the worst
+  clips for normal acc Y/Z.
 - **The real insole force is not the true ground reaction force.** Quiet standing reads 10-20 % below the
   cycle-mean force of the same recording (see body-weight table), i.e. the sensor response is non-linear /
   hysteretic; synthesis uses an ideal linear sensor (force = m (g + a_com,y)). Not modelled: one subject's

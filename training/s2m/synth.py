@@ -219,7 +219,7 @@ def synthesize(clip: MotionClip, cfg: SynthConfig) -> SynthRecording:
     acc, gyro = np.zeros((2, n, 3)), np.zeros((2, n, 3))
     bw = cfg.mass_kg * GRAVITY_M_S2
     for k, foot in enumerate(body.feet):
-        acc_f, gyro_f = ideal_imu(foot, layout, cfg.rate_hz)
+        acc_f, gyro_f = ideal_imu(foot, layout, cfg.rate_hz, cfg.imu)
         if rng is not None:
             strikes, _ = _rising_edges(load.force_n[k], 0.05 * bw, 0.03 * bw, int(0.1 * cfg.rate_hz))
             heel = sole_points(foot, layout, layout.centres[:2]).mean(axis=1)
@@ -234,7 +234,9 @@ def synthesize(clip: MotionClip, cfg: SynthConfig) -> SynthRecording:
             pick = [max(s - 4, 0) + int(np.argmin(vel[max(s - 4, 0) : s + 1, 1])) for s in touch]
             v_land = vel[pick] if pick else np.zeros((0, 3))
             v_land[:, 1] = np.minimum(v_land[:, 1], 0.0)  # a rising heel brings no vertical impact
-            d_acc, d_gyro = impact_transients(n, touch, v_land, foot.rotation, cfg.rate_hz, cfg.imu)
+            d_acc, d_gyro = impact_transients(
+                n, touch, v_land, foot.rotation, cfg.rate_hz, cfg.imu, mocap_cutoff_hz=cfg.foot_cutoff_hz
+            )
             acc_f, gyro_f = acc_f + d_acc, gyro_f + d_gyro
         acc[k], gyro[k] = sensor_imu(foot.side, acc_f, gyro_f, cfg.rate_hz, cfg.imu, rng)
     if rng is not None:

@@ -1,6 +1,8 @@
 """Insole IMU synthesis: specific force and angular rate at the insole's IMU, in each insole's own axes.
 
-Chain (per foot): world kinematics -> right-handed foot frame (X toes, Y body left, Z up) -> in-shoe mounting
+Chain (per foot): world kinematics of the sensor's point on the sole (lever arm from the ankle / MTP joints,
+smooth Savitzky-Golay derivatives, velocity held at zero while the sole point stands still on the floor)
+-> specific force R^T (a - g) and angular rate in the right-handed foot frame (X toes, Y body left, Z up) -> in-shoe mounting
 (about 11° toe-down pitch plus a small random roll, MOTICON_FORMATS.md §4: a flat foot reads acc X ≈ -0.19 g)
 -> heel-strike impact transients -> bias, bias drift, white noise -> saturation -> the insole's own
 (left-mirrored) axes via :func:`edge.samples.sensor_frame_imu` -> quantisation (1/2048 g, 0.07 deg/s).
@@ -15,7 +17,14 @@ import numpy as np
 
 from edge.samples import ACC_LIMIT_G, Side, sensor_frame_imu
 from s2m.synth_force import IMU_XY_NORM, InsoleLayout, sole_points
-from s2m.synth_kinematics import GRAVITY_M_S2, FootTrack, angular_rate_body, second_derivative
+from s2m.synth_kinematics import (
+    GRAVITY_M_S2,
+    FootTrack,
+    angular_rate_body,
+    lowpass,
+    smooth_derivative,
+    still_weight,
+)
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +51,12 @@ class ImuParams:
             front of the ankle, the heel contact ~4-5 cm behind it: a foot pivoting about the ankle moves the
             midfoot opposite to the heel, so only the part that also stops the shank reaches the IMU. 0.25 is a
             geometric guess, not a measured value (see docs/realism.md for its sensitivity).
+        still_m_s, moving_m_s: speed band of the stance velocity hold (:func:`ideal_imu`): the sensor point's
+            velocity is set to 0 below ``still_m_s`` and kept above ``moving_m_s`` (linear blend between). A
+            planted foot does not move; what the mocap shows there is marker / joint-angle noise (CMU walks:
+            ~0.5-1.2 mm rms second difference at 120 Hz in stance, i.e. 1-3 g if differentiated raw).
+            Swing speeds are 1-5 m/s, heel and toe rockers ~0.3 m/s at the sensor.
+        savgol_window, savgol_order: Savitzky-Golay window (samples) and polynomial order of each derivative.
     """
 
     tilt_deg: float = 11.0
@@ -55,6 +70,10 @@ class ImuParams:
     impact_freq_hz: float = 20.0
     impact_damping: float = 0.4
     impact_transmission: float = 0.25
+    still_m_s: float = 0.1
+    moving_m_s: float = 0.4
+    savgol_window: int = 7
+    savgol_order: int = 2
 
 
 def mounting_rotation(tilt_deg: float, roll_deg: float) -> np.ndarray:
@@ -65,15 +84,31 @@ def mounting_rotation(tilt_deg: float, roll_deg: float) -> np.ndarray:
     return pitch @ roll
 
 
-def ideal_imu(foot: FootTrack, layout: InsoleLayout, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
-    """Noise-free IMU in the right-handed foot frame.
+def ideal_imu(
+    foot: FootTrack, layout: InsoleLayout, rate_hz: float, params: ImuParams | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free IMU in the right-handed foot frame, at the sensor's point on the sole.
 
+    The sensor point (``IMU_XY_NORM`` on the insole, placed by :func:`s2m.synth_force.sole_points`: lever arm
+    from the ankle, toes hinged at the MTP) is differentiated twice with Savitzky-Golay derivatives. Between the
+    two, its velocity is scaled by ``1 - w``, w = :func:`still_weight` of its speed: a sole point standing on the
+    floor has zero velocity (the zero-velocity condition of foot-mounted inertial navigation, Foxlin 2005,
+    Skog et al. 2010), so stance reads gravity only instead of differentiated mocap noise, while swing and
+    the rockers keep their kinematics.
+
+    Args:
+        params: sensor model (derivative window, stance speed band); None uses :class:`ImuParams` defaults.
     Returns:
-        acc_g: (T, 3) specific force (acceleration minus gravity), g, foot axes; +1 g on Z when flat at rest.
+        acc_g: (T, 3) specific force R^T (a - g_vec), g, foot axes; +1 g on Z when flat at rest.
         gyro_dps: (T, 3) angular rate, deg/s, foot axes.
     """
-    imu_pos = sole_points(foot, layout, np.array([IMU_XY_NORM]))[:, 0, :]
-    specific = second_derivative(imu_pos, rate_hz) + np.array([0.0, GRAVITY_M_S2, 0.0])
+    p = params or ImuParams()
+    imu_pos = sole_points(foot, layout, np.array([IMU_XY_NORM]))[:, 0, :]  # (T, 3) world m
+    vel = smooth_derivative(imu_pos, rate_hz, p.savgol_window, p.savgol_order)  # (T, 3) m/s
+    still = still_weight(np.linalg.norm(vel, axis=1), p.still_m_s, p.moving_m_s)
+    vel = vel * (1.0 - still)[:, None]
+    accel = smooth_derivative(vel, rate_hz, p.savgol_window, p.savgol_order)  # (T, 3) m/s^2
+    specific = accel + np.array([0.0, GRAVITY_M_S2, 0.0])
     acc = np.einsum("tji,tj->ti", foot.rotation, specific) / GRAVITY_M_S2
     gyro = np.degrees(angular_rate_body(foot.rotation, rate_hz))
     return acc, gyro
@@ -117,6 +152,7 @@ def impact_transients(
     rotation: np.ndarray,
     rate_hz: float,
     params: ImuParams,
+    mocap_cutoff_hz: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Heel-strike transients in foot axes: (n, 3) acc [g] and (n, 3) gyro [deg/s] to add.
 
@@ -125,12 +161,18 @@ def impact_transients(
     at touchdown (vertical and fore-aft alike), reaches the midfoot IMU scaled by ``impact_transmission`` and
     is expressed in the foot frame of each sample.
 
+    The smoothed mocap trajectory itself still brings the foot to rest, only spread over tens of milliseconds.
+    With ``mocap_cutoff_hz`` (the low-pass the foot kinematics went through) only the part of the pulse that
+    low-pass removed is added (pulse minus its own zero-phase low-pass at that cut-off): the impact then
+    sharpens the touchdown deceleration without stopping the foot a second time (net velocity change ~0).
+
     Args:
         strikes: (K,) sample indices of heel strikes.
         heel_velocity_m_s: (K, 3) world velocity of the heel at touchdown (m/s; its magnitude is capped at 2).
         rotation: (n, 3, 3) world-from-foot rotations.
+        mocap_cutoff_hz: cut-off of the foot kinematics' low-pass; None adds the whole pulse.
     """
-    acc = np.zeros((n, 3))
+    world = np.zeros((n, 3))  # m/s^2
     for k, vel in zip(strikes, heel_velocity_m_s, strict=True):
         speed = float(np.linalg.norm(vel))
         if speed < 1e-6 or k >= n:
@@ -138,8 +180,10 @@ def impact_transients(
         speed_c = min(speed, 2.0)
         pulse = impact_pulse(speed_c, rate_hz, params) * params.impact_transmission
         end = min(n, k + pulse.size)
-        world = -np.outer(pulse[: end - k], vel / speed)  # (S, 3) opposing the landing velocity
-        acc[k:end] += np.einsum("tji,tj->ti", rotation[k:end], world) / GRAVITY_M_S2
+        world[k:end] -= np.outer(pulse[: end - k], vel / speed)  # (S, 3) opposing the landing velocity
+    if mocap_cutoff_hz is not None:
+        world = world - lowpass(world, rate_hz, mocap_cutoff_hz)
+    acc = np.einsum("tji,tj->ti", rotation, world) / GRAVITY_M_S2
     return acc, np.zeros((n, 3))
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.signal import butter, sosfiltfilt
+from scipy.signal import butter, savgol_filter, sosfiltfilt
 
 from edge.samples import Side
 from edge.skeleton import JOINT_INDEX
@@ -133,6 +133,26 @@ def second_derivative(x: np.ndarray, rate_hz: float) -> np.ndarray:
     """d^2x/dt^2 along axis 0 by central differences (edges one-sided), same shape as x."""
     dt = 1.0 / rate_hz
     return np.gradient(np.gradient(x, dt, axis=0), dt, axis=0)
+
+
+def smooth_derivative(x: np.ndarray, rate_hz: float, window: int = 7, polyorder: int = 2) -> np.ndarray:
+    """First time derivative along axis 0 by a Savitzky-Golay filter (local polynomial fit), same shape as x.
+
+    A least-squares polynomial over ``window`` samples (70 ms at 100 Hz for 7) differentiates without the
+    high-frequency gain of a raw finite difference (Savitzky & Golay 1964; scipy.signal.savgol_filter); it is
+    zero-phase, and exact for polynomials up to ``polyorder``. Series shorter than the window fall back to
+    :func:`numpy.gradient`.
+    """
+    window = min(window, x.shape[0] - (1 - x.shape[0] % 2))  # the longest odd window that fits
+    if window <= polyorder:
+        return np.gradient(x.astype(np.float64), 1.0 / rate_hz, axis=0)
+    return savgol_filter(x.astype(np.float64), window, polyorder, deriv=1, delta=1.0 / rate_hz, axis=0,
+                         mode="interp")  # fmt: skip
+
+
+def still_weight(speed_m_s: np.ndarray, still_m_s: float, moving_m_s: float) -> np.ndarray:
+    """(T,) 1 where a point is still (speed <= ``still_m_s``), 0 where it moves (>= ``moving_m_s``), linear between."""
+    return np.clip((moving_m_s - speed_m_s) / max(moving_m_s - still_m_s, 1e-9), 0.0, 1.0)
 
 
 def centre_of_mass(positions_m: np.ndarray) -> np.ndarray:
