@@ -28,6 +28,7 @@ from s2m.model import (
     masked_mae,
 )
 
+from edge.errors import ConfigError
 from edge.skeleton import NUM_JOINTS
 
 B, W = 3, 12
@@ -93,6 +94,30 @@ def test_insole_mha_head_h_sees_only_sensor_group_h() -> None:
     std = S2MDenoiser(PoseConfig(kind="s2m_std_xattn", **SMALL)).eval()
     (k1, _), (k2, _) = std.encode_condition(ins)[0], std.encode_condition(ins2)[0]
     assert all(not torch.allclose(k1[:, h], k2[:, h]) for h in range(8))  # standard: all heads see everything
+
+
+@pytest.mark.parametrize("kind", ["s2m", "s2m_std_xattn"])
+@pytest.mark.parametrize("inputs", ["pressure", "imu"])
+def test_pose_input_ablation_ignores_the_left_out_sensors(kind: str, inputs: str) -> None:
+    model = build_pose_model(PoseConfig(kind=kind, inputs=inputs, **SMALL)).eval()  # type: ignore[arg-type]
+    x_t, t, ins = _inputs()
+    imu = list(INSOLE_GROUPS[2] + INSOLE_GROUPS[6])
+    other = [c for c in range(50) if c not in imu]
+    left_out, kept = (imu, other) if inputs == "pressure" else (other, imu)
+    ins_out, ins_kept = ins.clone(), ins.clone()
+    ins_out[..., left_out] += 3.0
+    ins_kept[..., kept] += 3.0
+    with torch.no_grad():
+        base = model(x_t, t, ins)
+        assert torch.allclose(model(x_t, t, ins_out), base)  # left-out channels change nothing
+        assert not torch.allclose(model(x_t, t, ins_kept), base)
+
+
+def test_pose_input_ablation_is_for_diffusion_kinds_only() -> None:
+    with pytest.raises(ConfigError, match="pose.inputs"):
+        PoseConfig(kind="transformer", inputs="imu", **SMALL)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="pose.inputs"):
+        PoseConfig(inputs="gyro", **SMALL)  # type: ignore[arg-type]
 
 
 def test_displacement_loss_matches_hand_computed_eq7() -> None:

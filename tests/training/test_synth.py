@@ -13,7 +13,7 @@ from s2m.synth_imu import ImuParams, mounting_rotation
 from s2m.synth_kinematics import GRAVITY_M_S2
 
 from edge.samples import Side, foot_frame_imu, make_sample
-from tests.training.synth_clips import foot_pitch_clip, heel_pitched_clip, spinning_clip, standing_clip
+from tests.training.synth_clips import clip_from, foot_pitch_clip, heel_pitched_clip, spinning_clip, standing_clip
 
 MASS_KG = 72.0
 BW_N = MASS_KG * GRAVITY_M_S2
@@ -49,6 +49,27 @@ def test_synthesize_static_standing_total_force_is_body_weight(layout_path: Path
     assert np.all(np.abs(values / BW_N - 1.0) <= 0.02), (total.min(), total.max(), BW_N)
     # Symmetric stance: each foot carries half.
     assert np.allclose(rec.force_n[:, 20:-20].mean(axis=1) / BW_N, 0.5, atol=0.02)
+
+
+def _lifted_standing_clip(lift_m: float) -> MotionClip:
+    """Standing, the whole body lifted by ``lift_m`` during the middle second (smooth 0.5 s ramps, 120 fps)."""
+    clip = standing_clip(seconds=4.0)
+    t = np.arange(clip.positions_m.shape[0]) / clip.fps
+    ramp = np.clip(np.minimum(t - 1.0, 3.0 - t) / 0.5, 0.0, 1.0)
+    pos = clip.positions_m.copy()
+    pos[..., 1] += (lift_m * ramp * ramp * (3.0 - 2.0 * ramp))[:, None]  # smoothstep: no acceleration spike
+    return clip_from(pos, clip.fps, "lifted standing")
+
+
+@pytest.mark.parametrize(("lift_m", "expected_bw"), [(0.003, 1.0), (0.03, 0.0)])
+def test_body_weight_stays_on_a_sole_a_few_mm_up_and_is_gone_in_flight(
+    layout_path: Path, lift_m: float, expected_bw: float
+) -> None:
+    """Mocap stance heights wander by a few mm: the weight still goes through the foot; 3 cm up is flight."""
+    rec = synthesize(_lifted_standing_clip(lift_m), _cfg(layout_path, False))
+    held = (rec.t_s > 1.6) & (rec.t_s < 2.4)
+    total = rec.force_n.sum(axis=0)[held] / BW_N
+    assert np.all(np.abs(total - expected_bw) <= 0.02), (total.min(), total.max())
 
 
 def test_synthesize_static_standing_cop_inside_support(layout_path: Path) -> None:

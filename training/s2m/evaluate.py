@@ -143,6 +143,8 @@ class TorchReconstructor:
     def describe(self) -> str:
         """The paper's name of this pose/displacement combination (Tables 1-2)."""
         pose = POSE_LABELS[self.pose_cfg.kind]
+        if self.pose_cfg.inputs != "all":
+            pose += f" (only {'IMU' if self.pose_cfg.inputs == 'imu' else 'Pressure'})"
         if self.pose_cfg.combined_disp:
             return f"{pose} / Combined"
         d = self.disp_cfg

@@ -52,6 +52,17 @@ DISP_INPUTS: dict[str, tuple[int, ...]] = {
     "pressure": PRESSURE_CHANNELS,
     "pressure_imu": tuple(range(INSOLE_CHANNELS)),
 }
+# Table 3's input ablations of the pose model: which of the 8 sensor-group streams it sees.
+POSE_INPUT_GROUPS: dict[str, tuple[int, ...]] = {
+    "all": tuple(range(len(INSOLE_GROUPS))),
+    "pressure": (0, 1, 3, 4, 5, 7),  # toe, heel, force+CoP per foot
+    "imu": (2, 6),
+}
+
+
+def pose_input_groups(inputs: str) -> tuple[tuple[int, ...], ...]:
+    """The sensor-group streams (channel indices into the 50) a pose model with pose.inputs sees."""
+    return tuple(INSOLE_GROUPS[g] for g in POSE_INPUT_GROUPS[inputs])
 
 
 @dataclass(frozen=True)
@@ -70,6 +81,7 @@ class PoseConfig:
     beta_start: float = 1e-4
     beta_end: float = 0.02
     combined_disp: bool = False  # "Combined" ablation: the diffusion state also carries the root displacement
+    inputs: Literal["all", "pressure", "imu"] = "all"  # Table 3's "only pressure" / "only IMU" ablations
     # Rescale the schedule to zero terminal SNR (Lin et al. 2024). The paper's schedule ends at abar = 0.13, so
     # sampling from pure noise mismatches training and a model that reads the pose from x_t fails at few steps.
     zero_terminal_snr: bool = False
@@ -83,6 +95,10 @@ class PoseConfig:
                 f"pose.diffusion_steps/beta_start/beta_end = {self.diffusion_steps}/{self.beta_start}/"
                 f"{self.beta_end}: expected T >= 1 and 0 < beta_start <= beta_end < 1"
             )
+        if self.inputs not in POSE_INPUT_GROUPS:
+            raise ConfigError(f"pose.inputs = {self.inputs!r}: expected one of {', '.join(POSE_INPUT_GROUPS)}")
+        if self.inputs != "all" and self.kind not in ("s2m", "s2m_std_xattn"):
+            raise ConfigError(f"pose.inputs = {self.inputs!r} with pose.kind = {self.kind!r}: expected a diffusion kind")
         if self.combined_disp and self.kind not in ("s2m", "s2m_std_xattn"):
             raise ConfigError(f"pose.combined_disp = true with pose.kind = {self.kind!r}: expected a diffusion kind")
 
@@ -259,7 +275,11 @@ class S2MDenoiser(nn.Module):
         self.register_buffer("perm", perm, persistent=False)  # state -> [left | right | rest]
         self.register_buffer("inv_perm", torch.argsort(perm), persistent=False)
         self.register_buffer("pe", sinusoid(torch.arange(cfg.window), d), persistent=False)  # (W, d)
-        groups = INSOLE_GROUPS if cfg.kind == "s2m" else (tuple(range(INSOLE_CHANNELS)),)
+        # Ours: one stream per sensor group; with fewer groups (pose.inputs) the 8 heads cycle over them.
+        # w/o insole MHA: one stream of every channel the model sees.
+        groups = pose_input_groups(cfg.inputs)
+        if cfg.kind != "s2m":
+            groups = (tuple(sorted(c for g in groups for c in g)),)
         self.groups = [list(g) for g in groups]
         self.insole_embed = nn.ModuleList(mlp([len(g), d, d, d]) for g in groups)  # 3-layer MLP per stream
         self.part_in = nn.ModuleList(nn.Linear(n, d) for n in self.part_dims)

@@ -26,22 +26,29 @@ _LIMITS = """\
   in-sample; slow and fast are the honest check (same subject, other speeds).
 - **Slow walking is barely in the mocap.** Only one CMU `walk` take matches the real slow cadence (~59 steps/min)
   within ±10 %, so the slow-walk figures rest on a handful of cycles of one other person.
-- **Mocap COM and foot kinematics are low-passed** (10 Hz COM, 16 Hz feet) to keep marker noise out of second
-  derivatives. That rounds the double hump of the vertical force: the real fast walk has a ~1.3 BW first peak and
-  a ~0.35 BW mid-stance valley that the CMU fast walks do not reach (force corr 0.82 is unchanged by this
-  revision; deriving GRF from foot kinematics was not attempted). Raising the foot cut-off (25/40 Hz) lowers the
-  acc correlations (marker noise). The sensor point's velocity is now held at zero while it stands still
+- **Mocap COM and foot kinematics are low-passed** (14 Hz COM, 16 Hz feet) to keep marker noise out of second
+  derivatives. The COM cut-off was 10 Hz until this revision: it rounded the loading rise, so the force
+  threshold (the cycle's 0 %) fired late and every synthetic IMU feature sat ~3 % of the cycle late (best lag of
+  acc X: -3 % at 10 Hz, -1 % at 14 Hz; above ~18 Hz marker noise makes the threshold fire early instead). The
+  real fast walk still has a ~1.3 BW first peak at 10 % and a ~0.35 BW mid-stance valley that no CMU walk
+  reaches (per-clip force corr 0.73-0.90 against it; the CMU fast walks load more slowly and dip only to
+  ~0.7 BW); deriving GRF from foot kinematics was not attempted. Raising the foot cut-off (25/40 Hz) lowers the
+  acc correlations (marker noise). The sensor point's velocity is held at zero while it stands still
   (the zero-velocity condition of foot-mounted inertial navigation) and differentiated with Savitzky-Golay
-  filters: stance reads gravity only, no marker jitter (acc X normal/fast 0.75/0.79 -> 0.82/0.82).
+  filters: stance reads gravity only, no marker jitter.
+- **Support vs. cell contact.** A mocap sole's stance height wanders by a few mm from step to step (CMU walks:
+  the lowest cell 3-5 mm up in parts of mid-stance). The body's weight used to be scaled by the sharp cell
+  contact, so such a stance read 0.6-0.8 BW; it is now gated by a lenient support contact (15 mm) and the sharp
+  one only distributes the load over the cells.
 - **Heel-strike timing and the impact transient.** Heel strikes carry a spring-damper impact (20 Hz, zeta 0.4,
   literature shoe/heel-pad values); only its part above the mocap's 16 Hz low-pass is added (the smoothed mocap
   already brings the foot to rest, so the full pulse would stop it twice). Its midfoot transmission (0.25) is a
   geometric guess, and larger values still lower the acc agreement: in the real walks the
   large acc Z / acc X burst comes ~40 ms after the force threshold, in the synthetic ones the heel arrives at
   the threshold sample (soft-contact force tail, smoothed mocap). Toe-off bursts (real acc Z up to 2.7-5 g) are
-  not modelled beyond the kinematics. Slow-walk acc Z (0.28) is the weakest channel: the only slow CMU take
-  has almost none of the real swing structure. The real late-swing features (acc X trough, acc Z dip, gyro Y)
-  come 3-5 % of the cycle earlier than the synthetic ones: a contact-timing offset, not an IMU-model one. Two
+  not modelled beyond the kinematics. Slow-walk acc Z is the weakest channel: the only slow CMU take (5 cycles)
+  has almost none of the real swing structure, and its figures swing by +-0.3 with any change that moves its
+  heel-strike detection by one sample. Two
   Li et al. 2018 takes (walking_49/50, 13 of the 61 matched normal cycles, stance 0.46-0.55) are the worst
   clips for normal acc Y/Z.
 - **The real insole force is not the true ground reaction force.** Quiet standing reads 10-20 % below the

@@ -73,7 +73,7 @@ class SynthConfig:
     rate_hz: float = 100.0
     layout_path: Path = DEFAULT_SHARED / LAYOUT_RELPATH
     realistic: bool = True
-    com_cutoff_hz: float = 10.0
+    com_cutoff_hz: float = 14.0  # GRF loading content reaches ~15 Hz; 10 Hz rounded the rise and delayed heel strike ~3 % of the cycle
     foot_cutoff_hz: float = 16.0
     roll_gain: float = 0.5
     inversion_per_pitch: float = 0.35  # subtalar coupling: rad of inversion per rad of sole pitch (s2m.synth_kinematics)

@@ -18,6 +18,7 @@ normalised insole coordinates (X + toes, Y + medial on both feet).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from dataclasses import dataclass
@@ -138,12 +139,19 @@ class ContactParams:
 
     h is the cell's height above the floor; v its horizontal speed: a load-bearing sole point does not slide
     (static friction), so a sole skimming the floor in swing carries nothing.
+
+    ``support_height_m`` / ``support_width_m``: the same contact, more lenient, decides only whether the body is
+    supported at all (force = m (g + a_y) or flight). A mocap sole's stance height wanders by a few mm from step
+    to step, so the sharp cell contact alone would scale the body weight down in mid-stance (a foot 4 mm up
+    reads 0.6 contact); the body's weight still goes through that foot.
     """
 
     height_m: float = 0.005
     width_m: float = 0.0025
     slip_m_s: float = 0.9
     slip_width_m_s: float = 0.2
+    support_height_m: float = 0.015
+    support_width_m: float = 0.003
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:
@@ -193,11 +201,14 @@ def zero_moment_point(body: BodyTrack) -> np.ndarray:
 
 def foot_loads(body: BodyTrack, layout: InsoleLayout, mass_kg: float, params: ContactParams) -> FootLoad:
     """Whole-body vertical force, shared between feet (ZMP) and cells (soft contact x anatomy)."""
-    weights, centres, contact = [], [], []
+    weights, centres, contact, support = [], [], [], []
     full = float(contact_weights(np.zeros(1), params, np.zeros(1))[0])  # a still cell on the floor
+    lenient = dataclasses.replace(params, height_m=params.support_height_m, width_m=params.support_width_m)
     for foot in body.feet:
         pts = sole_points(foot, layout, layout.centres)  # (T, 16, 3)
-        s = contact_weights(pts[:, :, 1], params, horizontal_speed(pts, body.rate_hz))
+        speed = horizontal_speed(pts, body.rate_hz)
+        s = contact_weights(pts[:, :, 1], params, speed)
+        support.append(contact_weights(pts[:, :, 1], lenient, speed).max(axis=1))
         q = CELL_WEIGHT * s
         weights.append(q)
         qa = q * layout.areas_cm2
@@ -206,7 +217,8 @@ def foot_loads(body: BodyTrack, layout: InsoleLayout, mass_kg: float, params: Co
         contact.append(np.minimum(s.max(axis=1) / full, 1.0))
     contact = np.stack(contact)
     total = mass_kg * (GRAVITY_M_S2 + body.com_acc_m_s2[:, 1])
-    total = np.maximum(total, 0.0) * np.max(contact, axis=0)
+    support_full = float(contact_weights(np.zeros(1), lenient, np.zeros(1))[0])
+    total = np.maximum(total, 0.0) * np.minimum(np.max(support, axis=0) / support_full, 1.0)
     zmp = zero_moment_point(body)
     span = centres[0] - centres[1]
     span[:, 1] = 0.0

@@ -239,11 +239,11 @@ def foot_track(
 
 def body_track(
     clip: MotionClip,
-    rate_hz: float = 100.0,
-    com_cutoff_hz: float = 10.0,
-    foot_cutoff_hz: float = 16.0,
-    roll_gain: float = 0.5,
-    inversion_per_pitch: float = 0.0,
+    rate_hz: float,
+    com_cutoff_hz: float,
+    foot_cutoff_hz: float,
+    roll_gain: float,
+    inversion_per_pitch: float,
 ) -> BodyTrack:
     """Resample a clip to the insole rate and derive COM and both sole frames.
 
@@ -253,6 +253,7 @@ def body_track(
         com_cutoff_hz: low-pass of the body joints before COM differentiation (mocap noise).
         foot_cutoff_hz: low-pass of the leg joints that drive the sole frames and the IMU.
         roll_gain: see :func:`foot_track`.
+    Values and their reasons: :class:`s2m.synth.SynthConfig`.
     """
     pos = clip.positions_m.astype(np.float64)
     t_s, body = resample(pos, clip.fps, rate_hz, com_cutoff_hz)

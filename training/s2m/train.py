@@ -342,7 +342,8 @@ def train_stage(stage: Stage, ctx: Context, resume: bool) -> dict[str, Any]:
     step, best = 0, math.inf
     if resume and ckpt_path.exists():
         ck = load_checkpoint(ckpt_path)
-        if ck["model_args"] != dataclasses.asdict(model_cfg):
+        # fields added after a checkpoint was written take their defaults (they did not exist before)
+        if type(model_cfg)(**ck["model_args"]) != model_cfg:
             raise ConfigError(f"{ckpt_path}: model_args {ck['model_args']} differ from the config's {model_cfg}")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
