@@ -71,8 +71,10 @@ if [[ $EVAL_ONLY == 0 ]]; then
         train_table3 runs/abl_pose_imu --set 'pose.inputs="imu"'
     fi
 fi
-"$BIN/s2m-eval" runs/cpu "${RUNS[@]}" --reference 6 --out docs/results
+# K = 2 DDIM steps for both diffusion models: the best K on the validation split (docs/results/ablation.md:
+# s2m-eval runs/cpu --split val --steps K for K = 1, 2, 4, 8) and the runtime's K.
+"$BIN/s2m-eval" runs/cpu "${RUNS[@]}" --steps 2 --reference 6 --out docs/results
 if [[ $TABLE3 == 1 ]]; then
-    "$BIN/s2m-eval" runs/abl_s2m runs/abl_pose_pressure runs/abl_pose_imu --checkpoint latest \
+    "$BIN/s2m-eval" runs/abl_s2m runs/abl_pose_pressure runs/abl_pose_imu --steps 2 --checkpoint latest \
         --out docs/results/table3
 fi

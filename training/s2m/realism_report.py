@@ -27,9 +27,10 @@ _LIMITS = """\
 - **Slow walking is barely in the mocap.** Only one CMU `walk` take matches the real slow cadence (~59 steps/min)
   within ±10 %, so the slow-walk figures rest on a handful of cycles of one other person.
 - **Mocap COM and foot kinematics are low-passed** (14 Hz COM, 16 Hz feet) to keep marker noise out of second
-  derivatives. The COM cut-off was 10 Hz until this revision: it rounded the loading rise, so the force
-  threshold (the cycle's 0 %) fired late and every synthetic IMU feature sat ~3 % of the cycle late (best lag of
-  acc X: -3 % at 10 Hz, -1 % at 14 Hz; above ~18 Hz marker noise makes the threshold fire early instead). The
+  derivatives. The COM cut-off was 10 Hz until this revision: zero-phase smoothing spread the loading rise to
+  both sides, so the force threshold (the cycle's 0 %) fired early and every synthetic IMU feature sat ~3 % of
+  the cycle late (best lag of acc X: -3 % at 10 Hz, -1 % at 14 Hz; above ~18 Hz the lag flips sign as marker
+  noise reaches the force). The
   real fast walk still has a ~1.3 BW first peak at 10 % and a ~0.35 BW mid-stance valley that no CMU walk
   reaches (per-clip force corr 0.73-0.90 against it; the CMU fast walks load more slowly and dip only to
   ~0.7 BW); deriving GRF from foot kinematics was not attempted. Raising the foot cut-off (25/40 Hz) lowers the
