@@ -262,15 +262,24 @@ def fit_floor(positions_m: np.ndarray, fps: float, ridge_m: float = 0.15) -> np.
     keep = pts[:, 1] < np.percentile(pts[:, 1], 50) + 0.10
     coef = np.array([0.0, 0.0, np.median(pts[:, 1]), np.median(pts[:, 1])])
     design = np.column_stack([pts[:, 0], pts[:, 2], side == 0, side == 1]).astype(np.float64)
+    one_foot = False
     for _ in range(6):
         if not (keep & (side == 0)).any() or not (keep & (side == 1)).any():
             design[:, 2:] = 0.5  # one foot only: a shared intercept
+            one_foot = True
         a = design[keep]
         reg = np.diag([len(a) * ridge_m**2] * 2 + [1e-9, 1e-9])
         coef = np.linalg.solve(a.T @ a + reg, a.T @ pts[keep, 1])
         res = pts[:, 1] - design @ coef
         sigma = max(1.4826 * float(np.median(np.abs(res[keep]))), 0.005)
         keep = (res > -max(3 * sigma, 0.03)) & (res < 2 * sigma)
+    # Final intercepts: each foot's median kept contact above the sloped plane (a least-squares mean follows the
+    # long tail of toe-up stance frames and leaves both feet below the floor).
+    tilt = pts[:, 0] * coef[0] + pts[:, 2] * coef[1]
+    for f, col in ((0, 2), (1, 3)):
+        sel = keep & (side == f)
+        if sel.any() and not one_foot:
+            coef[col] = float(np.median(pts[sel, 1] - tilt[sel]))
     return np.array([coef[0], coef[1], (coef[2] + coef[3]) / 2])  # shared intercept: 0.5·c_l + 0.5·c_r too
 
 
