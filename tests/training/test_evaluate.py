@@ -210,7 +210,7 @@ def test_json_ready_turns_nan_into_null() -> None:
     )
 
 
-def test_clip_mode_runs_the_runtime_pipeline(tmp_path: Path) -> None:
+def test_clip_mode_runs_the_runtime_pipeline(tmp_path: Path, shared_dir: Path) -> None:  # the cell layout
     from s2m.bvh import clip_to_bvh, write_bvh
 
     from tests.training.synth_clips import standing_clip

@@ -65,6 +65,12 @@ class InsoleLayout:
     areas_cm2: np.ndarray
 
 
+def _read_layout_json(path: Path) -> dict:
+    if not path.is_file():
+        raise FileNotFoundError(f"cell layout not found at {path} (expected shared/data/reference/...json)")
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
 def load_layout(path: Path, size: int) -> InsoleLayout:
     """Read ``moticon_cell_layout.json`` for one insole size.
 
@@ -72,9 +78,7 @@ def load_layout(path: Path, size: int) -> InsoleLayout:
         FileNotFoundError: no layout file at ``path``.
         ValueError: the size is not in the file.
     """
-    if not path.is_file():
-        raise FileNotFoundError(f"cell layout not found at {path} (expected shared/data/reference/...json)")
-    data = json.loads(path.read_text(encoding="utf-8"))
+    data = _read_layout_json(path)
     sizes = data["insole_sizes_m"]
     if str(size) not in sizes:
         raise ValueError(f"{path}: insole size {size} not in layout (have {sorted(sizes, key=int)})")
@@ -91,8 +95,12 @@ def load_layout(path: Path, size: int) -> InsoleLayout:
 
 
 def size_for_foot(path: Path, foot_length_m: float) -> int:
-    """Insole size whose ankle->MTP span (MTP_X_NORM - ANKLE_X_NORM of its length) best fits the skeleton."""
-    data = json.loads(path.read_text(encoding="utf-8"))
+    """Insole size whose ankle->MTP span (MTP_X_NORM - ANKLE_X_NORM of its length) best fits the skeleton.
+
+    Raises:
+        FileNotFoundError: no layout file at ``path``.
+    """
+    data = _read_layout_json(path)
     span = MTP_X_NORM - ANKLE_X_NORM
     return min((int(s) for s in data["insole_sizes_m"]),
                key=lambda s: abs(data["insole_sizes_m"][str(s)]["length"] * span - foot_length_m))  # fmt: skip
