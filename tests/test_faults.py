@@ -286,7 +286,10 @@ def test_bridge_reboot_mid_stream_new_session_time_never_goes_back(
         assert h.lost[side.index] < 20  # a reboot is not counted as lost samples
     assert run.pipe.aligner.clock_resets == 0  # no time going backwards into the window
     t = run.times()
-    assert np.all(np.diff(t) > 0) and np.sum(t > t[0] + 3.0) >= 0.8 * 2.0 * 30  # telemetry went on (>= 2 s of the rest)
+    # Telemetry went on: >= 1 s of frames after t0 + 3 s. Of the 6 s of data the host sees ~4.5-5 s: what the sim
+    # streams (at 2x) while the device boots and the host reconnects (0.5-1 s wall, more on a loaded box) is
+    # lost, so 1.5-2 s remain after t0 + 3 s (47 frames in one loaded run).
+    assert np.all(np.diff(t) > 0) and np.sum(t > t[0] + 3.0) >= 30
     assert run.outputs.worker is not None and run.outputs.worker.stats.errors == 0
     pose_t = run.times("/loco/pose/time")
     assert np.sum(pose_t > pose_t[0] + 3.0) >= 30  # poses went on after the reboot
