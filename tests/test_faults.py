@@ -318,7 +318,10 @@ def test_one_insole_silent_frames_flagged_degraded_and_output_continues(
     right_back = min(
         t for t, batch in run.source.batches if any(s.side is Side.RIGHT and s.t_s >= 3.5 for s in batch)
     )
-    assert arrival[silent].max() < right_back  # the silent foot blocked nothing: those frames left without it
+    # The silent foot blocked nothing: frames well inside the silence left before it came back (a blocked frame
+    # would leave with the returning foot). Frames of the last ~0.2 s may need left samples that arrive with it.
+    inside = (t > 1.7) & (t < 3.2)
+    assert arrival[inside].max() < right_back
     pose_t, degraded = run.times("/loco/pose/time"), run.times("/loco/pose/degraded")
     assert degraded[(pose_t > 2.0) & (pose_t < 3.4)].all() and not degraded[pose_t > 6.0].any()
     assert np.sum((pose_t > 1.7) & (pose_t < 3.4)) >= 0.8 * 1.7 * 30  # poses kept coming, flagged
