@@ -321,7 +321,7 @@ def test_driver_bridge_reboot_on_uart_restarts_handshake_and_keeps_time_monotoni
         driver.open()
         answering.join(5.0)
         device.samples(0, range(5), t0_us=50_000_000)
-        first = driver.poll(1.0)
+        first = _poll_samples(driver, 5)  # one poll may return before all 5 are read
         device.session = 0x2222  # reboot: an unsolicited HELLO with a new session, clock restarts near 0
         device.hello()
         assert driver.poll(0.3) == []  # the driver now waits for the ack of its new CONFIG
@@ -371,7 +371,7 @@ def test_driver_reboot_whose_hello_was_lost_is_found_by_the_heartbeat() -> None:
     driver = _streaming_driver(device)
     try:
         device.samples(0, range(5), t0_us=50_000_000)
-        first = driver.poll(1.0)
+        first = _poll_samples(driver, 5)  # one poll may return before all 5 are read
         device.session = 0x3333  # rebooted, but its boot HELLO never arrived: only "not streaming" heartbeats
         os.write(device.master, dev.encode_heartbeat(10_000, False))
         commands = _poll_while_answering(driver, device)  # the host asks who is there, then configures
@@ -395,7 +395,7 @@ def test_driver_silent_link_repeats_the_handshake_instead_of_waiting_forever() -
     driver = _streaming_driver(device, SerialConfig(hello_timeout_s=0.4, reconnect_period_s=0.1))
     try:
         device.samples(1, range(3), t0_us=1_000)
-        assert len(driver.poll(1.0)) == 3
+        assert len(_poll_samples(driver, 3)) == 3
         start = time.monotonic()
         while driver.counters.handshake_restarts == 0 and time.monotonic() - start < 2.0:
             assert driver.poll(0.05) == []  # nothing at all arrives: no heartbeat either
