@@ -31,6 +31,10 @@ ACC_XY: tuple[tuple[int, int], ...] = tuple(
     (f * MODEL_CHANNELS_PER_FOOT + SL_ACC_WORLD.start, f * MODEL_CHANNELS_PER_FOOT + SL_ACC_WORLD.start + 1)
     for f in (0, 1)
 )
+# Where s2m-dataset writes and every training/eval command reads by default. Versioned: a dataset built by
+# other synthesis code gets a new name, so runs trained on an older one keep pointing at it (their config
+# stores data.dir). synth_v1 was built before the support-contact force model (session 3).
+DEFAULT_DATASET_DIR = "datasets/synth_v2"
 _STD_FLOOR = 1e-6  # channels with (near) zero spread, e.g. the root joint, get std 1
 
 
@@ -39,7 +43,7 @@ class DataConfig:
     """Where the splits live and how they are cut into windows."""
 
     source: Literal["npz", "synthetic"] = "npz"  # synthetic: generated in memory (smoke runs, no dataset)
-    dir: str = "datasets/s2m"  # holds train.npz, val.npz (test.npz is for evaluation)
+    dir: str = DEFAULT_DATASET_DIR  # holds train.npz, val.npz (test.npz is for evaluation)
     window: int = 100  # W frames at fps
     fps: float = 30.0
     stride: int = 1  # train window hop, frames

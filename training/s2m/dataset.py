@@ -37,6 +37,7 @@ from edge.samples import InsoleSample
 from edge.skeleton import JOINT_INDEX
 from edge.window import SL_QUAT
 from s2m.augment import mirror
+from s2m.data import DEFAULT_DATASET_DIR
 from s2m.mocap import DEFAULT_MOCAP_DIR, ManifestEntry, load_clip, read_manifest
 from s2m.motion import MotionClip
 from s2m.synth import SynthConfig, synthesize, write_recording
@@ -226,7 +227,7 @@ def build_dataset(mocap_dir: Path, out: Path, seed: int = 0, workers: int = 2, m
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="s2m-dataset", description=__doc__.split("\n")[0])
     ap.add_argument("--mocap", type=Path, default=DEFAULT_MOCAP_DIR, help="shared mocap folder (manifest.csv)")
-    ap.add_argument("--out", type=Path, default=Path("datasets/synth_v1"), help="output folder (outside git)")
+    ap.add_argument("--out", type=Path, default=Path(DEFAULT_DATASET_DIR), help="output folder (outside git)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-mirror", action="store_true", help="skip the mirrored copy of every take")

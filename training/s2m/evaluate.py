@@ -34,7 +34,7 @@ import torch
 
 from edge.errors import EdgeError
 from s2m.baselines import double_integration
-from s2m.data import NormStats, load_split
+from s2m.data import DEFAULT_DATASET_DIR, NormStats, load_split
 from s2m.eval_report import ground_truth_row, split_takes, summary_of
 from s2m.eval_single import gait_check, reconstruct_clip
 from s2m.metrics import take_metrics
@@ -339,7 +339,7 @@ def _run_split(args: argparse.Namespace) -> dict[str, Any]:
     from s2m.eval_report import json_summary, write_report
 
     first = open_reconstructor(args.runs[0], args.steps, args.history, args.seed, args.checkpoint)
-    data_dir = Path(args.data or getattr(first, "config", {}).get("data", {}).get("dir", "datasets/synth_v1"))
+    data_dir = Path(args.data or getattr(first, "config", {}).get("data", {}).get("dir", DEFAULT_DATASET_DIR))
     takes = split_takes(load_split(data_dir / f"{args.split}.npz"), args.limit)
     results = _results(args.runs, args, takes) + [ground_truth_row(takes, first.fps)]
     header = (f"# s2m-eval: {data_dir}/{args.split}.npz, {len(takes)} takes, "

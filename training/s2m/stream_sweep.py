@@ -20,7 +20,7 @@ from typing import Any
 
 from edge.config import EdgeConfig, FootLockConfig, ModelConfig, merge, parse_override
 from edge.errors import ConfigError
-from s2m.data import load_split
+from s2m.data import DEFAULT_DATASET_DIR, load_split
 from s2m.eval_report import split_takes
 from s2m.evaluate import StreamingReconstructor, TorchReconstructor, evaluate_takes, json_ready
 
@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="s2m-stream-sweep", description=__doc__.split("\n\n")[0])
     ap.add_argument("model", type=Path, help="exported model dir (manifest.json)")
     ap.add_argument("--run", type=Path, help="training run dir for the offline K=200 reference row")
-    ap.add_argument("--data", type=Path, default=Path("datasets/synth_v1"))
+    ap.add_argument("--data", type=Path, default=Path(DEFAULT_DATASET_DIR))
     ap.add_argument("--split", default="test")
     ap.add_argument("--limit", type=int, help="only the first N takes")
     ap.add_argument("--steps", type=_ints, default=[1, 2, 4])
