@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 from s2m.bvh import BvhSkeleton, read_bvh
 from s2m.mocap import (
+    SKATE_RATIO_MAX,
     TOES,
     ManifestEntry,
     bone_lengths,
     canonical_spec,
     fit_floor,
+    foot_skate_ratio,
     level_floor,
     load_all,
     load_clip,
@@ -96,6 +98,14 @@ def test_fit_floor_recovers_tilt_and_level_floor_removes_it() -> None:
     assert heights.size > 20 and np.abs(heights).max() < 0.005
     np.testing.assert_allclose(np.linalg.norm(np.diff(level, axis=1), axis=-1),
                                np.linalg.norm(np.diff(pos, axis=1), axis=-1), atol=1e-9)  # fmt: skip
+
+
+def test_foot_skate_ratio_flags_a_stance_foot_that_slides_under_the_body() -> None:
+    planted = _tilted_walk(0.0, 0.0, 0.0)  # root at 1.2 m/s, each toe still between steps
+    sliding = planted.copy()
+    sliding[:, list(TOES), 2] += 0.6 * 1.2 * (np.arange(len(planted)) / 120.0)[:, None]  # feet follow 60 %
+    assert foot_skate_ratio(planted, 120.0) < 0.05 < SKATE_RATIO_MAX
+    assert foot_skate_ratio(sliding, 120.0) == pytest.approx(0.6, abs=0.03)
 
 
 def test_resample_positions_keeps_bone_lengths_and_span() -> None:
@@ -183,6 +193,14 @@ def test_load_all_stance_feet_on_floor_flat_takes(mocap: tuple) -> None:
     assert max(worst.values()) < 0.03, over_2cm
     phases = np.concatenate(pooled)
     assert phases.size > 3000 and np.mean(phases < 0.02) > 0.88
+
+
+def test_only_three_li2018_walks_slide_their_planted_feet(mocap: tuple) -> None:
+    """The realism comparison leaves these out (s2m.realism.walk_clips); every other walk is far below."""
+    walks = {c.name: foot_skate_ratio(c.positions_m, c.fps) for c in mocap[2] if c.category == "walk"}
+    sliding = {n for n, r in walks.items() if r > SKATE_RATIO_MAX}
+    assert sliding == {f"train__walking_extra__walking_{k}" for k in (48, 49, 50)}
+    assert len(walks) > 60 and max(r for n, r in walks.items() if n not in sliding) < 0.2
 
 
 def test_load_clip_tilted_sessions_levelled(mocap: tuple) -> None:

@@ -52,6 +52,9 @@ DEFAULT_MOCAP_DIR = REPO_ROOT.parent / "shared" / "data" / "mocap"
 STANCE_SPEED_MPS = 0.25  # toe-base speed below which a foot may be in stance
 STANCE_HEIGHT_M = 0.04  # toe-base height above the floor below which a slow foot is in stance
 TOES = (JOINT_INDEX["LeftToeBase"], JOINT_INDEX["RightToeBase"])
+# Gait takes whose planted foot slides: the lower foot's horizontal speed over the root's (foot_skate_ratio).
+# Every shared walk reads <= 0.13 but three Li et al. exp-map walks (walking_48/49/50: 0.34, 0.39, 0.74).
+SKATE_RATIO_MAX = 0.3
 
 Spec = dict[str, tuple[tuple[str, float], ...]]
 
@@ -223,6 +226,24 @@ def _smoothed_speed(x: np.ndarray, fps: float) -> np.ndarray:
     k = max(1, round(0.025 * fps))
     pad = np.concatenate([np.repeat(x[:1], k, 0), x, np.repeat(x[-1:], k, 0)])
     return np.linalg.norm(pad[2 * k :] - pad[: -2 * k], axis=-1) * fps / (2 * k)
+
+
+def foot_skate_ratio(positions_m: np.ndarray, fps: float, root_floor_m_s: float = 0.5) -> float:
+    """How much the planted foot slides in a gait take: median horizontal speed of the lower toe base over the
+    median horizontal root speed (floored at ``root_floor_m_s`` so slow takes do not divide by ~0).
+
+    In walking the lower foot is the stance foot and holds still while the body passes over it (ratio <= 0.13 in
+    the shared walks); a foot that slides under the body gives insole contacts that no real sole would record. Meant for
+    walking takes only: in dance or in place the lower foot may pivot or glide on purpose.
+    """
+    toes = positions_m[:, TOES].astype(np.float64)
+    horiz = np.zeros_like(toes)
+    horiz[..., [0, 2]] = toes[..., [0, 2]]
+    speed = _smoothed_speed(horiz, fps)  # (T, 2)
+    lower = np.argmin(toes[..., 1], axis=1)
+    root = positions_m[:, 0].astype(np.float64) * np.array([1.0, 0.0, 1.0])
+    root_speed = float(np.median(_smoothed_speed(root, fps)))
+    return float(np.median(speed[np.arange(lower.size), lower])) / max(root_speed, root_floor_m_s)
 
 
 def stance_mask(

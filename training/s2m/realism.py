@@ -275,14 +275,25 @@ def real_vs_real(reals: dict[str, Walk]) -> dict[str, dict[str, float]]:
     return out
 
 
-def walk_clips(mocap_dir: Path, category: str = "walk") -> list[MotionClip]:
-    """The shared mocap takes of one manifest category, loaded with the project's loader (floor levelled)."""
+def walk_clips(mocap_dir: Path, category: str = "walk") -> tuple[list[MotionClip], dict[str, str]]:
+    """The shared mocap takes of one manifest category, loaded with the project's loader (floor levelled),
+    without those whose planted feet slide (:func:`s2m.mocap.foot_skate_ratio` above ``SKATE_RATIO_MAX``):
+    returns (clips, {excluded take: why})."""
     from s2m import mocap
 
     manifest = mocap.read_manifest(mocap_dir)
-    return [
-        mocap.load_clip(mocap_dir / rel, e) for rel, e in sorted(manifest.items()) if e.category == category
-    ]
+    clips, excluded = [], {}
+    for rel, e in sorted(manifest.items()):
+        if e.category != category:
+            continue
+        clip = mocap.load_clip(mocap_dir / rel, e)
+        ratio = mocap.foot_skate_ratio(clip.positions_m, clip.fps)
+        if ratio > mocap.SKATE_RATIO_MAX:
+            excluded[clip.name] = f"planted foot slides: skate ratio {ratio:.2f} > {mocap.SKATE_RATIO_MAX}"
+            log.info("%s: %s, excluded", clip.name, excluded[clip.name])
+            continue
+        clips.append(clip)
+    return clips, excluded
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -300,10 +311,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     from s2m.realism_report import write_report
 
-    clips = walk_clips(args.shared / "data/mocap")
+    clips, excluded = walk_clips(args.shared / "data/mocap")
     cfg = SynthConfig(mass_kg=args.mass, insole_size=args.insole_size, seed=args.seed,
                       layout_path=args.shared / LAYOUT_RELPATH)  # fmt: skip
     result = evaluate(clips, args.shared, cfg)
+    result["synthetic"]["excluded"] = excluded  # type: ignore[index]
     write_report(result, args.out, args.shared)
     print(json.dumps({k: v for k, v in result.items() if not k.startswith("_")}, default=_json_default))
     return 0
