@@ -14,8 +14,9 @@
 # at the full budget here), so they get their own, smaller budget TABLE3_STEPS (pose stage only; ours is
 # trained again to the same budget as runs/t3_full); all four are evaluated at their latest checkpoint into
 # docs/results/table3/.
-# The dataset is the default of s2m-dataset and the configs (s2m.data.DEFAULT_DATASET_DIR); build it first.
-# Usage: [POSE_STEPS=5560] [DISP_STEPS=5000] [TABLE3_STEPS=2000] training/run_ablation.sh [--eval-only]
+# The dataset is the default of s2m-dataset and the configs (s2m.data.DEFAULT_DATASET_DIR; build it first) or
+# DATA=DIR for another one (the evaluation reads it from the runs' configs).
+# Usage: [DATA=DIR] [POSE_STEPS=5560] [DISP_STEPS=5000] [TABLE3_STEPS=2000] training/run_ablation.sh [--eval-only]
 #        [--skip-table3 | --table3-only]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,6 +25,8 @@ CFG=training/configs/ablation.toml
 POSE_STEPS=${POSE_STEPS:-5560}
 DISP_STEPS=${DISP_STEPS:-5000}
 TABLE3_STEPS=${TABLE3_STEPS:-2000}
+DATA_SET=()
+if [[ -n ${DATA:-} ]]; then DATA_SET=(--set "data.dir=\"$DATA\""); fi
 EVAL_ONLY=0
 TABLE3=1
 TABLES12=1
@@ -41,7 +44,7 @@ train_with() {
     if [[ -f $out/done-$POSE_STEPS-$DISP_STEPS ]]; then return; fi
     "$BIN/s2m-train" "$cfg" --out "$out" --resume \
         --set "train.pose_steps=$POSE_STEPS" --set "train.disp_steps=$DISP_STEPS" \
-        --set train.pose_time_limit_s=1e9 --set train.disp_time_limit_s=1e9 "$@"
+        --set train.pose_time_limit_s=1e9 --set train.disp_time_limit_s=1e9 "${DATA_SET[@]}" "$@"
     touch "$out/done-$POSE_STEPS-$DISP_STEPS"
 }
 train() { train_with "$CFG" "$@"; }
@@ -50,7 +53,7 @@ train_table3() {  # a pose-only run at the Table 3 budget
     shift
     if [[ -f $out/done-table3-$TABLE3_STEPS ]]; then return; fi
     "$BIN/s2m-train" "$CFG" --out "$out" --resume --set "train.pose_steps=$TABLE3_STEPS" \
-        --set train.pose_time_limit_s=1e9 --set 'train.stages=["pose"]' "$@"
+        --set train.pose_time_limit_s=1e9 --set 'train.stages=["pose"]' "${DATA_SET[@]}" "$@"
     touch "$out/done-table3-$TABLE3_STEPS"
 }
 train_disp() {  # a displacement variant on the pose model of run $1 (so that rows differ in displacement only)

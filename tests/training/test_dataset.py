@@ -30,8 +30,12 @@ def test_build_dataset_small_no_subject_leak_and_format(shared_dir: Path, tmp_pa
     mocap = shared_dir / "data" / "mocap"
     specs = plan_takes(mocap, 0, False)
     # A few takes from train, val and test subjects (the slowest part of the suite is synthesis, keep it small).
+    sliding = [s for s in specs if s.path.endswith("walking_50.bvh")]  # its planted feet slide (mocap defect)
     summary = build_dataset(mocap, tmp_path, seed=0, workers=1, mirror_takes=False, limit=None,
-                            only=_pick(specs))  # fmt: skip
+                            only=_pick(specs) + sliding)  # fmt: skip
+    assert len(sliding) == 1 and summary["left_out"] == [
+        "train__walking_extra__walking_50: planted foot slides: skate ratio 0.74 > 0.3"
+    ]
     subjects = summary["subjects"]
     seen: dict[str, str] = {}
     for split, subs in subjects.items():
@@ -43,7 +47,7 @@ def test_build_dataset_small_no_subject_leak_and_format(shared_dir: Path, tmp_pa
         assert d["insole"].shape == (f, 50) and d["joints"].shape == (f, 22, 3) and d["root_disp"].shape == (f, 3)
         assert np.allclose(d["joints"][:, 0], 0.0)  # root-relative
         assert d["take_start"][0] == 0 and np.all(np.diff(d["take_start"]) > 0)
-        assert np.isfinite(d["insole"]).all()
+        assert np.isfinite(d["insole"]).all() and not any("walking_50" in n for n in d["take_name"])
         # Z is up in the runtime world: the head is above the hips, the toes below.
         assert np.median(d["joints"][:, 13, 2]) > 0.4 and np.median(d["joints"][:, 4, 2]) < -0.7
         # Forces in N: in stance a foot carries a good part of the body weight.

@@ -167,16 +167,17 @@ def test_load_all_bone_lengths_constant_per_take(mocap: tuple) -> None:
 
 def test_load_all_stance_feet_on_floor_flat_takes(mocap: tuple) -> None:
     """Flat-ground takes: each foot's median stance toe-base height is within 2 cm of y = 0 in >= 97 % of
-    takes and within 3 cm in all (measured: 3 of 274 between 2 and 3 cm: left/right toe-height asymmetries
+    takes and within 3 cm in all (measured: 3 of 275 between 2 and 3 cm: left/right toe-height asymmetries
     of 4-5 cm in salsa_26, 127_27 and basketball_signal_3, which no common floor can split below 2 cm each);
     >= 88 % of all stance phases lie within 2 cm.
 
     Excluded (manifest/README, not flat): uneven terrain 03_*, stairs 14_21-23, obstacles 127_33-36,
-    dive-rolls 127_23/24 (body on the floor), irregular stance heights 27_01.
+    dive-rolls 127_23/24 (body on the floor). 27_01 (manifest: "stance-foot heights vary by +/-9 cm") is
+    included: levelled, its stance feet are on the floor.
     """
     _, manifest, clips, _ = mocap
     reasons = {Path(k).stem: v.non_flat_reason for k, v in manifest.items()}
-    assert len([r for r in reasons.values() if r]) == 14
+    assert len([r for r in reasons.values() if r]) == 13 and reasons["27_01"] is None
     worst: dict[str, float] = {}
     pooled = []
     for c in clips:

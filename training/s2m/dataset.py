@@ -38,7 +38,7 @@ from edge.skeleton import JOINT_INDEX
 from edge.window import SL_QUAT
 from s2m.augment import mirror
 from s2m.data import DEFAULT_DATASET_DIR
-from s2m.mocap import DEFAULT_MOCAP_DIR, ManifestEntry, load_clip, read_manifest
+from s2m.mocap import DEFAULT_MOCAP_DIR, ManifestEntry, load_clip, read_manifest, sliding_feet_reason
 from s2m.motion import MotionClip
 from s2m.synth import SynthConfig, synthesize, write_recording
 
@@ -149,9 +149,12 @@ def align_take(clip: MotionClip, t_s: np.ndarray, feet: np.ndarray, stale: np.nd
     )  # fmt: skip
 
 
-def build_take(spec: TakeSpec) -> TakeArrays | None:
-    """Synthesise, export, re-read and align one take (runs in a worker process)."""
+def build_take(spec: TakeSpec) -> TakeArrays | str:
+    """Synthesise, export, re-read and align one take (runs in a worker process), or say why it was left out."""
     clip = load_clip(spec.path, spec.entry)
+    defect = sliding_feet_reason(clip)
+    if defect is not None:  # its insoles would load a sliding sole: not physical, not worth learning
+        return f"{clip.name}: {defect}"
     if spec.mirrored:
         clip = mirror(clip)
         clip = MotionClip(clip.name + "_mirror", clip.subject, clip.category, clip.fps, clip.positions_m, clip.source)
@@ -163,8 +166,9 @@ def build_take(spec: TakeSpec) -> TakeArrays | None:
         write_recording(rec, export, seed=spec.seed)
         t_s, feet, stale = runtime_frames(export, EdgeConfig())
     take = align_take(clip, t_s, feet, stale)
-    if take is not None:
-        take.mass_kg = spec.mass_kg
+    if take is None:
+        return f"{clip.name}: fewer than 10 frames with both insoles"
+    take.mass_kg = spec.mass_kg
     return take
 
 
@@ -206,9 +210,13 @@ def build_dataset(mocap_dir: Path, out: Path, seed: int = 0, workers: int = 2, m
     """
     specs = only if only is not None else plan_takes(mocap_dir, seed, mirror_takes)[:limit]
     splits: dict[str, list[TakeArrays]] = defaultdict(list)
+    skipped: list[str] = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for take in tqdm(pool.map(build_take, specs, chunksize=1), total=len(specs), desc="s2m-dataset"):
-            if take is not None:
+            if isinstance(take, str):
+                log.warning("left out %s", take)
+                skipped.append(take)
+            else:
                 splits[split_of(take.subject)].append(take)
     out.mkdir(parents=True, exist_ok=True)
     hours: dict[str, dict[str, float]] = {}
@@ -219,7 +227,8 @@ def build_dataset(mocap_dir: Path, out: Path, seed: int = 0, workers: int = 2, m
             per_cat[t.category] += len(t.insole) / 30.0 / 3600.0
         hours[split] = {k: round(v, 4) for k, v in sorted(per_cat.items())}
     subjects = {s: sorted({t.subject for t in takes}) for s, takes in splits.items()}
-    summary = {"hours": hours, "subjects": subjects, "takes": {s: len(t) for s, t in splits.items()}, "seed": seed}
+    summary = {"hours": hours, "subjects": subjects, "takes": {s: len(t) for s, t in splits.items()}, "seed": seed,
+               "left_out": skipped}  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
     return summary
 

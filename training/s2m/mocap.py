@@ -175,8 +175,9 @@ class ManifestEntry:
             return self.category
         if "dive/roll" in self.category:
             return f"{self.category}: body on the floor"
-        if "stance-foot heights vary" in self.notes:
-            return "irregular stance heights (+/-9 cm, manifest note)"
+        # 27_01's manifest note ("stance-foot heights vary by about +/-9 cm around the fitted floor") is about an
+        # untilted floor: after fit_floor/level_floor its stance phases sit within 1.2 cm of y = 0 (one at 3 cm),
+        # so it is a flat-ground take here (test_load_all_stance_feet_on_floor_flat_takes covers it).
         return None
 
     @property
@@ -244,6 +245,18 @@ def foot_skate_ratio(positions_m: np.ndarray, fps: float, root_floor_m_s: float 
     root = positions_m[:, 0].astype(np.float64) * np.array([1.0, 0.0, 1.0])
     root_speed = float(np.median(_smoothed_speed(root, fps)))
     return float(np.median(speed[np.arange(lower.size), lower])) / max(root_speed, root_floor_m_s)
+
+
+def sliding_feet_reason(clip: MotionClip) -> str | None:
+    """Why a walking take cannot give physical insole readings (its planted foot slides), or None.
+
+    Only walking categories are judged (:func:`foot_skate_ratio` assumes gait: in dance or in place a foot may
+    pivot or glide on purpose). Shared by the realism comparison and the dataset builder.
+    """
+    if not clip.category.startswith("walk"):
+        return None
+    ratio = foot_skate_ratio(clip.positions_m, clip.fps)
+    return f"planted foot slides: skate ratio {ratio:.2f} > {SKATE_RATIO_MAX}" if ratio > SKATE_RATIO_MAX else None
 
 
 def stance_mask(

@@ -277,7 +277,7 @@ def real_vs_real(reals: dict[str, Walk]) -> dict[str, dict[str, float]]:
 
 def walk_clips(mocap_dir: Path, category: str = "walk") -> tuple[list[MotionClip], dict[str, str]]:
     """The shared mocap takes of one manifest category, loaded with the project's loader (floor levelled),
-    without those whose planted feet slide (:func:`s2m.mocap.foot_skate_ratio` above ``SKATE_RATIO_MAX``):
+    without those whose planted feet slide (:func:`s2m.mocap.sliding_feet_reason`, as in the dataset):
     returns (clips, {excluded take: why})."""
     from s2m import mocap
 
@@ -287,10 +287,10 @@ def walk_clips(mocap_dir: Path, category: str = "walk") -> tuple[list[MotionClip
         if e.category != category:
             continue
         clip = mocap.load_clip(mocap_dir / rel, e)
-        ratio = mocap.foot_skate_ratio(clip.positions_m, clip.fps)
-        if ratio > mocap.SKATE_RATIO_MAX:
-            excluded[clip.name] = f"planted foot slides: skate ratio {ratio:.2f} > {mocap.SKATE_RATIO_MAX}"
-            log.info("%s: %s, excluded", clip.name, excluded[clip.name])
+        defect = mocap.sliding_feet_reason(clip)
+        if defect is not None:
+            excluded[clip.name] = defect
+            log.info("%s: %s, excluded", clip.name, defect)
             continue
         clips.append(clip)
     return clips, excluded
