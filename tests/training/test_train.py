@@ -18,7 +18,7 @@ torch = pytest.importorskip("torch")
 
 
 from s2m.data import WindowDataset, epoch_batches, load_split, window_starts
-from s2m.train import Config, load_checkpoint, load_config, main, run
+from s2m.train import Config, TrainConfig, learning_rate, load_checkpoint, load_config, main, run
 
 from edge.errors import ConfigError, FormatError
 
@@ -85,7 +85,8 @@ def test_load_config_shipped_files_parse_and_propagate_window(name: str) -> None
 @pytest.mark.parametrize(
     "override",
     ["train.nope=1", "train.lr=fast", "pose.kind=lstm", "pose.window=30", "train.batch_size=true", "pose.d_model=36",
-     "train.stages=[\"pose\",\"pose\"]", "lr=1", "train.history_max=200"],
+     "train.stages=[\"pose\",\"pose\"]", "lr=1", "train.history_max=200", "train.lr_schedule=linear",
+     "train.lr_final_ratio=1.5"],
 )  # fmt: skip
 def test_load_config_bad_override_raises_config_error(override: str) -> None:
     with pytest.raises(ConfigError):
@@ -129,6 +130,25 @@ def test_epoch_batches_ranks_are_disjoint_and_reshuffled_per_epoch() -> None:
     seen = torch.cat(r0 + r1).sort().values
     assert torch.equal(seen, torch.arange(40))
     assert not torch.equal(torch.cat(epoch_batches(40, 8, 1, 1)), torch.cat(epoch_batches(40, 8, 0, 1)))
+
+
+def test_learning_rate_constant_or_cosine_to_the_final_ratio() -> None:
+    const, cos = TrainConfig(lr=1e-3), TrainConfig(lr=1e-3, lr_schedule="cosine", lr_final_ratio=0.1)
+    assert {learning_rate(const, s, 100) for s in (0, 37, 99)} == {1e-3}
+    rates = [learning_rate(cos, s, 101) for s in range(101)]
+    assert rates[0] == pytest.approx(1e-3) and rates[50] == pytest.approx(0.55e-3) and rates[-1] == pytest.approx(1e-4)
+    assert all(a > b for a, b in zip(rates, rates[1:]))
+
+
+def test_cosine_schedule_resumes_identically(data_dir: Path, tmp_path: Path) -> None:
+    full = losses(run(tiny_config(data_dir, tmp_path / "full", pose_steps=6, disp_steps=2, lr_schedule="cosine")))
+    part = tmp_path / "part"
+    first = losses(run(tiny_config(data_dir, part, pose_steps=6, disp_steps=2, lr_schedule="cosine",
+                                   pose_time_limit_s=1e-9)))  # stops after one step, as if killed  # fmt: skip
+    rest = losses(run(tiny_config(data_dir, part, pose_steps=6, disp_steps=2, lr_schedule="cosine"), resume=True))
+    pose = sorted({x for x in first + rest if x[0] == "pose"}, key=lambda x: x[1])
+    assert pose == [x for x in full if x[0] == "pose"] and pose != losses(
+        run(tiny_config(data_dir, tmp_path / "const", pose_steps=6, disp_steps=2)))[:6]  # fmt: skip
 
 
 def test_training_same_seed_same_losses_other_seed_differs(data_dir: Path, tmp_path: Path) -> None:

@@ -70,7 +70,11 @@ class TrainConfig:
 
     stages: tuple[Stage, ...] = ("pose", "disp")
     batch_size: int = 256  # global (split across DDP ranks)
-    lr: float = 1e-3  # Adam, constant
+    lr: float = 1e-3  # Adam
+    # constant (the paper) or cosine: decays from lr to lr_final_ratio x lr over the stage's step budget, so a
+    # short budget ends on small, averaging steps instead of the noise of a constant rate
+    lr_schedule: Literal["constant", "cosine"] = "constant"
+    lr_final_ratio: float = 0.05
     pose_epochs: int = 500
     disp_epochs: int = 200
     pose_steps: int | None = None  # a fixed step budget instead of pose_epochs
@@ -102,6 +106,8 @@ class TrainConfig:
         for name in ("pose_time_limit_s", "disp_time_limit_s"):
             if getattr(self, name) is not None and getattr(self, name) <= 0.0:
                 raise ConfigError(f"train.{name} = {getattr(self, name)}: expected > 0")
+        if not 0.0 <= self.lr_final_ratio <= 1.0:
+            raise ConfigError(f"train.lr_final_ratio = {self.lr_final_ratio}: expected 0..1")
         if self.lr <= 0.0 or not 0.0 <= self.history_prob <= 1.0:
             raise ConfigError(f"train.lr/history_prob = {self.lr}/{self.history_prob}: expected lr > 0, 0..1")
 
@@ -218,6 +224,14 @@ def load_data(cfg: DataConfig) -> tuple[Split, Split]:
         n = cfg.synthetic_takes
         return synthetic_split(n, cfg.synthetic_frames, 1), synthetic_split(max(2, n // 4), cfg.synthetic_frames, 2)
     return load_split(Path(cfg.dir) / "train.npz"), load_split(Path(cfg.dir) / "val.npz")
+
+
+def learning_rate(tc: TrainConfig, step: int, total: int) -> float:
+    """The learning rate of optimiser step ``step`` (0-based) of a stage of ``total`` steps."""
+    if tc.lr_schedule == "constant" or total <= 1:
+        return tc.lr
+    progress = min(step / (total - 1), 1.0)
+    return tc.lr * (tc.lr_final_ratio + (1.0 - tc.lr_final_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress)))
 
 
 def step_seed(seed: int, rank: int, step: int) -> int:
@@ -370,6 +384,8 @@ def train_stage(stage: Stage, ctx: Context, resume: bool) -> dict[str, Any]:
         loss = stage_loss(stage, net, model, prepare(raw, ctx.stats, cfg.pose.combined_disp), cfg, g)
         opt.zero_grad(set_to_none=True)
         loss.backward()
+        for group in opt.param_groups:
+            group["lr"] = learning_rate(tc, step, total)
         opt.step()
         step += 1
         acc, n_acc = acc + loss.item(), n_acc + 1
