@@ -80,13 +80,16 @@ if [[ $EVAL_ONLY == 0 && $TABLE3 == 1 ]]; then
     train_table3 runs/t3_imu --set 'pose.inputs="imu"'
     train_table3 runs/t3_std_xattn --set 'pose.kind="s2m_std_xattn"'
     # Table 2 once more at this budget, with every row of the paper: the displacement variants on runs/t3_full's
-    # pose model, and Combined (displacement inside the diffusion state) as a pose run of the same budget.
-    train_disp runs/t3_full runs/t2_imu
-    train_disp runs/t3_full runs/t2_mlp --set 'disp.kind="mlp"'
+    # pose model, each with a cosine learning-rate decay (the last checkpoint is then as good as the best one,
+    # no selection on the small validation split), and Combined (displacement inside the diffusion state) as a
+    # pose run of the same budget and schedule as the Table 3 runs.
+    cosine=(--set 'train.lr_schedule="cosine"')
+    train_disp runs/t3_full runs/t2_imu "${cosine[@]}"
+    train_disp runs/t3_full runs/t2_mlp --set 'disp.kind="mlp"' "${cosine[@]}"
     train_disp runs/t3_full runs/t2_double_integration --set 'disp.kind="double_integration"'
-    train_disp runs/t3_full runs/t2_pressure --set 'disp.inputs="pressure"'
-    train_disp runs/t3_full runs/t2_pressure_imu --set 'disp.inputs="pressure_imu"'
-    train_disp runs/t3_full runs/t2_nocumsum --set 'disp.cumsum_weight=0.0'
+    train_disp runs/t3_full runs/t2_pressure --set 'disp.inputs="pressure"' "${cosine[@]}"
+    train_disp runs/t3_full runs/t2_pressure_imu --set 'disp.inputs="pressure_imu"' "${cosine[@]}"
+    train_disp runs/t3_full runs/t2_nocumsum --set 'disp.cumsum_weight=0.0' "${cosine[@]}"
     train_table3 runs/t2_combined --set pose.combined_disp=true
 fi
 # K = 2 DDIM steps for both diffusion models: the best K on the validation split (docs/results/ablation.md:
@@ -98,5 +101,5 @@ if [[ $TABLE3 == 1 ]]; then
     "$BIN/s2m-eval" runs/t3_full runs/t3_pressure runs/t3_imu runs/t3_std_xattn --steps 2 --checkpoint latest \
         --out docs/results/table3
     "$BIN/s2m-eval" runs/t2_imu runs/t2_mlp runs/t2_double_integration runs/t2_pressure runs/t2_pressure_imu \
-        runs/t2_nocumsum runs/t2_combined --steps 2 --out docs/results/table2
+        runs/t2_nocumsum runs/t2_combined --steps 2 --checkpoint latest --out docs/results/table2
 fi
