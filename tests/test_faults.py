@@ -319,8 +319,10 @@ def test_one_insole_silent_frames_flagged_degraded_and_output_continues(
         t for t, batch in run.source.batches if any(s.side is Side.RIGHT and s.t_s >= 3.5 for s in batch)
     )
     # The silent foot blocked nothing: frames well inside the silence left before it came back (a blocked frame
-    # would leave with the returning foot). Frames of the last ~0.2 s may need left samples that arrive with it.
-    inside = (t > 1.7) & (t < 3.2)
+    # would leave with the returning foot). A frame leaves once the left foot's data is stale_after_s (0.1 s)
+    # past it; frames up to 3.0 s keep 0.4 s of data (0.2 s wall at 2x) between that and the right foot's
+    # return, so a read delayed by a loaded box does not merge them into one batch.
+    inside = (t > 1.7) & (t < 3.0)
     assert arrival[inside].max() < right_back
     pose_t, degraded = run.times("/loco/pose/time"), run.times("/loco/pose/degraded")
     assert degraded[(pose_t > 2.0) & (pose_t < 3.4)].all() and not degraded[pose_t > 6.0].any()
