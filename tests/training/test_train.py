@@ -136,16 +136,17 @@ def test_learning_rate_constant_or_cosine_to_the_final_ratio() -> None:
     const, cos = TrainConfig(lr=1e-3), TrainConfig(lr=1e-3, lr_schedule="cosine", lr_final_ratio=0.1)
     assert {learning_rate(const, s, 100) for s in (0, 37, 99)} == {1e-3}
     rates = [learning_rate(cos, s, 101) for s in range(101)]
-    assert rates[0] == pytest.approx(1e-3) and rates[50] == pytest.approx(0.55e-3) and rates[-1] == pytest.approx(1e-4)
+    assert rates[0] == pytest.approx(1e-3) and rates[50] == pytest.approx(0.55e-3)
+    assert rates[-1] == pytest.approx(1e-4)
     assert all(a > b for a, b in zip(rates, rates[1:]))
 
 
 def test_cosine_schedule_resumes_identically(data_dir: Path, tmp_path: Path) -> None:
-    full = losses(run(tiny_config(data_dir, tmp_path / "full", pose_steps=6, disp_steps=2, lr_schedule="cosine")))
+    cosine = {"pose_steps": 6, "disp_steps": 2, "lr_schedule": "cosine"}
+    full = losses(run(tiny_config(data_dir, tmp_path / "full", **cosine)))
     part = tmp_path / "part"
-    first = losses(run(tiny_config(data_dir, part, pose_steps=6, disp_steps=2, lr_schedule="cosine",
-                                   pose_time_limit_s=1e-9)))  # stops after one step, as if killed  # fmt: skip
-    rest = losses(run(tiny_config(data_dir, part, pose_steps=6, disp_steps=2, lr_schedule="cosine"), resume=True))
+    first = losses(run(tiny_config(data_dir, part, **cosine, pose_time_limit_s=1e-9)))  # one step, as if killed
+    rest = losses(run(tiny_config(data_dir, part, **cosine), resume=True))
     pose = sorted({x for x in first + rest if x[0] == "pose"}, key=lambda x: x[1])
     assert pose == [x for x in full if x[0] == "pose"] and pose != losses(
         run(tiny_config(data_dir, tmp_path / "const", pose_steps=6, disp_steps=2)))[:6]  # fmt: skip

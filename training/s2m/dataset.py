@@ -150,7 +150,7 @@ def align_take(clip: MotionClip, t_s: np.ndarray, feet: np.ndarray, stale: np.nd
 
 
 def build_take(spec: TakeSpec) -> TakeArrays | str:
-    """Synthesise, export, re-read and align one take (runs in a worker process), or say why it was left out."""
+    """Synthesise, export, re-read and align one take (in a worker process), or say why it was left out."""
     clip = load_clip(spec.path, spec.entry)
     defect = sliding_feet_reason(clip)
     if defect is not None:  # its insoles would load a sliding sole: not physical, not worth learning
@@ -227,8 +227,8 @@ def build_dataset(mocap_dir: Path, out: Path, seed: int = 0, workers: int = 2, m
             per_cat[t.category] += len(t.insole) / 30.0 / 3600.0
         hours[split] = {k: round(v, 4) for k, v in sorted(per_cat.items())}
     subjects = {s: sorted({t.subject for t in takes}) for s, takes in splits.items()}
-    summary = {"hours": hours, "subjects": subjects, "takes": {s: len(t) for s, t in splits.items()}, "seed": seed,
-               "left_out": skipped}  # fmt: skip
+    counts = {s: len(t) for s, t in splits.items()}
+    summary = {"hours": hours, "subjects": subjects, "takes": counts, "seed": seed, "left_out": skipped}
     (out / "summary.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
     return summary
 

@@ -175,9 +175,9 @@ class ManifestEntry:
             return self.category
         if "dive/roll" in self.category:
             return f"{self.category}: body on the floor"
-        # 27_01's manifest note ("stance-foot heights vary by about +/-9 cm around the fitted floor") is about an
-        # untilted floor: after fit_floor/level_floor its stance phases sit within 1.2 cm of y = 0 (one at 3 cm),
-        # so it is a flat-ground take here (test_load_all_stance_feet_on_floor_flat_takes covers it).
+        # 27_01's manifest note ("stance-foot heights vary by about +/-9 cm around the fitted floor") is
+        # about an untilted floor: after fit_floor/level_floor its stance phases sit within 1.2 cm of y = 0
+        # (one at 3 cm), so it is flat ground here (test_load_all_stance_feet_on_floor_flat_takes covers it).
         return None
 
     @property
@@ -233,9 +233,9 @@ def foot_skate_ratio(positions_m: np.ndarray, fps: float, root_floor_m_s: float 
     """How much the planted foot slides in a gait take: median horizontal speed of the lower toe base over the
     median horizontal root speed (floored at ``root_floor_m_s`` so slow takes do not divide by ~0).
 
-    In walking the lower foot is the stance foot and holds still while the body passes over it (ratio <= 0.13 in
-    the shared walks); a foot that slides under the body gives insole contacts that no real sole would record. Meant for
-    walking takes only: in dance or in place the lower foot may pivot or glide on purpose.
+    In walking the lower foot is the stance foot and holds still while the body passes over it (ratio <= 0.13
+    in the shared walks); a foot that slides under the body gives insole contacts that no real sole would
+    record. Meant for walking takes only: in dance or in place the lower foot may pivot or glide on purpose.
     """
     toes = positions_m[:, TOES].astype(np.float64)
     horiz = np.zeros_like(toes)
