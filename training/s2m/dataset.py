@@ -152,12 +152,12 @@ def align_take(clip: MotionClip, t_s: np.ndarray, feet: np.ndarray, stale: np.nd
 def build_take(spec: TakeSpec) -> TakeArrays | str:
     """Synthesise, export, re-read and align one take (in a worker process), or say why it was left out."""
     clip = load_clip(spec.path, spec.entry)
-    defect = sliding_feet_reason(clip)
-    if defect is not None:  # its insoles would load a sliding sole: not physical, not worth learning
-        return f"{clip.name}: {defect}"
     if spec.mirrored:
         clip = mirror(clip)
         clip = MotionClip(clip.name + "_mirror", clip.subject, clip.category, clip.fps, clip.positions_m, clip.source)
+    defect = sliding_feet_reason(clip)
+    if defect is not None:  # its insoles would load a sliding sole: not physical, not worth learning
+        return f"{clip.name}: {defect}"
     base = synthesize(clip, SynthConfig(mass_kg=spec.mass_kg, seed=spec.seed))
     size = int(np.clip(base.size + spec.insole_size_offset, 1, 9))
     rec = base if size == base.size else synthesize(clip, SynthConfig(mass_kg=spec.mass_kg, insole_size=size, seed=spec.seed))
