@@ -91,6 +91,10 @@ if [[ $EVAL_ONLY == 0 && $TABLE3 == 1 ]]; then
     train_disp runs/t3_full runs/t2_pressure_imu --set 'disp.inputs="pressure_imu"' "${cosine[@]}"
     train_disp runs/t3_full runs/t2_nocumsum --set 'disp.cumsum_weight=0.0' "${cosine[@]}"
     train_table3 runs/t2_combined --set pose.combined_disp=true
+    for seed in 1 2; do  # the seed spread of the two contenders, ours vs the MLP
+        train_disp runs/t3_full "runs/t2s_transformer_seed$seed" --set train.seed=$seed "${cosine[@]}"
+        train_disp runs/t3_full "runs/t2s_mlp_seed$seed" --set 'disp.kind="mlp"' --set train.seed=$seed "${cosine[@]}"
+    done
 fi
 # K = 2 DDIM steps for both diffusion models: the best K on the validation split (docs/results/ablation.md:
 # s2m-eval runs/cpu --split val --steps K for K = 1, 2, 4, 8) and the runtime's K.
@@ -102,4 +106,6 @@ if [[ $TABLE3 == 1 ]]; then
         --out docs/results/table3
     "$BIN/s2m-eval" runs/t2_imu runs/t2_mlp runs/t2_double_integration runs/t2_pressure runs/t2_pressure_imu \
         runs/t2_nocumsum runs/t2_combined --steps 2 --checkpoint latest --out docs/results/table2
+    "$BIN/s2m-eval" runs/t2_imu runs/t2_mlp runs/t2s_transformer_seed1 runs/t2s_mlp_seed1 \
+        runs/t2s_transformer_seed2 runs/t2s_mlp_seed2 --steps 2 --checkpoint latest --out docs/results/table2_seeds
 fi
