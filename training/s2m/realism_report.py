@@ -53,7 +53,7 @@ _LIMITS = """\
 - **Mocap whose planted foot slides is left out.** Three Li et al. 2018 exp-map walks (walking_48/49/50) move
   the lower foot at 34-74 % of the root's speed (every other walk: <= 13 %; `s2m.mocap.foot_skate_ratio`), so
   their synthetic soles load while sliding (stance 0.45-0.54, per-clip normal acc Y/Z corr 0.1-0.5). With them
-  in, normal acc Y/Z read 0.45/0.65; without, 0.60/0.70. They are still in the training data (20 s of the 42 min of mocap).
+  in, normal acc Y/Z read 0.45/0.65; without, 0.60/0.70. `s2m-dataset` leaves them out too (20 s of the 42 min of mocap).
 - **Remaining acc Y gap (normal).** Sideways acceleration is small (|mean| < 0.3 g) and shaped by foot roll,
   which mocap does not measure (next item); per clip it ranges 0.25-0.70 against the real walk.
 - **The real insole force is not the true ground reaction force.** Quiet standing reads 10-20 % below the
