@@ -6,8 +6,10 @@ and joint order, the rates and window against the runtime config, every file's c
 input/output names and shapes; any mismatch raises :class:`ModelArtifactError` naming the file and the field.
 
 Graphs (batch 1, W = window_frames, D = 66, d = model width, L = layers):
-    encoder   insole (1, W, 50) normalised -> k0, v0, ..., k{L-1}, v{L-1} (1, 8, W, d/8), once per window
-    denoiser  x_t (1, W, D), t (1,) timestep as float, known_mask (1, W) 0/1, k*/v* -> x0 (1, W, D), K times
+    encoder   insole (1, W, 50) normalised -> k0, v0, ..., k{L-1}, v{L-1} (1, 8, W, d/8) [, cond_tokens
+              (1, 3W, d) when the model adds the insoles to its body-part tokens], once per window
+    denoiser  x_t (1, W, D), t (1,) timestep as float, known_mask (1, W) 0/1, the encoder's outputs by name
+              -> x0 (1, W, D), K times
     disp      disp_input (1, W, 12) normalised IMU channels (manifest disp_input_channels) -> disp (1, W, 3) normalised root displacement per frame
 ``*_int8`` roles are the same graphs with dynamically quantized MatMuls.
 """
@@ -299,7 +301,7 @@ class PoseModel:
         return cls(load_manifest(model_dir, rate_hz=window.rate_hz), cfg, window)
 
     def encode(self, insole_norm: np.ndarray) -> dict[str, np.ndarray]:
-        """(W, 50) normalised insole window -> cross-attention keys/values by name, each (1, 8, W, d/8)."""
+        """(W, 50) normalised insole window -> the denoiser's condition inputs by name (module docstring)."""
         return self.encoder.run(insole=insole_norm[None])
 
     def denoise(self, x_t: np.ndarray, t: int, cond: dict[str, np.ndarray], known: np.ndarray) -> np.ndarray:

@@ -22,8 +22,10 @@ TINY_WINDOW = 24
 TINY_RUN = ModelConfig(steps=2, hop_frames=4, lookahead_frames=2, precision="float")
 
 
-def write_tiny_checkpoints(ckpt_dir: Path, seed: int = 0) -> None:
-    """pose_best.pt + disp_best.pt in the train.py payload format: random weights, synthetic-data stats."""
+def write_tiny_checkpoints(ckpt_dir: Path, seed: int = 0, overrides: tuple[str, ...] = ()) -> None:
+    """pose_best.pt + disp_best.pt in the train.py payload format: random weights, synthetic-data stats.
+
+    overrides: extra ``section.key=value`` config settings (e.g. ``pose.cond_tokens=true``)."""
     torch = pytest.importorskip("torch")
     from s2m.data import compute_stats
     from s2m.model import DispConfig, PoseConfig, build_disp_model, build_pose_model
@@ -33,7 +35,7 @@ def write_tiny_checkpoints(ckpt_dir: Path, seed: int = 0) -> None:
     cfg = load_config(None, [
         "data.source=synthetic", "data.synthetic_takes=4", "data.synthetic_frames=96", f"data.window={TINY_WINDOW}",
         "data.val_stride=12", "pose.d_model=16", "pose.d_ff=32", "disp.d_model=16", "disp.d_ff=32",
-        "disp.n_layer=1", "pose.zero_terminal_snr=true", "pose.dropout=0.0", "disp.dropout=0.0",
+        "disp.n_layer=1", "pose.zero_terminal_snr=true", "pose.dropout=0.0", "disp.dropout=0.0", *overrides,
     ])  # fmt: skip
     assert base.pose.window != cfg.pose.window == TINY_WINDOW
     stats = compute_stats(load_data(cfg.data)[0], yaw_symmetric=True)

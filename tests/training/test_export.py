@@ -109,6 +109,23 @@ def test_export_cli_writes_model_dir(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert not (tmp_path / "m.tmp").exists()
 
 
+def test_export_cond_tokens_model_round_trips_through_the_runtime(tmp_path: Path) -> None:
+    """pose.cond_tokens adds one encoder output (cond_tokens) that the runtime passes on to the denoiser by name."""
+    write_tiny_checkpoints(tmp_path / "ckpt", seed=2, overrides=("pose.cond_tokens=true",))
+    main([str(tmp_path / "ckpt"), "--out", str(tmp_path / "m"), "--steps", "2", "--hop", "4", "--lookahead", "2",
+          "--parity-windows", "1"])  # fmt: skip
+    m = load_manifest(tmp_path / "m")
+    assert list(m.raw["io"]["encoder"]["outputs"])[-1] == "cond_tokens"
+    assert m.raw["io"]["encoder"]["outputs"]["cond_tokens"] == [1, 3 * TINY_WINDOW, 16]
+    pose, _, _ = _torch_models(tmp_path / "m")
+    assert pose.cfg.cond_tokens
+    rt = PoseModel(m, TINY_RUN)
+    ins = torch.randn(1, TINY_WINDOW, 50, generator=torch.Generator().manual_seed(4))
+    ref = s2m_model.ddim_sample(pose, ins, 2, noise=torch.from_numpy(rt.noise)[None])[0].numpy()
+    out = rt.sample(ins[0].numpy())
+    assert np.abs(out - ref).max() <= FLOAT_TOLERANCE * np.abs(ref).max()
+
+
 def test_export_mismatched_norm_stats_raise(tmp_path: Path) -> None:
     write_tiny_checkpoints(tmp_path / "ckpt")
     ck = load_checkpoint(tmp_path / "ckpt" / "disp_best.pt")

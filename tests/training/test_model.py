@@ -88,12 +88,27 @@ def test_insole_mha_head_h_sees_only_sensor_group_h() -> None:
     _, _, ins = _inputs()
     ins2 = ins.clone()
     ins2[..., list(INSOLE_GROUPS[5])] += 3.0  # right heel only
-    for (k1, v1), (k2, v2) in zip(model.encode_condition(ins), model.encode_condition(ins2)):
+    for (k1, v1), (k2, v2) in zip(model.encode_condition(ins).kv, model.encode_condition(ins2).kv):
         changed = [h for h in range(8) if not torch.allclose(k1[:, h], k2[:, h]) or not torch.allclose(v1[:, h], v2[:, h])]
         assert changed == [5]
     std = S2MDenoiser(PoseConfig(kind="s2m_std_xattn", **SMALL)).eval()
-    (k1, _), (k2, _) = std.encode_condition(ins)[0], std.encode_condition(ins2)[0]
+    (k1, _), (k2, _) = std.encode_condition(ins).kv[0], std.encode_condition(ins2).kv[0]
     assert all(not torch.allclose(k1[:, h], k2[:, h]) for h in range(8))  # standard: all heads see everything
+
+
+def test_cond_tokens_put_the_insoles_on_every_body_part_token_and_keep_the_heads_apart() -> None:
+    model = S2MDenoiser(PoseConfig(cond_tokens=True, **SMALL)).eval()
+    _, _, ins = _inputs()
+    ins2 = ins.clone()
+    ins2[:, 4, list(INSOLE_GROUPS[5])] += 3.0  # right heel, frame 4 only
+    with torch.no_grad():
+        c1, c2 = model.encode_condition(ins), model.encode_condition(ins2)
+    assert c1.tokens is not None and c2.tokens is not None and c1.tokens.shape == (B, 3 * W, 32)
+    moved = (c1.tokens - c2.tokens).abs().amax(dim=(0, 2)).view(3, W) > 0  # (part, frame)
+    assert moved[:, 4].all() and not moved[:, [f for f in range(W) if f != 4]].any()  # per frame, every part
+    heads = [h for h in range(8) if not torch.allclose(c1.kv[0][0][:, h], c2.kv[0][0][:, h])]
+    assert heads == [5]  # the insole MHA is unchanged by the token path
+    assert S2MDenoiser(PoseConfig(**SMALL)).encode_condition(ins).tokens is None  # the paper's model: off
 
 
 @pytest.mark.parametrize("kind", ["s2m", "s2m_std_xattn"])

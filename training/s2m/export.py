@@ -43,6 +43,7 @@ from s2m.data import DataConfig, NormStats, WindowDataset, prepare
 from s2m.model import (
     DISP_INPUTS,
     INSOLE_CHANNELS,
+    Condition,
     DispConfig,
     PoseConfig,
     S2MDenoiser,
@@ -112,27 +113,37 @@ def load_models(ck: Checkpoints) -> tuple[S2MDenoiser, nn.Module, NormStats]:
     return pose.eval(), disp.eval(), NormStats.from_state_dict(ck.pose["norm_stats"])
 
 
+def condition_names(pose: S2MDenoiser) -> list[str]:
+    """The encoder's outputs = the denoiser's condition inputs: k0, v0, k1, v1, ... [, cond_tokens]."""
+    names = [f"{kind}{i}" for i in range(pose.cfg.n_layer) for kind in ("k", "v")]
+    return names + (["cond_tokens"] if pose.cfg.cond_tokens else [])
+
+
 class EncoderGraph(nn.Module):
-    """insole (1, W, 50) -> k0, v0, k1, v1, ... (1, 8, W, d/8): the condition path, once per window."""
+    """insole (1, W, 50) -> k0, v0, k1, v1, ... (1, 8, W, d/8) [, cond_tokens (1, 3W, d)]: once per window."""
 
     def __init__(self, model: S2MDenoiser) -> None:
         super().__init__()
         self.model = model
 
     def forward(self, insole: Tensor) -> tuple[Tensor, ...]:
-        return tuple(z for kv in self.model.encode_condition(insole) for z in kv)
+        cond = self.model.encode_condition(insole)
+        tokens = () if cond.tokens is None else (cond.tokens,)
+        return tuple(z for kv in cond.kv for z in kv) + tokens
 
 
 class DenoiserGraph(nn.Module):
-    """x_t (1, W, D), t (1,) float timestep, known_mask (1, W) 0/1, k0, v0, ... -> x0 (1, W, D)."""
+    """x_t (1, W, D), t (1,) float timestep, known_mask (1, W) 0/1, k0, v0, ... [, cond_tokens] -> x0 (1, W, D)."""
 
     def __init__(self, model: S2MDenoiser) -> None:
         super().__init__()
         self.model = model
 
-    def forward(self, x_t: Tensor, t: Tensor, known_mask: Tensor, *kv: Tensor) -> Tensor:
-        cond = [(kv[2 * i], kv[2 * i + 1]) for i in range(len(kv) // 2)]
-        return self.model.denoise(x_t, t, cond, known_mask > 0.5)
+    def forward(self, x_t: Tensor, t: Tensor, known_mask: Tensor, *cond: Tensor) -> Tensor:
+        n_kv = 2 * self.model.cfg.n_layer
+        kv = [(cond[2 * i], cond[2 * i + 1]) for i in range(n_kv // 2)]
+        tokens = cond[n_kv] if len(cond) > n_kv else None
+        return self.model.denoise(x_t, t, Condition(kv, tokens), known_mask > 0.5)
 
 
 def _export(module: nn.Module, args: tuple[Tensor, ...], path: Path, inputs: list[str], outputs: list[str]) -> dict[str, Any]:  # fmt: skip
@@ -156,16 +167,16 @@ def export_graphs(
     pose: S2MDenoiser, disp: nn.Module, disp_channels: int, out: Path
 ) -> dict[str, dict[str, Any]]:
     """Write encoder.onnx, denoiser.onnx, disp.onnx into out; returns io specs by role."""
-    W, D, n_layer = pose.cfg.window, pose.cfg.state_dim, pose.cfg.n_layer
+    W, D = pose.cfg.window, pose.cfg.state_dim
     insole = torch.randn(1, W, INSOLE_CHANNELS)
-    kv_names = [f"{kind}{i}" for i in range(n_layer) for kind in ("k", "v")]
-    io = {"encoder": _export(EncoderGraph(pose), (insole,), out / "encoder.onnx", ["insole"], kv_names)}
+    cond_names = condition_names(pose)
+    io = {"encoder": _export(EncoderGraph(pose), (insole,), out / "encoder.onnx", ["insole"], cond_names)}
     with torch.no_grad():
-        kv = EncoderGraph(pose)(insole)
+        cond = EncoderGraph(pose)(insole)
     known = (torch.arange(W) < W // 2).float()[None]
-    args = (torch.randn(1, W, D), torch.tensor([100.0]), known, *kv)
+    args = (torch.randn(1, W, D), torch.tensor([100.0]), known, *cond)
     io["denoiser"] = _export(
-        DenoiserGraph(pose), args, out / "denoiser.onnx", ["x_t", "t", "known_mask", *kv_names], ["x0"]
+        DenoiserGraph(pose), args, out / "denoiser.onnx", ["x_t", "t", "known_mask", *cond_names], ["x0"]
     )
     io["disp"] = _export(
         disp, (torch.randn(1, W, disp_channels),), out / "disp.onnx", ["disp_input"], ["disp"]

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -85,6 +85,10 @@ class PoseConfig:
     # Rescale the schedule to zero terminal SNR (Lin et al. 2024). The paper's schedule ends at abar = 0.13, so
     # sampling from pure noise mismatches training and a model that reads the pose from x_t fails at few steps.
     zero_terminal_snr: bool = False
+    # Beyond the paper: every body-part token also starts from a per-frame linear map of all its sensor-group
+    # embeddings. In the paper's layer the insoles reach the tokens only through cross-attention, after the
+    # first self-attention: at t = T-1 (the few-step sampler's first call) that self-attention mixes noise.
+    cond_tokens: bool = False
 
     def __post_init__(self) -> None:
         _check_common("pose", self.window, self.d_model, self.d_ff, self.n_layer, self.n_head, self.dropout)
@@ -260,6 +264,17 @@ class Schedule(nn.Module):
         return ab.sqrt() * x0 + (1.0 - ab).sqrt() * noise
 
 
+class Condition(NamedTuple):
+    """The insole condition of one window, independent of x_t and t (:meth:`S2MDenoiser.encode_condition`).
+
+    kv: per layer the cross-attention keys and values, each (B, 8, W, d/8).
+    tokens: (B, 3W, d) added to the body-part tokens [left leg | right leg | rest], or None (pose.cond_tokens off).
+    """
+
+    kv: list[tuple[Tensor, Tensor]]
+    tokens: Tensor | None
+
+
 class S2MDenoiser(nn.Module):
     """x0-predicting denoiser f(x_t, t, insole, known mask) over body-part tokens (ours / w/o insole MHA)."""
 
@@ -282,6 +297,8 @@ class S2MDenoiser(nn.Module):
             groups = (tuple(sorted(c for g in groups for c in g)),)
         self.groups = [list(g) for g in groups]
         self.insole_embed = nn.ModuleList(mlp([len(g), d, d, d]) for g in groups)  # 3-layer MLP per stream
+        # pose.cond_tokens: per body part, (G * d) stream embeddings of a frame -> d
+        self.cond_tok = nn.ModuleList(nn.Linear(len(groups) * d, d) for _ in parts) if cfg.cond_tokens else None
         self.part_in = nn.ModuleList(nn.Linear(n, d) for n in self.part_dims)
         self.t_mlp = mlp([d, d, d])
         self.known_emb = nn.Parameter(torch.zeros(d))  # added to the tokens of frames given clean (inpainting)
@@ -292,23 +309,27 @@ class S2MDenoiser(nn.Module):
         self.part_out = nn.ModuleList(nn.Linear(d, n) for n in self.part_dims)
         self.schedule = Schedule(cfg.diffusion_steps, cfg.beta_start, cfg.beta_end, cfg.zero_terminal_snr)
 
-    def encode_condition(self, insole: Tensor) -> list[tuple[Tensor, Tensor]]:
-        """insole (B, W, 50) -> per layer (k, v), each (B, 8, W, d/8). Independent of x_t and t."""
+    def encode_condition(self, insole: Tensor) -> Condition:
+        """insole (B, W, 50) -> the window's :class:`Condition`. Independent of x_t and t."""
         c = torch.stack([emb(insole[..., g]) + self.pe for emb, g in zip(self.insole_embed, self.groups)], 1)
-        return [blk.xattn.kv(c) for blk in self.blocks]  # c: (B, G, W, d)
+        tokens = None
+        if self.cond_tok is not None:
+            per_frame = c.transpose(1, 2).flatten(2)  # (B, W, G * d)
+            tokens = torch.cat([lin(per_frame) for lin in self.cond_tok], dim=1)  # (B, 3W, d)
+        return Condition([blk.xattn.kv(c) for blk in self.blocks], tokens)  # c: (B, G, W, d)
 
-    def denoise(
-        self, x_t: Tensor, t: Tensor, cond: list[tuple[Tensor, Tensor]], known_mask: Tensor | None = None
-    ) -> Tensor:
+    def denoise(self, x_t: Tensor, t: Tensor, cond: Condition, known_mask: Tensor | None = None) -> Tensor:
         """x_t (B, W, D), t (B,) long, cond from encode_condition, known_mask (B, W) bool -> x0_hat (B, W, D)."""
         B, W, _ = x_t.shape
         parts = x_t[..., self.perm].split(self.part_dims, dim=-1)
         x = torch.cat([lin(p) + self.pe for lin, p in zip(self.part_in, parts)], dim=1)  # (B, 3W, d)
+        if cond.tokens is not None:
+            x = x + cond.tokens
         if known_mask is None:
             known_mask = torch.zeros(B, W, dtype=torch.bool, device=x_t.device)
         x = x + known_mask.float().repeat(1, 3)[..., None] * self.known_emb
         t_emb = self.t_mlp(sinusoid(t, self.cfg.d_model))  # (B, d)
-        for blk, kv in zip(self.blocks, cond):
+        for blk, kv in zip(self.blocks, cond.kv):
             x = blk(x, t_emb, kv)
         tokens = self.ln_f(x).split(W, dim=1)  # 3 x (B, W, d)
         out = torch.cat([lin(tok) for lin, tok in zip(self.part_out, tokens)], dim=-1)
