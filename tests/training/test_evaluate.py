@@ -15,7 +15,7 @@ torch = pytest.importorskip("torch")
 
 from s2m import evaluate as ev
 from s2m.data import compute_stats, save_split, synthetic_split
-from s2m.eval_report import mean_curve, split_takes
+from s2m.eval_report import mean_curve, paired_differences, paired_table, split_takes
 from s2m.model import build_disp_model, build_pose_model
 from s2m.train import load_config
 
@@ -191,7 +191,29 @@ def test_cli_split_writes_tables_figures_and_json_last_line(tmp_path: Path, caps
     text = (out / "eval.md").read_text(encoding="utf-8")
     assert "| b: MLP / Ours (only IMU) |" in text and "Table 3" in text
     assert text.count("| ground truth (mocap) |") == 1  # only as the skating/jitter reference
+    assert "**Paired against a: Ours / Ours (only IMU) (same takes)" in text
+    paired = result["models"]["b: MLP / Ours (only IMU)"]["paired_vs_first"]["mpjpe_legs_cm"]
+    assert paired["n"] == 3 and 0 <= paired["ref_wins"] <= 3 and "paired_vs_first" not in m
     assert (out / "root_error.png").stat().st_size > 0 and (out / "leg_trajectories.png").stat().st_size > 0
+
+
+def test_paired_differences_by_hand() -> None:
+    def result(label: str, legs: list[float], mrpe: list[float]) -> dict:
+        per = [{"name": f"t{i}", "group": "locomotion", "frames": 9, "mpjpe_legs_cm": a, "mpjve_legs_cm_s": 1.0,
+                "mrpe_cm": b} for i, (a, b) in enumerate(zip(legs, mrpe))]  # fmt: skip
+        return {"label": label, "per_take": per}
+
+    ref = result("ours", [10.0, 12.0, 14.0, 9.0], [5.0, 5.0, 5.0, 5.0])
+    other = result("mlp", [11.0, 14.0, 15.0, 8.0], [float("nan")] * 4)
+    other["per_take"] = other["per_take"][::-1]  # matched by take name, not by order
+    d = paired_differences(ref, other)
+    diffs = np.array([1.0, 2.0, 1.0, -1.0])
+    assert d["mpjpe_legs_cm"]["mean"] == pytest.approx(0.75) and d["mpjpe_legs_cm"]["ref_wins"] == 3
+    assert d["mpjpe_legs_cm"]["ci95"] == pytest.approx(1.96 * diffs.std(ddof=1) / 2.0)
+    assert d["mpjve_legs_cm_s"]["mean"] == 0.0 and d["mpjve_legs_cm_s"]["ref_wins"] == 0
+    assert "mrpe_cm" not in d  # the other model has no displacement
+    table = paired_table([ref, other])
+    assert "| mlp | +0.8 +- " in table and "; 3/4 |" in table and table.endswith("| n/a |")
 
 
 def test_split_takes_groups_categories() -> None:

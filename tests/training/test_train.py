@@ -91,6 +91,19 @@ def test_load_config_shipped_files_parse_and_propagate_window(name: str) -> None
     assert cfg.pose.window == cfg.disp.window == cfg.data.window
 
 
+def test_ablation_long_budget_trains_the_shipped_cpu_config() -> None:
+    """run_ablation.sh's long-budget ours (ablation.toml + its overrides) follows cpu.toml's trajectory: the two
+    differ only in validation / checkpoint intervals, time caps and the output folder."""
+    long = load_config(CONFIGS / "ablation.toml", ["train.pose_steps=6000", "train.disp_steps=5000",
+                                                   'train.lr_schedule="cosine"'])  # fmt: skip
+    cpu = load_config(CONFIGS / "cpu.toml")
+    a, b = long.as_dict(), cpu.as_dict()
+    for key in ("eval_interval", "ckpt_interval", "pose_time_limit_s", "disp_time_limit_s", "out_dir"):
+        a["train"].pop(key), b["train"].pop(key)
+    assert a == b
+    assert cpu.pose.cond_tokens and cpu.train.focus_share == 0.5
+
+
 @pytest.mark.parametrize(
     "override",
     ["train.nope=1", "train.lr=fast", "pose.kind=lstm", "pose.window=30", "train.batch_size=true", "pose.d_model=36",

@@ -69,6 +69,45 @@ def markdown_table(results: list[dict[str, Any]], columns: tuple[tuple[str, str]
     )
 
 
+PAIRED_METRICS = (("mpjpe_legs_cm", "MPJPE_legs (cm)"), ("mpjve_legs_cm_s", "MPJVE_legs (cm/s)"),
+                  ("mrpe_cm", "MRPE (cm)"))  # fmt: skip
+
+
+def paired_differences(ref: dict[str, Any], other: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """Per metric, other - ref over the takes both scored: mean, 95 % interval half-width, n, ref's wins.
+
+    The takes are the same for every model, so the per-take difference removes the take-to-take spread that
+    dominates each model's own std; half-width = 1.96 sd / sqrt(n) (normal approximation, n = takes). A win is
+    a take where ref's value is lower. Metrics a model lacks (MRPE without displacement) are left out.
+    """
+    theirs = {p["name"]: p for p in other["per_take"]}
+    out: dict[str, dict[str, float]] = {}
+    for key, _ in PAIRED_METRICS:
+        pairs = [(p[key], theirs[p["name"]][key]) for p in ref["per_take"] if p["name"] in theirs]
+        d = np.array([b - a for a, b in pairs if np.isfinite(a) and np.isfinite(b)], dtype=np.float64)
+        if d.size < 2:
+            continue
+        half = 1.96 * float(d.std(ddof=1)) / float(np.sqrt(d.size))
+        out[key] = {"mean": float(d.mean()), "ci95": half, "n": int(d.size), "ref_wins": int((d > 0).sum())}
+    return out
+
+
+def paired_table(results: list[dict[str, Any]]) -> str:
+    """Every model against the first, take by take (:func:`paired_differences`); empty with one model."""
+    if len(results) < 2:
+        return ""
+    ref = results[0]
+    lines = [f"**Paired against {ref['label']} (same takes): other - first, mean +- 95 % interval; takes where the "
+             "first is better**", "", "| model | " + " | ".join(h for _, h in PAIRED_METRICS) + " |",
+             "|" + "---|" * (len(PAIRED_METRICS) + 1)]  # fmt: skip
+    for r in results[1:]:
+        diff = paired_differences(ref, r)
+        cells = [f"{d['mean']:+.1f} +- {d['ci95']:.1f}; {d['ref_wins']}/{d['n']}" if (d := diff.get(k)) else "n/a"
+                 for k, _ in PAIRED_METRICS]  # fmt: skip
+        lines.append("| " + " | ".join([r["label"], *cells]) + " |")
+    return "\n".join(lines)
+
+
 def group_summaries(result: dict[str, Any]) -> dict[str, dict[str, Summary]]:
     """Category group (locomotion, dance, ...) -> metric -> Summary over that group's takes."""
     groups: dict[str, list[dict[str, Any]]] = {}
@@ -178,9 +217,12 @@ def plot_leg_trajectories(results: list[dict[str, Any]], takes: list[dict[str, A
 
 def json_summary(results: list[dict[str, Any]]) -> dict[str, Any]:
     """Metric summaries (overall and per group) and cost of every model, JSON-ready."""
+    preds = [r for r in results if not r.get("reference_only")]
     return {r["label"]: {"metrics": {k: s.as_dict() for k, s in r["summary"].items()},
                          "groups": {g: {k: s.as_dict() for k, s in gs.items()} for g, gs in group_summaries(r).items()},
-                         "cost": r["cost"], **r.get("meta", {})} for r in results}  # fmt: skip
+                         "cost": r["cost"], **r.get("meta", {}),
+                         **({"paired_vs_first": paired_differences(preds[0], r)} if any(r is q for q in preds[1:]) else {})}
+            for r in results}  # fmt: skip
 
 
 def write_report(results: list[dict[str, Any]], takes: list[dict[str, Any]], fps: float, out: Path,
@@ -193,7 +235,8 @@ def write_report(results: list[dict[str, Any]], takes: list[dict[str, Any]], fps
     preds = [r for r in results if not r.get("reference_only")]  # the mocap row only in the root/motion table
     text = [header, "", markdown_table(preds, POSE_COLUMNS, "Pose accuracy (Table 1 style), mean(std) over takes"),
             "", markdown_table(results, ROOT_COLUMNS, "Root and motion quality (Table 2 style), mean(std) over takes"),
-            "", category_table(preds), "", cost_table(preds), "",
+            "", category_table(preds), "", *([paired_table(preds), ""] if len(preds) > 1 else []),
+            cost_table(preds), "",
             "![accumulated root error](root_error.png)", "", "![leg trajectories](leg_trajectories.png)", ""]  # fmt: skip
     md.write_text("\n".join(text), encoding="utf-8")
     models = [r for r in results if r.get("recs")]
