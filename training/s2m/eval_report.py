@@ -97,8 +97,9 @@ def paired_table(results: list[dict[str, Any]]) -> str:
     if len(results) < 2:
         return ""
     ref = results[0]
-    lines = [f"**Paired against {ref['label']} (same takes): other - first, mean +- 95 % interval; takes where the "
-             "first is better**", "", "| model | " + " | ".join(h for _, h in PAIRED_METRICS) + " |",
+    title = (f"**Paired against {ref['label']} (same takes): other - first, mean +- 95 % interval; takes where the "
+             "first is better**")
+    lines = [title, "", "| model | " + " | ".join(h for _, h in PAIRED_METRICS) + " |",
              "|" + "---|" * (len(PAIRED_METRICS) + 1)]  # fmt: skip
     for r in results[1:]:
         diff = paired_differences(ref, r)
