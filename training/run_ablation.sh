@@ -2,7 +2,7 @@
 # The paper's comparisons (issue 4) on one dataset, with one schedule, then every results table:
 #   Table 1 (pose): ours vs the paper's model vs w/o insole MHA (standard cross-attention) vs MLP and
 #   Transformer regression, at two budgets: POSE_STEPS (all rows) and LONG_STEPS (ours and the two regressors;
-#   the shipped model is the long run's ours);
+#   the long ours is cpu.toml's trajectory, the candidate for the next shipped model);
 #   Table 3 (inputs, per category incl. dance), on the paper's model: full vs only pressure vs only IMU vs
 #   w/o insole MHA;
 #   Table 2 (displacement): ours = IMU-only transformer (MSE + cumsum) vs double integration, MLP, Combined
@@ -22,7 +22,7 @@
 # or DATA=DIR; the evaluation reads it from the runs' configs.
 # Usage: [DATA=DIR] [ABL=runs/abl] [ABL_LONG=runs/abl_long] [POSE_STEPS=2000] [LONG_STEPS=6000]
 #        [DISP_STEPS=5000] [SEEDS="1 2"] [OUT=docs/results] training/run_ablation.sh [--eval-only]
-# About 3.5 h on a 2-core CPU at the default budgets (diffusion ~0.40 s/step, displacement ~14 steps/s).
+# About 3.5 h on a 2-core CPU at the default budgets (diffusion ~0.40-0.44 s/step, displacement ~14 steps/s).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${BIN:-.venv/bin}
@@ -82,7 +82,7 @@ if [[ $EVAL_ONLY == 0 ]]; then
         disp_only "$ABL/disp_seed$seed" --set train.seed=$seed
         disp_only "$ABL/disp_mlp_seed$seed" --set 'disp.kind="mlp"' --set train.seed=$seed
     done
-    train_at "$LONG_STEPS" "$ABL_LONG/ours"  # the shipped model: s2m-export runs/abl_long/ours --int8 ...
+    train_at "$LONG_STEPS" "$ABL_LONG/ours"  # = s2m-train training/configs/cpu.toml (tests/training/test_train.py)
     train_at "$LONG_STEPS" "$ABL_LONG/transformer" --set 'train.stages=["pose"]' --set 'pose.kind="transformer"'
     train_at "$LONG_STEPS" "$ABL_LONG/mlp" --set 'train.stages=["pose"]' --set 'pose.kind="mlp"'
 fi

@@ -106,8 +106,9 @@ def test_describe_names_the_paper_rows(tmp_path: Path) -> None:
     assert ev.TorchReconstructor(write_run(tmp_path / "d", with_disp=False)).describe() == "Ours / no disp"
     ours = write_run(tmp_path / "e", ["pose.cond_tokens=true", "train.focus_share=0.5"], with_disp=False)
     assert ev.TorchReconstructor(ours).describe() == "Ours + insole tokens + focus 0.5 / no disp"
-    focus_mlp = write_run(tmp_path / "f", ["pose.kind=mlp", "pose.mlp_hidden=8", "train.focus_share=0.5"])
-    assert ev.TorchReconstructor(focus_mlp).describe() == "MLP / Ours (only IMU)"  # a regressor has no timesteps
+    focus_mlp = write_run(tmp_path / "f", ["pose.kind=mlp", "pose.mlp_hidden=8", "train.focus_share=0.5",
+                                              "pose.cond_tokens=true"])
+    assert ev.TorchReconstructor(focus_mlp).describe() == "MLP / Ours (only IMU)"  # a regressor ignores both
 
 
 def test_regression_and_double_integration_reconstruct(tmp_path: Path) -> None:

@@ -146,10 +146,11 @@ class TorchReconstructor:
         if self.pose_cfg.inputs != "all":
             pose += f" (only {'IMU' if self.pose_cfg.inputs == 'imu' else 'Pressure'})"
         # beyond the paper: the insole token path and the few-step timestep focus
-        if self.pose_cfg.cond_tokens:
-            pose += " + insole tokens"
-        if isinstance(self.pose, S2MDenoiser) and (focus := self.config["train"].get("focus_share", 0.0)):
-            pose += f" + focus {focus:g}"
+        if isinstance(self.pose, S2MDenoiser):  # (a regressor's config may carry them: it ignores them)
+            if self.pose_cfg.cond_tokens:
+                pose += " + insole tokens"
+            if focus := self.config["train"].get("focus_share", 0.0):
+                pose += f" + focus {focus:g}"
         if self.pose_cfg.combined_disp:
             return f"{pose} / Combined"
         d = self.disp_cfg
