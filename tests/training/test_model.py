@@ -246,9 +246,10 @@ def test_compute_stats_yaw_symmetric_and_degenerate_root() -> None:
     torch.testing.assert_close(st.denorm_joints(st.norm_joints(x)), x)
 
 
-def test_s2m_overfits_one_batch() -> None:
+@pytest.mark.parametrize("cond_tokens", [False, True])
+def test_s2m_overfits_one_batch(cond_tokens: bool) -> None:
     torch.manual_seed(0)
-    model = S2MDenoiser(PoseConfig(**{**SMALL, "d_model": 64, "d_ff": 128}))
+    model = S2MDenoiser(PoseConfig(**{**SMALL, "d_model": 64, "d_ff": 128}, cond_tokens=cond_tokens))
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     x0, _, ins = _inputs(4)
     t = torch.full((B,), 50)
