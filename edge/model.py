@@ -207,6 +207,11 @@ class Normalization:
         """(..., 50) raw model channels (edge.window layout) -> normalised."""
         return np.asarray(standardize(x, self.insole_mean, self.insole_std), dtype=np.float32)
 
+    def norm_joints(self, joints_m: np.ndarray) -> np.ndarray:
+        """(..., 22, 3) root-relative joint positions, m -> (..., 66) normalised."""
+        flat = joints_m.reshape(*joints_m.shape[:-2], 3 * NUM_JOINTS)
+        return np.asarray(standardize(flat, self.joints_mean, self.joints_std), dtype=np.float32)
+
     def denorm_joints(self, x: np.ndarray) -> np.ndarray:
         """(..., 66) normalised -> (..., 22, 3) root-relative joint positions, m."""
         j = np.asarray(destandardize(x, self.joints_mean, self.joints_std), dtype=np.float32)
@@ -289,6 +294,8 @@ class PoseModel:
         self.alpha_bar = np.asarray(manifest.raw["diffusion"]["alpha_bar"], dtype=np.float64)  # (T,)
         self.timesteps = ddim_timesteps(len(self.alpha_bar), cfg.steps)
         self.disp_channels = [int(c) for c in manifest.raw["disp_input_channels"]]  # 12 IMU channels
+        # Trained on windows turned to their feet's heading (edge.model_frame); older manifests lack the key.
+        self.canonical_heading = bool(manifest.raw.get("canonical_heading", False))
         rng = np.random.default_rng(cfg.noise_seed)
         self.noise = rng.standard_normal((self.window_frames, self.state_dim)).astype(
             np.float32

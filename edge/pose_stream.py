@@ -12,6 +12,10 @@ displacements are summed as they are, with no rotation: the trajectory shares th
 frame takes the displacement of the window it is emitted from. The trajectory starts at x = y = 0 with the
 lowest joint of the first pose on the floor (z = 0).
 
+Heading-canonical models (manifest ``canonical_heading``, :mod:`edge.model_frame`): each window's world
+accelerations are turned by minus the window's mean foot heading before the model, its joints and
+displacements turned back after; the history is kept in the world frame and turned into each window's frame.
+
 Determinism: the sampler starts every hop from the same fixed noise x_T (``model.noise_seed``), so a replay
 gives bit-identical poses. Time comes from the windows' device times (STYLE R9); no clock is read here.
 """
@@ -23,9 +27,10 @@ import logging
 import numpy as np
 
 from edge.model import PoseModel
+from edge.model_frame import foot_heading_rad, rotate_model_channels, rotate_z, window_heading_rad
 from edge.pose import PoseFrame
 from edge.skeleton import JOINT_INDEX
-from edge.window import IX_CONTACT, SL_GYRO, InsoleWindow
+from edge.window import IX_CONTACT, SL_GYRO, SL_QUAT, InsoleWindow
 
 log = logging.getLogger(__name__)
 
@@ -49,7 +54,7 @@ class StreamingPoseEstimator:
 
     def reset(self) -> None:
         """Forget the history, the trajectory and the counters."""
-        self._prev_x0: np.ndarray | None = None  # (W, D) normalised x0 of the last window
+        self._prev_x0: np.ndarray | None = None  # (W, D) normalised x0 of the last window, world frame
         self._prev_t_s = np.zeros(0)  # (W,) device times of the last window, s
         self._last_emit_t_s = -np.inf  # device time of the newest emitted pose, s
         self._last_index = -1  # index of the newest emitted pose
@@ -102,13 +107,21 @@ class StreamingPoseEstimator:
         if self._prev_x0 is not None and abs(t_s[-1] - self._prev_t_s[-1]) < 0.5 / self.rate_hz:
             return []
         H, known_x0 = self._history(t_s)
-        ins = self.model.norm.norm_insole(window.model_channels())  # (W, 50)
+        channels = window.model_channels()  # (W, 50)
+        heading = 0.0
+        if self.model.canonical_heading:
+            heading = float(window_heading_rad(foot_heading_rad(window.feet[:, :, SL_QUAT])))
+            channels = rotate_model_channels(channels, -heading)
+            known_x0 = self._turn(known_x0, -heading)
+        ins = self.model.norm.norm_insole(channels)
         x0 = self.model.sample(
             ins, np.arange(W) < H, known_x0
         )  # (W, D) normalised, = known_x0 on known frames
         disp_m = self.model.norm.denorm_disp(self.model.displacement(ins)).astype(
             np.float64
         )  # (W, 3) m/frame
+        if heading:
+            x0, disp_m = self._turn(x0, heading), rotate_z(disp_m, heading)
         joints_rel_m = self.model.norm.denorm_joints(x0)  # (W, 22, 3) root-relative, m
         joints_rel_m[:, 0] = 0.0  # the representation's root is the origin by definition
         if self._root_m is None:  # very first window: start on the floor at the origin
@@ -118,6 +131,11 @@ class StreamingPoseEstimator:
         self._prev_x0, self._prev_t_s = x0, t_s
         self.windows_run += 1
         return frames
+
+    def _turn(self, x_norm: np.ndarray, angle_rad: float) -> np.ndarray:
+        """(W, D) normalised joints turned about Z by angle (in metres: exact for any normalisation)."""
+        norm = self.model.norm
+        return norm.norm_joints(rotate_z(norm.denorm_joints(x_norm), angle_rad))
 
     def _emit(self, window: InsoleWindow, joints_rel_m: np.ndarray, disp_m: np.ndarray, start: int,
               stop: int) -> list[PoseFrame]:  # fmt: skip

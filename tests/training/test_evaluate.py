@@ -291,3 +291,22 @@ def test_bundled_model_keeps_cadence_on_the_real_walks(tmp_path: Path) -> None:
             assert abs(res["cadence_err_pct"]) <= 5.0 and abs(res["step_time_err_pct"]) <= 5.0, (finish, res)
             if finish is not None:
                 assert res["pass"] and res["phantom_strikes"] == 0, res
+
+
+def test_heading_frame_reconstruction_turns_with_the_insole_world(tmp_path: Path) -> None:
+    """Offline inpainting of a data.canonical_heading run: turning the insole world (acc x/y, foot headings)
+    turns poses and root path with it; without headings it refuses."""
+    from edge.model_frame import rotate_model_channels, rotate_z
+
+    recon = ev.TorchReconstructor(write_run(tmp_path / "h", ["data.canonical_heading=true"]))
+    assert "heading frame" in recon.label
+    split = synthetic_split(1, 30, 5)
+    ins, head = split.insole, split.foot_heading
+    assert head is not None
+    with pytest.raises(ev.EvaluationError, match="foot headings"):
+        recon.reconstruct([ins])
+    base = recon.reconstruct([ins], [head])[0]
+    turned = recon.reconstruct([rotate_model_channels(ins, 0.8).astype(np.float32)], [head + 0.8])[0]
+    np.testing.assert_allclose(turned.joints_m, rotate_z(base.joints_m, 0.8), atol=2e-4)
+    assert base.root_disp_m is not None and turned.root_disp_m is not None
+    np.testing.assert_allclose(turned.root_disp_m, rotate_z(base.root_disp_m, 0.8), atol=2e-5)

@@ -126,6 +126,21 @@ def test_export_cond_tokens_model_round_trips_through_the_runtime(tmp_path: Path
     assert np.abs(out - ref).max() <= FLOAT_TOLERANCE * np.abs(ref).max()
 
 
+def test_export_heading_frame_flag_reaches_the_runtime_and_must_match(tmp_path: Path,
+                                                                     caplog: pytest.LogCaptureFixture) -> None:
+    """data.canonical_heading is a property of the model: the manifest carries it to edge.pose_stream, and a
+    displacement checkpoint trained the other way is refused (the runtime turns both models' windows)."""
+    write_tiny_checkpoints(tmp_path / "ckpt", seed=3, overrides=("data.canonical_heading=true",))
+    args = ["--steps", "1", "--hop", "3", "--lookahead", "0", "--parity-windows", "1"]
+    assert main([str(tmp_path / "ckpt"), "--out", str(tmp_path / "m"), *args]) == 0
+    assert PoseModel(load_manifest(tmp_path / "m"), TINY_RUN).canonical_heading
+    ck = load_checkpoint(tmp_path / "ckpt" / "disp_best.pt")
+    ck["config"]["data"]["canonical_heading"] = False
+    save_checkpoint(tmp_path / "ckpt" / "disp_best.pt", ck)
+    assert main([str(tmp_path / "ckpt"), "--out", str(tmp_path / "m2"), *args]) != 0
+    assert "trained without data.canonical_heading" in caplog.text and not (tmp_path / "m2").exists()
+
+
 def test_export_mismatched_norm_stats_raise(tmp_path: Path) -> None:
     write_tiny_checkpoints(tmp_path / "ckpt")
     ck = load_checkpoint(tmp_path / "ckpt" / "disp_best.pt")

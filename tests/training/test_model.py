@@ -12,7 +12,7 @@ torch = pytest.importorskip("torch")
 
 
 from s2m.baselines import GRAVITY_M_S2, double_integration
-from s2m.data import ACC_XY, compute_stats, synthetic_split, yaw_rotate
+from s2m.data import ACC_XY, DataConfig, compute_stats, synthetic_split, to_model_frame, yaw_rotate
 from s2m.model import (
     DISP_INPUTS,
     IMU_CHANNELS,
@@ -282,3 +282,23 @@ def test_history_mask_is_a_prefix_of_bounded_length() -> None:
     h = m.sum(1)
     assert torch.all((h >= 1) & (h <= 5)) and torch.equal(m, torch.arange(W)[None] < h[:, None])
     assert not history_mask(64, W, 0.0, 5, g).any()
+
+
+def test_heading_frame_batches_do_not_depend_on_the_world_yaw() -> None:
+    """data.canonical_heading: a window and the same window turned by any yaw reach the model identically."""
+    split = synthetic_split(2, 40, 6)
+    assert split.foot_heading is not None
+    batch = {"insole": torch.from_numpy(split.insole[None, :W]), "joints": torch.from_numpy(split.joints[None, :W]),
+             "root_disp": torch.from_numpy(split.root_disp[None, :W]),
+             "foot_heading": torch.from_numpy(split.foot_heading[None, :W])}  # fmt: skip
+    cfg = DataConfig(source="synthetic", canonical_heading=True)
+    seen = to_model_frame(batch, cfg, None)
+    for yaw in (1.0, -2.5):
+        turned = to_model_frame(yaw_rotate(batch, torch.tensor([yaw])), cfg, torch.Generator().manual_seed(0))
+        for k in ("insole", "joints", "root_disp"):
+            torch.testing.assert_close(turned[k], seen[k], atol=1e-5, rtol=0)
+    # the default random yaw does change what the model sees; without headings the heading frame refuses
+    g = torch.Generator().manual_seed(0)
+    assert not torch.allclose(to_model_frame(batch, DataConfig(source="synthetic"), g)["joints"], batch["joints"])
+    with pytest.raises(ConfigError, match="foot_heading"):
+        to_model_frame({k: v for k, v in batch.items() if k != "foot_heading"}, cfg, None)

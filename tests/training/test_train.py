@@ -263,3 +263,31 @@ def test_time_limit_stops_stage_early_with_checkpoint(data_dir: Path, tmp_path: 
     summary = run(tiny_config(data_dir, tmp_path, pose_steps=50, stages=["pose"], pose_time_limit_s=1e-9))
     assert summary[0]["steps"] == 1 and load_checkpoint(tmp_path / "pose.pt")["step"] == 1
     assert '"time_limit"' in (tmp_path / "log.jsonl").read_text()
+
+
+def test_foot_heading_is_optional_validated_and_windowed(tmp_path: Path) -> None:
+    arrays = write_random_split(tmp_path / "s.npz", 4)
+    assert load_split(tmp_path / "s.npz").foot_heading is None  # datasets before synth_v4h
+    heading = np.random.default_rng(0).uniform(-3, 3, (len(arrays["insole"]), 2)).astype(np.float32)
+    np.savez(tmp_path / "h.npz", **arrays, foot_heading=heading)
+    split = load_split(tmp_path / "h.npz")
+    b = WindowDataset(split, 30, 5).batch(torch.tensor([9]))
+    np.testing.assert_array_equal(b["foot_heading"][0].numpy(), heading[70:100])
+    np.savez(tmp_path / "bad.npz", **arrays, foot_heading=heading[:, :1])
+    with pytest.raises(FormatError, match="foot_heading"):
+        load_split(tmp_path / "bad.npz")
+
+
+def test_heading_frame_training_runs_and_needs_foot_heading(data_dir: Path, tmp_path: Path) -> None:
+    args = [str(CONFIGS / "smoke.toml"), "--set", "data.source=npz", "--set", "data.window=16",
+            "--set", "train.pose_steps=3", "--set", "train.disp_steps=3", "--set", "data.canonical_heading=true"]
+    assert main([*args, "--out", str(tmp_path / "no"), "--set", f"data.dir={data_dir}"]) == 2  # no headings
+    with_heading = tmp_path / "data"
+    with_heading.mkdir()
+    for name, seed, lengths in (("train", 0, TAKE_LENGTHS), ("val", 1, (40, 40))):
+        arrays = write_random_split(with_heading / f"{name}.npz", seed, lengths)
+        heading = np.random.default_rng(seed).uniform(-3, 3, (len(arrays["insole"]), 2)).astype(np.float32)
+        np.savez(with_heading / f"{name}.npz", **arrays, foot_heading=heading)
+    assert main([*args, "--out", str(tmp_path / "yes"), "--set", f"data.dir={with_heading}"]) == 0
+    ck = torch.load(tmp_path / "yes" / "pose.pt", weights_only=False)
+    assert ck["config"]["data"]["canonical_heading"] is True

@@ -5,6 +5,8 @@ One npz per split (``train.npz``, ``val.npz``, ``test.npz``), 30 Hz, all takes c
     joints (F, 22, 3) float32   root-relative joint positions, m, runtime world frame (Z up, X forward, Y left)
     root_disp (F, 3) float32    root displacement from the previous frame, m, same frame (0 at each take start)
     take_start (K,) int64       first frame of each take; take_subject / take_category / take_name (K,) str
+    foot_heading (F, 2) float32 each foot's AHRS heading, rad (optional: datasets before synth_v4h lack it;
+                                data.canonical_heading needs it)
 Windows never straddle two takes. Normalisation statistics are computed on the train split and stored in
 every checkpoint (:meth:`NormStats.state_dict`).
 """
@@ -22,15 +24,12 @@ from torch import Tensor
 
 from edge.errors import ConfigError, FormatError
 from edge.model import destandardize, standardize
+from edge.model_frame import MODEL_ACC_XY as ACC_XY
+from edge.model_frame import window_heading_rad
 from edge.skeleton import NUM_JOINTS
-from edge.window import MODEL_CHANNELS_PER_FOOT, SL_ACC_WORLD
+from edge.window import MODEL_CHANNELS_PER_FOOT
 
 INSOLE_CHANNELS = 2 * MODEL_CHANNELS_PER_FOOT
-# x, y channels of the world-frame acceleration of each foot (rotate with yaw; gyro is foot-frame).
-ACC_XY: tuple[tuple[int, int], ...] = tuple(
-    (f * MODEL_CHANNELS_PER_FOOT + SL_ACC_WORLD.start, f * MODEL_CHANNELS_PER_FOOT + SL_ACC_WORLD.start + 1)
-    for f in (0, 1)
-)
 # Where s2m-dataset writes and every training/eval command reads by default. Versioned: a dataset built by
 # other synthesis code gets a new name, so runs trained on an older one keep pointing at it (their config
 # stores data.dir). synth_v1: before the support-contact force model; synth_v2 (commit 611af95): before
@@ -51,6 +50,9 @@ class DataConfig:
     stride: int = 1  # train window hop, frames
     val_stride: int = 50  # validation window hop, frames
     yaw_augment: bool = True  # random rotation about world Z per training window
+    # Beyond the paper: every window turned to its feet's mean heading (edge.model_frame), in training, in
+    # validation and on the Pi; replaces yaw_augment. Needs a split with foot_heading.
+    canonical_heading: bool = False
     synthetic_takes: int = 8  # source = synthetic only: takes per split
     synthetic_frames: int = 600  # source = synthetic only: frames per take
 
@@ -73,6 +75,7 @@ class Split:
     take_subject: np.ndarray
     take_category: np.ndarray
     take_name: np.ndarray
+    foot_heading: np.ndarray | None = None
     origin: str = "<memory>"
 
     def __post_init__(self) -> None:
@@ -84,6 +87,9 @@ class Split:
                 raise FormatError(f"{self.origin}: {name} is {a.dtype} {a.shape}: expected float32 {shape}")
             if not np.isfinite(a).all():
                 raise FormatError(f"{self.origin}: {name} has non-finite values")
+        fh = self.foot_heading
+        if fh is not None and (fh.shape != (n, 2) or fh.dtype != np.float32 or not np.isfinite(fh).all()):
+            raise FormatError(f"{self.origin}: foot_heading is {fh.dtype} {fh.shape}: expected finite float32 ({n}, 2)")
         ts, k = self.take_start, self.take_start.shape[0]
         if ts.ndim != 1 or k == 0 or not np.issubdtype(ts.dtype, np.integer):
             raise FormatError(f"{self.origin}: take_start is {ts.dtype} {ts.shape}: expected int64 (K,), K >= 1")
@@ -101,13 +107,14 @@ class Split:
 def load_split(path: str | Path) -> Split:
     """Read one split npz. Raises FormatError on a missing file, missing array or bad shape/dtype."""
     p = Path(path)
+    optional = {"foot_heading"}
     names = [f.name for f in fields(Split) if f.name != "origin"]
     try:
         with np.load(p, allow_pickle=False) as z:
-            missing = [k for k in names if k not in z.files]
+            missing = [k for k in names if k not in z.files and k not in optional]
             if missing:
                 raise FormatError(f"{p}: missing arrays {missing} (has {sorted(z.files)})")
-            arrays = {k: z[k] for k in names}
+            arrays = {k: z[k] for k in names if k in z.files}
     except OSError as e:
         raise FormatError(f"cannot read split {p}: {e}") from e
     arrays["take_start"] = arrays["take_start"].astype(np.int64)
@@ -116,7 +123,8 @@ def load_split(path: str | Path) -> Split:
 
 def save_split(path: str | Path, split: Split) -> None:
     """Write a split in the npz format (used for synthetic data and tests)."""
-    np.savez(path, **{f.name: getattr(split, f.name) for f in fields(Split) if f.name != "origin"})
+    arrays = {f.name: getattr(split, f.name) for f in fields(Split) if f.name != "origin"}
+    np.savez(path, **{k: v for k, v in arrays.items() if v is not None})
 
 
 def window_starts(take_start: np.ndarray, n_frames: int, window: int, stride: int) -> np.ndarray:
@@ -127,7 +135,8 @@ def window_starts(take_start: np.ndarray, n_frames: int, window: int, stride: in
 
 
 class WindowDataset(torch.utils.data.Dataset):
-    """Windows of one split. Item i -> dict insole (W, 50), joints (W, 22, 3), root_disp (W, 3) float32."""
+    """Windows of one split. Item i -> dict insole (W, 50), joints (W, 22, 3), root_disp (W, 3) float32
+    [, foot_heading (W, 2) rad when the split has it]."""
 
     def __init__(self, split: Split, window: int, stride: int) -> None:
         self.window = window
@@ -137,6 +146,8 @@ class WindowDataset(torch.utils.data.Dataset):
             "joints": torch.from_numpy(split.joints),
             "root_disp": torch.from_numpy(split.root_disp),
         }
+        if split.foot_heading is not None:
+            self.arrays["foot_heading"] = torch.from_numpy(split.foot_heading)
 
     def __len__(self) -> int:
         return int(self.starts.shape[0])
@@ -243,7 +254,24 @@ def yaw_rotate(batch: dict[str, Tensor], angle: Tensor) -> dict[str, Tensor]:
     d[..., 0], d[..., 1] = rot(batch["root_disp"][..., 0], batch["root_disp"][..., 1])
     for a, b in ACC_XY:
         ins[..., a], ins[..., b] = rot(batch["insole"][..., a], batch["insole"][..., b])
+    if "foot_heading" in out:
+        out["foot_heading"] = batch["foot_heading"] + angle[:, None, None]
     return out
+
+
+def to_model_frame(batch: dict[str, Tensor], cfg: DataConfig, g: torch.Generator | None) -> dict[str, Tensor]:
+    """A raw batch in the frame the model sees: turned to its heading (``cfg.canonical_heading``, see
+    edge.model_frame), else by a random yaw when ``g`` is given and ``cfg.yaw_augment`` (training), else as is."""
+    if cfg.canonical_heading:
+        if "foot_heading" not in batch:
+            raise ConfigError(f"data.canonical_heading needs foot_heading in the split ({cfg.dir}): rebuild it "
+                              "with s2m-dataset")  # fmt: skip
+        heading = window_heading_rad(batch["foot_heading"].cpu().numpy())  # (B,)
+        return yaw_rotate(batch, torch.from_numpy(-heading).float().to(batch["insole"].device))
+    if g is not None and cfg.yaw_augment:
+        B = batch["insole"].shape[0]
+        return yaw_rotate(batch, torch.rand(B, generator=g, device=g.device) * (2 * math.pi))
+    return batch
 
 
 def prepare(raw: dict[str, Tensor], stats: NormStats, combined: bool) -> tuple[Tensor, Tensor, Tensor]:
@@ -290,11 +318,12 @@ def synthetic_split(n_takes: int, frames: int, seed: int) -> Split:
             ins[:, o + 19 : o + 22] = np.cos(ph + off)[:, None] * np.array([10.0, 120.0, 5.0]) * (0.2 + speed)
             ins[:, o + 22], ins[:, o + 23], ins[:, o + 24] = 300 * load, 0.3 * np.cos(ph + off), 0.05 * load
         ins += rng.normal(0.0, 0.01, ins.shape)
-        takes.append((ins, joints, disp))
-    cat = [np.concatenate([tk[i] for tk in takes]).astype(np.float32) for i in range(3)]
+        toe_out = np.array([0.12, -0.12]) + 0.05 * np.sin(ph)[:, None]  # left foot turned left, right right
+        takes.append((ins, joints, disp, heading + toe_out))
+    cat = [np.concatenate([tk[i] for tk in takes]).astype(np.float32) for i in range(4)]
     names = np.array([f"take{i:03d}" for i in range(n_takes)])
     return Split(
         cat[0], cat[1], cat[2], np.arange(n_takes, dtype=np.int64) * frames,
         np.array([f"S{i % 3}" for i in range(n_takes)]), np.array(["synthetic"] * n_takes), names,
-        origin=f"synthetic(seed={seed})",
+        foot_heading=cat[3], origin=f"synthetic(seed={seed})",
     )  # fmt: skip

@@ -8,6 +8,7 @@ Output (one npz per split, arrays at ``rate_hz``, takes concatenated; the format
     insole (F, 50) float32   per foot 25 channels (window.py layout), left then right
     joints (F, 22, 3) float32 root-relative joint positions, m, runtime world frame (Z up, X fwd, Y left)
     root_disp (F, 3) float32 root displacement since the previous frame, m, same frame (0 on a take's 1st)
+    foot_heading (F, 2) float32 each foot's AHRS heading, rad, same frame (edge.model_frame.foot_heading_rad)
     take_start (K,) int64, take_subject / take_category / take_name (K,) str, take_mass_kg (K,) float32
 
 Frames: mocap is Y-up with +Z forward and X left; the runtime world is Z up, X forward, Y left; so
@@ -31,6 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from edge.config import EdgeConfig
+from edge.model_frame import foot_heading_rad
 from edge.moticon_export import read_moticon_export
 from edge.run import Pipeline
 from edge.samples import InsoleSample
@@ -80,18 +82,11 @@ class TakeArrays:
     insole: np.ndarray  # (F, 50)
     joints: np.ndarray  # (F, 22, 3) root-relative
     root_disp: np.ndarray  # (F, 3)
+    foot_heading: np.ndarray  # (F, 2) rad
 
 
 def _heading(vec_xy: np.ndarray) -> np.ndarray:
     return np.arctan2(vec_xy[..., 1], vec_xy[..., 0])
-
-
-def _quat_heading(quat_wxyz: np.ndarray) -> np.ndarray:
-    """(F,) heading (rad) of each foot's X axis in the world, from (F, 4) quaternions."""
-    w, x, y, z = (quat_wxyz[..., i] for i in range(4))
-    fx = 1 - 2 * (y * y + z * z)
-    fy = 2 * (x * y + w * z)
-    return np.arctan2(fy, fx)
 
 
 def _rotate_z(v: np.ndarray, angle: float) -> np.ndarray:
@@ -134,7 +129,7 @@ def align_take(clip: MotionClip, t_s: np.ndarray, feet: np.ndarray, stale: np.nd
     offsets = []
     for foot, (ankle, toe) in enumerate((("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToeBase"))):
         mocap_heading = _heading(pos[:, JOINT_INDEX[toe], :2] - pos[:, JOINT_INDEX[ankle], :2])
-        runtime_heading = _quat_heading(feet[:, foot, SL_QUAT])
+        runtime_heading = foot_heading_rad(feet[:, foot, SL_QUAT])
         offsets.append(runtime_heading - mocap_heading)
     d = np.concatenate(offsets)
     offset = float(np.arctan2(np.sin(d).mean(), np.cos(d).mean()))
@@ -146,6 +141,7 @@ def align_take(clip: MotionClip, t_s: np.ndarray, feet: np.ndarray, stale: np.nd
         name=clip.name, subject=clip.subject, category=clip.category, mass_kg=0.0,
         insole=feet[:, :, :25].reshape(len(t_s), 50).astype(np.float32),
         joints=(pos - root[:, None, :]).astype(np.float32), root_disp=disp.astype(np.float32),
+        foot_heading=foot_heading_rad(feet[:, :, SL_QUAT]).astype(np.float32),
     )  # fmt: skip
 
 
@@ -194,6 +190,7 @@ def save_split(takes: list[TakeArrays], path: Path) -> None:
         insole=np.concatenate([t.insole for t in takes]),
         joints=np.concatenate([t.joints for t in takes]),
         root_disp=np.concatenate([t.root_disp for t in takes]),
+        foot_heading=np.concatenate([t.foot_heading for t in takes]),
         take_start=starts,
         take_subject=np.array([t.subject for t in takes]),
         take_category=np.array([t.category for t in takes]),

@@ -35,6 +35,8 @@ def split_takes(split: Split, limit: int | None) -> list[dict[str, Any]]:
         takes.append({"name": str(split.take_name[k]), "subject": str(split.take_subject[k]), "category": cat,
                       "group": group, "insole": split.insole[a:b], "joints": split.joints[a:b],
                       "root_disp": split.root_disp[a:b]})  # fmt: skip
+        if split.foot_heading is not None:
+            takes[-1]["foot_heading"] = split.foot_heading[a:b]
     return takes[:limit]
 
 

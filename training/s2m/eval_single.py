@@ -16,7 +16,8 @@ import numpy as np
 
 from edge.config import EdgeConfig
 from edge.errors import EdgeError
-from edge.window import IX_FORCE
+from edge.model_frame import foot_heading_rad
+from edge.window import IX_FORCE, SL_QUAT
 from s2m.metrics import cadence_spm, heel_strikes_s, match_offsets_s, step_times_s, take_metrics
 
 if TYPE_CHECKING:
@@ -41,14 +42,14 @@ def reconstruct_clip(bvh: Path, recon: TakeReconstructor, seed: int = 0) -> dict
         take = align_take(clip, *runtime_frames(export, EdgeConfig()))
     if take is None:
         raise RecordingError(f"{bvh}: fewer than 10 frames with both insoles after the runtime pipeline")
-    r = recon.reconstruct([take.insole])[0]
+    r = recon.reconstruct([take.insole], [take.foot_heading])[0]
     metrics = take_metrics(r.joints_m, take.joints, r.root_disp_m, take.root_disp, take.insole, recon.fps)
     return {"clip": str(bvh), "frames": len(take.insole), "model": recon.label, **metrics}
 
 
-def moticon_take(path: Path) -> tuple[np.ndarray, float]:
-    """Real OpenGo export through the runtime: (F, 50) insole frames with both feet present, and the file
-    time (s) of the first kept frame."""
+def moticon_take(path: Path) -> tuple[np.ndarray, float, np.ndarray]:
+    """Real OpenGo export through the runtime: (F, 50) insole frames with both feet present, the file
+    time (s) of the first kept frame, and (F, 2) each foot's AHRS heading, rad."""
     from s2m.dataset import runtime_frames
 
     t, feet, stale = runtime_frames(path, EdgeConfig())
@@ -56,7 +57,8 @@ def moticon_take(path: Path) -> tuple[np.ndarray, float]:
     if both.sum() < 10:
         raise RecordingError(f"{path}: fewer than 10 frames with both insoles")
     first, last = int(np.argmax(both)), len(both) - int(np.argmax(both[::-1]))
-    return feet[first:last, :, :25].reshape(last - first, 50).astype(np.float32), float(t[first])
+    insole = feet[first:last, :, :25].reshape(last - first, 50).astype(np.float32)
+    return insole, float(t[first]), foot_heading_rad(feet[first:last, :, SL_QUAT]).astype(np.float32)
 
 
 def force_landings_s(insole: np.ndarray, fps: float, threshold_n: float = 30.0, min_unloaded_s: float = 0.15
@@ -86,8 +88,8 @@ def gait_check(path: Path, recon: TakeReconstructor, out: Path, tolerance: float
     from edge.moticon_export import read_moticon_export
     from edge.samples import STEP_LEFT_HEEL_STRIKE, STEP_RIGHT_HEEL_STRIKE
 
-    insole, t0 = moticon_take(path)
-    r = recon.reconstruct([insole])[0]
+    insole, t0, heading = moticon_take(path)
+    r = recon.reconstruct([insole], [heading])[0]
     events = read_moticon_export(path).step_events
     ref = [np.array([e.t_s for e in events if e.code == c]) for c in (STEP_LEFT_HEEL_STRIKE, STEP_RIGHT_HEEL_STRIKE)]
     det = [s + t0 for s in heel_strikes_s(r.joints_m, recon.fps)]

@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from edge.errors import EdgeError
+from edge.model_frame import rotate_model_channels, rotate_z, window_heading_rad
 from s2m.baselines import double_integration
 from s2m.data import DEFAULT_DATASET_DIR, NormStats, load_split
 from s2m.eval_report import ground_truth_row, split_takes, summary_of
@@ -77,14 +78,18 @@ class Reconstruction:
 
 
 class TakeReconstructor(Protocol):
-    """Anything that turns whole takes of raw insole frames (F, 50) at ``fps`` into reconstructions."""
+    """Anything that turns whole takes of raw insole frames (F, 50) at ``fps`` into reconstructions.
+
+    ``headings``: per take (F, 2) foot AHRS headings, rad (the split's foot_heading); a heading-canonical
+    model (edge.model_frame) needs them, the others ignore them."""
 
     label: str
     window: int
     fps: float
     windows_run: int  # model windows run so far (cost accounting)
 
-    def reconstruct(self, insoles: Sequence[np.ndarray]) -> list[Reconstruction]: ...
+    def reconstruct(self, insoles: Sequence[np.ndarray],
+                    headings: Sequence[np.ndarray] | None = None) -> list[Reconstruction]: ...  # fmt: skip
 
 
 def window_plan(n_frames: int, window: int, history: int) -> list[tuple[int, int]]:
@@ -138,6 +143,7 @@ class TorchReconstructor:
             if self.disp is not None:
                 self.disp.load_state_dict(dk["model"])
                 self.disp.eval()
+        self.canonical_heading = bool(self.config["data"].get("canonical_heading", False))
         self.label = f"{run_dir.name}: {self.describe()}"
 
     def describe(self) -> str:
@@ -151,6 +157,8 @@ class TorchReconstructor:
                 pose += " + insole tokens"
             if focus := self.config["train"].get("focus_share", 0.0):
                 pose += f" + focus {focus:g}"
+            if self.config["data"].get("canonical_heading", False):
+                pose += " + heading frame"
         if self.pose_cfg.combined_disp:
             return f"{pose} / Combined"
         d = self.disp_cfg
@@ -189,13 +197,36 @@ class TorchReconstructor:
         ]
         return x, self.disp_stats.denorm_disp(self.disp(d_ins)).numpy()
 
-    def reconstruct(self, insoles: Sequence[np.ndarray]) -> list[Reconstruction]:
+    def _turn(self, x: torch.Tensor, angle_rad: np.ndarray) -> torch.Tensor:
+        """(B, W, D) normalised pose state turned about Z by angle (B,) rad, in metres (and m/frame)."""
+        j = rotate_z(self.stats.denorm_joints(x[..., :POSE_DIM]).numpy(), angle_rad)
+        out = [self.stats.norm_joints(torch.from_numpy(j))]
+        if self.pose_cfg.combined_disp:
+            d = rotate_z(self.stats.denorm_disp(x[..., POSE_DIM:]).numpy(), angle_rad)
+            out.append(self.stats.norm_disp(torch.from_numpy(d)))
+        return torch.cat(out, -1).float()
+
+    def _canonical_windows(self, ins_raw: np.ndarray, heading_raw: np.ndarray, known: torch.Tensor,
+                           known_x0: torch.Tensor, noise: torch.Tensor) -> tuple[torch.Tensor, np.ndarray | None]:  # fmt: skip
+        """:meth:`_windows` in each window's heading frame; history in and results out in the world frame."""
+        angle = window_heading_rad(heading_raw)  # (B,)
+        x, d = self._windows(rotate_model_channels(ins_raw, -angle).astype(np.float32), known,
+                             self._turn(known_x0, -angle), noise)  # fmt: skip
+        return self._turn(x, angle), None if d is None else rotate_z(d, angle).astype(np.float32)
+
+    def reconstruct(self, insoles: Sequence[np.ndarray],
+                    headings: Sequence[np.ndarray] | None = None) -> list[Reconstruction]:  # fmt: skip
         """Reconstruct whole takes; the n-th windows of all takes run as one batch (takes are independent)."""
         W, D = self.window, self.pose_cfg.state_dim
+        if self.canonical_heading and headings is None:
+            raise EvaluationError(f"{self.label}: a heading-frame model needs the takes' foot headings")
         plans = [window_plan(len(x), W, self.history) for x in insoles]
-        padded = [
-            np.pad(x, ((0, max(0, W - len(x))), (0, 0)), mode="edge").astype(np.float32) for x in insoles
-        ]
+
+        def pad(x: np.ndarray) -> np.ndarray:
+            return np.pad(x, ((0, max(0, W - len(x))), (0, 0)), mode="edge").astype(np.float32)
+
+        padded = [pad(x) for x in insoles]
+        padded_h = [pad(h) for h in headings] if headings is not None else None
         state = [torch.zeros(len(p), D) for p in padded]
         disp = [np.zeros((len(p), 3), np.float32) for p in padded]
         for n in range(max(len(p) for p in plans)):
@@ -205,9 +236,14 @@ class TorchReconstructor:
                 chunk = active[c : c + BATCH_WINDOWS]
                 se = [plans[i][n] for i in chunk]
                 known = torch.arange(W)[None, :] < torch.tensor([k for _, k in se])[:, None]
-                x, d = self._windows(np.stack([padded[i][s : s + W] for i, (s, _) in zip(chunk, se)]), known,
-                                     torch.stack([state[i][s : s + W] for i, (s, _) in zip(chunk, se)]),
-                                     torch.stack([self._noise(i, n) for i in chunk]))  # fmt: skip
+                args = (np.stack([padded[i][s : s + W] for i, (s, _) in zip(chunk, se)]), known,
+                        torch.stack([state[i][s : s + W] for i, (s, _) in zip(chunk, se)]),
+                        torch.stack([self._noise(i, n) for i in chunk]))  # fmt: skip
+                if self.canonical_heading and padded_h is not None:
+                    h = np.stack([padded_h[i][s : s + W] for i, (s, _) in zip(chunk, se)])
+                    x, d = self._canonical_windows(args[0], h, *args[1:])
+                else:
+                    x, d = self._windows(*args)
                 for b, (i, (s, k)) in enumerate(zip(chunk, se)):
                     state[i][s + k : s + W] = x[b, k:]
                     if d is not None:
@@ -254,12 +290,15 @@ class StreamingReconstructor:
                  f"L={cfg.lookahead_frames} {cfg.precision}{finish_label(finish)}")  # fmt: skip
         return cls(PoseModel.from_config(cfg, WindowConfig()), label, finish)
 
-    def reconstruct(self, insoles: Sequence[np.ndarray]) -> list[Reconstruction]:
-        return [finished_reconstruction(self.stream(x), len(x), self.finish_cfg) for x in insoles]
+    def reconstruct(self, insoles: Sequence[np.ndarray],
+                    headings: Sequence[np.ndarray] | None = None) -> list[Reconstruction]:  # fmt: skip
+        hs = headings if headings is not None else [None] * len(insoles)
+        return [finished_reconstruction(self.stream(x, h), len(x), self.finish_cfg) for x, h in zip(insoles, hs)]
 
-    def stream(self, x: np.ndarray) -> list[Any]:
+    def stream(self, x: np.ndarray, heading: np.ndarray | None = None) -> list[Any]:
         """The model's own ``edge.pose.PoseFrame`` stream for one take's (F, 50) insole frames, in order,
-        indices 0..F-1 (and the padding's few beyond)."""
+        indices 0..F-1 (and the padding's few beyond). ``heading`` (F, 2) rad: each foot's AHRS heading,
+        given to the runtime as a pure-yaw orientation (all a heading-frame model reads of it)."""
         from edge.config import WindowConfig
         from edge.pose_stream import StreamingPoseEstimator
         from edge.window import FOOT_VECTOR_SIZE, IX_CONTACT, IX_FORCE, SL_QUAT, AlignedFrame, WindowBuffer
@@ -267,11 +306,16 @@ class StreamingReconstructor:
         W = self.window
         est = StreamingPoseEstimator(self.model)
         buf = WindowBuffer(WindowConfig(rate_hz=self.fps, window_frames=W, capacity_frames=2 * W))
+        if getattr(self.model, "canonical_heading", False) and heading is None:
+            raise EvaluationError(f"{self.label}: a heading-frame model needs the take's foot headings")
+        pad = ((0, W + self.hop + self.lookahead), (0, 0))
+        half = 0.5 * np.pad(heading if heading is not None else np.zeros((len(x), 2)), pad, mode="edge")
         poses: list[Any] = []
-        for f, row in enumerate(np.pad(x, ((0, W + self.hop + self.lookahead), (0, 0)), mode="edge")):
+        for f, row in enumerate(np.pad(x, pad, mode="edge")):
             feet = np.zeros((2, FOOT_VECTOR_SIZE), np.float32)
             feet[:, :25] = row.reshape(2, 25)
-            feet[:, SL_QUAT.start] = 1.0  # identity orientation: the channels hold world acc already
+            # a yaw-only orientation: the channels hold world acc already, the heading frame reads the yaw
+            feet[:, SL_QUAT.start], feet[:, SL_QUAT.stop - 1] = np.cos(half[f]), np.sin(half[f])
             feet[:, IX_CONTACT] = feet[:, IX_FORCE] > 30.0
             buf.append(AlignedFrame(f, f / self.fps, feet, np.zeros(2, bool)))
             if f + 1 >= W and (f + 1 - W) % self.hop == 0:
@@ -322,7 +366,8 @@ def open_reconstructor(path: str | Path, steps: int | None, history: int | None,
 def evaluate_takes(recon: TakeReconstructor, takes: list[dict[str, Any]]) -> dict[str, Any]:
     """Reconstruct and score every take; per-take metrics, Summary per metric (over takes) and cost."""
     t0, w0 = time.perf_counter(), recon.windows_run
-    recs = recon.reconstruct([t["insole"] for t in takes])
+    headings = [t["foot_heading"] for t in takes] if all("foot_heading" in t for t in takes) else None
+    recs = recon.reconstruct([t["insole"] for t in takes], headings)
     wall, n_win = time.perf_counter() - t0, recon.windows_run - w0
     per_take = []
     for t, r in zip(takes, recs):

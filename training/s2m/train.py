@@ -31,8 +31,8 @@ from torch import Tensor, nn
 from tqdm import tqdm
 
 from edge.config import parse_override
+from edge.errors import ConfigError, FormatError
 from edge.model import ddim_timesteps
-from edge.errors import ConfigError
 from s2m.baselines import double_integration
 from s2m.data import (
     DataConfig,
@@ -46,7 +46,7 @@ from s2m.data import (
     load_split,
     prepare,
     synthetic_split,
-    yaw_rotate,
+    to_model_frame,
 )
 from s2m.model import (
     DISP_INPUTS,
@@ -289,7 +289,7 @@ def evaluate(stage: Stage, model: nn.Module | None, ctx: Context) -> dict[str, f
     if model is not None:
         model.eval()
     for idx in eval_batches(len(ctx.val), cfg.train.batch_size, cfg.train.eval_batches):
-        raw = {k: v.to(ctx.device) for k, v in ctx.val.batch(idx).items()}
+        raw = to_model_frame({k: v.to(ctx.device) for k, v in ctx.val.batch(idx).items()}, cfg.data, None)
         batch = prepare(raw, st, cfg.pose.combined_disp)
         m: dict[str, Tensor] = {}
         if model is None:  # double integration
@@ -400,8 +400,7 @@ def train_stage(stage: Stage, ctx: Context, resume: bool) -> dict[str, Any]:
         g.manual_seed(seed)
         torch.manual_seed(seed)  # dropout
         raw = {k: v.to(ctx.device) for k, v in ctx.train.batch(batches[b]).items()}
-        if cfg.data.yaw_augment:
-            raw = yaw_rotate(raw, torch.rand(len(batches[b]), generator=g, device=ctx.device) * (2 * math.pi))
+        raw = to_model_frame(raw, cfg.data, g)
         loss = stage_loss(stage, net, model, prepare(raw, ctx.stats, cfg.pose.combined_disp), cfg, g)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -447,7 +446,9 @@ def run(cfg: Config, resume: bool = False) -> list[dict[str, Any]]:
         out = Path(tc.out_dir)
         out.mkdir(parents=True, exist_ok=True)
         train_split, val_split = load_data(cfg.data)
-        stats = compute_stats(train_split, cfg.data.yaw_augment)
+        if cfg.data.canonical_heading and (no_heading := [s.origin for s in (train_split, val_split) if s.foot_heading is None]):
+            raise ConfigError(f"data.canonical_heading needs foot_heading in {no_heading}: rebuild with s2m-dataset")
+        stats = compute_stats(train_split, cfg.data.yaw_augment or cfg.data.canonical_heading)
         for stage in tc.stages:  # a resumed run keeps the statistics it started with
             if resume and (out / f"{stage}.pt").exists():
                 stats = NormStats.from_state_dict(load_checkpoint(out / f"{stage}.pt")["norm_stats"])
@@ -482,7 +483,12 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         log.error("%s", e)
         return 2
-    for summary in run(cfg, resume=args.resume):
+    try:
+        summaries = run(cfg, resume=args.resume)
+    except (ConfigError, FormatError) as e:  # a dataset that does not fit the config: say which, no traceback
+        log.error("%s", e)
+        return 2
+    for summary in summaries:
         log.info("%s", {k: v for k, v in summary.items() if k != "losses"})
     return 0
 

@@ -1,0 +1,66 @@
+"""The heading-canonical model frame: each window is turned about Z to its feet's mean heading.
+
+Why: the insole world frame's yaw is arbitrary (each foot AHRS starts at its own heading, and drifts), so a
+model fed world-frame accelerations must learn to be yaw-equivariant (the paper trains with random yaw). The
+feet already say which way the body faces: in stance a foot points along the walking direction, and the
+mean over both feet cancels the toe-out. Turning every window so that this mean heading is +X removes yaw
+from what the model must learn; its outputs (root-relative joints, root displacement) are turned back.
+
+Heading of a foot: the direction of its X axis (heel -> toe) projected on the floor, atan2 of the rotated
+X axis's (x, y): the ZYX yaw of its orientation. Window heading: the circular mean over the window's frames
+and both feet. One implementation, used by the runtime (``edge.pose_stream``), by training (``s2m.data``)
+and by evaluation, so the three turn windows identically (STYLE R11).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from edge.window import MODEL_CHANNELS_PER_FOOT, SL_ACC_WORLD
+
+# (x, y) column pairs of each foot's world-frame acceleration in the 50 model channels: the only channels
+# that turn with yaw (the gyro is in the foot frame; pressure, force and CoP are scalars or foot-frame).
+MODEL_ACC_XY: tuple[tuple[int, int], ...] = tuple(
+    (f * MODEL_CHANNELS_PER_FOOT + SL_ACC_WORLD.start, f * MODEL_CHANNELS_PER_FOOT + SL_ACC_WORLD.start + 1)
+    for f in (0, 1)
+)
+
+
+def foot_heading_rad(quat_wxyz: np.ndarray) -> np.ndarray:
+    """(..., 4) foot -> world quaternions (w, x, y, z) -> (...) heading of the foot's X axis, rad (CCW about Z)."""
+    q = np.asarray(quat_wxyz, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+
+
+def window_heading_rad(foot_heading: np.ndarray) -> np.ndarray:
+    """(..., W, 2) per-frame heading of each foot, rad -> (...) the window's circular mean heading, rad.
+
+    A window whose feet point every way (a spin) has a short mean vector and an arbitrary but deterministic
+    heading: the same window is turned the same way in training and on the Pi.
+    """
+    h = np.asarray(foot_heading, dtype=np.float64)
+    return np.arctan2(np.sin(h).sum(axis=(-2, -1)), np.cos(h).sum(axis=(-2, -1)))
+
+
+def rotate_z(v: np.ndarray, angle_rad: np.ndarray | float) -> np.ndarray:
+    """(..., 3) vectors turned about Z by angle (broadcast against ``v``'s leading axes), same dtype."""
+    a = np.asarray(angle_rad, dtype=np.float64)
+    a = a.reshape(a.shape + (1,) * (v.ndim - 1 - a.ndim))
+    c, s = np.cos(a), np.sin(a)
+    out = np.array(v, copy=True)
+    out[..., 0] = c * v[..., 0] - s * v[..., 1]
+    out[..., 1] = s * v[..., 0] + c * v[..., 1]
+    return out
+
+
+def rotate_model_channels(insole: np.ndarray, angle_rad: np.ndarray | float) -> np.ndarray:
+    """(..., 50) model channels (edge.window layout) with both feet's world acc turned about Z by angle."""
+    a = np.asarray(angle_rad, dtype=np.float64)
+    a = a.reshape(a.shape + (1,) * (insole.ndim - 1 - a.ndim))
+    c, s = np.cos(a), np.sin(a)
+    out = np.array(insole, copy=True)
+    for ix, iy in MODEL_ACC_XY:
+        out[..., ix] = c * insole[..., ix] - s * insole[..., iy]
+        out[..., iy] = s * insole[..., ix] + c * insole[..., iy]
+    return out

@@ -1,0 +1,129 @@
+"""edge.model_frame: foot heading, window heading, yaw turns; a heading-frame model streams yaw-equivariantly."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edge.config import WindowConfig
+from edge.model import MANIFEST_NAME, PoseModel, load_manifest
+from edge.model_frame import (
+    MODEL_ACC_XY,
+    foot_heading_rad,
+    rotate_model_channels,
+    rotate_z,
+    window_heading_rad,
+)
+from edge.pose_stream import StreamingPoseEstimator
+from edge.rotations import matrix_from_euler, quat_from_matrix
+from edge.window import IX_CONTACT, SL_QUAT, AlignedFrame, WindowBuffer
+from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir  # noqa: F401 - shared fixture
+
+RATE_HZ = 30.0
+WINDOW = WindowConfig(rate_hz=RATE_HZ, window_frames=TINY_WINDOW)
+
+
+def _yaw_quat(yaw_rad: np.ndarray) -> np.ndarray:
+    """(...,) yaw -> (..., 4) pure-yaw quaternions (w, x, y, z)."""
+    return np.stack([np.cos(yaw_rad / 2), 0 * yaw_rad, 0 * yaw_rad, np.sin(yaw_rad / 2)], axis=-1)
+
+
+def test_foot_heading_is_the_zyx_yaw_whatever_the_pitch_and_roll() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        yaw, pitch, roll = rng.uniform(-math.pi, math.pi), rng.uniform(-1.2, 1.2), rng.uniform(-1.0, 1.0)
+        q = quat_from_matrix(matrix_from_euler(np.array([yaw, pitch, roll]), "ZYX"))
+        assert foot_heading_rad(q) == pytest.approx(yaw, abs=1e-9)
+
+
+def test_window_heading_is_the_circular_mean_across_the_wrap() -> None:
+    h = np.array([[math.pi - 0.1, -math.pi + 0.1], [math.pi - 0.05, -math.pi + 0.05]])  # (W=2, 2 feet)
+    assert abs(math.remainder(float(window_heading_rad(h)) - math.pi, 2 * math.pi)) < 1e-12
+    toe_out = np.array([[0.5 + 0.2, 0.5 - 0.2]] * 3)  # left foot out left, right out right, facing 0.5
+    assert float(window_heading_rad(toe_out)) == pytest.approx(0.5)
+    batch = np.stack([toe_out, toe_out + 1.0])  # (B, W, 2): leading axes broadcast
+    np.testing.assert_allclose(window_heading_rad(batch), [0.5, 1.5])
+
+
+def test_rotate_model_channels_turns_world_acc_xy_only() -> None:
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(7, 50)).astype(np.float32)
+    y = rotate_model_channels(x, math.pi / 2)
+    for ix, iy in MODEL_ACC_XY:
+        np.testing.assert_allclose(y[:, ix], -x[:, iy], atol=1e-6)
+        np.testing.assert_allclose(y[:, iy], x[:, ix], atol=1e-6)
+    others = [c for c in range(50) if c not in sum(MODEL_ACC_XY, ())]
+    np.testing.assert_array_equal(y[:, others], x[:, others])
+    np.testing.assert_allclose(rotate_model_channels(y, -math.pi / 2), x, atol=1e-6)
+    assert y.dtype == np.float32
+    v = rng.normal(size=(4, 22, 3))
+    np.testing.assert_allclose(rotate_z(rotate_z(v, 0.7), -0.7), v, atol=1e-12)
+    np.testing.assert_array_equal(rotate_z(v, 0.7)[..., 2], v[..., 2])
+
+
+def test_the_canonical_window_does_not_depend_on_the_world_yaw() -> None:
+    """What the model sees is the same whichever way the insole world frame happens to point."""
+    rng = np.random.default_rng(2)
+    ch, heads = rng.normal(size=(20, 50)), rng.uniform(-0.4, 0.4, (20, 2)) + 1.0
+    seen = rotate_model_channels(ch, -window_heading_rad(heads))
+    for yaw in (0.3, -2.0, 3.1):
+        turned_heads = np.angle(np.exp(1j * (heads + yaw)))  # headings come back wrapped
+        turned = rotate_model_channels(rotate_model_channels(ch, yaw), -window_heading_rad(turned_heads))
+        np.testing.assert_allclose(turned, seen, atol=1e-9)
+
+
+def _frames(model: PoseModel, n: int, yaw: float) -> list[AlignedFrame]:
+    """Aligned frames whose world (acc x/y and foot headings) is turned by ``yaw``; the same otherwise."""
+    rng = np.random.default_rng(3)
+    out = []
+    for k in range(n):
+        feet = np.zeros((2, 30), np.float32)
+        ch = model.norm.insole_mean + model.norm.insole_std * rng.normal(size=50)
+        feet[:, :25] = rotate_model_channels(ch, yaw).reshape(2, 25)
+        heading = 0.4 * math.sin(k / 6.0) + np.array([0.15, -0.15]) + yaw
+        feet[:, SL_QUAT] = _yaw_quat(heading)
+        feet[:, IX_CONTACT] = [(k // 10) % 2, 1 - (k // 10) % 2]
+        out.append(AlignedFrame(index=k, t_s=k / RATE_HZ, feet=feet, stale=np.zeros(2, bool)))
+    return out
+
+
+def _poses(model_dir: Path, yaw: float, n: int = 3 * TINY_WINDOW) -> np.ndarray:
+    """(F, 22, 3) streamed joints, m."""
+    model = PoseModel(load_manifest(model_dir, rate_hz=RATE_HZ), dataclasses.replace(TINY_RUN), WINDOW)
+    est, buf, poses, since = StreamingPoseEstimator(model), WindowBuffer(WINDOW), [], 0
+    for f in _frames(model, n, yaw):
+        buf.append(f)
+        since += 1
+        window = buf.latest()
+        if window is not None and (est.windows_run == 0 or since >= est.hop_frames):
+            poses += est.update(window)
+            since = 0
+    return np.stack([p.joints_m for p in poses])
+
+
+@pytest.fixture
+def heading_model_dir(tiny_model_dir: Path, tmp_path: Path) -> Path:  # noqa: F811
+    dst = tmp_path / "heading_model"
+    shutil.copytree(tiny_model_dir, dst)
+    raw = json.loads((dst / MANIFEST_NAME).read_text(encoding="utf-8"))
+    raw["canonical_heading"] = True
+    (dst / MANIFEST_NAME).write_text(json.dumps(raw), encoding="utf-8")
+    return dst
+
+
+def test_heading_frame_model_streams_yaw_equivariantly(heading_model_dir: Path,
+                                                      tiny_model_dir: Path) -> None:  # noqa: F811  # fmt: skip
+    """Turn the insole world by 1 rad and the whole output (poses, history, root path) turns with it."""
+    base = _poses(heading_model_dir, 0.0)
+    turned = _poses(heading_model_dir, 1.0)
+    assert len(base) > 2 * TINY_WINDOW
+    np.testing.assert_allclose(turned, rotate_z(base, 1.0), atol=2e-4)
+    # the same model without the heading frame is not equivariant: the check above can fail
+    plain = _poses(tiny_model_dir, 0.0), _poses(tiny_model_dir, 1.0)
+    assert np.abs(plain[1] - rotate_z(plain[0], 1.0)).max() > 1e-2
