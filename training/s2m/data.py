@@ -34,8 +34,10 @@ INSOLE_CHANNELS = 2 * MODEL_CHANNELS_PER_FOOT
 # other synthesis code gets a new name, so runs trained on an older one keep pointing at it (their config
 # stores data.dir). synth_v1: before the support-contact force model; synth_v2 (commit 611af95): before
 # walks with sliding feet were left out and 27_01 counted as flat ground; synth_v3 (commit 612588e): before a
-# foot that carries the body alone put its CoP at the ZMP (ContactParams.zmp_cop); synth_v4: this code.
-DEFAULT_DATASET_DIR = "datasets/synth_v4"
+# foot that carries the body alone put its CoP at the ZMP (ContactParams.zmp_cop); synth_v4 (commit be9471c):
+# before each frame's foot headings were stored (foot_heading; the other arrays equal synth_v4's to 1e-7 m);
+# synth_v4h: this code.
+DEFAULT_DATASET_DIR = "datasets/synth_v4h"
 _STD_FLOOR = 1e-6  # channels with (near) zero spread, e.g. the root joint, get std 1
 
 

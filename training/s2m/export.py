@@ -39,7 +39,7 @@ from edge.model import (
     sha256_of,
 )
 from edge.skeleton import JOINT_NAMES
-from s2m.data import DataConfig, NormStats, WindowDataset, prepare
+from s2m.data import DataConfig, NormStats, WindowDataset, prepare, to_model_frame
 from s2m.model import (
     DISP_INPUTS,
     INSOLE_CHANNELS,
@@ -282,7 +282,8 @@ def parity(model_dir: Path, ck: Checkpoints, pose: S2MDenoiser, disp: nn.Module,
     data = DataConfig(**ck.pose["config"]["data"])
     val = WindowDataset(load_data(data)[1], pose.cfg.window, data.val_stride)
     idx = torch.linspace(0, len(val) - 1, min(n_windows, len(val))).round().long()  # spread over the split
-    ins, x0_true, _ = prepare(val.batch(idx), stats, False)  # (N, W, 50), (N, W, 66)
+    # in the model's frame (turned to each window's heading for a data.canonical_heading model)
+    ins, x0_true, _ = prepare(to_model_frame(val.batch(idx), data, None), stats, False)  # (N, W, 50), (N, W, 66)
     W, H = pose.cfg.window, pose.cfg.window - run.hop_frames - run.lookahead_frames
     known = torch.arange(W) < H
     window = WindowConfig(rate_hz=float(data.fps), window_frames=W)
