@@ -337,7 +337,9 @@ def soak(
             "start": round(rss_start, 1),
             "after_warmup": round(rss_warm, 1),
             "end": round(rss_end, 1),
-            "peak": round(rss_mb("VmHWM"), 1),
+            # the kernel's per-thread RSS counters are synced lazily: VmHWM can read a little below a VmRSS
+            # taken earlier, so the peak is at least every value reported here
+            "peak": round(max(rss_mb("VmHWM"), rss_end, *(s.rss_mb for s in state.rss)), 1),
             "growth_end": round(growth_end, 2),
             "growth_max": round(growth_max, 2),
             "samples": len(state.rss),

@@ -134,6 +134,7 @@ class TorchPoseModel:
         self.window_frames, self.state_dim = recon.window, recon.pose_cfg.state_dim
         self.cfg = ModelConfig(steps=2, hop_frames=hop, lookahead_frames=lookahead)
         self.manifest = SimpleNamespace(rate_hz=30.0)
+        self.canonical_heading = False  # a random-yaw run (edge.model.PoseModel reads it from the manifest)
         self.norm = SimpleNamespace(
             norm_insole=lambda x: st.norm_insole(torch.from_numpy(x)).numpy(),
             denorm_joints=lambda x: st.denorm_joints(torch.from_numpy(x)).numpy(),
@@ -267,8 +268,8 @@ def test_bundled_model_keeps_cadence_on_the_real_walks(tmp_path: Path) -> None:
     lookahead, int8) is within +-5 % of each file's cadence and step time. After
     edge-run's default output chain (smoothing, foot lock: what a user receives; it once bent these steps by
     +15 %) also every strike outside the files' events is a real (force-data) landing: no step drawn while the
-    subject stands. The model's own output is allowed such strikes: the synth_v4 model swings the right ankle
-    ahead of the root 0.8 s before the fast walk's first step (gait initiation), which the foot lock holds."""
+    subject stands. The model's own output is allowed such strikes: the shipped model swings the ankles ahead
+    of the root 0.8-1.1 s before the fast walk's first step (gait initiation), which the foot lock holds."""
     from s2m.eval_single import moticon_take
 
     from edge.config import EdgeConfig
@@ -281,11 +282,12 @@ def test_bundled_model_keeps_cadence_on_the_real_walks(tmp_path: Path) -> None:
         def __init__(self, poses: list, finish: EdgeConfig | None) -> None:
             self.poses, self.finish, self.fps = poses, finish, recon.fps
 
-        def reconstruct(self, insoles: list[np.ndarray]) -> list[ev.Reconstruction]:
+        def reconstruct(self, insoles: list[np.ndarray], headings: object = None) -> list[ev.Reconstruction]:
             return [ev.finished_reconstruction(self.poses, len(x), self.finish) for x in insoles]
 
     for path in sorted(ev.MOTICON_DIR.glob("*.txt")):
-        poses = recon.stream(moticon_take(path)[0])
+        insole, _, heading = moticon_take(path)
+        poses = recon.stream(insole, heading)
         for finish in (None, EdgeConfig()):
             res = ev.gait_check(path, Replayed(poses, finish), tmp_path)
             assert abs(res["cadence_err_pct"]) <= 5.0 and abs(res["step_time_err_pct"]) <= 5.0, (finish, res)

@@ -260,7 +260,8 @@ class StreamingReconstructor:
     by ``edge.pose_stream.StreamingPoseEstimator`` exactly as edge-run streams (K, hop, lookahead from
     ``edge.config.ModelConfig``). Takes are edge-padded at the end so the lookahead's last frames get emitted.
 
-    ``model`` is anything PoseModel-shaped (window_frames, cfg, manifest.rate_hz, norm, sample, displacement).
+    ``model`` is anything PoseModel-shaped (window_frames, cfg, manifest.rate_hz, canonical_heading, norm, sample,
+    displacement).
     ``finish``: an ``edge.config.EdgeConfig`` whose output chain (``edge.pose_filter.PoseFinish``: smoothing, foot
     lock) runs on every pose as in edge-run; None: the model's own output.
     """
@@ -306,7 +307,7 @@ class StreamingReconstructor:
         W = self.window
         est = StreamingPoseEstimator(self.model)
         buf = WindowBuffer(WindowConfig(rate_hz=self.fps, window_frames=W, capacity_frames=2 * W))
-        if getattr(self.model, "canonical_heading", False) and heading is None:
+        if self.model.canonical_heading and heading is None:
             raise EvaluationError(f"{self.label}: a heading-frame model needs the take's foot headings")
         pad = ((0, W + self.hop + self.lookahead), (0, 0))
         half = 0.5 * np.pad(heading if heading is not None else np.zeros((len(x), 2)), pad, mode="edge")
