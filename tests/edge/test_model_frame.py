@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edge.config import WindowConfig
 from edge.model import MANIFEST_NAME, PoseModel, load_manifest
 from edge.model_frame import (
     MODEL_ACC_XY,
@@ -22,11 +21,12 @@ from edge.model_frame import (
 )
 from edge.pose_stream import StreamingPoseEstimator
 from edge.rotations import matrix_from_euler, quat_from_matrix
-from edge.window import IX_CONTACT, SL_QUAT, AlignedFrame, WindowBuffer
+from edge.window import IX_CONTACT, SL_QUAT, AlignedFrame
 from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir  # noqa: F401 - shared fixture
+from tests.edge.test_pose_stream import WINDOW
+from tests.edge.test_pose_stream import _stream as stream_hops
 
-RATE_HZ = 30.0
-WINDOW = WindowConfig(rate_hz=RATE_HZ, window_frames=TINY_WINDOW)
+RATE_HZ = WINDOW.rate_hz
 
 
 def _yaw_quat(yaw_rad: np.ndarray) -> np.ndarray:
@@ -96,15 +96,7 @@ def _frames(model: PoseModel, n: int, yaw: float) -> list[AlignedFrame]:
 def _poses(model_dir: Path, yaw: float, n: int = 3 * TINY_WINDOW) -> np.ndarray:
     """(F, 22, 3) streamed joints, m."""
     model = PoseModel(load_manifest(model_dir, rate_hz=RATE_HZ), dataclasses.replace(TINY_RUN), WINDOW)
-    est, buf, poses, since = StreamingPoseEstimator(model), WindowBuffer(WINDOW), [], 0
-    for f in _frames(model, n, yaw):
-        buf.append(f)
-        since += 1
-        window = buf.latest()
-        if window is not None and (est.windows_run == 0 or since >= est.hop_frames):
-            poses += est.update(window)
-            since = 0
-    return np.stack([p.joints_m for p in poses])
+    return np.stack([p.joints_m for p in stream_hops(StreamingPoseEstimator(model), _frames(model, n, yaw))])
 
 
 @pytest.fixture
