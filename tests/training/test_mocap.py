@@ -22,13 +22,14 @@ from s2m.mocap import (
     load_clip,
     read_manifest,
     resample_positions,
+    restore_thorax,
     stance_contact_heights,
     stance_mask,
     units_to_metres,
 )
 from s2m.motion import MotionClip
 
-from edge.skeleton import JOINT_INDEX, JOINT_NAMES
+from edge.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 
 
 def _entry(subject: str = "CMU 35", notes: str = "", category: str = "walk") -> ManifestEntry:
@@ -74,6 +75,26 @@ def test_canonical_spec_unknown_naming_raises() -> None:
     skel = BvhSkeleton(("a", "b"), (-1, 0), np.zeros((2, 3)), (("Xrotation",), ("Xrotation",)))
     with pytest.raises(ValueError, match="unknown BVH naming"):
         canonical_spec(skel, "odd.bvh")
+
+
+def test_restore_thorax_gives_a_collapsed_cmu_skeleton_its_thorax_bone(shared_dir: Path) -> None:
+    """Subject 35 in both conversions: cgspeed dropped the thorax bone (neck and clavicles at offset 0)."""
+    root = shared_dir / "data" / "mocap"
+    asf = read_bvh(root / "cmu_asfamc_ethanngam/35_01.bvh").skeleton
+    assert restore_thorax(asf) is asf  # nothing to restore
+    cg = read_bvh(root / "cmu_bvh_fvc/35_02.bvh").skeleton
+    with pytest.raises(ValueError, match="35_02.bvh: no thorax bone.*restore_thorax first"):
+        canonical_spec(cg, "35_02.bvh")
+    fixed = restore_thorax(cg)
+    thorax = cg.index("Spine1")
+    for kid in ("Neck", "LeftShoulder", "RightShoulder"):
+        assert np.linalg.norm(cg.offsets[cg.index(kid)]) == 0.0
+        np.testing.assert_array_equal(fixed.offsets[cg.index(kid)], cg.offsets[thorax])
+    same = [j for j in range(cg.num_joints) if cg.names[j] not in ("Neck", "LeftShoulder", "RightShoulder")]
+    np.testing.assert_array_equal(fixed.offsets[same], cg.offsets[same])
+    # the ASF thorax bone it stands in for: 11.6 cm, 0.15 cm longer than the upperback bone and 3 deg off it
+    lowerneck = asf.offsets[asf.index("lowerneck")]
+    assert abs(np.linalg.norm(fixed.offsets[cg.index("Neck")]) - np.linalg.norm(lowerneck)) < 0.2
 
 
 def _tilted_walk(slope_x: float, slope_z: float, offset: float) -> np.ndarray:
@@ -176,6 +197,31 @@ def test_load_all_bone_lengths_constant_per_take(mocap: tuple) -> None:
     }
     worst = max(spreads, key=spreads.get)
     assert spreads[worst] < 1e-3, f"{worst}: bone length spread {spreads[worst] * 1e3:.3f} mm"
+
+
+def _bone_m(clip: MotionClip, joint: str) -> float:
+    """Mean length (m) of the bone ending at ``joint``."""
+    j = JOINT_INDEX[joint]
+    pos = clip.positions_m.astype(np.float64)
+    return float(np.linalg.norm(pos[:, j] - pos[:, PARENTS[j]], axis=-1).mean())
+
+
+def test_load_all_every_cmu_convention_has_the_same_trunk(mocap: tuple) -> None:
+    """Hips-to-Head length over thigh + shank: 0.63-0.70 in every CMU take, whichever conversion (ASF, cgspeed,
+    Li et al., Daz). Before restore_thorax and the Daz neck mapping, cgspeed and Li et al. takes read ~0.50 and
+    the Daz dance ~0.72. Subject 35's cgspeed takes now match its ASF ones bone for bone (< 1 cm)."""
+    ratios = {}
+    for c in mocap[2]:
+        if c.subject.startswith("hdm05"):
+            continue  # another lab's marker set (0.80)
+        trunk = sum(_bone_m(c, n) for n in ("Spine", "Spine1", "Spine3", "Neck", "Head"))
+        ratios[c.name] = trunk / (_bone_m(c, "LeftLeg") + _bone_m(c, "LeftFoot"))
+    low, high = min(ratios, key=ratios.get), max(ratios, key=ratios.get)
+    assert ratios[low] > 0.60 and ratios[high] < 0.71, (low, ratios[low], high, ratios[high])
+    s35 = {c.source.split("/")[-2]: c for c in mocap[2] if c.subject == "cmu35"}
+    for joint in ("Spine3", "Neck", "Head", "LeftArm"):
+        a, b = _bone_m(s35["cmu_asfamc_ethanngam"], joint), _bone_m(s35["cmu_bvh_fvc"], joint)
+        assert abs(a - b) < 0.01, (joint, a, b)
 
 
 def test_load_all_stance_feet_on_floor_flat_takes(mocap: tuple) -> None:

@@ -36,8 +36,9 @@ INSOLE_CHANNELS = 2 * MODEL_CHANNELS_PER_FOOT
 # walks with sliding feet were left out and 27_01 counted as flat ground; synth_v3 (commit 612588e): before a
 # foot that carries the body alone put its CoP at the ZMP (ContactParams.zmp_cop); synth_v4 (commit be9471c):
 # before each frame's foot headings were stored (foot_heading; the other arrays equal synth_v4's to 1e-7 m);
-# synth_v4h: this code.
-DEFAULT_DATASET_DIR = "datasets/synth_v4h"
+# synth_v4h (commit dd96ef7): before every CMU take got the same trunk (s2m.mocap.restore_thorax for cgspeed /
+# Li et al., the Daz neck on the chest bone); synth_v5: this code.
+DEFAULT_DATASET_DIR = "datasets/synth_v5"
 _STD_FLOOR = 1e-6  # channels with (near) zero spread, e.g. the root joint, get std 1
 
 

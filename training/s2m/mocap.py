@@ -11,8 +11,8 @@ be written back as a canonical BVH that reproduces it exactly (:func:`s2m.bvh.cl
   Neck = ``lowerneck``, Head = ``upperneck``, LeftShoulder = ``lclavicle`` (starts at the neck base, so it
   coincides with Neck), LeftArm/ForeArm/Hand = ``lhumerus``/``lradius``/``lwrist``,
   legs = ``lfemur``/``ltibia``/``lfoot``/``ltoes``.
-  Skeletons without a thorax bone (cgspeed, Li et al.: ``lowerneck`` offset 0) use Spine3 = middle of
-  ``upperback``→``thorax`` and Neck = ``thorax``.
+  Skeletons without a thorax bone (cgspeed, Li et al.: ``lowerneck`` and the clavicles at offset 0 from the
+  ``thorax``) get it back first (:func:`restore_thorax`), so that every CMU take has the same trunk.
 * Xsens MVN (UnderPressure): a joint is the origin of its segment. Segment labels (MVNX, newer BVH exports):
   Hips = ``Pelvis`` (midway between the hip joints), Spine/Spine1/Spine3 = ``L5``/``L3``/``T8``, Neck, Head,
   LeftShoulder/Arm/ForeArm/Hand = ``LeftShoulder``/``LeftUpperArm``/``LeftForeArm``/``LeftHand``, legs =
@@ -20,8 +20,12 @@ be written back as a canonical BVH that reproduces it exactly (:func:`s2m.bvh.cl
   ``Chest``/``Chest2``/``Chest4``, ``LeftCollar``/``LeftShoulder``/``LeftElbow``/``LeftWrist``,
   ``LeftHip``/``LeftKnee``/``LeftAnkle``/``LeftToe``.
 * Daz-style cgspeed (acRNN dance): Hips = midpoint of ``lThigh``/``rThigh``, Spine = middle of
-  ``hip``→``abdomen``, Spine1 = ``abdomen``, Spine3 = ``chest``, Neck = ``neck``, Head = ``head``,
-  LeftShoulder = ``lCollar``, …, LeftToeBase = the ``lFoot`` End Site (the CMU toe base).
+  ``hip``→``abdomen``, Spine1 = ``abdomen``, Spine3 = ``chest``, Neck = the point
+  :data:`DAZ_NECK_ON_CHEST` along ``chest``→``neck``, Head = ``neck``, LeftShoulder = ``lCollar``, …,
+  LeftToeBase = the ``lFoot`` End Site (the CMU toe base). Why: Daz's ``chest``→``neck`` bone (22.3 cm for
+  subject 94) spans the CMU thorax and lowerneck bones (12.0 + 9.6 cm in the ASF skeletons); the hips-to-neck
+  length then scales with the legs as in the ASF subjects (0.94 vs 0.95 of subject 35's). Mapping Daz's
+  ``neck`` to Neck put the dance takes' heads 7 cm above the CMU convention's.
 
 Floor: y = 0 is the plane through the toe-base joints of stance feet (low speed, low height), fitted per take
 with a ridge-regularised robust plane fit and removed by a rotation (bone lengths unchanged) plus a shift.
@@ -31,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import logging
 import re
@@ -58,6 +63,8 @@ ANKLES = (JOINT_INDEX["LeftFoot"], JOINT_INDEX["RightFoot"])
 SKATE_RATIO_MAX = 0.3
 
 Spec = dict[str, tuple[tuple[str, float], ...]]
+
+DAZ_NECK_ON_CHEST = 0.55  # CMU ASF thorax / (thorax + lowerneck) bone lengths, mean of the skeletons here
 
 _CGSPEED_TO_ASF = {
     "Hips": "root", "LHipJoint": "lhipjoint", "LeftUpLeg": "lfemur", "LeftLeg": "ltibia", "LeftFoot": "lfoot",
@@ -106,12 +113,11 @@ def canonical_spec(skel: BvhSkeleton, source: str = "") -> Spec:
                                          skel.offsets, skel.channels), source)  # fmt: skip
         return {k: tuple((to_file.get(n, n), w) for n, w in v) for k, v in asf.items()}
     if {"lfemur", "upperback", "lclavicle"} <= names:
+        if float(np.linalg.norm(skel.offsets[skel.index("lowerneck")])) < 1e-6:
+            raise ValueError(f"{source}: no thorax bone (lowerneck at the thorax start): restore_thorax first")
         spec = _sided(_SIDED_ASF)
-        collapsed = float(np.linalg.norm(skel.offsets[skel.index("lowerneck")])) < 1e-6
         spec |= {"Hips": _mid("lfemur", "rfemur"), "Spine": _one("root"), "Spine1": _one("upperback"),
-                 "Spine3": _mid("upperback", "thorax") if collapsed else _one("thorax"),
-                 "Neck": _one("thorax") if collapsed else _one("lowerneck"),
-                 "Head": _one("upperneck")}  # fmt: skip
+                 "Spine3": _one("thorax"), "Neck": _one("lowerneck"), "Head": _one("upperneck")}  # fmt: skip
         return spec
     if {"Pelvis", "L5", "T8", "LeftUpperLeg"} <= names:  # Xsens segment labels
         spine = {"Hips": "Pelvis", "Spine": "L5", "Spine1": "L3", "Spine3": "T8", "Neck": "Neck"}
@@ -121,13 +127,40 @@ def canonical_spec(skel: BvhSkeleton, source: str = "") -> Spec:
         return _sided(_SIDED_MVN_BVH, True) | {k: _one(v) for k, v in (spine | {"Head": "Head"}).items()}
     if {"lThigh", "abdomen", "lCollar"} <= names:
         spec = _sided(_SIDED_DAZ)
+        # Daz's neck joint sits where the CMU upperneck does (module docstring): the CMU neck base is on its chest
         spec |= {"Hips": _mid("lThigh", "rThigh"), "Spine": _mid("hip", "abdomen"), "Spine1": _one("abdomen"),
-                 "Spine3": _one("chest"), "Neck": _one("neck"), "Head": _one("head")}  # fmt: skip
+                 "Spine3": _one("chest"), "Neck": (("chest", 1.0 - DAZ_NECK_ON_CHEST), ("neck", DAZ_NECK_ON_CHEST)),
+                 "Head": _one("neck")}  # fmt: skip
         return spec
     raise ValueError(
         f"{source}: unknown BVH naming (joints {sorted(names)[:12]}…); "
         "expected CMU ASF, cgspeed, Daz or Xsens"
     )
+
+
+def restore_thorax(skel: BvhSkeleton) -> BvhSkeleton:
+    """The CMU skeleton with its thorax bone, where a conversion dropped it (else ``skel`` itself).
+
+    cgspeed's BVH and Li et al.'s set put ``lowerneck`` and both clavicles at offset 0 from the ``thorax``:
+    the thorax bone is gone, and the neck, head and shoulders sit ~12 cm low. Subject 35, in both conversions
+    here, shows it: its ASF has a 11.6 cm thorax bone; its cgspeed takes have none. The motions differ only
+    there. Mixed in training, the two trunks taught the model a head height halfway between them.
+
+    The thorax bone is given the thorax joint's own offset (the upperback bone). In every ASF skeleton here the
+    two bones have the same length to 0.4 cm and point the same way to 4 deg (subject 35: 11.5 vs 11.6 cm).
+    Its motion is the thorax channels', which those files keep.
+    """
+    names = tuple(_CGSPEED_TO_ASF.get(n, n) for n in skel.names) if "LHipJoint" in skel.names else skel.names
+    if "thorax" not in names:
+        return skel
+    thorax = names.index("thorax")
+    kids = [j for j, p in enumerate(skel.parents) if p == thorax and names[j] in ("lowerneck", "lclavicle",
+                                                                                 "rclavicle")]  # fmt: skip
+    if not kids or any(float(np.linalg.norm(skel.offsets[j])) >= 1e-6 for j in kids):
+        return skel
+    offsets = skel.offsets.copy()
+    offsets[kids] = skel.offsets[thorax]
+    return BvhSkeleton(skel.names, skel.parents, offsets, skel.channels)
 
 
 def to_canonical(positions: np.ndarray, skel: BvhSkeleton, spec: Spec) -> np.ndarray:
@@ -400,7 +433,8 @@ def load_clip(
     """
     path = Path(path)
     motion = read_bvh(path)
-    skel = motion.skeleton
+    skel = restore_thorax(motion.skeleton)
+    motion = dataclasses.replace(motion, skeleton=skel)
     fps = entry.fps if entry is not None else motion.fps
     if entry is not None and abs(fps - motion.fps) > 0.01 * fps:
         log.warning("%s: manifest fps %.3f overrides header fps %.3f", path.name, fps, motion.fps)

@@ -54,6 +54,13 @@ _LIMITS = """\
   the lower foot at 34-74 % of the root's speed (every other walk: <= 13 %; `s2m.mocap.foot_skate_ratio`), so
   their synthetic soles load while sliding (stance 0.45-0.54, per-clip normal acc Y/Z corr 0.1-0.5). With them
   in, normal acc Y/Z read 0.45/0.65; without, 0.60/0.70. `s2m-dataset` leaves them out too (20 s of the 42 min of mocap).
+- **Every CMU take has the same trunk now.** The cgspeed and Li et al. conversions had dropped the ASF thorax
+  bone: neck, head and shoulders ~12 cm low (`s2m.mocap.restore_thorax` puts it back). Their segment masses,
+  and so the COM, sit higher now, and their synthetic heel strikes move by up to 1 % of the cadence. Two
+  subject-35 walks (35_05, 35_28: 100.8 -> 101.7 steps/min) thereby leave the normal walk's +-10 % window
+  (82.6-101.0): 15 clips instead of 17, and normal acc Z reads 0.679 instead of 0.702. The set changed, not
+  how any clip's IMU is made; no other figure moved by more than 0.05 (slow acc X 0.553 -> 0.505, the one slow
+  take 27_01 being a cgspeed file), and fast cells went 8 -> 9 / 12.
 - **Remaining acc Y gap (normal).** Sideways acceleration is small (|mean| < 0.3 g) and shaped by foot roll,
   which mocap does not measure (next item); per clip it ranges 0.25-0.70 against the real walk.
 - **The real insole force is not the true ground reaction force.** Quiet standing reads 10-20 % below the
