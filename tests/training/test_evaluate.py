@@ -201,8 +201,8 @@ def test_cli_split_writes_tables_figures_and_json_last_line(tmp_path: Path, caps
 
 def test_paired_differences_by_hand() -> None:
     def result(label: str, legs: list[float], mrpe: list[float]) -> dict:
-        per = [{"name": f"t{i}", "group": "locomotion", "frames": 9, "mpjpe_legs_cm": a, "mpjve_legs_cm_s": 1.0,
-                "mrpe_cm": b} for i, (a, b) in enumerate(zip(legs, mrpe))]  # fmt: skip
+        per = [{"name": f"t{i}", "group": "locomotion", "frames": 9, "mpjpe_cm": a + 1.0, "mpjpe_legs_cm": a,
+                "mpjve_legs_cm_s": 1.0, "mrpe_cm": b} for i, (a, b) in enumerate(zip(legs, mrpe))]  # fmt: skip
         return {"label": label, "per_take": per}
 
     ref = result("ours", [10.0, 12.0, 14.0, 9.0], [5.0, 5.0, 5.0, 5.0])
@@ -214,8 +214,11 @@ def test_paired_differences_by_hand() -> None:
     assert d["mpjpe_legs_cm"]["ci95"] == pytest.approx(1.96 * diffs.std(ddof=1) / 2.0)
     assert d["mpjve_legs_cm_s"]["mean"] == 0.0 and d["mpjve_legs_cm_s"]["ref_wins"] == 0
     assert "mrpe_cm" not in d  # the other model has no displacement
+    assert d["mpjpe_cm"]["mean"] == pytest.approx(0.75)
+    del other["per_take"][0]["mpjpe_cm"]  # a metric a model lacks is left out, not a KeyError
+    assert paired_differences(ref, other)["mpjpe_cm"]["n"] == 3
     table = paired_table([ref, other])
-    assert "| mlp | +0.8 +- " in table and "; 3/4 |" in table and table.endswith("| n/a |")
+    assert "| mlp | +1.3 +- " in table and "; 3/4 |" in table and table.endswith("| n/a |")
 
 
 def test_split_takes_groups_categories() -> None:

@@ -208,7 +208,7 @@ def _bone_m(clip: MotionClip, joint: str) -> float:
 
 def test_load_all_every_cmu_convention_has_the_same_trunk(mocap: tuple) -> None:
     """Hips-to-Head length over thigh + shank: 0.63-0.70 in every CMU take, whichever conversion (ASF, cgspeed,
-    Li et al., Daz). Before restore_thorax and the Daz neck mapping, cgspeed and Li et al. takes read ~0.50 and
+    Li et al., Daz). Before restore_thorax and the Daz neck mapping, cgspeed and Li et al. takes read 0.50-0.55 and
     the Daz dance ~0.72. Subject 35's cgspeed takes now match its ASF ones bone for bone (< 1 cm)."""
     ratios = {}
     for c in mocap[2]:

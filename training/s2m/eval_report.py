@@ -72,8 +72,8 @@ def markdown_table(results: list[dict[str, Any]], columns: tuple[tuple[str, str]
     )
 
 
-PAIRED_METRICS = (("mpjpe_legs_cm", "MPJPE_legs (cm)"), ("mpjve_legs_cm_s", "MPJVE_legs (cm/s)"),
-                  ("mrpe_cm", "MRPE (cm)"))  # fmt: skip
+PAIRED_METRICS = (("mpjpe_cm", "MPJPE (cm)"), ("mpjpe_legs_cm", "MPJPE_legs (cm)"),
+                  ("mpjve_legs_cm_s", "MPJVE_legs (cm/s)"), ("mrpe_cm", "MRPE (cm)"))  # fmt: skip
 
 
 def paired_differences(ref: dict[str, Any], other: dict[str, Any]) -> dict[str, dict[str, float]]:
@@ -86,7 +86,8 @@ def paired_differences(ref: dict[str, Any], other: dict[str, Any]) -> dict[str, 
     theirs = {p["name"]: p for p in other["per_take"]}
     out: dict[str, dict[str, float]] = {}
     for key, _ in PAIRED_METRICS:
-        pairs = [(p[key], theirs[p["name"]][key]) for p in ref["per_take"] if p["name"] in theirs]
+        pairs = [(p.get(key, np.nan), theirs[p["name"]].get(key, np.nan)) for p in ref["per_take"]
+                 if p["name"] in theirs]  # fmt: skip
         d = np.array([b - a for a, b in pairs if np.isfinite(a) and np.isfinite(b)], dtype=np.float64)
         if d.size < 2:
             continue
