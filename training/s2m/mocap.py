@@ -25,7 +25,8 @@ be written back as a canonical BVH that reproduces it exactly (:func:`s2m.bvh.cl
   LeftToeBase = the ``lFoot`` End Site (the CMU toe base). Why: Daz's ``chest``→``neck`` bone (22.3 cm for
   subject 94) spans the CMU thorax and lowerneck bones (12.0 + 9.6 cm in the ASF skeletons); the hips-to-neck
   length then scales with the legs as in the ASF subjects (0.94 vs 0.95 of subject 35's). Mapping Daz's
-  ``neck`` to Neck put the dance takes' heads 7 cm above the CMU convention's.
+  ``neck`` to Neck put the dance takes' heads 7 cm above the CMU convention's. The price: on those takes Neck
+  and Head move with the chest (both lie on its bone), so the neck's own flexion is not in their ground truth.
 
 Floor: y = 0 is the plane through the toe-base joints of stance feet (low speed, low height), fitted per take
 with a ridge-regularised robust plane fit and removed by a rotation (bone lengths unchanged) plus a shift.
