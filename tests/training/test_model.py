@@ -17,6 +17,7 @@ from s2m.model import (
     DISP_INPUTS,
     IMU_CHANNELS,
     INSOLE_GROUPS,
+    POSE_DIM,
     DispConfig,
     PoseConfig,
     S2MDenoiser,
@@ -26,6 +27,7 @@ from s2m.model import (
     ddim_timesteps,
     displacement_loss,
     masked_mae,
+    pose_loss,
 )
 
 from edge.errors import ConfigError
@@ -155,6 +157,28 @@ def test_masked_mae_ignores_unweighted_frames() -> None:
     mask = torch.tensor([[False, True, True, True]])
     assert masked_mae(pred, target, mask).item() == 0.0
     assert masked_mae(pred, target).item() == pytest.approx(2.5)
+
+
+def test_pose_loss_velocity_term_scores_frame_steps_into_predicted_frames() -> None:
+    target = torch.zeros(1, 4, POSE_DIM)
+    mask = torch.tensor([[False, True, True, True]])  # frame 0 is given history
+    offset = target + 1.0  # a constant error: positions off, steps exact
+    assert pose_loss(offset, target, mask, 5.0).item() == pytest.approx(1.0)
+    seam = target.clone()
+    seam[0, 1:] = 1.0  # predicted frames shifted as one: the step from the history frame jumps
+    # positions: 1.0 on each predicted frame; steps (0,1), (1,2), (2,3): |1|, 0, 0 -> mean 1/3
+    assert pose_loss(seam, target, mask, 3.0).item() == pytest.approx(1.0 + 3.0 * (1.0 / 3.0))
+    assert pose_loss(seam, target, mask, 0.0).item() == masked_mae(seam, target, mask).item()
+    shake = target.clone()
+    shake[0, 1::2] = 0.5  # frames 1, 3 up: position MAE 0.25 over all, every step 0.5
+    assert pose_loss(shake, target, None, 2.0).item() == pytest.approx(0.25 + 2.0 * 0.5)
+    combined = torch.zeros(1, 4, POSE_DIM + 3)
+    combined[0, 1::2, POSE_DIM:] = 1.0  # a shaking displacement is not a pose step
+    assert pose_loss(combined, torch.zeros_like(combined), None, 1.0).item() == pytest.approx(
+        masked_mae(combined, torch.zeros_like(combined)).item()
+    )
+    with pytest.raises(ConfigError, match="velocity_weight"):
+        PoseConfig(velocity_weight=-1.0)
 
 
 def test_schedule_matches_linear_betas_1e4_to_002() -> None:

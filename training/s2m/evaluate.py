@@ -159,6 +159,8 @@ class TorchReconstructor:
                 pose += f" + focus {focus:g}"
             if self.config["data"].get("canonical_heading", False):
                 pose += " + heading frame"
+        if self.pose_cfg.velocity_weight:
+            pose += f" + velocity loss {self.pose_cfg.velocity_weight:g}"
         if self.pose_cfg.combined_disp:
             return f"{pose} / Combined"
         d = self.disp_cfg

@@ -89,9 +89,15 @@ class PoseConfig:
     # embeddings. In the paper's layer the insoles reach the tokens only through cross-attention, after the
     # first self-attention: at t = T-1 (the few-step sampler's first call) that self-attention mixes noise.
     cond_tokens: bool = False
+    # Beyond the paper: weight of an MAE on the frame-to-frame differences of the predicted joints (MDM's
+    # velocity loss). The paper's MAE scores each frame alone, so nothing ties a frame's error to its
+    # neighbour's: the few-step sampler's output shakes (jitter 5x the mocap's). 0.0 is the paper's loss.
+    velocity_weight: float = 0.0
 
     def __post_init__(self) -> None:
         _check_common("pose", self.window, self.d_model, self.d_ff, self.n_layer, self.n_head, self.dropout)
+        if self.velocity_weight < 0.0:
+            raise ConfigError(f"pose.velocity_weight = {self.velocity_weight}: expected >= 0")
         if self.d_model % len(INSOLE_GROUPS):
             raise ConfigError(f"pose.d_model = {self.d_model}: expected a multiple of 8 (cross-attention heads)")
         if self.diffusion_steps < 1 or not 0.0 < self.beta_start <= self.beta_end < 1.0:
@@ -404,6 +410,23 @@ def masked_mae(pred: Tensor, target: Tensor, weight: Tensor | None = None) -> Te
         return err.mean()
     w = weight.to(err.dtype)[..., None].expand_as(err)
     return (err * w).sum() / w.sum().clamp_min(1.0)
+
+
+def pose_loss(pred: Tensor, target: Tensor, unknown: Tensor | None, velocity_weight: float) -> Tensor:
+    """MAE on the joints of the frames to predict, plus ``velocity_weight`` x MAE on their frame differences.
+
+    Args:
+        pred, target: (B, W, D) normalised states; the velocity term reads the first POSE_DIM channels only
+            (a combined state's displacement already is a per-frame difference).
+        unknown: (B, W) bool, the frames the loss scores (None: all). A difference (f, f+1) counts when
+            frame f+1 is one of them, so the step from the last given history frame to the first predicted
+            one is scored too: that seam is where a streamed pose would jump.
+    """
+    loss = masked_mae(pred, target, unknown)
+    if velocity_weight == 0.0:
+        return loss
+    vel_pred, vel_true = (x[..., :POSE_DIM].diff(dim=1) for x in (pred, target))
+    return loss + velocity_weight * masked_mae(vel_pred, vel_true, None if unknown is None else unknown[:, 1:])
 
 
 def displacement_loss(pred: Tensor, target: Tensor, cumsum_weight: float) -> Tensor:

@@ -58,7 +58,7 @@ from s2m.model import (
     build_pose_model,
     ddim_sample,
     displacement_loss,
-    masked_mae,
+    pose_loss,
 )
 
 log = logging.getLogger("s2m.train")
@@ -267,13 +267,13 @@ def stage_loss(stage: Stage, net: nn.Module, model: nn.Module, batch: tuple[Tens
     if stage == "disp":
         return displacement_loss(net(ins[..., list(DISP_INPUTS[cfg.disp.inputs])]), disp, cfg.disp.cumsum_weight)
     if not isinstance(model, S2MDenoiser):
-        return masked_mae(net(ins), x0)
+        return pose_loss(net(ins), x0, None, cfg.pose.velocity_weight)
     B, W, _ = x0.shape
     mask = history_mask(B, W, cfg.train.history_prob, cfg.train.history_max or W - 1, g)
     t = training_timesteps(B, model.schedule.steps, cfg.train, g, x0.device)
     x_t = model.schedule.q_sample(x0, t, torch.randn(x0.shape, generator=g, device=x0.device))
     x_t = torch.where(mask[..., None], x0, x_t)
-    return masked_mae(net(x_t, t, ins, mask), x0, ~mask)
+    return pose_loss(net(x_t, t, ins, mask), x0, ~mask, cfg.pose.velocity_weight)
 
 
 def root_error_cm(pred_disp: Tensor, true_disp: Tensor) -> Tensor:
@@ -306,7 +306,11 @@ def evaluate(stage: Stage, model: nn.Module | None, ctx: Context) -> dict[str, f
                 pred = ddim_sample(model, batch[0], cfg.train.eval_ddim_steps, generator=g)
             else:
                 pred = model(batch[0])
-            m["val_mpjpe_cm"] = (st.denorm_joints(pred[..., :POSE_DIM]) - raw["joints"]).norm(dim=-1).mean() * 100
+            joints = st.denorm_joints(pred[..., :POSE_DIM])
+            m["val_mpjpe_cm"] = (joints - raw["joints"]).norm(dim=-1).mean() * 100
+            # root-relative joint velocity error, all joints (metrics.py has MPJVE_legs on whole takes)
+            vel_err = (joints.diff(dim=1) - raw["joints"].diff(dim=1)).norm(dim=-1).mean()
+            m["val_mpjve_cm_s"] = vel_err * cfg.data.fps * 100
             if cfg.pose.combined_disp:
                 m["val_mrpe_cm"] = root_error_cm(st.denorm_disp(pred[..., POSE_DIM:]), raw["root_disp"])
         for k, v in m.items():
