@@ -41,7 +41,8 @@ class StreamingPoseEstimator:
     """Stateful, Fusion-shaped: ``update(window) -> list[PoseFrame]`` once per hop, ``reset()`` to restart.
 
     Counters: ``windows_run`` (model passes), ``restarts`` (passes after the first that had no history: a
-    gap longer than the window's history, or a device clock reset).
+    gap longer than the window's history, or a device clock reset), ``clock_restarts`` (the restarts where
+    window time went back: a clock reset, never a gap or windows the worker dropped while it caught up).
     """
 
     def __init__(self, model: PoseModel) -> None:
@@ -61,6 +62,7 @@ class StreamingPoseEstimator:
         self._root_m: np.ndarray | None = None  # root position of the newest emitted pose, m, world frame
         self.windows_run = 0
         self.restarts = 0
+        self.clock_restarts = 0
 
     def _history(self, t_s: np.ndarray) -> tuple[int, np.ndarray]:
         """(H, known_x0 (W, D)): the window's leading frames already emitted, matched by device time.
@@ -72,7 +74,8 @@ class StreamingPoseEstimator:
         known_x0 = np.zeros((W, self.model.state_dim), dtype=np.float32)
         if self._prev_x0 is None:
             return 0, known_x0
-        if t_s[-1] < self._prev_t_s[-1] - tol:
+        went_back = bool(t_s[-1] < self._prev_t_s[-1] - tol)
+        if went_back:
             log.info(
                 "window time went back %.3f s: restarting the pose history", self._prev_t_s[-1] - t_s[-1]
             )
@@ -83,6 +86,7 @@ class StreamingPoseEstimator:
             H = 0  # not the frames the last window saw (cannot happen with a WindowBuffer): no history
         if H == 0:
             self.restarts += 1
+            self.clock_restarts += went_back
         known_x0[:H] = self._prev_x0[pos[:H]]
         return H, known_x0
 

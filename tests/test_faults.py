@@ -436,7 +436,7 @@ def test_device_clock_jump_reanchors_and_the_pose_history_restarts(
         assert worker.estimator.restarts == 0
         assert np.max(np.diff(run.times("/loco/pose/frame"))) >= jump_s * 30 * 0.9
     else:
-        assert worker.estimator.restarts >= 1  # time went back: the pose history restarted
+        assert worker.estimator.clock_restarts >= 1  # time went back: the pose history restarted
 
 
 def test_device_clock_wraparound_is_seamless(tmp_path: Path, pipelines: list[SpyPipeline]) -> None:
@@ -451,7 +451,9 @@ def test_device_clock_wraparound_is_seamless(tmp_path: Path, pipelines: list[Spy
     assert np.all(np.diff(frame) == 1) and len(frame) >= 115
     np.testing.assert_allclose(np.diff(run.times()), 1 / 30, atol=1e-3)
     worker = run.outputs.worker
-    assert worker is not None and worker.estimator.restarts == 0 and worker.stats.errors == 0
+    # No restart from time going back. (A restart for windows dropped while the worker catches up with the
+    # start-up burst is not the clock's doing: at 4x replay the worker drops 2-10 of the 13 windows.)
+    assert worker is not None and worker.estimator.clock_restarts == 0 and worker.stats.errors == 0
     assert np.all(np.diff(run.times("/loco/pose/time")) > 0)
 
 

@@ -128,13 +128,14 @@ def test_stream_long_gap_or_clock_reset_restarts_history(tiny_model_dir: Path) -
     est, L = _estimator(tiny_model_dir), TINY_RUN.lookahead_frames
     first = est.update(_window_at(0))
     later = est.update(_window_at(100))  # shares no frame with the last window: no history
-    assert est.restarts == 1 and len(later) == TINY_WINDOW - L
+    assert est.restarts == 1 and est.clock_restarts == 0 and len(later) == TINY_WINDOW - L
     assert later[0].index == 100 and later[0].index - first[-1].index == 100 - (TINY_WINDOW - L - 1)
     np.testing.assert_allclose(
         later[0].root_m - first[-1].root_m, later[0].root_velocity_m_s / RATE_HZ, atol=1e-5
     )
     reset = est.update(_window_at(-50))  # device clock restarted: times went back
-    assert est.restarts == 2 and len(reset) == TINY_WINDOW - L and reset[0].index == later[-1].index + 1
+    assert est.restarts == 2 and est.clock_restarts == 1
+    assert len(reset) == TINY_WINDOW - L and reset[0].index == later[-1].index + 1
 
 
 def test_stream_stale_frame_marks_hop_degraded(tiny_model_dir: Path) -> None:  # noqa: F811
