@@ -185,6 +185,7 @@ class FootOrientationFilter:
         self._last_t_s: float | None = None
         self._mount_inv: list[float] | None = None  # inverse mounting tilt (w, x, y, z), set by calibrate()
         self._mount_matrix: np.ndarray | None = None  # (3, 3) IMU foot frame -> foot frame
+        self._start_quat: np.ndarray | None = None  # set by start_at(): the first update starts from it
         self._quat = _IDENTITY_WXYZ.copy()
         self._acc_world = _ZERO3.copy()
         self._gyro = _ZERO3.copy()
@@ -285,8 +286,35 @@ class FootOrientationFilter:
             self._bias.update(raw)
             self._bias_list = self._bias.get_offset().tolist()
 
+    def start_at(self, quat_wxyz: Sequence[float]) -> None:
+        """Start from a known orientation (IMU foot frame -> world, w x y z) instead of the first sample's gravity.
+
+        For data that begins mid-stride (a mocap clip cut from a longer take): its first samples hold motion
+        as well as gravity, and imufusion's start-up ramp (gain 10 for 3 s) fuses that motion into the tilt.
+        Measured on synthetic 3 s CMU walks: 12-30 deg of tilt error for the whole clip, against < 1 deg for
+        clips that begin standing. A filter that has run since the wearer stood up, as on the Pi, holds the
+        true orientation when such a clip would begin; this sets it. Only before the first update.
+
+        Raises:
+            RuntimeError: the filter has already started.
+            ValueError: not a finite, non-zero 4-vector.
+        """
+        if self._last_t_s is not None:
+            raise RuntimeError("start_at(): the filter has already started; reset() first")
+        q = np.asarray(quat_wxyz, dtype=np.float64).reshape(-1)
+        norm = float(np.linalg.norm(q)) if q.shape == (4,) else 0.0
+        if not (math.isfinite(norm) and norm > 1e-6):
+            raise ValueError(f"start_at(): expected a finite non-zero (w, x, y, z) quaternion, got {quat_wxyz!r}")
+        self._start_quat = (q / norm).astype(np.float32)
+
     def _start(self, t_s: float, acc: list[float]) -> None:
         self._last_t_s = t_s
+        if self._start_quat is not None:
+            self._ahrs.set_quaternion(self._start_quat)
+            self._ahrs.skip_startup()
+            self._flags = OrientationFlag.NONE
+            self._quat = self._output_quat()
+            return
         norm = math.sqrt(acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2])
         if _INIT_ACC_RANGE_G[0] <= norm <= _INIT_ACC_RANGE_G[1]:
             self._ahrs.set_quaternion(np.array(tilt_quat_from_acc(acc)))
@@ -399,6 +427,10 @@ class OrientationFilter:
         self._calibrated = self._calibrated or both
         log.info("standing calibration %s", "done" if both else "partial (a foot has no data yet)")
         return both
+
+    def start_at(self, side: Side, quat_wxyz: Sequence[float]) -> None:
+        """One foot's known starting orientation (:meth:`FootOrientationFilter.start_at`)."""
+        self._feet[side.index].start_at(quat_wxyz)
 
     def update(self, sample: InsoleSample) -> FootState:
         """Advance the sample's foot; returns its orientation with the sample passed through."""

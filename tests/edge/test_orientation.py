@@ -321,3 +321,40 @@ def test_moticon_without_tilt_removal_shows_the_sensor_tilt(moticon_exports: lis
     states = [filt.update(s) for s in read_moticon_export(moticon_exports[0]).samples()]
     pitches = [quat_to_euler_deg(s.quat_wxyz)[1] for s in states if s.side is Side.LEFT and s.stance]
     assert 6.0 < float(np.median(pitches)) < 16.0  # MOTICON_FORMATS.md §4: ~11 deg in the shoe
+
+
+def _tilt_error_deg(quat_wxyz: np.ndarray, truth: object) -> float:
+    """Angle between the estimated and the true world vertical, seen in the sensor frame, degrees."""
+    up_est = _wxyz_to_scipy(quat_wxyz).inv().apply([0.0, 0.0, 1.0])
+    up_true = truth.inv().apply([0.0, 0.0, 1.0])
+    return float(np.degrees(np.arccos(np.clip(up_est @ up_true, -1.0, 1.0))))
+
+
+def test_start_at_a_known_orientation_keeps_a_mid_stride_start_from_fusing_motion_as_gravity() -> None:
+    """Data that begins mid-motion (a mocap clip): gravity alone is unobservable in its first samples."""
+    truth = Rotation.from_euler("ZYX", [40.0, 25.0, 5.0], degrees=True)  # heading 40, pitch 25, roll 5
+    acc = truth.inv().apply([0.5, 0.0, 1.0])  # accelerating forward at 0.5 g: specific force, sensor frame
+    started, free = FootOrientationFilter(OrientationConfig()), FootOrientationFilter(OrientationConfig())
+    started.start_at(truth.as_quat()[[3, 0, 1, 2]])
+    for i in range(90):
+        for filt in (started, free):
+            filt.update(i / RATE_HZ, acc, np.zeros(3), stance=False)
+    assert not started.flags & OrientationFlag.INITIALISING
+    assert _tilt_error_deg(started.quat_wxyz, truth) < 0.5
+    assert _tilt_error_deg(free.quat_wxyz, truth) > 10.0  # the old start: the first sample's acc as gravity
+    heading = np.degrees(np.arctan2(*_wxyz_to_scipy(started.quat_wxyz).apply([1.0, 0.0, 0.0])[[1, 0]]))
+    assert heading == pytest.approx(40.0, abs=0.5)
+
+
+def test_start_at_refuses_a_started_filter_and_a_bad_quaternion() -> None:
+    filt = FootOrientationFilter(OrientationConfig())
+    for bad in ([0.0, 0.0, 0.0, 0.0], [1.0, math.nan, 0.0, 0.0], [1.0, 0.0, 0.0]):
+        with pytest.raises(ValueError, match="quaternion"):
+            filt.start_at(bad)
+    filt.update(0.0, [0.0, 0.0, 1.0], np.zeros(3), stance=True)
+    with pytest.raises(RuntimeError, match="already started"):
+        filt.start_at([1.0, 0.0, 0.0, 0.0])
+    filt.reset()
+    filt.start_at([0.0, 0.0, 0.0, 2.0])  # normalised: 180 deg about Z
+    filt.update(0.0, [0.0, 0.0, 1.0], np.zeros(3), stance=True)
+    assert abs(filt.euler_deg[2]) == pytest.approx(180.0, abs=1e-3)

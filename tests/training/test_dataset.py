@@ -64,3 +64,39 @@ def _pick(specs: list) -> list:
     if len(chosen) < 3:
         pytest.skip("shared mocap lacks walk takes for every split")
     return chosen
+
+
+def test_runtime_frames_start_from_the_true_orientation_of_a_mid_stride_clip(shared_dir: Path, tmp_path: Path) -> None:
+    """A 3.5 s CMU walk cut mid-stride: started from its first sample's gravity, the AHRS fused the stride's
+    acceleration as gravity and stayed 12 deg off for the whole clip (synth_v5); started from the truth it
+    tracks the tilt as the Pi's filter does after standing up."""
+    from edge.config import EdgeConfig
+    from edge.rotations import matrix_from_quat
+    from edge.window import SL_QUAT
+    from s2m.dataset import _MOCAP_TO_WORLD, runtime_frames
+    from s2m.mocap import load_clip, read_manifest
+    from s2m.synth import SynthConfig, synthesize, write_recording
+
+    mocap = shared_dir / "data" / "mocap"
+    rel = next((r for r in read_manifest(mocap) if r.endswith("walking_extra__walking_36.bvh")), None)
+    if rel is None:
+        pytest.skip("shared mocap lacks train__walking_extra__walking_36")
+    rec = synthesize(load_clip(mocap / rel, read_manifest(mocap)[rel]), SynthConfig(seed=3))
+    export = tmp_path / "walk.txt"
+    write_recording(rec, export, seed=3)
+    to_world = np.eye(3)[_MOCAP_TO_WORLD]
+
+    def median_tilt_error_deg(start: bool) -> float:
+        args = (rec.imu_quat_wxyz, rec.rate_hz) if start else ()
+        t_s, feet, stale = runtime_frames(export, EdgeConfig(), *args)
+        idx = np.clip(np.round(t_s * rec.rate_hz).astype(int), 0, rec.t_s.shape[0] - 1)
+        errs = []
+        for k in (0, 1):
+            up_est = matrix_from_quat(feet[:, k, SL_QUAT])[:, 2, :]  # world Z in the IMU frame
+            up_true = (to_world @ matrix_from_quat(rec.imu_quat_wxyz[k, idx]))[:, 2, :]
+            cos = np.clip(np.sum(up_est * up_true, axis=1), -1.0, 1.0)
+            errs.append(np.degrees(np.arccos(cos))[~stale[:, k]])
+        return float(np.median(np.concatenate(errs)))
+
+    assert median_tilt_error_deg(start=True) < 3.0
+    assert median_tilt_error_deg(start=False) > 8.0

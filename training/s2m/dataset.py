@@ -12,9 +12,12 @@ Output (one npz per split, arrays at ``rate_hz``, takes concatenated; the format
     take_start (K,) int64, take_subject / take_category / take_name (K,) str, take_mass_kg (K,) float32
 
 Frames: mocap is Y-up with +Z forward and X left; the runtime world is Z up, X forward, Y left; so
-(x, y, z)_world = (z, x, y)_mocap. Each foot's AHRS world has the heading that foot had when it started (or at
-standing calibration); the joints are turned about Z by the circular mean offset between the runtime foot
-headings and the mocap foot headings, so poses and world accelerations share one frame.
+(x, y, z)_world = (z, x, y)_mocap. Each foot's AHRS starts from that foot's true orientation at its first sample
+(a clip is cut from a longer take, often mid-stride: a filter running on the Pi since the wearer stood up would
+hold it; started from the first sample's gravity it is 12-30 deg off for the whole of a 3 s walk) and then runs
+as on the Pi; its heading drifts from the truth as the Pi's does, or is reset by standing calibration. The joints
+are turned about Z by the circular mean offset between the runtime foot headings and the mocap foot headings,
+so poses and world accelerations share one frame.
 """
 
 from __future__ import annotations
@@ -35,7 +38,8 @@ from edge.config import EdgeConfig
 from edge.model_frame import foot_heading_rad
 from edge.moticon_export import read_moticon_export
 from edge.run import Pipeline
-from edge.samples import InsoleSample
+from edge.rotations import matrix_from_quat, quat_from_matrix
+from edge.samples import InsoleSample, Side
 from edge.skeleton import JOINT_INDEX
 from edge.window import SL_QUAT
 from s2m.augment import mirror
@@ -97,19 +101,48 @@ def _rotate_z(v: np.ndarray, angle: float) -> np.ndarray:
     return out
 
 
-def runtime_frames(export: Path, cfg: EdgeConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Run one export through the runtime: tick times (F,), feet vectors (F, 2, 30), stale (F, 2)."""
+def runtime_frames(
+    export: Path, cfg: EdgeConfig, imu_quat_wxyz: np.ndarray | None = None, rate_hz: float = 100.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run one export through the runtime: tick times (F,), feet vectors (F, 2, 30), stale (F, 2).
+
+    Args:
+        imu_quat_wxyz: (2, T, 4) true IMU -> mocap-world orientation per foot at ``rate_hz`` from the export's
+            time 0 (:attr:`s2m.synth.SynthRecording.imu_quat_wxyz`); each foot's AHRS then starts from it at
+            its first sample (:meth:`edge.orientation.FootOrientationFilter.start_at`), as a filter that has
+            run since the wearer stood would. None: the AHRS starts from the first sample's gravity.
+    """
     rec = read_moticon_export(export)
     if rec.warnings:
         raise ValueError(f"{export}: the runtime reader warned: {rec.warnings[0]}")
-    return pipeline_frames(rec.samples(), cfg)
+    samples = rec.samples()
+    start = None if imu_quat_wxyz is None else start_quats(samples, imu_quat_wxyz, rate_hz)
+    return pipeline_frames(samples, cfg, start)
+
+
+def start_quats(samples: list[InsoleSample], imu_quat_wxyz: np.ndarray, rate_hz: float) -> dict[Side, np.ndarray]:
+    """Each foot's true orientation at its first sample, IMU -> runtime world (Z up), (4,) w x y z."""
+    to_world = np.eye(3)[_MOCAP_TO_WORLD]  # rows pick mocap (z, x, y): runtime = P @ mocap
+    out: dict[Side, np.ndarray] = {}
+    for sample in samples:
+        if sample.side in out:
+            continue
+        track = imu_quat_wxyz[sample.side.index]
+        i = int(np.clip(round(sample.t_s * rate_hz), 0, len(track) - 1))
+        out[sample.side] = quat_from_matrix(to_world @ matrix_from_quat(track[i]))
+    return out
 
 
 def pipeline_frames(
-    samples: list[InsoleSample], cfg: EdgeConfig
+    samples: list[InsoleSample], cfg: EdgeConfig, start: dict[Side, np.ndarray] | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Samples through a fresh :class:`edge.run.Pipeline`: tick times (F,) s, feet (F, 2, 30), stale (F, 2)."""
-    frames = Pipeline(cfg).process(samples)
+    """Samples through a fresh :class:`edge.run.Pipeline`: tick times (F,) s, feet (F, 2, 30), stale (F, 2).
+
+    ``start`` gives feet their known starting orientation (:func:`start_quats`)."""
+    pipeline = Pipeline(cfg)
+    for side, quat in (start or {}).items():
+        pipeline.orientation.start_at(side, quat)
+    frames = pipeline.process(samples)
     t = np.array([f.t_s for f in frames])
     return t, np.stack([f.feet for f in frames]), np.stack([f.stale for f in frames])
 
@@ -160,7 +193,7 @@ def build_take(spec: TakeSpec) -> TakeArrays | str:
     with tempfile.TemporaryDirectory() as tmp:
         export = Path(tmp) / f"{clip.name}.txt"
         write_recording(rec, export, seed=spec.seed)
-        t_s, feet, stale = runtime_frames(export, EdgeConfig())
+        t_s, feet, stale = runtime_frames(export, EdgeConfig(), rec.imu_quat_wxyz, rec.rate_hz)
     take = align_take(clip, t_s, feet, stale)
     if take is None:
         return f"{clip.name}: fewer than 10 frames with both insoles"

@@ -38,8 +38,9 @@ def reconstruct_clip(bvh: Path, recon: TakeReconstructor, seed: int = 0) -> dict
     clip = load_clip(bvh)
     with tempfile.TemporaryDirectory() as tmp:
         export = Path(tmp) / f"{clip.name}.txt"
-        write_recording(synthesize(clip, SynthConfig(seed=seed)), export, seed=seed)
-        take = align_take(clip, *runtime_frames(export, EdgeConfig()))
+        rec = synthesize(clip, SynthConfig(seed=seed))
+        write_recording(rec, export, seed=seed)
+        take = align_take(clip, *runtime_frames(export, EdgeConfig(), rec.imu_quat_wxyz, rec.rate_hz))
     if take is None:
         raise RecordingError(f"{bvh}: fewer than 10 frames with both insoles after the runtime pipeline")
     r = recon.reconstruct([take.insole], [take.foot_heading])[0]

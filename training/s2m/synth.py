@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from edge.rotations import quat_from_matrix
 from edge.samples import STEP_LEFT_HEEL_STRIKE, STEP_RIGHT_HEEL_STRIKE
 from s2m.moticon_writer import ExportHeader, write_export
 from s2m.motion import MotionClip
@@ -115,6 +116,8 @@ class SynthRecording:
         row_kept: (T,) bool, False for rows dropped from the export (20 ms gaps).
         step_codes: (2, T) int Moticon step events (11/15, 21/25), 0 = none.
         ideal_force_n: (2, T) noise-free per-foot force before quantisation, N.
+        imu_quat_wxyz: (2, T, 4) true orientation of each IMU, (w, x, y, z), from the runtime's IMU axes
+            (:func:`edge.samples.foot_frame_imu` of the export) to the mocap world (Y up).
         speed_m_s: mean horizontal speed of the hips, m/s.
     """
 
@@ -133,6 +136,7 @@ class SynthRecording:
     row_kept: np.ndarray
     step_codes: np.ndarray
     ideal_force_n: np.ndarray
+    imu_quat_wxyz: np.ndarray
     speed_m_s: float
 
     def channels(self) -> np.ndarray:
@@ -225,7 +229,7 @@ def synthesize(clip: MotionClip, cfg: SynthConfig) -> SynthRecording:
     pressure = np.round(pressure / PRESSURE_STEP_NCM2) * PRESSURE_STEP_NCM2
     force = np.round(np.einsum("ktc,c->kt", pressure, layout.areas_cm2))
     cop = cop_norm(pressure, layout, force, cfg.cop_min_force_n)
-    acc, gyro = np.zeros((2, n, 3)), np.zeros((2, n, 3))
+    acc, gyro, imu_quat = np.zeros((2, n, 3)), np.zeros((2, n, 3)), np.zeros((2, n, 4))
     bw = cfg.mass_kg * GRAVITY_M_S2
     for k, foot in enumerate(body.feet):
         acc_f, gyro_f = ideal_imu(foot, layout, cfg.rate_hz, cfg.imu)
@@ -247,7 +251,8 @@ def synthesize(clip: MotionClip, cfg: SynthConfig) -> SynthRecording:
                 n, touch, v_land, foot.rotation, cfg.rate_hz, cfg.imu, mocap_cutoff_hz=cfg.foot_cutoff_hz
             )
             acc_f, gyro_f = acc_f + d_acc, gyro_f + d_gyro
-        acc[k], gyro[k] = sensor_imu(foot.side, acc_f, gyro_f, cfg.rate_hz, cfg.imu, rng)
+        acc[k], gyro[k], mount = sensor_imu(foot.side, acc_f, gyro_f, cfg.rate_hz, cfg.imu, rng)
+        imu_quat[k] = quat_from_matrix(foot.rotation @ mount)
     if rng is not None:
         present, row_kept = _row_masks(n, cfg, rng)
     else:
@@ -261,7 +266,7 @@ def synthesize(clip: MotionClip, cfg: SynthConfig) -> SynthRecording:
         name=clip.name, category=clip.category, size=size, mass_kg=cfg.mass_kg, rate_hz=cfg.rate_hz,
         t_s=body.t_s, pressure_ncm2=pressure, acc_g=acc, gyro_dps=gyro, force_n=force, cop=cop,
         present=present, row_kept=row_kept, step_codes=step_events(force, cfg.step_force_n, cfg.rate_hz),
-        ideal_force_n=load.force_n, speed_m_s=speed,
+        ideal_force_n=load.force_n, imu_quat_wxyz=imu_quat, speed_m_s=speed,
     )  # fmt: skip
 
 

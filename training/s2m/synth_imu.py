@@ -200,14 +200,16 @@ def sensor_imu(
     rate_hz: float,
     params: ImuParams,
     rng: np.random.Generator | None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Foot-frame IMU -> what the insole exports (its own axes, noisy, quantised).
 
     Args:
         acc_foot_g, gyro_foot_dps: (T, 3) foot-frame values (impacts already added).
         rng: source of mounting spread, bias, drift and noise; None gives the ideal tilted sensor.
     Returns:
-        acc_g (T, 3) in g and gyro_dps (T, 3) in deg/s, insole axes, quantised.
+        acc_g (T, 3) in g and gyro_dps (T, 3) in deg/s, insole axes, quantised;
+        mount (3, 3) the foot-from-sensor rotation drawn (the runtime's IMU axes, before the left foot's
+        export mirroring, are ``foot @ mount``).
     """
     n = acc_foot_g.shape[0]
     if rng is None:
@@ -228,4 +230,4 @@ def sensor_imu(
     acc_s, gyro_s = sensor_frame_imu(side, acc, gyro)
     acc_q = np.round(acc_s.astype(np.float64) / ACC_STEP_G) * ACC_STEP_G
     gyro_q = np.round(gyro_s.astype(np.float64) / GYRO_STEP_DPS) * GYRO_STEP_DPS
-    return acc_q + 0.0, gyro_q + 0.0
+    return acc_q + 0.0, gyro_q + 0.0, mount
