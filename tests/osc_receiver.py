@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import socket
-import time
 import threading
+import time
 from dataclasses import dataclass, field
 
 from pythonosc.osc_bundle import OscBundle

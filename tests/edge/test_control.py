@@ -7,7 +7,6 @@ import ast
 import socket
 import threading
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import pytest

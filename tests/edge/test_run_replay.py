@@ -57,7 +57,7 @@ def test_edge_run_replay_sends_one_frame_per_30hz_tick_and_left_force(moticon_ex
     for k, f, s in zip(index, force, stale, strict=True):
         key = round(k / 30.0, 2)
         if not s and k % 3 == 0 and key in by_time:
-            assert abs(f - by_time[key]) <= 1.0, (t, f, by_time[key])
+            assert abs(f - by_time[key]) <= 1.0, (k, f, by_time[key])
             checked += 1
     assert checked > len(frames) // 3 - 30
     # And at every frame, the 30 Hz resampling of the file's left force (linear interpolation) within 1 N.

@@ -70,12 +70,13 @@ def test_runtime_frames_start_from_the_true_orientation_of_a_mid_stride_clip(sha
     """A 3.5 s CMU walk cut mid-stride: started from its first sample's gravity, the AHRS fused the stride's
     acceleration as gravity and stayed 12 deg off for the whole clip (synth_v5); started from the truth it
     tracks the tilt as the Pi's filter does after standing up."""
-    from edge.config import EdgeConfig
-    from edge.rotations import matrix_from_quat
-    from edge.window import SL_QUAT
     from s2m.dataset import _MOCAP_TO_WORLD, runtime_frames
     from s2m.mocap import load_clip, read_manifest
     from s2m.synth import SynthConfig, synthesize, write_recording
+
+    from edge.config import EdgeConfig
+    from edge.rotations import matrix_from_quat
+    from edge.window import SL_QUAT
 
     mocap = shared_dir / "data" / "mocap"
     rel = next((r for r in read_manifest(mocap) if r.endswith("walking_extra__walking_36.bvh")), None)

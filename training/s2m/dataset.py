@@ -37,8 +37,8 @@ from tqdm import tqdm
 from edge.config import EdgeConfig
 from edge.model_frame import foot_heading_rad
 from edge.moticon_export import read_moticon_export
-from edge.run import Pipeline
 from edge.rotations import matrix_from_quat, quat_from_matrix
+from edge.run import Pipeline
 from edge.samples import InsoleSample, Side
 from edge.skeleton import JOINT_INDEX
 from edge.window import SL_QUAT
