@@ -48,7 +48,6 @@ class OscReceiver:
             except OSError:
                 return
             arrival = time.monotonic()
-            self.datagram_sizes.append(len(data))
             if OscBundle.dgram_is_bundle(data):
                 self.bundles += 1
             packet = OscPacket(data)
@@ -56,6 +55,9 @@ class OscReceiver:
                 msg: OscMessage = m.message  # type: ignore[assignment]
                 types = msg.dgram[len(msg.address) :].split(b",", 1)[1].split(b"\x00", 1)[0].decode()
                 self.messages.append(Received(msg.address, list(msg.params), types, m.time, arrival))
+            # Counted last: a test that waits for N datagrams then reads ``messages`` must find all of theirs
+            # (counted first, a busy box let a test read a datagram's count before its messages: a flake).
+            self.datagram_sizes.append(len(data))
 
     def close(self) -> None:
         self._stop.set()
