@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from s2m.motion import MotionClip
-from s2m.synth import LAYOUT_RELPATH, SynthConfig, synthesize
+from s2m.synth import LAYOUT_RELPATH, MAX_OVERRANGE_SAMPLES, SynthConfig, overrange_samples, synthesize
 from s2m.synth_force import load_layout
 from s2m.synth_imu import ImuParams, mounting_rotation
-from s2m.synth_kinematics import GRAVITY_M_S2
+from s2m.synth_kinematics import GRAVITY_M_S2, angular_rate_body, foot_track
 
 from edge.samples import Side, foot_frame_imu, make_sample
 from tests.training.synth_clips import (
@@ -334,3 +334,47 @@ def test_zmp_tilt_moves_the_cop_to_the_zmp_within_the_touching_cells() -> None:
     assert abs(cop[0] - 0.05) < 1e-4 and abs(cop[1] + 0.08) < 1e-4, cop
     assert abs(cop[2] - x[-2]) < 1e-3, cop  # pinned at the last touching cell, not the lifted one
     assert out[2, -1] < 1e-3 and np.allclose(out[3], weights[3])
+
+
+def _leg_rotating_toe_down(rate_dps: float, rate_hz: float = 100.0) -> dict[str, np.ndarray]:
+    """Left leg joints (T, 3): 0.5 s flat on the floor, then the whole leg turning rigidly about the body-left
+    axis through the ankle, toe down, from flat to 150 deg of pitch: the foot points straight down halfway."""
+    still, turning = int(0.5 * rate_hz), int(150.0 / rate_dps * rate_hz)
+    angle = np.radians(np.concatenate([np.zeros(still), rate_dps * np.arange(turning) / rate_hz]))
+    c, s, z = np.cos(angle), np.sin(angle), np.zeros_like(angle)
+    ankle = np.array([0.09, 0.08, 0.0])
+    foot = np.stack([z, -s, c], axis=1) * 0.15  # flat: toward +Z (forward); + angle turns it toward -Y
+    shank = np.stack([z, c, s], axis=1) * 0.42  # flat: straight up
+    hip = ankle + shank + np.array([0.0, 0.42, 0.0])
+    return {"LeftUpLeg": hip, "LeftLeg": ankle + shank, "LeftFoot": np.repeat(ankle[None], angle.size, 0),
+            "LeftToeBase": ankle + foot}  # fmt: skip
+
+
+def test_sole_frame_follows_a_foot_turning_through_vertical_without_a_flip() -> None:
+    """Where the foot points straight down "level across" is undefined (it flips 180 deg as the toe passes
+    under the ankle): the sole frame must turn only as the bones do, at the leg's 150 deg/s about its own Y."""
+    rate_dps, rate_hz = 150.0, 100.0
+    track = foot_track(Side.LEFT, _leg_rotating_toe_down(rate_dps, rate_hz), rate_hz, roll_gain=0.5,
+                       inversion_per_pitch=0.35)  # fmt: skip
+    r = track.rotation
+    step = np.einsum("tba,tbc->tac", r[:-1], r[1:])
+    step_deg = np.degrees(np.arccos(np.clip((np.trace(step, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)))
+    # The bones turn 1.5 deg per sample; the subtalar coupling (0.35 rad per rad of pitch, clipped) adds a
+    # little roll while the foot leaves flat. A flip would read up to 180 deg in one sample.
+    assert step_deg.max() < 2.5, (step_deg.argmax(), step_deg.max())
+    omega = np.degrees(angular_rate_body(r, rate_hz))[60:-5]
+    assert np.all(np.linalg.norm(omega, axis=1) < 1.6 * rate_dps)
+
+
+def test_overrange_samples_counts_turns_beyond_the_gyro_range() -> None:
+    """A 150 deg/s turn is inside the 2000 deg/s full scale; a 90 deg flip in one 10 ms sample is not."""
+    t = np.arange(200) / 100.0
+    half = np.radians(150.0) * t / 2.0
+    quat = np.stack([np.cos(half), np.zeros_like(t), np.sin(half), np.zeros_like(t)], axis=-1)
+    both = np.stack([quat, quat])
+    assert overrange_samples(both, 100.0) == 0
+    flipped = both.copy()
+    flipped[1, 100:] = np.stack([np.cos(half[100:] + np.pi / 4), 0 * t[100:], np.sin(half[100:] + np.pi / 4),
+                                 0 * t[100:]], axis=-1)  # fmt: skip
+    assert overrange_samples(flipped, 100.0) == 1
+    assert MAX_OVERRANGE_SAMPLES >= 1

@@ -38,8 +38,10 @@ INSOLE_CHANNELS = 2 * MODEL_CHANNELS_PER_FOOT
 # before each frame's foot headings were stored (foot_heading; the other arrays equal synth_v4's to 1e-7 m);
 # synth_v4h (commit dd96ef7): before every CMU take got the same trunk (s2m.mocap.restore_thorax for cgspeed /
 # Li et al., the Daz neck on the chest bone); synth_v5 (commit 29d0dc5): before each foot's AHRS started from
-# its true orientation (FootOrientationFilter.start_at) instead of a mid-stride first sample; synth_v6: this code.
-DEFAULT_DATASET_DIR = "datasets/synth_v6"
+# its true orientation (FootOrientationFilter.start_at) instead of a mid-stride first sample; synth_v6 (commit
+# 8fdb541): before the sole frame held its roll where its references degenerate (steep or straight feet) and
+# takes whose feet turn beyond the gyro's range were left out (s2m.synth.overrange_reason); synth_v7: this code.
+DEFAULT_DATASET_DIR = "datasets/synth_v7"
 _STD_FLOOR = 1e-6  # channels with (near) zero spread, e.g. the root joint, get std 1
 
 

@@ -46,7 +46,7 @@ from s2m.augment import mirror
 from s2m.data import DEFAULT_DATASET_DIR
 from s2m.mocap import DEFAULT_MOCAP_DIR, ManifestEntry, load_clip, read_manifest, sliding_feet_reason
 from s2m.motion import MotionClip
-from s2m.synth import SynthConfig, synthesize, write_recording
+from s2m.synth import SynthConfig, overrange_reason, synthesize, write_recording
 
 log = logging.getLogger(__name__)
 
@@ -188,6 +188,9 @@ def build_take(spec: TakeSpec) -> TakeArrays | str:
     if defect is not None:  # its insoles would load a sliding sole: not physical, not worth learning
         return f"{clip.name}: {defect}"
     base = synthesize(clip, SynthConfig(mass_kg=spec.mass_kg, seed=spec.seed))
+    defect = overrange_reason(base)
+    if defect is not None:  # a flipping foot: its IMU would read what no foot and no gyro can
+        return f"{clip.name}: {defect}"
     size = int(np.clip(base.size + spec.insole_size_offset, 1, 9))
     rec = base if size == base.size else synthesize(clip, SynthConfig(mass_kg=spec.mass_kg, insole_size=size, seed=spec.seed))
     with tempfile.TemporaryDirectory() as tmp:

@@ -33,7 +33,7 @@ from s2m.synth_force import (
     size_for_foot,
     sole_points,
 )
-from s2m.synth_imu import ImuParams, ideal_imu, impact_transients, sensor_imu
+from s2m.synth_imu import GYRO_FULL_SCALE_DPS, ImuParams, ideal_imu, impact_transients, sensor_imu
 from s2m.synth_kinematics import GRAVITY_M_S2, body_track
 
 log = logging.getLogger(__name__)
@@ -144,6 +144,27 @@ class SynthRecording:
         return np.concatenate(
             [self.pressure_ncm2, self.acc_g, self.gyro_dps, self.force_n[..., None], self.cop], axis=-1
         )
+
+
+# A take whose insole IMU turns faster than the gyro's full scale on more samples than this is left out of the
+# dataset: no foot does (running feet stay below ~1500 deg/s); what does is a mocap defect, a foot or a whole
+# leg flipping 90-170 deg between frames (CMU salsa / Indian dance conversions, docs/results/ablation.md).
+MAX_OVERRANGE_SAMPLES = 3
+
+
+def overrange_samples(imu_quat_wxyz: np.ndarray, rate_hz: float) -> int:
+    """Samples where either IMU's true orientation (2, T, 4) turns faster than the gyro's full scale."""
+    dot = np.abs(np.sum(imu_quat_wxyz[:, 1:] * imu_quat_wxyz[:, :-1], axis=-1))
+    step_deg = np.degrees(2.0 * np.arccos(np.clip(dot, 0.0, 1.0)))
+    return int(np.sum(step_deg * rate_hz > GYRO_FULL_SCALE_DPS))
+
+
+def overrange_reason(rec: SynthRecording) -> str | None:
+    """Why a synthetic take cannot be a real recording (its feet turn beyond the gyro's range), or None."""
+    n = overrange_samples(rec.imu_quat_wxyz, rec.rate_hz)
+    if n <= MAX_OVERRANGE_SAMPLES:
+        return None
+    return f"a foot turns faster than the {GYRO_FULL_SCALE_DPS:.0f} deg/s gyro on {n} samples (mocap flips)"
 
 
 def clip_rng(seed: int, name: str) -> np.random.Generator:

@@ -13,6 +13,7 @@ and a damped roll from the shank/foot plane.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,9 @@ log = logging.getLogger(__name__)
 
 GRAVITY_M_S2 = 9.80665
 UP = np.array([0.0, 1.0, 0.0])
+# Fastest roll the sole frame may add per insole sample of its own (the rest is the foot axis turning): 10 deg
+# at 100 Hz = 1000 deg/s, above a running foot's roll rate and half the insole gyro's range.
+MAX_SOLE_ROLL_STEP_DEG = 10.0
 
 # de Leva (1996) male segment mass fractions and COM position as a fraction of the segment from its proximal
 # joint. Segments are approximated by the canonical joints (trunk split into pelvis/abdomen/thorax).
@@ -178,6 +182,41 @@ def _normalise(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(n, 1e-9)
 
 
+def _held_roll(x_axis: np.ndarray, target: np.ndarray, trust: np.ndarray, max_step_rad: float) -> np.ndarray:
+    """Across axis (T, 3) of a frame whose long axis is ``x_axis`` (T, 3, unit): ``target`` where ``trust`` is 1.
+
+    Each sample carries the previous across axis along with X (projection: no roll of its own), then turns it
+    about X toward ``target`` (T, 3, unit, perpendicular to X) by ``trust`` (T,) in [0, 1] of the angle
+    between them, at most ``max_step_rad`` per sample. Where trust is 1 and the target moves slower than the
+    limit, the result is the target.
+    """
+    # A scalar loop (each sample depends on the last): plain floats run it 20x faster than numpy 3-vectors.
+    out = np.empty_like(target)
+    xs, ts, ws = x_axis.tolist(), target.tolist(), trust.tolist()
+    y0, y1, y2 = ts[0]
+    for t, ((x0, x1, x2), (t0, t1, t2), w) in enumerate(zip(xs, ts, ws)):
+        d = y0 * x0 + y1 * x1 + y2 * x2
+        y0, y1, y2 = y0 - d * x0, y1 - d * x1, y2 - d * x2
+        n = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+        if n < 1e-6:
+            y0, y1, y2 = t0, t1, t2
+        else:
+            y0, y1, y2 = y0 / n, y1 / n, y2 / n
+        z0, z1, z2 = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
+        angle = w * math.atan2(t0 * z0 + t1 * z1 + t2 * z2, t0 * y0 + t1 * y1 + t2 * y2)
+        angle = min(max(angle, -max_step_rad), max_step_rad)
+        c, s = math.cos(angle), math.sin(angle)
+        y0, y1, y2 = c * y0 + s * z0, c * y1 + s * z1, c * y2 + s * z2
+        out[t] = (y0, y1, y2)
+    return out
+
+
+def _smoothstep(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """0 below ``lo``, 1 above ``hi``, a C1 cubic in between."""
+    u = np.clip((x - lo) / (hi - lo), 0.0, 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
 def _flat_stance_mask(ankle: np.ndarray, toe: np.ndarray, rate_hz: float) -> np.ndarray:
     """(T,) frames where the foot is slow and low (flat stance candidates); never empty."""
     speed = np.linalg.norm(np.gradient(ankle, 1.0 / rate_hz, axis=0), axis=1)
@@ -222,23 +261,41 @@ def foot_track(
     pitch = np.arcsin(np.clip(-x_axis[:, 1], -1.0, 1.0))  # + toe down
     y_level = _normalise(np.cross(UP, x_axis))
     z_level = np.cross(x_axis, y_level)
-    roll = np.arctan2(np.sum(y_seg * z_level, axis=1), np.sum(y_seg * y_level, axis=1))
-    roll = roll_gain * (roll - float(np.median(roll[flat])))
+    y_anat = y_seg - np.sum(y_seg * x_axis, axis=1, keepdims=True) * x_axis
+    plane_sine = np.linalg.norm(y_anat, axis=1)  # sine of the shank/foot angle: 0 when they line up
+    y_anat = _normalise(y_anat)
+    roll = np.arctan2(np.sum(y_anat * z_level, axis=1), np.sum(y_anat * y_level, axis=1))
+    # Roll of the shank/foot plane from its flat-stance value, given to the sole as roll_gain * sin: about
+    # roll_gain * roll while the foot is near flat, and continuous where that plane turns past 180 deg from
+    # level, where a clipped linear gain would jump by its whole range.
+    rel = np.angle(np.exp(1j * (roll - float(np.median(roll[flat])))))
+    shank_roll = roll_gain * np.sin(rel)
     sign = 1.0 if side is Side.RIGHT else -1.0  # + roll lifts body-left: the medial edge of the right foot
     heel_inv = sign * inversion_per_pitch * np.maximum(-pitch, 0.0)
     push_inv = sign * inversion_per_pitch * np.maximum(pitch, 0.0)
+    # Both references of that roll degenerate in swing: "level across" as the foot turns toward vertical (at
+    # pitch p a heading turn d turns it by d * sin(p) about the foot's X; past vertical it is upside down), the
+    # shank/foot plane as shank and foot line up. Either made the sole spin 20-180 deg in 10 ms in kicks,
+    # pointed feet and fast toe-off, a roll no foot makes and beyond the 2000 deg/s gyro. The roll is trusted
+    # where both are sound (the bones' sole normal within 30 deg of up, as for flat and loaded feet) and held
+    # (carried along with X, no roll of its own) where either is not (beyond 60 deg).
+    normal_up = np.cross(x_axis, y_anat)[:, 1]
+    trust = _smoothstep(normal_up, np.cos(np.radians(60.0)), np.cos(np.radians(30.0))) * _smoothstep(
+        plane_sine, 0.15, 0.35
+    )
 
     def frame(r: np.ndarray) -> np.ndarray:
-        r = np.clip(r, -0.45, 0.45)
-        y_axis = np.cos(r)[:, None] * y_level + np.sin(r)[:, None] * z_level
+        r = np.clip(r, -0.45, 0.45)  # sole roll from level, rad
+        target = np.cos(r)[:, None] * y_level + np.sin(r)[:, None] * z_level
+        y_axis = _held_roll(x_axis, target, trust, np.radians(MAX_SOLE_ROLL_STEP_DEG))
         return np.stack([x_axis, y_axis, np.cross(x_axis, y_axis)], axis=-1)
 
     # Toe-out turns the left foot's X toward body left (+ about Z), the right foot's toward body right.
     turn = np.radians(progression_offset_deg) * (-sign)
     c, s = np.cos(turn), np.sin(turn)
     toe_out = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    rotation = frame(roll + heel_inv + push_inv) @ toe_out
-    sole_rotation = frame(roll + heel_inv) @ toe_out
+    rotation = frame(shank_roll + heel_inv + push_inv) @ toe_out
+    sole_rotation = frame(shank_roll + heel_inv) @ toe_out
     horiz = seg - seg[:, 1:2] * UP
     ankle_height = float(np.median(ankle[flat, 1]))
     foot_length = float(np.median(np.linalg.norm(horiz[flat], axis=1)))
