@@ -7,6 +7,7 @@ Both go through the runtime's reader, AHRS and aligner (:func:`s2m.dataset.runti
 
 from __future__ import annotations
 
+import logging
 import math
 import tempfile
 from pathlib import Path
@@ -23,6 +24,8 @@ from s2m.metrics import cadence_spm, heel_strikes_s, match_offsets_s, step_times
 if TYPE_CHECKING:
     from s2m.evaluate import Reconstruction, TakeReconstructor
 
+log = logging.getLogger(__name__)
+
 
 class RecordingError(EdgeError):
     """A recording that cannot be evaluated (names the file and the reason)."""
@@ -33,12 +36,15 @@ def reconstruct_clip(bvh: Path, recon: TakeReconstructor, seed: int = 0) -> dict
     edge.run.Pipeline (reader, AHRS, aligner) -> aligned ground truth -> model -> metrics."""
     from s2m.dataset import align_take, runtime_frames
     from s2m.mocap import load_clip
-    from s2m.synth import SynthConfig, synthesize, write_recording
+    from s2m.synth import SynthConfig, overrange_reason, synthesize, write_recording
 
     clip = load_clip(bvh)
     with tempfile.TemporaryDirectory() as tmp:
         export = Path(tmp) / f"{clip.name}.txt"
         rec = synthesize(clip, SynthConfig(seed=seed))
+        defect = overrange_reason(rec)
+        if defect is not None:  # evaluated all the same (the user asked for this clip), but said so
+            log.warning("%s: %s; s2m-dataset leaves such takes out", bvh, defect)
         write_recording(rec, export, seed=seed)
         take = align_take(clip, *runtime_frames(export, EdgeConfig(), rec.imu_quat_wxyz, rec.rate_hz))
     if take is None:
