@@ -39,6 +39,7 @@ from edge.sinks.osc_pose_sink import LocoPoseSink
 from edge.sinks.osc_vmc_sink import VmcSink
 from edge.sinks.osc_vrchat_sink import VrchatSink
 from edge.sources import open_source
+from edge.foot_odometry import FootOdometry
 from edge.window import FootAligner, WindowBuffer, foot_vector
 
 
@@ -68,8 +69,8 @@ def _bench_cfg(cfg: EdgeConfig, port: int, speed: float) -> EdgeConfig:
 
 
 def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
-    times: dict[str, list[float]] = {k: [] for k in ("ingest", "orientation", "align", "telemetry", "inference",
-                                                     "pose_prepare", "pose_sinks")}  # fmt: skip
+    times: dict[str, list[float]] = {k: [] for k in ("ingest", "orientation", "odometry", "align", "telemetry",
+                                                     "inference", "pose_prepare", "pose_sinks")}  # fmt: skip
     model = PoseModel.from_config(cfg.model, cfg.window)
     telemetry = LocoOscSink(cfg.osc)
     solver = PoseSolver()
@@ -87,9 +88,10 @@ def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
         source.open()
         parse_s = time.perf_counter() - t0
         orientation, aligner = OrientationFilter(cfg.orientation), FootAligner(cfg.window)
+        odometry = FootOdometry(cfg.odometry)
         windows, estimator, lock = (
             WindowBuffer(cfg.window),
-            StreamingPoseEstimator(model),
+            StreamingPoseEstimator(model, cfg.odometry),
             PoseFinish(cfg),
         )
         start, first_t, last_t, since_hop, reads = time.perf_counter(), None, None, 0, []
@@ -101,9 +103,12 @@ def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
                 c = time.perf_counter()
                 state = orientation.update(sample)
                 d = time.perf_counter()
-                done = aligner.push(sample.side, sample.t_s, foot_vector(state))
+                track = odometry.update(state)
+                e = time.perf_counter()
+                done = aligner.push(sample.side, sample.t_s, foot_vector(state, track))
                 times["orientation"].append(d - c)
-                times["align"].append(time.perf_counter() - d)
+                times["odometry"].append(e - d)
+                times["align"].append(time.perf_counter() - e)
                 first_t = sample.t_s if first_t is None else first_t
                 last_t = sample.t_s
                 for frame in done:
@@ -142,8 +147,8 @@ def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
     for sink in [telemetry, *pose_sinks]:
         sink.close()
     # Compute per output frame: a hop's model + pose-sink work shared by the poses it emitted, plus the
-    # frame's share of ingest/orientation/alignment (~3.3 samples per frame at 100 -> 30 Hz) and telemetry.
-    fixed_s = sum(float(np.sum(times[k])) for k in ("ingest", "orientation", "align", "telemetry")) / max(
+    # frame's share of ingest/orientation/odometry/alignment (~3.3 samples per frame at 100 -> 30 Hz) and telemetry.
+    fixed_s = sum(float(np.sum(times[k])) for k in ("ingest", "orientation", "odometry", "align", "telemetry")) / max(
         frames, 1
     )
     per_frame = [total / n + fixed_s for total, n in hop_totals if n > 0]

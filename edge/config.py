@@ -83,6 +83,37 @@ class OrientationConfig:
 
 
 @dataclass(frozen=True)
+class OdometryConfig:
+    """Foot odometry (edge/foot_odometry.py) and the root's fusion with it (edge/root_fusion.py)."""
+
+    # An unloaded foot is also at zero velocity when it is this still (sitting, a foot held in the air).
+    still_gyro_dps: float = 10.0
+    still_acc_g: float = 0.05
+    still_settle_s: float = 0.2  # ... for this long: mid-swing passes through both for an instant at full speed
+    # A stance sample (loaded, not rolling) is zero velocity only with |world acc| below this, and after
+    # stance_settle_s of them: a heel touching down at 1 m/s is loaded before it stops (measured on synthetic
+    # walks: 3.6 % stride error either way, dance strides 41 % -> 19 %).
+    stance_acc_g: float = 0.3
+    stance_settle_s: float = 0.03
+    max_swing_s: float = 1.5  # a foot moving longer than this is not dead-reckoned (its landing re-anchors)
+    # A landing whose integrated velocity is further than this from 0 was not a real landing, or the swing's
+    # integration failed: not trusted. Real fast walking lands with up to ~1.1 m/s of error (the AHRS's tilt
+    # under 10 g swings), which the de-drift takes out (1.8 m strides, both feet agreeing).
+    max_landing_error_m_s: float = 2.0
+    fusion: bool = True  # the root follows the feet's odometry on long time scales, the regressor on short
+    # Complementary-filter time constant of that pull; tuned on the validation walks (0.05 / 0.1 / 0.2 / 0.3 / 1 s:
+    # MRPE 11.8 / 12.0 / 12.2 / 12.4 / 13.2 cm, jitter 517 / 452 / 433 / 429 / 426 m/s^3; without: 14.0, 426).
+    fusion_tau_s: float = 0.3
+    # The insole IMU sits in the midfoot: this fraction of the way from the ankle joint to the toe base.
+    imu_ankle_to_toe: float = 0.4
+
+    def __post_init__(self) -> None:
+        _check(self.max_swing_s > 0.0, "odometry.max_swing_s", self.max_swing_s, "> 0")
+        _check(self.fusion_tau_s > 0.0, "odometry.fusion_tau_s", self.fusion_tau_s, "> 0")
+        _check(0.0 <= self.imu_ankle_to_toe <= 1.0, "odometry.imu_ankle_to_toe", self.imu_ankle_to_toe, "0..1")
+
+
+@dataclass(frozen=True)
 class WindowConfig:
     """Alignment of both feet onto the model clock and the ring buffer of windows."""
 
@@ -373,6 +404,7 @@ class EdgeConfig:
     serial: SerialConfig = field(default_factory=SerialConfig)
     orientation: OrientationConfig = field(default_factory=OrientationConfig)
     window: WindowConfig = field(default_factory=WindowConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     osc: OscConfig = field(default_factory=OscConfig)
     gait: GaitConfig = field(default_factory=GaitConfig)

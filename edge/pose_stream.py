@@ -10,7 +10,8 @@ Root trajectory: the displacement regressor predicts each frame's root displacem
 frame (its inputs are world-frame foot accelerations and foot-frame gyros, trained with random yaw), so the
 displacements are summed as they are, with no rotation: the trajectory shares the world frame's yaw. Each
 frame takes the displacement of the window it is emitted from. The trajectory starts at x = y = 0 with the
-lowest joint of the first pose on the floor (z = 0).
+lowest joint of the first pose on the floor (z = 0). With an ``odometry`` config whose ``fusion`` is on, the
+horizontal root then follows the stance feet's odometry on long time scales (:mod:`edge.root_fusion`).
 
 Heading-canonical models (manifest ``canonical_heading``, :mod:`edge.model_frame`): each window's world
 accelerations are turned by minus the window's mean foot heading before the model, its joints and
@@ -26,9 +27,11 @@ import logging
 
 import numpy as np
 
+from edge.config import OdometryConfig
 from edge.model import PoseModel
 from edge.model_frame import foot_heading_rad, rotate_model_channels, rotate_z, window_heading_rad
 from edge.pose import PoseFrame
+from edge.root_fusion import RootFusion
 from edge.skeleton import JOINT_INDEX
 from edge.window import IX_CONTACT, SL_GYRO, SL_QUAT, InsoleWindow
 
@@ -45,8 +48,10 @@ class StreamingPoseEstimator:
     window time went back: a clock reset, never a gap or windows the worker dropped while it caught up).
     """
 
-    def __init__(self, model: PoseModel) -> None:
+    def __init__(self, model: PoseModel, odometry: OdometryConfig | None = None) -> None:
         self.model = model
+        # None (or fusion off): the root is the regressor's path alone.
+        self.fusion = RootFusion(odometry, model.manifest.rate_hz) if odometry and odometry.fusion else None
         self.window_frames = model.window_frames
         self.hop_frames = model.cfg.hop_frames
         self.lookahead_frames = model.cfg.lookahead_frames
@@ -59,7 +64,9 @@ class StreamingPoseEstimator:
         self._prev_t_s = np.zeros(0)  # (W,) device times of the last window, s
         self._last_emit_t_s = -np.inf  # device time of the newest emitted pose, s
         self._last_index = -1  # index of the newest emitted pose
-        self._root_m: np.ndarray | None = None  # root position of the newest emitted pose, m, world frame
+        self._root_m: np.ndarray | None = None  # regressor root of the newest emitted pose, m, world frame
+        if self.fusion is not None:
+            self.fusion.reset()
         self.windows_run = 0
         self.restarts = 0
         self.clock_restarts = 0
@@ -162,12 +169,16 @@ class StreamingPoseEstimator:
             if np.isfinite(self._last_emit_t_s)
             else window.t_s[start] - 1.0 / self.rate_hz
         )
+        shown = roots.copy()  # (n, 3) m: the emitted root, fused with the feet's odometry when on
+        if self.fusion is not None:
+            for k, j in enumerate(range(start, stop)):
+                shown[k] = self.fusion.update(roots[k], joints_rel_m[j], window.feet[j])
         frames = []
         for k, j in enumerate(range(start, stop)):
             frames.append(PoseFrame(
                 index=self._last_index + max(1, round((window.t_s[j] - t0_s) * self.rate_hz)) if k == 0
                 else frames[-1].index + max(1, round((window.t_s[j] - window.t_s[j - 1]) * self.rate_hz)),
-                t_s=float(window.t_s[j]), joints_m=(joints_rel_m[j] + roots[k]).astype(np.float32),
+                t_s=float(window.t_s[j]), joints_m=(joints_rel_m[j] + shown[k]).astype(np.float32),
                 root_velocity_m_s=(disp_m[j] * self.rate_hz).astype(np.float32),
                 contact=contact[j].copy(), degraded=degraded, foot_rate_dps=foot_rate_dps[j],
             ))  # fmt: skip

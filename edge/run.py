@@ -45,6 +45,7 @@ from edge.sinks.osc_vmc_sink import VmcSink
 from edge.sinks.osc_vrchat_sink import VrchatSink
 from edge.sources import InsoleSource, bundled_recording, open_source
 from edge.status import RuntimeStatus, status_messages
+from edge.foot_odometry import FootOdometry
 from edge.window import AlignedFrame, FootAligner, WindowBuffer, foot_vector
 
 log = logging.getLogger("edge.run")
@@ -73,6 +74,7 @@ class Pipeline:
     def __init__(self, cfg: EdgeConfig) -> None:
         self.cfg = cfg
         self.orientation = OrientationFilter(cfg.orientation)
+        self.odometry = FootOdometry(cfg.odometry)
         self.aligner = FootAligner(cfg.window)
         self.windows = WindowBuffer(cfg.window)
         self.stats = RunStats()
@@ -89,7 +91,7 @@ class Pipeline:
             if self.stats.data_start_s is None:
                 self.stats.data_start_s = sample.t_s
             self.stats.data_end_s = max(self.stats.data_end_s, sample.t_s)
-            frames.extend(self.aligner.push(sample.side, sample.t_s, foot_vector(state)))
+            frames.extend(self.aligner.push(sample.side, sample.t_s, foot_vector(state, self.odometry.update(state))))
         for frame in frames:
             self.windows.append(frame)
             self.stats.frames_out += 1
@@ -153,7 +155,7 @@ def build_outputs(
     if out.pose_sinks:
         model = PoseModel.from_config(cfg.model, cfg.window)
         sinks: list[PoseSinkFn] = [sink.send for sink in out.pose_sinks]
-        estimator = StreamingPoseEstimator(model)
+        estimator = StreamingPoseEstimator(model, cfg.odometry)
         if out.i2c is not None and out.i2c.has_pelvis and cfg.i2c.heading_fusion:
             out.pelvis = PelvisHeading(cfg.i2c, out.i2c, estimator)
         out.worker = PoseWorker(estimator, PoseFinish(cfg), sinks, threaded=threaded,

@@ -6,10 +6,12 @@ have data past ``t_k`` — or, when one foot is late or missing, once the other 
 ``stale_after_s`` past ``t_k``: the missing foot then holds its last values and is flagged stale. A silent foot
 therefore never blocks the other. Times are device times (data time), never the wall clock (STYLE R9).
 
-Per-foot vector layout (:data:`FOOT_VECTOR_SIZE` = 30), used by the telemetry sink and the model:
+Per-foot vector layout (:data:`FOOT_VECTOR_SIZE` = 35), used by the telemetry sink and the model:
     0:16  pressure, N/cm^2          16:19 linear acceleration, world frame, gravity removed, g
     19:22 angular rate, foot frame, deg/s   22 total force, N   23:25 CoP, normalised
     25:29 orientation quaternion (w, x, y, z), foot -> world   29 contact (0/1, interpolated then thresholded)
+    30:33 odometry position of the insole IMU, world frame, m (edge.foot_odometry, dead-reckoned at 100 Hz)
+    33 zero velocity (0/1)   34 odometry trusted (0/1): flags thresholded like contact
 The first 25 entries are Step2Motion's 25 per-foot model channels (IMU in world acceleration).
 """
 
@@ -22,10 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from edge.config import WindowConfig
+from edge.foot_odometry import FootTrack
 from edge.orientation import FootState
 from edge.samples import Side
 
-FOOT_VECTOR_SIZE = 30
+FOOT_VECTOR_SIZE = 35
 MODEL_CHANNELS_PER_FOOT = 25
 SL_PRESSURE = slice(0, 16)
 SL_ACC_WORLD = slice(16, 19)
@@ -34,13 +37,18 @@ IX_FORCE = 22
 SL_COP = slice(23, 25)
 SL_QUAT = slice(25, 29)
 IX_CONTACT = 29
+SL_FOOT_POS = slice(30, 33)
+IX_ZERO_VELOCITY = 33
+IX_TRACK_TRUSTED = 34
+SL_ODOMETRY = slice(30, 35)  # position, zero velocity, trusted: what s2m-dataset stores as foot_track
+_FLAGS = (IX_CONTACT, IX_ZERO_VELOCITY, IX_TRACK_TRUSTED)
 
 # A foot whose clock steps back by more than this is taken to have restarted (bridge reboot): re-anchor.
 CLOCK_RESET_S = 1.0
 
 
-def foot_vector(state: FootState) -> np.ndarray:
-    """(30,) float32 per-foot vector of one orientation output (layout in the module doc)."""
+def foot_vector(state: FootState, track: FootTrack) -> np.ndarray:
+    """(35,) float32 per-foot vector of one orientation and odometry output (layout in the module doc)."""
     v = np.empty(FOOT_VECTOR_SIZE, dtype=np.float32)
     s = state.sample
     v[SL_PRESSURE] = s.pressure_ncm2
@@ -50,6 +58,9 @@ def foot_vector(state: FootState) -> np.ndarray:
     v[SL_COP] = s.cop
     v[SL_QUAT] = state.quat_wxyz
     v[IX_CONTACT] = 1.0 if state.contact else 0.0
+    v[SL_FOOT_POS] = track.position_m
+    v[IX_ZERO_VELOCITY] = 1.0 if track.zero_velocity else 0.0
+    v[IX_TRACK_TRUSTED] = 1.0 if track.trusted else 0.0
     return v
 
 
@@ -119,7 +130,8 @@ class _FootTrack:
         # Quaternions 10 ms apart are close: normalised lerp equals slerp to well below sensor noise.
         if n > 0:
             out[SL_QUAT] = quat / n
-        out[IX_CONTACT] = 1.0 if out[IX_CONTACT] >= 0.5 else 0.0
+        for i in _FLAGS:
+            out[i] = 1.0 if out[i] >= 0.5 else 0.0
         return out
 
     def next_after(self, t_s: float) -> float:

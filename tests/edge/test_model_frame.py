@@ -21,7 +21,7 @@ from edge.model_frame import (
 )
 from edge.pose_stream import StreamingPoseEstimator
 from edge.rotations import matrix_from_euler, quat_from_matrix
-from edge.window import IX_CONTACT, SL_QUAT, AlignedFrame
+from edge.window import FOOT_VECTOR_SIZE, IX_CONTACT, SL_QUAT, AlignedFrame
 from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir  # noqa: F401 - shared fixture
 from tests.edge.test_pose_stream import WINDOW
 from tests.edge.test_pose_stream import _stream as stream_hops
@@ -83,7 +83,7 @@ def _frames(model: PoseModel, n: int, yaw: float) -> list[AlignedFrame]:
     rng = np.random.default_rng(3)
     out = []
     for k in range(n):
-        feet = np.zeros((2, 30), np.float32)
+        feet = np.zeros((2, FOOT_VECTOR_SIZE), np.float32)
         ch = model.norm.insole_mean + model.norm.insole_std * rng.normal(size=50)
         feet[:, :25] = rotate_model_channels(ch, yaw).reshape(2, 25)
         heading = 0.4 * math.sin(k / 6.0) + np.array([0.15, -0.15]) + yaw

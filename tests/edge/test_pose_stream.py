@@ -14,7 +14,7 @@ from edge.config import WindowConfig
 from edge.model import PoseModel, load_manifest
 from edge.pose import PoseFrame
 from edge.pose_stream import StreamingPoseEstimator
-from edge.window import IX_CONTACT, AlignedFrame, InsoleWindow, WindowBuffer
+from edge.window import FOOT_VECTOR_SIZE, IX_CONTACT, AlignedFrame, InsoleWindow, WindowBuffer
 from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir  # noqa: F401 - shared fixture
 
 RATE_HZ = 30.0
@@ -33,7 +33,7 @@ def _frames(model: PoseModel, n: int, seed: int = 0, skip: range = range(0)) -> 
     for k in range(n):
         if k in skip:
             continue
-        feet = np.zeros((2, 30), np.float32)
+        feet = np.zeros((2, FOOT_VECTOR_SIZE), np.float32)
         ch = model.norm.insole_mean + model.norm.insole_std * rng.normal(size=50)
         feet[:, :25] = ch.reshape(2, 25)
         feet[:, IX_CONTACT] = [(k // 10) % 2, 1 - (k // 10) % 2]
@@ -119,7 +119,7 @@ def test_stream_gap_indices_follow_device_time(tiny_model_dir: Path) -> None:  #
 
 
 def _window_at(first_frame: int) -> InsoleWindow:
-    feet = np.zeros((TINY_WINDOW, 2, 30), np.float32)
+    feet = np.zeros((TINY_WINDOW, 2, FOOT_VECTOR_SIZE), np.float32)
     t_s = (first_frame + np.arange(TINY_WINDOW)) / RATE_HZ
     return InsoleWindow(t_s=t_s, feet=feet, stale=np.zeros((TINY_WINDOW, 2), bool))
 
@@ -149,7 +149,7 @@ def test_stream_stale_frame_marks_hop_degraded(tiny_model_dir: Path) -> None:  #
 
 def test_stream_wrong_window_length_and_repeat_window(tiny_model_dir: Path) -> None:  # noqa: F811
     est = _estimator(tiny_model_dir)
-    feet = np.zeros((TINY_WINDOW, 2, 30), np.float32)
+    feet = np.zeros((TINY_WINDOW, 2, FOOT_VECTOR_SIZE), np.float32)
     window = InsoleWindow(
         t_s=np.arange(TINY_WINDOW) / RATE_HZ, feet=feet, stale=np.zeros((TINY_WINDOW, 2), bool)
     )

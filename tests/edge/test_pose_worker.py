@@ -12,7 +12,7 @@ from edge.config import FootLockConfig
 from edge.foot_lock import FootLock
 from edge.pose import PoseFrame
 from edge.pose_worker import PoseWorker
-from edge.window import InsoleWindow
+from edge.window import FOOT_VECTOR_SIZE, InsoleWindow
 
 RATE_HZ, HOP, W, LOOKAHEAD = 30.0, 5, 20, 3
 
@@ -35,7 +35,7 @@ class FakeEstimator:
 
 def window_ending_at(frame: int) -> InsoleWindow:
     t_s = (np.arange(frame - W + 1, frame + 1) / RATE_HZ).astype(np.float64)
-    return InsoleWindow(t_s, np.zeros((W, 2, 30), np.float32), np.zeros((W, 2), bool))
+    return InsoleWindow(t_s, np.zeros((W, 2, FOOT_VECTOR_SIZE), np.float32), np.zeros((W, 2), bool))
 
 
 class Recorder:

@@ -285,12 +285,13 @@ def test_bundled_model_keeps_cadence_on_the_real_walks(tmp_path: Path) -> None:
         def __init__(self, poses: list, finish: EdgeConfig | None) -> None:
             self.poses, self.finish, self.fps = poses, finish, recon.fps
 
-        def reconstruct(self, insoles: list[np.ndarray], headings: object = None) -> list[ev.Reconstruction]:
+        def reconstruct(self, insoles: list[np.ndarray], headings: object = None,
+                        tracks: object = None) -> list[ev.Reconstruction]:
             return [ev.finished_reconstruction(self.poses, len(x), self.finish) for x in insoles]
 
     for path in sorted(ev.MOTICON_DIR.glob("*.txt")):
-        insole, _, heading = moticon_take(path)
-        poses = recon.stream(insole, heading)
+        insole, _, heading, track = moticon_take(path)
+        poses = recon.stream(insole, heading, track)
         for finish in (None, EdgeConfig()):
             res = ev.gait_check(path, Replayed(poses, finish), tmp_path)
             assert abs(res["cadence_err_pct"]) <= 5.0 and abs(res["step_time_err_pct"]) <= 5.0, (finish, res)

@@ -7,6 +7,8 @@ One npz per split (``train.npz``, ``val.npz``, ``test.npz``), 30 Hz, all takes c
     take_start (K,) int64       first frame of each take; take_subject / take_category / take_name (K,) str
     foot_heading (F, 2) float32 each foot's AHRS heading, rad (optional: datasets before synth_v4h lack it;
                                 data.canonical_heading needs it)
+    foot_track (F, 2, 5) float32 each foot's odometry (edge.window SL_ODOMETRY; optional: datasets before
+                                synth_v8 lack it; the runtime's root fusion reads it, training does not)
 Windows never straddle two takes. Normalisation statistics are computed on the train split and stored in
 every checkpoint (:meth:`NormStats.state_dict`).
 """
@@ -40,8 +42,10 @@ INSOLE_CHANNELS = 2 * MODEL_CHANNELS_PER_FOOT
 # Li et al., the Daz neck on the chest bone); synth_v5 (commit 29d0dc5): before each foot's AHRS started from
 # its true orientation (FootOrientationFilter.start_at) instead of a mid-stride first sample; synth_v6 (commit
 # 8fdb541): before the sole frame held its roll where its references degenerate (steep or straight feet) and
-# takes whose feet turn beyond the gyro's range were left out (s2m.synth.overrange_reason); synth_v7: this code.
-DEFAULT_DATASET_DIR = "datasets/synth_v7"
+# takes whose feet turn beyond the gyro's range were left out (s2m.synth.overrange_reason); synth_v7 (commit
+# 442684f): before each foot's odometry was stored (foot_track; every other array equals synth_v7's exactly);
+# synth_v8: this code.
+DEFAULT_DATASET_DIR = "datasets/synth_v8"
 _STD_FLOOR = 1e-6  # channels with (near) zero spread, e.g. the root joint, get std 1
 
 
@@ -82,6 +86,7 @@ class Split:
     take_category: np.ndarray
     take_name: np.ndarray
     foot_heading: np.ndarray | None = None
+    foot_track: np.ndarray | None = None
     origin: str = "<memory>"
 
     def __post_init__(self) -> None:
@@ -96,6 +101,9 @@ class Split:
         fh = self.foot_heading
         if fh is not None and (fh.shape != (n, 2) or fh.dtype != np.float32 or not np.isfinite(fh).all()):
             raise FormatError(f"{self.origin}: foot_heading is {fh.dtype} {fh.shape}: expected finite float32 ({n}, 2)")
+        tr = self.foot_track
+        if tr is not None and (tr.shape != (n, 2, 5) or tr.dtype != np.float32 or not np.isfinite(tr).all()):
+            raise FormatError(f"{self.origin}: foot_track is {tr.dtype} {tr.shape}: expected finite float32 ({n}, 2, 5)")
         ts, k = self.take_start, self.take_start.shape[0]
         if ts.ndim != 1 or k == 0 or not np.issubdtype(ts.dtype, np.integer):
             raise FormatError(f"{self.origin}: take_start is {ts.dtype} {ts.shape}: expected int64 (K,), K >= 1")
@@ -113,7 +121,7 @@ class Split:
 def load_split(path: str | Path) -> Split:
     """Read one split npz. Raises FormatError on a missing file, missing array or bad shape/dtype."""
     p = Path(path)
-    optional = {"foot_heading"}
+    optional = {"foot_heading", "foot_track"}
     names = [f.name for f in fields(Split) if f.name != "origin"]
     try:
         with np.load(p, allow_pickle=False) as z:

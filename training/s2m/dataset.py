@@ -9,6 +9,8 @@ Output (one npz per split, arrays at ``rate_hz``, takes concatenated; the format
     joints (F, 22, 3) float32 root-relative joint positions, m, runtime world frame (Z up, X fwd, Y left)
     root_disp (F, 3) float32 root displacement since the previous frame, m, same frame (0 on a take's 1st)
     foot_heading (F, 2) float32 each foot's AHRS heading, rad, same frame (edge.model_frame.foot_heading_rad)
+    foot_track (F, 2, 5) float32 each foot's odometry (edge.window SL_ODOMETRY: IMU position m, same frame,
+        from the foot's first sample; zero velocity 0/1; trusted 0/1), what the root fusion reads
     take_start (K,) int64, take_subject / take_category / take_name (K,) str, take_mass_kg (K,) float32
 
 Frames: mocap is Y-up with +Z forward and X left; the runtime world is Z up, X forward, Y left; so
@@ -41,7 +43,7 @@ from edge.rotations import matrix_from_quat, quat_from_matrix
 from edge.run import Pipeline
 from edge.samples import InsoleSample, Side
 from edge.skeleton import JOINT_INDEX
-from edge.window import SL_QUAT
+from edge.window import SL_ODOMETRY, SL_QUAT
 from s2m.augment import mirror
 from s2m.data import DEFAULT_DATASET_DIR
 from s2m.mocap import DEFAULT_MOCAP_DIR, ManifestEntry, load_clip, read_manifest, sliding_feet_reason
@@ -87,6 +89,7 @@ class TakeArrays:
     joints: np.ndarray  # (F, 22, 3) root-relative
     root_disp: np.ndarray  # (F, 3)
     foot_heading: np.ndarray  # (F, 2) rad
+    foot_track: np.ndarray  # (F, 2, 5) odometry: position m, zero velocity, trusted
 
 
 def _heading(vec_xy: np.ndarray) -> np.ndarray:
@@ -175,6 +178,7 @@ def align_take(clip: MotionClip, t_s: np.ndarray, feet: np.ndarray, stale: np.nd
         insole=feet[:, :, :25].reshape(len(t_s), 50).astype(np.float32),
         joints=(pos - root[:, None, :]).astype(np.float32), root_disp=disp.astype(np.float32),
         foot_heading=foot_heading_rad(feet[:, :, SL_QUAT]).astype(np.float32),
+        foot_track=feet[:, :, SL_ODOMETRY].astype(np.float32),
     )  # fmt: skip
 
 
@@ -227,6 +231,7 @@ def save_split(takes: list[TakeArrays], path: Path) -> None:
         joints=np.concatenate([t.joints for t in takes]),
         root_disp=np.concatenate([t.root_disp for t in takes]),
         foot_heading=np.concatenate([t.foot_heading for t in takes]),
+        foot_track=np.concatenate([t.foot_track for t in takes]),
         take_start=starts,
         take_subject=np.array([t.subject for t in takes]),
         take_category=np.array([t.category for t in takes]),

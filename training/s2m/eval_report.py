@@ -37,6 +37,8 @@ def split_takes(split: Split, limit: int | None) -> list[dict[str, Any]]:
                       "root_disp": split.root_disp[a:b]})  # fmt: skip
         if split.foot_heading is not None:
             takes[-1]["foot_heading"] = split.foot_heading[a:b]
+        if split.foot_track is not None:
+            takes[-1]["foot_track"] = split.foot_track[a:b]
     return takes[:limit]
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from edge.config import EdgeConfig
 from edge.errors import EdgeError
 from edge.model_frame import foot_heading_rad
-from edge.window import IX_FORCE, SL_QUAT
+from edge.window import IX_FORCE, SL_ODOMETRY, SL_QUAT
 from s2m.metrics import cadence_spm, heel_strikes_s, match_offsets_s, step_times_s, take_metrics
 
 if TYPE_CHECKING:
@@ -49,14 +49,14 @@ def reconstruct_clip(bvh: Path, recon: TakeReconstructor, seed: int = 0) -> dict
         take = align_take(clip, *runtime_frames(export, EdgeConfig(), rec.imu_quat_wxyz, rec.rate_hz))
     if take is None:
         raise RecordingError(f"{bvh}: fewer than 10 frames with both insoles after the runtime pipeline")
-    r = recon.reconstruct([take.insole], [take.foot_heading])[0]
+    r = recon.reconstruct([take.insole], [take.foot_heading], [take.foot_track])[0]
     metrics = take_metrics(r.joints_m, take.joints, r.root_disp_m, take.root_disp, take.insole, recon.fps)
     return {"clip": str(bvh), "frames": len(take.insole), "model": recon.label, **metrics}
 
 
-def moticon_take(path: Path) -> tuple[np.ndarray, float, np.ndarray]:
+def moticon_take(path: Path) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
     """Real OpenGo export through the runtime: (F, 50) insole frames with both feet present, the file
-    time (s) of the first kept frame, and (F, 2) each foot's AHRS heading, rad."""
+    time (s) of the first kept frame, (F, 2) each foot's AHRS heading, rad, and (F, 2, 5) its odometry."""
     from s2m.dataset import runtime_frames
 
     t, feet, stale = runtime_frames(path, EdgeConfig())
@@ -65,7 +65,8 @@ def moticon_take(path: Path) -> tuple[np.ndarray, float, np.ndarray]:
         raise RecordingError(f"{path}: fewer than 10 frames with both insoles")
     first, last = int(np.argmax(both)), len(both) - int(np.argmax(both[::-1]))
     insole = feet[first:last, :, :25].reshape(last - first, 50).astype(np.float32)
-    return insole, float(t[first]), foot_heading_rad(feet[first:last, :, SL_QUAT]).astype(np.float32)
+    heading = foot_heading_rad(feet[first:last, :, SL_QUAT]).astype(np.float32)
+    return insole, float(t[first]), heading, feet[first:last, :, SL_ODOMETRY].astype(np.float32)
 
 
 def force_landings_s(insole: np.ndarray, fps: float, threshold_n: float = 30.0, min_unloaded_s: float = 0.15
@@ -95,8 +96,8 @@ def gait_check(path: Path, recon: TakeReconstructor, out: Path, tolerance: float
     from edge.moticon_export import read_moticon_export
     from edge.samples import STEP_LEFT_HEEL_STRIKE, STEP_RIGHT_HEEL_STRIKE
 
-    insole, t0, heading = moticon_take(path)
-    r = recon.reconstruct([insole], [heading])[0]
+    insole, t0, heading, track = moticon_take(path)
+    r = recon.reconstruct([insole], [heading], [track])[0]
     events = read_moticon_export(path).step_events
     ref = [np.array([e.t_s for e in events if e.code == c]) for c in (STEP_LEFT_HEEL_STRIKE, STEP_RIGHT_HEEL_STRIKE)]
     det = [s + t0 for s in heel_strikes_s(r.joints_m, recon.fps)]

@@ -81,15 +81,16 @@ class TakeReconstructor(Protocol):
     """Anything that turns whole takes of raw insole frames (F, 50) at ``fps`` into reconstructions.
 
     ``headings``: per take (F, 2) foot AHRS headings, rad (the split's foot_heading); a heading-canonical
-    model (edge.model_frame) needs them, the others ignore them."""
+    model (edge.model_frame) needs them, the others ignore them. ``tracks``: per take (F, 2, 5) foot odometry
+    (the split's foot_track), read by the runtime's root fusion (exported models); the others ignore them."""
 
     label: str
     window: int
     fps: float
     windows_run: int  # model windows run so far (cost accounting)
 
-    def reconstruct(self, insoles: Sequence[np.ndarray],
-                    headings: Sequence[np.ndarray] | None = None) -> list[Reconstruction]: ...  # fmt: skip
+    def reconstruct(self, insoles: Sequence[np.ndarray], headings: Sequence[np.ndarray] | None = None,
+                    tracks: Sequence[np.ndarray] | None = None) -> list[Reconstruction]: ...  # fmt: skip
 
 
 def window_plan(n_frames: int, window: int, history: int) -> list[tuple[int, int]]:
@@ -216,9 +217,10 @@ class TorchReconstructor:
                              self._turn(known_x0, -angle), noise)  # fmt: skip
         return self._turn(x, angle), None if d is None else rotate_z(d, angle).astype(np.float32)
 
-    def reconstruct(self, insoles: Sequence[np.ndarray],
-                    headings: Sequence[np.ndarray] | None = None) -> list[Reconstruction]:  # fmt: skip
-        """Reconstruct whole takes; the n-th windows of all takes run as one batch (takes are independent)."""
+    def reconstruct(self, insoles: Sequence[np.ndarray], headings: Sequence[np.ndarray] | None = None,
+                    tracks: Sequence[np.ndarray] | None = None) -> list[Reconstruction]:  # fmt: skip
+        """Reconstruct whole takes (the root as the model's displacement alone: ``tracks`` are for the runtime's
+        root fusion, which only the exported model's stream runs); the n-th windows of all takes run as one batch (takes are independent)."""
         W, D = self.window, self.pose_cfg.state_dim
         if self.canonical_heading and headings is None:
             raise EvaluationError(f"{self.label}: a heading-frame model needs the takes' foot headings")
@@ -266,11 +268,13 @@ class StreamingReconstructor:
     displacement).
     ``finish``: an ``edge.config.EdgeConfig`` whose output chain (``edge.pose_filter.PoseFinish``: smoothing, foot
     lock) runs on every pose as in edge-run; None: the model's own output.
+    ``odometry``: an ``edge.config.OdometryConfig`` for the stream's root fusion (``edge.root_fusion``, on takes
+    given their foot odometry); None: the root is the displacement regressor's alone.
     """
 
-    def __init__(self, model: Any, label: str, finish: Any = None) -> None:
+    def __init__(self, model: Any, label: str, finish: Any = None, odometry: Any = None) -> None:
         self.model, self.label = model, label
-        self.finish_cfg = finish
+        self.finish_cfg, self.odometry = finish, odometry
         self.window, self.fps = int(model.window_frames), float(model.manifest.rate_hz)
         self.hop, self.lookahead, self.steps = (
             model.cfg.hop_frames,
@@ -287,32 +291,39 @@ class StreamingReconstructor:
         from edge.config import ModelConfig, WindowConfig
         from edge.model import PoseModel
 
-        finish = overrides.pop("finish", None)
+        finish, odometry = overrides.pop("finish", None), overrides.pop("odometry", None)
         cfg = ModelConfig(dir=str(model_dir), **({"steps": steps} if steps is not None else {}), **overrides)
         label = (f"{Path(model_dir).name}: onnx stream K={cfg.steps} hop={cfg.hop_frames} "
-                 f"L={cfg.lookahead_frames} {cfg.precision}{finish_label(finish)}")  # fmt: skip
-        return cls(PoseModel.from_config(cfg, WindowConfig()), label, finish)
+                 f"L={cfg.lookahead_frames} {cfg.precision}{finish_label(finish)}"
+                 f"{' + root fusion' if odometry is not None and odometry.fusion else ''}")  # fmt: skip
+        return cls(PoseModel.from_config(cfg, WindowConfig()), label, finish, odometry)
 
-    def reconstruct(self, insoles: Sequence[np.ndarray],
-                    headings: Sequence[np.ndarray] | None = None) -> list[Reconstruction]:  # fmt: skip
+    def reconstruct(self, insoles: Sequence[np.ndarray], headings: Sequence[np.ndarray] | None = None,
+                    tracks: Sequence[np.ndarray] | None = None) -> list[Reconstruction]:  # fmt: skip
         hs = headings if headings is not None else [None] * len(insoles)
-        return [finished_reconstruction(self.stream(x, h), len(x), self.finish_cfg) for x, h in zip(insoles, hs)]
+        ts = tracks if tracks is not None else [None] * len(insoles)
+        return [finished_reconstruction(self.stream(x, h, t), len(x), self.finish_cfg)
+                for x, h, t in zip(insoles, hs, ts, strict=True)]  # fmt: skip
 
-    def stream(self, x: np.ndarray, heading: np.ndarray | None = None) -> list[Any]:
+    def stream(self, x: np.ndarray, heading: np.ndarray | None = None, track: np.ndarray | None = None) -> list[Any]:
         """The model's own ``edge.pose.PoseFrame`` stream for one take's (F, 50) insole frames, in order,
         indices 0..F-1 (and the padding's few beyond). ``heading`` (F, 2) rad: each foot's AHRS heading,
-        given to the runtime as a pure-yaw orientation (all a heading-frame model reads of it)."""
+        given to the runtime as a pure-yaw orientation (all a heading-frame model reads of it). ``track``
+        (F, 2, 5): each foot's odometry (edge.window SL_ODOMETRY); None: no foot is ever at trusted zero
+        velocity, so a root fusion changes nothing."""
         from edge.config import WindowConfig
         from edge.pose_stream import StreamingPoseEstimator
-        from edge.window import FOOT_VECTOR_SIZE, IX_CONTACT, IX_FORCE, SL_QUAT, AlignedFrame, WindowBuffer
+        from edge.window import (FOOT_VECTOR_SIZE, IX_CONTACT, IX_FORCE, SL_ODOMETRY, SL_QUAT, AlignedFrame,
+                                 WindowBuffer)  # fmt: skip
 
         W = self.window
-        est = StreamingPoseEstimator(self.model)
+        est = StreamingPoseEstimator(self.model, self.odometry)
         buf = WindowBuffer(WindowConfig(rate_hz=self.fps, window_frames=W, capacity_frames=2 * W))
         if self.model.canonical_heading and heading is None:
             raise EvaluationError(f"{self.label}: a heading-frame model needs the take's foot headings")
         pad = ((0, W + self.hop + self.lookahead), (0, 0))
         half = 0.5 * np.pad(heading if heading is not None else np.zeros((len(x), 2)), pad, mode="edge")
+        odo = np.pad(track, (*pad, (0, 0)), mode="edge") if track is not None else None
         poses: list[Any] = []
         for f, row in enumerate(np.pad(x, pad, mode="edge")):
             feet = np.zeros((2, FOOT_VECTOR_SIZE), np.float32)
@@ -320,6 +331,8 @@ class StreamingReconstructor:
             # a yaw-only orientation: the channels hold world acc already, the heading frame reads the yaw
             feet[:, SL_QUAT.start], feet[:, SL_QUAT.stop - 1] = np.cos(half[f]), np.sin(half[f])
             feet[:, IX_CONTACT] = feet[:, IX_FORCE] > 30.0
+            if odo is not None:
+                feet[:, SL_ODOMETRY] = odo[f]
             buf.append(AlignedFrame(f, f / self.fps, feet, np.zeros(2, bool)))
             if f + 1 >= W and (f + 1 - W) % self.hop == 0:
                 self.windows_run += 1
@@ -355,14 +368,16 @@ def finish_label(finish: Any) -> str:
 
 
 def open_reconstructor(path: str | Path, steps: int | None, history: int | None, seed: int,
-                       checkpoint: str, finish: bool = False) -> TakeReconstructor:  # fmt: skip
-    """A training run dir (torch) or an exported model dir (manifest.json: ONNX via edge.pose_stream; with
-    ``finish``, then through edge-run's default output chain: smoothing and foot lock)."""
-    from edge.config import EdgeConfig
+                       checkpoint: str, finish: bool = False, fusion: bool = True) -> TakeReconstructor:  # fmt: skip
+    """A training run dir (torch) or an exported model dir (manifest.json: ONNX via edge.pose_stream, its root
+    fused with the feet's odometry as edge-run does unless ``fusion`` is False; with ``finish``, then through
+    edge-run's default output chain: smoothing and foot lock)."""
+    from edge.config import EdgeConfig, OdometryConfig
 
     p = Path(path)
     if (p / "manifest.json").is_file():
-        return StreamingReconstructor.from_dir(p, steps, finish=EdgeConfig() if finish else None)
+        return StreamingReconstructor.from_dir(p, steps, finish=EdgeConfig() if finish else None,
+                                               odometry=OdometryConfig(fusion=fusion))  # fmt: skip
     return TorchReconstructor(p, steps, history, seed, checkpoint)
 
 
@@ -370,7 +385,8 @@ def evaluate_takes(recon: TakeReconstructor, takes: list[dict[str, Any]]) -> dic
     """Reconstruct and score every take; per-take metrics, Summary per metric (over takes) and cost."""
     t0, w0 = time.perf_counter(), recon.windows_run
     headings = [t["foot_heading"] for t in takes] if all("foot_heading" in t for t in takes) else None
-    recs = recon.reconstruct([t["insole"] for t in takes], headings)
+    tracks = [t["foot_track"] for t in takes] if all("foot_track" in t for t in takes) else None
+    recs = recon.reconstruct([t["insole"] for t in takes], headings, tracks)
     wall, n_win = time.perf_counter() - t0, recon.windows_run - w0
     per_take = []
     for t, r in zip(takes, recs):
@@ -386,8 +402,9 @@ def evaluate_takes(recon: TakeReconstructor, takes: list[dict[str, Any]]) -> dic
 def _results(paths: list[str], args: argparse.Namespace, takes: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Few-step results of every model, plus the K = T reference rows over the first ``--reference`` takes."""
     results = []
-    for p in paths:
-        recon = open_reconstructor(p, args.steps, args.history, args.seed, args.checkpoint, args.finish)
+    fusions = {"on": (True,), "off": (False,), "both": (True, False)}[args.root_fusion]
+    for p, fusion in ((p, f) for p in paths for f in fusions):
+        recon = open_reconstructor(p, args.steps, args.history, args.seed, args.checkpoint, args.finish, fusion)
         res = evaluate_takes(recon, takes)
         res["cost"].update(steps=getattr(recon, "steps", None), history=getattr(recon, "history", None))
         res["meta"] = {
@@ -455,6 +472,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--moticon", nargs="*", type=Path, help="real OpenGo exports (none given: the shared walks)"
     )
     ap.add_argument("--model", help="run dir or exported model dir for --clip / --moticon")
+    ap.add_argument("--root-fusion", choices=("on", "off", "both"), default="on",
+                    help="exported models: root fused with the feet's odometry as edge-run does (on), the "
+                         "displacement regressor alone (off), or each model both ways")  # fmt: skip
     ap.add_argument("--finish", action="store_true",
                     help="exported models: also run edge-run's output chain (smoothing, foot lock) on the poses")  # fmt: skip
     return ap
@@ -469,7 +489,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.clip is not None or args.moticon is not None:
             if not args.model:
                 raise EvaluationError("--clip / --moticon need --model RUN_DIR|MODEL_DIR")
-            recon = open_reconstructor(args.model, args.steps, args.history, args.seed, args.checkpoint, args.finish)
+            recon = open_reconstructor(args.model, args.steps, args.history, args.seed, args.checkpoint, args.finish,
+                                       args.root_fusion != "off")  # fmt: skip
             if args.clip is not None:
                 result: dict[str, Any] = reconstruct_clip(args.clip, recon, args.seed)
             else:

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from edge.config import EdgeConfig, FootLockConfig, ModelConfig, merge, parse_override
+from edge.config import EdgeConfig, FootLockConfig, ModelConfig, OdometryConfig, merge, parse_override
 from edge.errors import ConfigError
 from s2m.data import DEFAULT_DATASET_DIR, load_split
 from s2m.eval_report import split_takes
@@ -52,7 +52,7 @@ def sweep(model_dir: Path, run_dir: Path | None, data: Path, split: str, limit: 
         )
     for k, hop, look, prec in itertools.product(steps, hops, lookaheads, precisions):
         recon = StreamingReconstructor.from_dir(
-            model_dir, k, hop_frames=hop, lookahead_frames=look, precision=prec
+            model_dir, k, hop_frames=hop, lookahead_frames=look, precision=prec, odometry=OdometryConfig()
         )
         res = evaluate_takes(recon, takes)
         rows.append(_row(recon.label, res, steps=k, hop=hop, lookahead=look, precision=prec))
@@ -64,7 +64,8 @@ def sweep(model_dir: Path, run_dir: Path | None, data: Path, split: str, limit: 
             *((c, f" {text}") for text, c in variants),
         ]  # fmt: skip
         for finish, suffix in finishes:
-            recon = StreamingReconstructor.from_dir(model_dir, cfg.steps, precision=cfg.precision, finish=finish)
+            recon = StreamingReconstructor.from_dir(model_dir, cfg.steps, precision=cfg.precision, finish=finish,
+                                                    odometry=OdometryConfig())  # fmt: skip
             label = recon.label + suffix
             lock_on = finish is not None and finish.foot_lock.enabled
             rows.append(_row(label, evaluate_takes(recon, takes), steps=cfg.steps, foot_lock=lock_on))

@@ -1,0 +1,171 @@
+"""Foot odometry: each insole's IMU dead-reckoned between zero-velocity stances (foot-mounted INS with ZUPT).
+
+Why: the displacement regressor reads a window of IMU features and has no memory of where a foot landed, so its
+root path drifts (9 % of the distance on held-out walks). A foot on the floor does not move, and the insole
+says when it is on the floor; between two stances its world acceleration, integrated twice, gives the stride
+(Foxlin 2005, "Pedestrian tracking with shoe-mounted inertial sensors"; Skog et al. 2010 on zero-velocity
+detection). The error is reset every step instead of growing with the walk.
+
+Per foot, at the sensor rate (100 Hz, before resampling: integrating 30 Hz point samples of the swing's
+acceleration reads strides 11 % off on the gaitmap walk, 4.5 % at 100 Hz):
+
+- *zero velocity*: the orientation stage's stance (loaded and |gyro| < ``orientation.stance_gyro_dps``) with
+  |world acc| < ``stance_acc_g`` for ``stance_settle_s`` (a heel touching down at 1 m/s is loaded before it has
+  stopped: landing there took half a metre off a synthetic dance stride), or an
+  unloaded foot that has been still (|gyro| < ``still_gyro_dps`` and |world acc| < ``still_acc_g``) for
+  ``still_settle_s``: sitting, feet in the air. Mid-swing passes through both limits for an instant at full
+  speed (no rotation, no acceleration: 1.5 m/s), so stillness needs time. The velocity is 0 and the position
+  held.
+- *swing*: velocity and position integrated from the world acceleration (gravity removed, trapezoidal).
+- *landing* (zero velocity again after a swing): the velocity the integration reached is all error, and if it
+  grew linearly over the swing (a tilt or bias error does) the position carries half of it times the swing's
+  duration: that much is taken back (linear de-drift), then the velocity is zeroed.
+- *untrusted track*: a swing longer than ``max_swing_s`` (jumps, a foot in the air without stillness), a
+  landing whose velocity error exceeds ``max_landing_error_m_s`` (no real landing), a gap in the data or an
+  implausible sample: the integration stops (position held) and the landing after it is
+  flagged untrusted, so the root fusion re-anchors that foot instead of pulling the root to a wrong place.
+
+Position: world frame of this foot's AHRS (X forward, Y left, Z up), metres, from wherever the foot was at its
+first sample (0, 0, 0). Vertical is integrated too but no consumer trusts it (the floor is known in stance).
+
+Fusion-shaped stateful stage (STYLE R9): ``FootOdometry(cfg, stance_gyro_dps)``, ``update(state) ->
+FootTrack``, ``reset()``; time from the samples' device times.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from edge.config import OdometryConfig
+from edge.orientation import FootState, OrientationFlag
+
+STANDARD_GRAVITY_M_S2 = 9.80665
+# A longer gap between a foot's samples leaves its velocity unknown: the track is not trusted across it.
+MAX_GAP_S = 0.25
+
+
+@dataclass(frozen=True, slots=True)
+class FootTrack:
+    """One foot's odometry after one sample.
+
+    Attributes:
+        position_m: (3,) float64, m, world frame of the foot's AHRS, since its first sample.
+        zero_velocity: the foot is taken as not moving (stance or still) at this sample.
+        trusted: the track since the foot's previous zero-velocity period was integrated whole (no over-long
+            swing, gap or invalid sample); False also before the first swing has landed.
+    """
+
+    position_m: np.ndarray
+    zero_velocity: bool
+    trusted: bool
+
+
+class FootIntegrator:
+    """Strapdown integration of one foot between zero-velocity updates (floats: 200 updates/s on a Pi).
+
+    Any foot IMU works: :meth:`update` takes the world acceleration and the two zero-velocity cues, so a
+    recording without pressure (the gaitmap walk) is checked with a gyro/acc stance instead."""
+
+    def __init__(self, cfg: OdometryConfig) -> None:
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        self.p = [0.0, 0.0, 0.0]  # position, m
+        self.v = [0.0, 0.0, 0.0]  # velocity, m/s
+        self.a = [0.0, 0.0, 0.0]  # last world acceleration, m/s^2
+        self.t_s: float | None = None
+        self.swing_s = 0.0  # time since the last zero-velocity sample, s
+        self.swing_ok = False  # the current swing (or stance after it) is integrated whole
+        self.landed_ok = False  # the last landing came after a whole swing
+        self.still_s = 0.0  # data time the unloaded foot has looked still, s
+        self.stance_s = 0.0  # data time the foot has been in (acceleration-gated) stance, s
+
+    def update(self, t_s: float, acc_world_g: np.ndarray, stance: bool, still: bool, valid: bool) -> FootTrack:
+        """One sample.
+
+        Args:
+            t_s: device time, s.
+            acc_world_g: (3,) world acceleration, gravity removed, g.
+            stance: loaded and not rolling (the orientation stage's stance).
+            still: :func:`is_still` holds for this sample.
+            valid: False for a sample the orientation stage skipped (non-finite or beyond sensor range).
+        """
+        a = [float(acc_world_g[i]) * STANDARD_GRAVITY_M_S2 for i in range(3)]
+        if self.t_s is None or not (valid and math.isfinite(t_s) and all(map(math.isfinite, a))):
+            if self.t_s is None and valid and math.isfinite(t_s):
+                self.t_s, self.a = t_s, a if all(map(math.isfinite, a)) else [0.0, 0.0, 0.0]
+            self._break()
+            return self._track(False)
+        dt = t_s - self.t_s
+        if dt <= 0.0:
+            return self._track(stance)
+        self.t_s = t_s
+        self.still_s = self.still_s + dt if still else 0.0
+        quiet = a[0] ** 2 + a[1] ** 2 + a[2] ** 2 < (self.cfg.stance_acc_g * STANDARD_GRAVITY_M_S2) ** 2
+        self.stance_s = self.stance_s + dt if stance and quiet else 0.0
+        settled = 0.0 < self.stance_s >= self.cfg.stance_settle_s
+        zero_velocity = settled or self.still_s >= self.cfg.still_settle_s
+        if dt > MAX_GAP_S:
+            self._break()
+            self.a = a
+            return self._track(zero_velocity)
+        if zero_velocity:
+            if self.swing_s > 0.0:
+                speed_sq = self.v[0] ** 2 + self.v[1] ** 2 + self.v[2] ** 2
+                self.swing_ok = self.swing_ok and speed_sq <= self.cfg.max_landing_error_m_s**2
+                if self.swing_ok:  # linear de-drift: the velocity error grew over the swing, its mean was v/2
+                    for i in range(3):
+                        self.p[i] -= self.v[i] * self.swing_s * 0.5
+                self.landed_ok = self.swing_ok
+            self.v = [0.0, 0.0, 0.0]
+            self.swing_s = 0.0
+            self.swing_ok = True
+        else:
+            self.swing_s += dt
+            if self.swing_ok and self.swing_s > self.cfg.max_swing_s:
+                self.swing_ok = False  # the double integral drifts without bound: stop and hold
+            if self.swing_ok:
+                for i in range(3):
+                    v_new = self.v[i] + 0.5 * (self.a[i] + a[i]) * dt
+                    self.p[i] += 0.5 * (self.v[i] + v_new) * dt
+                    self.v[i] = v_new
+        self.a = a
+        return self._track(zero_velocity)
+
+    def _break(self) -> None:
+        """Velocity unknown from here: no integration until the foot is at zero velocity again."""
+        self.v = [0.0, 0.0, 0.0]
+        self.swing_ok = self.landed_ok = False
+        self.swing_s = max(self.swing_s, 1e-9)  # the next zero-velocity sample is a landing (untrusted)
+
+    def _track(self, zero_velocity: bool) -> FootTrack:
+        return FootTrack(np.array(self.p), zero_velocity, zero_velocity and self.landed_ok)
+
+
+def is_still(acc_world_g: np.ndarray, gyro_dps: np.ndarray, cfg: OdometryConfig) -> bool:
+    """One sample within the stillness limits: (3,) world acc in g and (3,) gyro in deg/s both small."""
+    acc_sq = float(np.dot(acc_world_g, acc_world_g))
+    gyro_sq = float(np.dot(gyro_dps, gyro_dps))
+    return gyro_sq < cfg.still_gyro_dps**2 and acc_sq < cfg.still_acc_g**2
+
+
+class FootOdometry:
+    """Both feet: zero-velocity detection on the orientation stage's output, one integrator per foot."""
+
+    def __init__(self, cfg: OdometryConfig) -> None:
+        self.cfg = cfg
+        self._feet = (FootIntegrator(cfg), FootIntegrator(cfg))
+
+    def reset(self) -> None:
+        for foot in self._feet:
+            foot.reset()
+
+    def update(self, state: FootState) -> FootTrack:
+        """Advance the state's foot by one sample; returns its track."""
+        valid = not state.flags & OrientationFlag.INVALID_INPUT
+        foot = self._feet[state.side.index]
+        return foot.update(state.t_s, state.acc_world_g, state.stance, is_still(state.acc_world_g, state.gyro_dps, self.cfg), valid)

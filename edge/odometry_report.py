@@ -1,0 +1,186 @@
+"""Validation of :mod:`edge.foot_odometry` on real data; writes ``docs/odometry.md``.
+
+``python -m edge.odometry_report --shared ../shared --out docs/odometry.md``
+
+- gaitmap: NilsPod foot IMUs on both shoes (204.8 Hz) with mocap, per stride (mid-stance to mid-stance) the
+  heel marker's displacement. The walk has no pressure, so stance is the gyro/acc stance of
+  :func:`edge.orientation_report.imu_stance`; orientation is :class:`edge.orientation.FootOrientationFilter`,
+  integration :class:`edge.foot_odometry.FootIntegrator`, at the native rate and resampled to the OpenGo's
+  100 Hz (linear interpolation, as the aligner samples).
+- Moticon OpenGo exports (no reference): the runtime pipeline as edge-run runs it (pressure stance). Both feet
+  walk the same path, so their odometry should agree on the distance; their stride lengths should fit the
+  walking speeds (slow / normal / fast).
+
+The last stdout line is every figure as one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+
+from edge.config import EdgeConfig, OdometryConfig, OrientationConfig
+from edge.foot_odometry import FootIntegrator, is_still
+from edge.moticon_export import read_moticon_export
+from edge.orientation import FootOrientationFilter
+from edge.orientation_report import GaitmapFoot, imu_stance, load_gaitmap
+from edge.run import Pipeline
+from edge.samples import Side
+from edge.window import IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS
+
+GAITMAP_RATE_HZ = 204.8
+
+
+def reference_strides(folder: Path) -> dict[tuple[str, int], float]:
+    """(foot, s_id) -> horizontal heel-marker displacement over the stride, m (position_sample.csv's last row)."""
+    last: dict[tuple[str, int], tuple[float, float]] = {}
+    with (folder / "position_sample.csv").open() as f:
+        for row in list(csv.reader(f))[1:]:
+            last[(row[0].removesuffix("_sensor"), int(row[1]))] = (float(row[3]), float(row[4]))
+    return {k: math.hypot(*v) for k, v in last.items()}
+
+
+def integrate_foot(acc_g: np.ndarray, gyro_dps: np.ndarray, rate_hz: float, odo: OdometryConfig) -> np.ndarray:
+    """(N, 3) odometry positions, m, of one foot IMU at ``rate_hz`` (gyro/acc stance, no pressure)."""
+    ocfg = dataclasses.replace(OrientationConfig(), sample_rate_hz=rate_hz)
+    stance = imu_stance(acc_g, gyro_dps, ocfg)
+    filt, integ = FootOrientationFilter(ocfg), FootIntegrator(odo)
+    out = np.empty((len(acc_g), 3))
+    for i in range(len(acc_g)):
+        t = i / rate_hz
+        filt.update(t, acc_g[i], gyro_dps[i], bool(stance[i]))
+        acc_w = filt.acc_world_g
+        out[i] = integ.update(t, acc_w, bool(stance[i]), is_still(acc_w, filt.gyro_dps, odo), True).position_m
+    return out
+
+
+def _resample(values: np.ndarray, rate_hz: float) -> np.ndarray:
+    t = np.arange(len(values)) / GAITMAP_RATE_HZ
+    tn = np.arange(0.0, t[-1], 1.0 / rate_hz)
+    return np.stack([np.interp(tn, t, values[:, k]) for k in range(values.shape[1])], axis=1)
+
+
+def gaitmap_strides(folder: Path, rate_hz: float, odo: OdometryConfig) -> list[tuple[str, int, float, float]]:
+    """(foot, s_id, reference m, odometry m) per stride, the IMU at ``rate_hz``."""
+    ref = reference_strides(folder)
+    rows = []
+    feet: dict[Side, GaitmapFoot] = load_gaitmap(folder)
+    for side, foot in feet.items():
+        name = side.name.lower()
+        acc, gyro = foot.acc_g, foot.gyro_dps
+        if rate_hz != GAITMAP_RATE_HZ:
+            acc, gyro = _resample(acc, rate_hz), _resample(gyro, rate_hz)
+        pos = integrate_foot(acc, gyro, rate_hz, odo)
+        for s_id, start, end in foot.strides:
+            i0, i1 = round(start / GAITMAP_RATE_HZ * rate_hz), round(end / GAITMAP_RATE_HZ * rate_hz)
+            if i1 < len(pos) and (name, s_id) in ref:
+                rows.append((name, s_id, ref[(name, s_id)], float(np.hypot(*(pos[i1, :2] - pos[i0, :2])))))
+    return rows
+
+
+def stride_figures(rows: list[tuple[str, int, float, float]], tag: str) -> dict[str, float]:
+    """Error figures of (foot, s_id, reference, odometry) strides: abs and signed, % of the reference length."""
+    ref = np.array([r[2] for r in rows])
+    est = np.array([r[3] for r in rows])
+    err = est - ref
+    return {
+        f"{tag}_strides": float(len(rows)),
+        f"{tag}_abs_err_cm": 100 * float(np.mean(np.abs(err))),
+        f"{tag}_abs_err_pct": 100 * float(np.mean(np.abs(err) / ref)),
+        f"{tag}_median_abs_err_pct": 100 * float(np.median(np.abs(err) / ref)),
+        f"{tag}_worst_err_cm": 100 * float(np.max(np.abs(err))),
+        f"{tag}_distance_err_pct": 100 * float(err.sum() / ref.sum()),
+    }
+
+
+def moticon_walk(path: Path) -> dict[str, float]:
+    """The runtime pipeline on one export: per foot distance and stride length from its odometry."""
+    pipe = Pipeline(EdgeConfig())
+    frames = pipe.process(read_moticon_export(path).samples())
+    feet = np.stack([f.feet for f in frames])  # (F, 2, 35)
+    out: dict[str, float] = {"seconds": float(frames[-1].t_s - frames[0].t_s)}
+    for f, side in enumerate(("left", "right")):
+        zv, trusted = feet[:, f, IX_ZERO_VELOCITY] > 0.5, feet[:, f, IX_TRACK_TRUSTED] > 0.5
+        pos = feet[:, f, SL_FOOT_POS][:, :2].astype(np.float64)
+        starts = np.flatnonzero(zv & ~np.r_[False, zv[:-1]])  # first frame of each zero-velocity period
+        landed = [s for s in starts[1:] if trusted[s]]
+        lengths = [float(np.hypot(*(pos[s] - pos[p]))) for p, s in zip(starts, starts[1:], strict=False) if s in landed]
+        out[f"{side}_strides"] = float(len(lengths))
+        out[f"{side}_stride_m"] = float(np.median(lengths)) if lengths else math.nan
+        out[f"{side}_distance_m"] = float(sum(lengths))
+    both = out["left_distance_m"] + out["right_distance_m"]
+    out["left_right_distance_diff_pct"] = 200 * (out["left_distance_m"] - out["right_distance_m"]) / both if both else math.nan
+    return out
+
+
+_TEMPLATE = """# Foot odometry on real data
+
+Generated by `python -m edge.odometry_report --shared ../shared --out docs/odometry.md`; do not edit by hand.
+What it checks: `edge.foot_odometry` (each foot dead-reckoned between zero-velocity stances, linear de-drift at
+each landing), the input of the runtime's root fusion (`edge.root_fusion`).
+
+## gaitmap: strides against the mocap reference
+A real walk (2 x 20 m, one healthy subject, NilsPod IMUs on both shoes at 204.8 Hz), {n} strides from
+mid-stance to mid-stance, each compared with the heel marker's horizontal displacement. No pressure: stance is
+|gyro| < {stance_dps} deg/s and | |acc| - 1 g | < 0.15 g. Orientation: `FootOrientationFilter` (gain {gain}).
+
+| IMU rate | mean abs error | mean abs error, % of stride | median, % | worst | distance (sum of strides) |
+|---|---|---|---|---|---|
+| 204.8 Hz (native) | {native_abs_err_cm:.1f} cm | {native_abs_err_pct:.1f} % | {native_median_abs_err_pct:.1f} % | {native_worst_err_cm:.1f} cm | {native_distance_err_pct:+.2f} % |
+| 100 Hz (OpenGo rate) | {hz100_abs_err_cm:.1f} cm | {hz100_abs_err_pct:.1f} % | {hz100_median_abs_err_pct:.1f} % | {hz100_worst_err_cm:.1f} cm | {hz100_distance_err_pct:+.2f} % |
+| 30 Hz (the model's rate: why odometry runs before resampling) | {hz30_abs_err_cm:.1f} cm | {hz30_abs_err_pct:.1f} % | {hz30_median_abs_err_pct:.1f} % | {hz30_worst_err_cm:.1f} cm | {hz30_distance_err_pct:+.2f} % |
+
+Mean stride {mean_stride_m:.2f} m. Single strides scatter by a few cm (the AHRS's 2-4 deg roll error during
+swing, `docs/orientation_gaitmap.md`, leaks gravity that the linear de-drift removes only in part); the walk's
+distance, their sum, is what the root fusion inherits.
+
+## Moticon OpenGo exports (no reference): both feet should agree
+The runtime pipeline as edge-run runs it (pressure stance). Strides: landing to landing of one foot.
+
+| file | seconds | left strides | right strides | median stride left / right | distance left / right | left - right |
+|---|---|---|---|---|---|---|
+{moticon_rows}
+"""
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Validate edge.foot_odometry on gaitmap and Moticon data.")
+    parser.add_argument("--shared", type=Path, default=Path("../shared"), help="the shared data folder")
+    parser.add_argument("--out", type=Path, default=Path("docs/odometry.md"), help="markdown report")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    insole = args.shared / "data" / "insole"
+    odo = OdometryConfig()
+    figures: dict[str, float] = {}
+    rows_100: list[tuple[str, int, float, float]] = []
+    for tag, rate in (("native", GAITMAP_RATE_HZ), ("hz100", 100.0), ("hz30", 30.0)):
+        rows = gaitmap_strides(insole / "gaitmap", rate, odo)
+        rows_100 = rows if tag == "hz100" else rows_100
+        figures.update(stride_figures(rows, tag))
+    figures["mean_stride_m"] = float(np.mean([r[2] for r in rows_100]))
+    moticon_rows = []
+    for path in sorted((insole / "moticon_opengo").glob("*.txt")):
+        w = moticon_walk(path)
+        figures.update({f"{path.stem}_{k}": v for k, v in w.items()})
+        moticon_rows.append(
+            f"| {path.name} | {w['seconds']:.1f} | {w['left_strides']:.0f} | {w['right_strides']:.0f} |"
+            f" {w['left_stride_m']:.2f} / {w['right_stride_m']:.2f} m |"
+            f" {w['left_distance_m']:.2f} / {w['right_distance_m']:.2f} m | {w['left_right_distance_diff_pct']:+.1f} % |"
+        )
+    text = _TEMPLATE.format(**figures, n=int(figures["hz100_strides"]), stance_dps=OrientationConfig().stance_gyro_dps,
+                            gain=OrientationConfig().gain, moticon_rows="\n".join(moticon_rows))  # fmt: skip
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text, encoding="utf-8")
+    print(json.dumps({k: round(v, 4) for k, v in figures.items()}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,87 @@
+"""Root fusion: the root trajectory follows the feet's odometry on long time scales, the regressor on short.
+
+Why: the displacement regressor sees one window of IMU features at a time, so its errors add up over a walk
+(its drift). The foot odometry (:mod:`edge.foot_odometry`) knows where each foot stands, with an error that
+is reset every step. A foot standing still at world position P, with the pose saying that its IMU sits at J
+from the root, puts the root at P - J: one measurement per stance foot per frame, independent of the
+regressor's history.
+
+Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.pose_stream):
+
+- fused root = regressor root R + correction c.
+- per foot f in stance (zero velocity): its odometry position P_f and the pose's IMU point J_f (``imu_ankle_to_toe``
+  of the way from the ankle joint to the toe base) put the root at m_f = P_f - J_f, up to the unknown offset
+  between the foot's odometry frame and the world: so each foot keeps its own estimate of the regressor's error,
+  c_f = m_f - R - b_f, with b_f set (re-anchored) whenever its track is not trusted (its first stance, a
+  landing after an over-long swing or a gap) such that c_f = c then: an untrusted foot moves nothing. Between
+  its stances c_f is held.
+- c follows the mean of the anchored feet's c_f: ``c += (mean_f c_f - c) * min(1, dt / tau)``, ``tau =
+  fusion_tau_s``. Averaging the two feet's held estimates, rather than following whichever foot stands, keeps
+  the small constant difference between their anchors from pulling the root sideways at every step (it did:
+  the real walks' root path was 50 % longer than its start-to-end distance). The regressor fills the swing
+  phases and anything without a stance foot (running flight, jumps).
+
+The correction only moves the root trajectory (every joint with it); the root-relative pose is the model's.
+Fusion-shaped (STYLE R9): ``RootFusion(cfg, rate_hz)``, ``update(root_m, joints_rel_m, feet) -> root_m``,
+``reset()``; :attr:`correction_m` is readable.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from edge.config import OdometryConfig
+from edge.skeleton import JOINT_INDEX
+from edge.window import IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS
+
+# (ankle, toe base) joint indices per foot, left then right (the feet's order in edge.window).
+_FEET = tuple((JOINT_INDEX[f"{side}Foot"], JOINT_INDEX[f"{side}ToeBase"]) for side in ("Left", "Right"))
+
+
+class RootFusion:
+    """Complementary filter of the regressor's root path and the stance feet's odometry (module doc)."""
+
+    def __init__(self, cfg: OdometryConfig, rate_hz: float) -> None:
+        self.cfg = cfg
+        self.gain = min(1.0, 1.0 / (rate_hz * cfg.fusion_tau_s))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the correction and the feet's anchors."""
+        self._c = np.zeros(2)  # correction, m, added to the regressor's root (x, y)
+        self._anchor: list[np.ndarray | None] = [None, None]  # per foot b_f, m
+        self._foot_c = [np.zeros(2), np.zeros(2)]  # per foot c_f, m (held between its stances)
+
+    @property
+    def correction_m(self) -> np.ndarray:
+        """(2,) horizontal correction now added to the regressor's root, m."""
+        return self._c.copy()
+
+    def update(self, root_m: np.ndarray, joints_rel_m: np.ndarray, feet: np.ndarray) -> np.ndarray:
+        """One frame.
+
+        Args:
+            root_m: (3,) the regressor's root position, m, runtime world frame.
+            joints_rel_m: (22, 3) the frame's root-relative joints, m, same frame.
+            feet: (2, 35) the frame's per-foot vectors (edge.window layout: odometry position and flags).
+        Returns:
+            (3,) float64 fused root position, m (z unchanged).
+        """
+        fused = np.array(root_m, dtype=np.float64)
+        if np.all(np.isfinite(joints_rel_m)) and np.all(np.isfinite(fused)):
+            for f, (ankle, toe) in enumerate(_FEET):
+                if feet[f, IX_ZERO_VELOCITY] < 0.5:
+                    continue
+                rel = joints_rel_m[ankle, :2] + self.cfg.imu_ankle_to_toe * (joints_rel_m[toe, :2] - joints_rel_m[ankle, :2])
+                offset = feet[f, SL_FOOT_POS][:2].astype(np.float64) - rel - fused[:2]  # m_f - R
+                anchor = self._anchor[f]
+                if feet[f, IX_TRACK_TRUSTED] < 0.5 or anchor is None:
+                    self._anchor[f] = offset - self._c
+                    self._foot_c[f] = self._c.copy()
+                else:
+                    self._foot_c[f] = offset - anchor
+            anchored = [c for c, b in zip(self._foot_c, self._anchor, strict=True) if b is not None]
+            if anchored:
+                self._c += (np.mean(anchored, axis=0) - self._c) * self.gain
+        fused[:2] += self._c
+        return fused

@@ -1,0 +1,224 @@
+"""Tests of edge.foot_odometry (ZUPT dead reckoning) and edge.root_fusion, on closed-form motions and real data.
+
+Motions are world accelerations (g, gravity removed) at 100 Hz; a foot swings forward between stances.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edge.config import OdometryConfig
+from edge.foot_odometry import FootIntegrator, is_still
+from edge.root_fusion import RootFusion
+from edge.skeleton import JOINT_INDEX
+from edge.window import FOOT_VECTOR_SIZE, IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS
+
+G = 9.80665
+RATE_HZ = 100.0
+CFG = OdometryConfig()
+
+
+def _swing_acc(length_m: float, swing_s: float, bias_g: float = 0.0) -> np.ndarray:
+    """(n, 3) world acc, g: a minimum-jerk forward swing of length_m over swing_s, plus a constant X bias."""
+    n = round(swing_s * RATE_HZ)
+    tau = (np.arange(n) + 0.5) / n
+    acc = length_m / swing_s**2 * (60 * tau - 180 * tau**2 + 120 * tau**3)  # d2/dt2 of 10t^3 - 15t^4 + 6t^5
+    out = np.zeros((n, 3))
+    out[:, 0] = acc / G + bias_g
+    return out
+
+
+def _walk(integ: FootIntegrator, strides: list[tuple[float, float]], bias_g: float = 0.0,
+          stance_s: float = 0.3, t0: float = 0.0) -> tuple[list, float]:  # fmt: skip
+    """Stance, then per (length, swing time) a swing and a stance; returns the tracks and the end time."""
+    t, tracks = t0, []
+    for _ in range(round(stance_s * RATE_HZ)):
+        tracks.append(integ.update(t, np.zeros(3), True, False, True))
+        t += 1 / RATE_HZ
+    for length, swing_s in strides:
+        for a in _swing_acc(length, swing_s, bias_g):
+            tracks.append(integ.update(t, a, False, False, True))
+            t += 1 / RATE_HZ
+        for _ in range(round(stance_s * RATE_HZ)):
+            tracks.append(integ.update(t, np.full(3, bias_g) * [1, 0, 0], True, False, True))
+            t += 1 / RATE_HZ
+    return tracks, t
+
+
+def test_strides_of_a_clean_swing_are_measured_to_a_millimetre() -> None:
+    tracks, _ = _walk(FootIntegrator(CFG), [(1.4, 0.45), (1.2, 0.4), (0.8, 0.5)])
+    x = tracks[-1].position_m[0]
+    assert x == pytest.approx(3.4, abs=0.005)
+    assert tracks[-1].zero_velocity and tracks[-1].trusted
+    assert not tracks[0].trusted  # the first stance has no landing behind it
+
+
+def test_linear_de_drift_removes_a_constant_accelerometer_bias() -> None:
+    """0.05 g of bias (a 3 deg tilt error) would add 5 cm to a 0.45 s swing; the landing takes it out."""
+    clean, _ = _walk(FootIntegrator(CFG), [(1.4, 0.45)] * 4)
+    biased, _ = _walk(FootIntegrator(CFG), [(1.4, 0.45)] * 4, bias_g=0.05)
+    assert biased[-1].position_m[0] == pytest.approx(clean[-1].position_m[0], abs=0.005)
+    no_dedrift_error_m = 0.5 * 0.05 * G * 0.45**2
+    assert no_dedrift_error_m > 0.04  # what the de-drift removed per stride
+
+
+def test_over_long_swing_is_not_trusted_and_holds_position() -> None:
+    cfg = dataclasses.replace(CFG, max_swing_s=0.3)
+    tracks, _ = _walk(FootIntegrator(cfg), [(1.4, 0.45)])
+    assert tracks[-1].zero_velocity and not tracks[-1].trusted
+    tau = 0.3 / 0.45  # integration stopped 0.3 s into the swing (minimum jerk: x = L (10 tau^3 - 15 tau^4 + 6 tau^5))
+    held_m = 1.4 * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+    assert tracks[-1].position_m[0] == pytest.approx(held_m, abs=0.1)  # one sample of timing either way
+    assert tracks[-1].position_m[0] < 1.4 - 0.25  # not the whole stride
+
+
+def test_a_gap_breaks_trust_until_the_next_whole_swing() -> None:
+    integ = FootIntegrator(CFG)
+    tracks, t = _walk(integ, [(1.4, 0.45)])
+    assert tracks[-1].trusted
+    after_gap, t = _walk(integ, [(1.4, 0.45)], t0=t + 0.5)  # 0.5 s without data
+    first_stance = round(0.3 * RATE_HZ)
+    assert not any(tr.trusted for tr in after_gap[:first_stance])
+    assert after_gap[-1].trusted
+
+
+def test_mid_swing_stillness_instant_is_not_a_zero_velocity_update() -> None:
+    """At full speed a foot neither turns nor accelerates for an instant: only lasting stillness counts."""
+    integ = FootIntegrator(CFG)
+    tracks, t = _walk(integ, [])
+    v = 1.5
+    p0 = tracks[-1].position_m[0]
+    integ.v = [v, 0.0, 0.0]  # the foot leaves at 1.5 m/s (set directly: a closed-form cruise)
+    integ.swing_s = 1e-9
+    for _ in range(5):  # 50 ms of cruise that looks still, then moving again
+        tr = integ.update(t, np.zeros(3), False, True, True)
+        t += 1 / RATE_HZ
+        assert not tr.zero_velocity
+    assert tr.position_m[0] - p0 == pytest.approx(v * 0.05, abs=1e-3)
+    still_n = math.ceil(CFG.still_settle_s * RATE_HZ) + 1
+    for _ in range(still_n):
+        tr = integ.update(t, np.zeros(3), False, True, True)
+        t += 1 / RATE_HZ
+    assert tr.zero_velocity  # lasting stillness (sitting, a foot held up) is
+
+
+def test_loaded_heel_still_moving_does_not_land() -> None:
+    """A heel loaded at 1 m/s decelerates hard: stance with > stance_acc_g is not zero velocity yet."""
+    integ = FootIntegrator(CFG)
+    _walk(integ, [])
+    tr = integ.update(10.0, np.array([-0.5, 0.0, 0.0]), True, False, True)
+    assert not tr.zero_velocity
+
+
+def test_is_still_needs_both_quiet_gyro_and_acceleration() -> None:
+    assert is_still(np.zeros(3), np.zeros(3), CFG)
+    assert not is_still(np.array([0.1, 0, 0]), np.zeros(3), CFG)
+    assert not is_still(np.zeros(3), np.array([0, 20.0, 0]), CFG)
+
+
+# ---- root fusion ---------------------------------------------------------------------------------------------
+
+
+def _pose(ankle_xy: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(22, 3) root-relative joints: each ankle at the given xy, its toe base 0.15 m ahead."""
+    j = np.zeros((22, 3))
+    for (ankle, toe), xy in zip((("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToeBase")), ankle_xy, strict=True):
+        j[JOINT_INDEX[ankle], :2] = xy
+        j[JOINT_INDEX[toe], :2] = xy + [0.15, 0.0]
+    return j
+
+
+def _gait(frames: int, speed: float = 1.2, rate: float = 30.0, odo_offset=((0, 0), (0, 0))):  # noqa: ANN202
+    """A walk at speed along X: per frame the true root, the pose and the feet vectors (odometry exact up to a
+    constant per-foot offset, as each foot's odometry frame starts where that foot started)."""
+    step_s = 0.55
+    out = []
+    for k in range(frames):
+        t = k / rate
+        root = np.array([speed * t, 0.0, 0.9])
+        feet = np.zeros((2, FOOT_VECTOR_SIZE), np.float32)
+        ankles = []
+        for f in (0, 1):
+            # foot f stands during its half of each 2-step cycle, then swings one stride ahead
+            phase = (t / step_s + 0.5 * f) % 2.0
+            cycle = math.floor((t / step_s + 0.5 * f) / 2.0)
+            stand_x = (2 * cycle + 1 - 0.5 * f) * speed * step_s
+            x = stand_x if phase < 1.0 else stand_x + (phase - 1.0) * 2 * speed * step_s
+            lateral = 0.1 if f == 0 else -0.1
+            ankles.append(np.array([x - 0.06 - root[0], lateral]))
+            imu_world = np.array([x, lateral])
+            feet[f, SL_FOOT_POS][:2] = imu_world + np.asarray(odo_offset[f])
+            feet[f, IX_ZERO_VELOCITY] = phase < 1.0
+            feet[f, IX_TRACK_TRUSTED] = phase < 1.0 and cycle >= 1
+        out.append((root, _pose((ankles[0], ankles[1])), feet))
+    return out
+
+
+def test_fusion_removes_a_drifting_regressor_and_ignores_odometry_frame_offsets() -> None:
+    cfg = dataclasses.replace(CFG, imu_ankle_to_toe=0.4)
+    fusion = RootFusion(cfg, 30.0)
+    frames = _gait(300, odo_offset=((3.0, -2.0), (-5.0, 1.0)))  # 10 s
+    errors, regressor_errors = [], []
+    for k, (root, joints, feet) in enumerate(frames):
+        regressor = root + [0.1 * k / 30.0, 0.05 * k / 30.0, 0.0]  # drifts 10 cm/s forward, 5 cm/s sideways
+        fused = fusion.update(regressor, joints, feet)
+        errors.append(np.linalg.norm(fused[:2] - root[:2]))
+        regressor_errors.append(np.linalg.norm(regressor[:2] - root[:2]))
+        assert fused[2] == regressor[2]
+    assert regressor_errors[-1] > 1.0
+    assert max(errors[150:]) < 0.15  # the fused root stays within the lag of a 10 cm/s drift behind tau
+    assert errors[-1] < 0.1 * regressor_errors[-1]
+
+
+def test_fusion_without_trusted_stance_is_the_regressor() -> None:
+    fusion = RootFusion(CFG, 30.0)
+    for root, joints, feet in _gait(90):
+        feet[:, IX_TRACK_TRUSTED] = 0.0  # every stance re-anchors: nothing pulls
+        regressor = root + [0.3, 0.0, 0.0]
+        np.testing.assert_allclose(fusion.update(regressor, joints, feet), regressor, atol=1e-9)
+
+
+def test_fusion_root_path_does_not_zigzag_between_feet() -> None:
+    """A regressor that is right already stays right: the two feet's anchors never pull it sideways."""
+    fusion = RootFusion(CFG, 30.0)
+    path = []
+    for root, joints, feet in _gait(300, odo_offset=((0.7, 0.3), (-0.2, 0.9))):
+        path.append(fusion.update(root, joints, feet)[:2])
+    p = np.array(path)
+    length = np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))
+    assert length == pytest.approx(np.linalg.norm(p[-1] - p[0]), rel=0.01)
+
+
+# ---- real data -----------------------------------------------------------------------------------------------
+
+
+def test_gaitmap_strides_at_100hz_match_the_mocap_reference(shared_dir: Path) -> None:
+    """Real foot IMUs (gaitmap, resampled to the OpenGo's 100 Hz): the walk's distance within 3 %, strides
+    within 7 % on average (measured: -0.9 % and 4.6 %, docs/odometry.md)."""
+    from edge.odometry_report import gaitmap_strides, stride_figures
+
+    folder = shared_dir / "data" / "insole" / "gaitmap"
+    if not (folder / "position_sample.csv").is_file():
+        pytest.skip(f"no gaitmap example under {folder}")
+    fig = stride_figures(gaitmap_strides(folder, 100.0, CFG), "hz100")
+    assert fig["hz100_strides"] >= 50
+    assert abs(fig["hz100_distance_err_pct"]) < 3.0
+    assert fig["hz100_abs_err_pct"] < 7.0
+
+
+def test_moticon_walks_both_feet_travel_the_same_distance(moticon_exports: list[Path]) -> None:
+    """Real OpenGo walks through the runtime pipeline: both feet's odometry agree within 10 % on the distance
+    (measured 0.3-5.8 %), with most strides trusted and stride lengths of a walk (0.8-2.0 m)."""
+    from edge.odometry_report import moticon_walk
+
+    for path in moticon_exports:
+        w = moticon_walk(path)
+        assert abs(w["left_right_distance_diff_pct"]) < 10.0, (path.name, w)
+        for side in ("left", "right"):
+            assert w[f"{side}_strides"] >= 5, (path.name, w)
+            assert 0.8 < w[f"{side}_stride_m"] < 2.0, (path.name, w)
