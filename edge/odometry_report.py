@@ -5,8 +5,10 @@
 - gaitmap: NilsPod foot IMUs on both shoes (204.8 Hz) with mocap, per stride (mid-stance to mid-stance) the
   heel marker's displacement. The walk has no pressure, so stance is the gyro/acc stance of
   :func:`edge.orientation_report.imu_stance`; orientation is :class:`edge.orientation.FootOrientationFilter`,
-  integration :class:`edge.foot_odometry.FootIntegrator`, at the native rate and resampled to the OpenGo's
-  100 Hz (linear interpolation, as the aligner samples).
+  integration :class:`edge.foot_odometry.FootIntegrator`, at the native rate and decimated to the OpenGo's
+  100 Hz (the mean over each output period: a sensor's digital low-pass averages, it does not point-sample).
+  Per stride, and over the whole walk (2 x 20 m with a turn; the heel marker's lab path as reference,
+  aligned to the odometry at the first stride only).
 - Moticon OpenGo exports (no reference): the runtime pipeline as edge-run runs it (pressure stance). Both feet
   walk the same path, so their odometry should agree on the distance; their stride lengths should fit the
   walking speeds (slow / normal / fast).
@@ -31,9 +33,11 @@ from edge.foot_odometry import FootIntegrator, is_still
 from edge.moticon_export import read_moticon_export
 from edge.orientation import FootOrientationFilter
 from edge.orientation_report import GaitmapFoot, imu_stance, load_gaitmap
+from edge.model import PoseModel
+from edge.pose_stream import StreamingPoseEstimator
 from edge.run import Pipeline
 from edge.samples import Side
-from edge.window import IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS
+from edge.window import IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS, WindowBuffer
 
 GAITMAP_RATE_HZ = 204.8
 
@@ -61,28 +65,78 @@ def integrate_foot(acc_g: np.ndarray, gyro_dps: np.ndarray, rate_hz: float, odo:
     return out
 
 
-def _resample(values: np.ndarray, rate_hz: float) -> np.ndarray:
+def decimate(values: np.ndarray, rate_hz: float) -> np.ndarray:
+    """(N, k) gaitmap samples -> (M, k) at ``rate_hz``: the mean over each output period (a 100 Hz IMU's
+    digital low-pass); below 100 Hz, the 100 Hz stream sampled linearly (as the aligner samples it)."""
+    if rate_hz < 100.0:
+        hundred = decimate(values, 100.0)
+        t, tn = np.arange(len(hundred)) / 100.0, np.arange(0.0, (len(hundred) - 1) / 100.0, 1.0 / rate_hz)
+        return np.stack([np.interp(tn, t, hundred[:, k]) for k in range(values.shape[1])], axis=1)
     t = np.arange(len(values)) / GAITMAP_RATE_HZ
-    tn = np.arange(0.0, t[-1], 1.0 / rate_hz)
-    return np.stack([np.interp(tn, t, values[:, k]) for k in range(values.shape[1])], axis=1)
+    tn = np.arange(0.0, t[-1] - 1.0 / rate_hz, 1.0 / rate_hz)
+    lo = np.clip(np.searchsorted(t, tn - 0.5 / rate_hz), 0, len(values) - 1)
+    hi = np.clip(np.searchsorted(t, tn + 0.5 / rate_hz), lo + 1, len(values))
+    cum = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values, axis=0)])
+    return (cum[hi] - cum[lo]) / (hi - lo)[:, None]
 
 
-def gaitmap_strides(folder: Path, rate_hz: float, odo: OdometryConfig) -> list[tuple[str, int, float, float]]:
-    """(foot, s_id, reference m, odometry m) per stride, the IMU at ``rate_hz``."""
+@dataclasses.dataclass(frozen=True)
+class GaitmapWalk:
+    """One foot's odometry on the gaitmap walk against the mocap.
+
+    Attributes:
+        strides: (s_id, reference m, odometry m) per stride (the heel marker's displacement as reference).
+        end_error_m: horizontal distance between odometry and heel marker at the last stride end, m, the
+            odometry turned and shifted onto the marker at the first stride only.
+        path_m: the heel marker's path over the strides' borders, m.
+        heading_error_deg: direction of the last stride, odometry minus mocap, after that alignment.
+    """
+
+    strides: list[tuple[int, float, float]]
+    end_error_m: float
+    path_m: float
+    heading_error_deg: float
+
+
+def gaitmap_walk(folder: Path, rate_hz: float, odo: OdometryConfig) -> dict[str, GaitmapWalk]:
+    """Each foot ('left', 'right') of the gaitmap walk, its IMU at ``rate_hz``."""
     ref = reference_strides(folder)
-    rows = []
+    out = {}
     feet: dict[Side, GaitmapFoot] = load_gaitmap(folder)
     for side, foot in feet.items():
         name = side.name.lower()
         acc, gyro = foot.acc_g, foot.gyro_dps
         if rate_hz != GAITMAP_RATE_HZ:
-            acc, gyro = _resample(acc, rate_hz), _resample(gyro, rate_hz)
-        pos = integrate_foot(acc, gyro, rate_hz, odo)
+            acc, gyro = decimate(acc, rate_hz), decimate(gyro, rate_hz)
+        pos = integrate_foot(acc, gyro, rate_hz, odo)[:, :2]
+        strides = []
         for s_id, start, end in foot.strides:
             i0, i1 = round(start / GAITMAP_RATE_HZ * rate_hz), round(end / GAITMAP_RATE_HZ * rate_hz)
             if i1 < len(pos) and (name, s_id) in ref:
-                rows.append((name, s_id, ref[(name, s_id)], float(np.hypot(*(pos[i1, :2] - pos[i0, :2])))))
-    return rows
+                strides.append((s_id, ref[(name, s_id)], float(np.hypot(*(pos[i1] - pos[i0])))))
+        borders = [start for _, start, _ in foot.strides] + [foot.strides[-1][2]]
+        p = pos[[min(round(b / GAITMAP_RATE_HZ * rate_hz), len(pos) - 1) for b in borders]]
+        m = foot.markers[[int(b * 100 / GAITMAP_RATE_HZ) for b in borders], 1, :2] / 1000.0  # heel (FCC), m
+        turn = _angle(m[1] - m[0]) - _angle(p[1] - p[0])
+        c, s = math.cos(turn), math.sin(turn)
+        aligned = (p - p[0]) @ np.array([[c, s], [-s, c]]) + m[0]
+        heading = math.degrees(_angle(aligned[-1] - aligned[-2]) - _angle(m[-1] - m[-2]))
+        out[name] = GaitmapWalk(
+            strides=strides,
+            end_error_m=float(np.linalg.norm(aligned[-1] - m[-1])),
+            path_m=float(np.sum(np.linalg.norm(np.diff(m, axis=0), axis=1))),
+            heading_error_deg=(heading + 180.0) % 360.0 - 180.0,
+        )
+    return out
+
+
+def _angle(v: np.ndarray) -> float:
+    return math.atan2(float(v[1]), float(v[0]))
+
+
+def gaitmap_strides(folder: Path, rate_hz: float, odo: OdometryConfig) -> list[tuple[str, int, float, float]]:
+    """(foot, s_id, reference m, odometry m) per stride, the IMU at ``rate_hz``."""
+    return [(name, *row) for name, walk in gaitmap_walk(folder, rate_hz, odo).items() for row in walk.strides]
 
 
 def stride_figures(rows: list[tuple[str, int, float, float]], tag: str) -> dict[str, float]:
@@ -117,7 +171,26 @@ def moticon_walk(path: Path) -> dict[str, float]:
         out[f"{side}_distance_m"] = float(sum(lengths))
     both = out["left_distance_m"] + out["right_distance_m"]
     out["left_right_distance_diff_pct"] = 200 * (out["left_distance_m"] - out["right_distance_m"]) / both if both else math.nan
+    feet_end = [float(np.hypot(*(feet[-1, f, SL_FOOT_POS][:2] - feet[0, f, SL_FOOT_POS][:2]))) for f in (0, 1)]
+    out["feet_start_end_m"] = float(np.mean(feet_end))
+    for fusion in (False, True):
+        root = _stream_roots(frames, dataclasses.replace(pipe.cfg.odometry, fusion=fusion), pipe.cfg)
+        out[f"root_{'fused' if fusion else 'regressor'}_start_end_m"] = float(np.hypot(*(root[-1] - root[0])))
+        out[f"root_{'fused' if fusion else 'regressor'}_path_m"] = float(np.sum(np.linalg.norm(np.diff(root[::3], axis=0), axis=1)))
     return out
+
+
+def _stream_roots(frames: list, odometry: OdometryConfig, cfg: EdgeConfig) -> np.ndarray:
+    """(P, 2) horizontal root of the bundled model's poses, streamed over the frames as edge-run streams."""
+    model = PoseModel.from_config(cfg.model, cfg.window)
+    estimator, buf = StreamingPoseEstimator(model, odometry), WindowBuffer(cfg.window)
+    W, hop, roots = model.window_frames, cfg.model.hop_frames, []
+    for i, frame in enumerate(frames):
+        buf.append(frame)
+        window = buf.latest(W) if i + 1 >= W and (i + 1 - W) % hop == 0 else None
+        if window is not None:
+            roots.extend(p.joints_m[0, :2] for p in estimator.update(window) if np.all(np.isfinite(p.joints_m[0])))
+    return np.array(roots, dtype=np.float64)
 
 
 _TEMPLATE = """# Foot odometry on real data
@@ -141,12 +214,35 @@ Mean stride {mean_stride_m:.2f} m. Single strides scatter by a few cm (the AHRS'
 swing, `docs/orientation_gaitmap.md`, leaks gravity that the linear de-drift removes only in part); the walk's
 distance, their sum, is what the root fusion inherits.
 
+**The whole walk** (the odometry turned and shifted onto the heel marker at the first stride only, then left
+alone; path {left_path_m:.1f} m left, {right_path_m:.1f} m right):
+
+| IMU rate | left: end error | right: end error | heading of the last stride, left / right |
+|---|---|---|---|
+| 204.8 Hz | {native_left_end_error_m:.2f} m ({native_left_end_error_pct:.2f} % of the path) | {native_right_end_error_m:.2f} m ({native_right_end_error_pct:.2f} %) | {native_left_heading_error_deg:+.1f} / {native_right_heading_error_deg:+.1f} deg |
+| 100 Hz | {hz100_left_end_error_m:.2f} m ({hz100_left_end_error_pct:.2f} %) | {hz100_right_end_error_m:.2f} m ({hz100_right_end_error_pct:.2f} %) | {hz100_left_heading_error_deg:+.1f} / {hz100_right_heading_error_deg:+.1f} deg |
+
+What is left after the strides' lengths is heading: a foot AHRS has no magnetometer, and the 180 deg turn
+costs it a few degrees of yaw (gyro scale and the turn's high rates), which 20 m of walking back turns into
+decimetres. The belt IMU's heading fusion (`edge/heading_fusion.py`) steers the root's heading, not the feet's.
+
 ## Moticon OpenGo exports (no reference): both feet should agree
 The runtime pipeline as edge-run runs it (pressure stance). Strides: landing to landing of one foot.
 
 | file | seconds | left strides | right strides | median stride left / right | distance left / right | left - right |
 |---|---|---|---|---|---|---|
 {moticon_rows}
+
+The three walks look like one course walked at three speeds. The root of the bundled model streamed over them
+(int8, K = 2, as edge-run runs it), start to end, against the feet's odometry (the mean of both feet's start
+to end):
+
+| file | feet's odometry | root, regressor alone | root, fused with the odometry (edge-run's default) | fused root's path length |
+|---|---|---|---|---|
+{root_rows}
+
+The regressor alone reads the fast walk 10 % shorter than the normal one; the fused root follows the feet, and
+its path stays as long as its start-to-end distance (no sideways pull at each step).
 """
 
 
@@ -161,11 +257,17 @@ def main(argv: list[str] | None = None) -> int:
     figures: dict[str, float] = {}
     rows_100: list[tuple[str, int, float, float]] = []
     for tag, rate in (("native", GAITMAP_RATE_HZ), ("hz100", 100.0), ("hz30", 30.0)):
-        rows = gaitmap_strides(insole / "gaitmap", rate, odo)
+        walk = gaitmap_walk(insole / "gaitmap", rate, odo)
+        rows = [(name, *row) for name, w in walk.items() for row in w.strides]
         rows_100 = rows if tag == "hz100" else rows_100
         figures.update(stride_figures(rows, tag))
+        for name, w in walk.items():
+            figures[f"{tag}_{name}_end_error_m"] = w.end_error_m
+            figures[f"{tag}_{name}_end_error_pct"] = 100 * w.end_error_m / w.path_m
+            figures[f"{tag}_{name}_heading_error_deg"] = w.heading_error_deg
+            figures[f"{name}_path_m"] = w.path_m
     figures["mean_stride_m"] = float(np.mean([r[2] for r in rows_100]))
-    moticon_rows = []
+    moticon_rows, root_rows = [], []
     for path in sorted((insole / "moticon_opengo").glob("*.txt")):
         w = moticon_walk(path)
         figures.update({f"{path.stem}_{k}": v for k, v in w.items()})
@@ -174,8 +276,13 @@ def main(argv: list[str] | None = None) -> int:
             f" {w['left_stride_m']:.2f} / {w['right_stride_m']:.2f} m |"
             f" {w['left_distance_m']:.2f} / {w['right_distance_m']:.2f} m | {w['left_right_distance_diff_pct']:+.1f} % |"
         )
+        root_rows.append(
+            f"| {path.name} | {w['feet_start_end_m']:.2f} m | {w['root_regressor_start_end_m']:.2f} m |"
+            f" {w['root_fused_start_end_m']:.2f} m | {w['root_fused_path_m']:.2f} m |"
+        )
     text = _TEMPLATE.format(**figures, n=int(figures["hz100_strides"]), stance_dps=OrientationConfig().stance_gyro_dps,
-                            gain=OrientationConfig().gain, moticon_rows="\n".join(moticon_rows))  # fmt: skip
+                            gain=OrientationConfig().gain, moticon_rows="\n".join(moticon_rows),
+                            root_rows="\n".join(root_rows))  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text, encoding="utf-8")
     print(json.dumps({k: round(v, 4) for k, v in figures.items()}))

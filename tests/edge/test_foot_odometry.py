@@ -211,6 +211,20 @@ def test_gaitmap_strides_at_100hz_match_the_mocap_reference(shared_dir: Path) ->
     assert fig["hz100_abs_err_pct"] < 7.0
 
 
+def test_gaitmap_whole_walk_ends_near_the_mocap(shared_dir: Path) -> None:
+    """2 x 20 m with a turn, aligned at the first stride only: the end within 3 % of the path at the native
+    rate, 6 % at 100 Hz (measured 0.8 / 2.3 % and 0.7 / 4.8 %, left / right: the turn's yaw, docs/odometry.md)."""
+    from edge.odometry_report import GAITMAP_RATE_HZ, gaitmap_walk
+
+    folder = shared_dir / "data" / "insole" / "gaitmap"
+    if not (folder / "position_sample.csv").is_file():
+        pytest.skip(f"no gaitmap example under {folder}")
+    for rate, limit_pct in ((GAITMAP_RATE_HZ, 3.0), (100.0, 6.0)):
+        for name, walk in gaitmap_walk(folder, rate, CFG).items():
+            assert walk.path_m > 35.0
+            assert 100 * walk.end_error_m / walk.path_m < limit_pct, (rate, name, walk.end_error_m)
+
+
 def test_moticon_walks_both_feet_travel_the_same_distance(moticon_exports: list[Path]) -> None:
     """Real OpenGo walks through the runtime pipeline: both feet's odometry agree within 10 % on the distance
     (measured 0.3-5.8 %), with most strides trusted and stride lengths of a walk (0.8-2.0 m)."""
