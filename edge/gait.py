@@ -8,6 +8,9 @@ frame's device time, ``reset()``. Definitions:
 - *phase*: per foot, time since its last onset over its last stride period, in [0, 1) (0 = heel strike); held
   at the last value while standing (no onset for ``max_step_s``) and 0 before a foot's second onset.
 - *speed*: horizontal root speed, m/s, low-passed with time constant ``speed_tau_s``.
+- *stride length*: per foot, the horizontal distance between its last two landings in its odometry
+  (:mod:`edge.foot_odometry`: the start of a zero-velocity period whose track is trusted, and the one before);
+  0 before a foot's first such stride or without odometry. An untrusted landing measures nothing.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from edge.config import GaitConfig
+from edge.window import IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_ODOMETRY
 
 log = logging.getLogger(__name__)
 
@@ -28,11 +32,13 @@ _BELOW_ONE = math.nextafter(1.0, 0.0)
 
 @dataclass(frozen=True, slots=True)
 class GaitState:
-    """Gait features of one frame: cadence (steps/min), phase (left, right) in [0, 1), speed (m/s)."""
+    """Gait features of one frame: cadence (steps/min), phase (left, right) in [0, 1), speed (m/s), stride
+    length (left, right) of each foot's last measured stride (m, 0 = none yet)."""
 
     cadence_spm: float
     phase: tuple[float, float]
     speed_m_s: float
+    stride_m: tuple[float, float] = (0.0, 0.0)
 
 
 class GaitTracker:
@@ -50,9 +56,14 @@ class GaitTracker:
         self._phase = [0.0, 0.0]
         self._speed = 0.0
         self._t_s: float | None = None
+        self._was_still = [False, False]
+        self._landing_xy: list[np.ndarray | None] = [None, None]  # odometry position of each foot's last landing
+        self._stride_m = [0.0, 0.0]
 
-    def update(self, t_s: float, contact: np.ndarray, root_velocity_m_s: np.ndarray) -> GaitState:
-        """One frame: ``contact`` (2,) bool left/right, ``root_velocity_m_s`` (3,) world frame (Z up)."""
+    def update(self, t_s: float, contact: np.ndarray, root_velocity_m_s: np.ndarray,
+               foot_track: np.ndarray | None = None) -> GaitState:  # fmt: skip
+        """One frame: ``contact`` (2,) bool left/right, ``root_velocity_m_s`` (3,) world frame (Z up),
+        ``foot_track`` (2, 5) the frame's foot odometry (:attr:`edge.pose.PoseFrame.foot_track`) or None."""
         if self._t_s is not None and t_s < self._t_s:  # device clock went back (bridge reboot): start over
             self.reset()
         first = self._t_s is None
@@ -64,12 +75,26 @@ class GaitTracker:
                 self._onset(side, t_s)
             self._was_contact[side] = on
             self._phase[side] = self._foot_phase(side, t_s)
+            if foot_track is not None:
+                self._landing(side, foot_track[side])
         v = np.asarray(root_velocity_m_s, dtype=np.float64)
         speed = math.hypot(v[0], v[1]) if np.all(np.isfinite(v[:2])) else self._speed
         tau = self.cfg.speed_tau_s
         alpha = 1.0 if first or tau <= 0 else 1.0 - math.exp(-dt / tau)
         self._speed += alpha * (speed - self._speed)
-        return GaitState(self._cadence(t_s), (self._phase[0], self._phase[1]), self._speed)
+        return GaitState(self._cadence(t_s), (self._phase[0], self._phase[1]), self._speed,
+                         (self._stride_m[0], self._stride_m[1]))  # fmt: skip
+
+    def _landing(self, side: int, track: np.ndarray) -> None:
+        still = bool(track[IX_ZERO_VELOCITY - SL_ODOMETRY.start] >= 0.5)
+        if still and not self._was_still[side]:
+            xy = np.asarray(track[:2], dtype=np.float64)
+            last = self._landing_xy[side]
+            trusted = bool(track[IX_TRACK_TRUSTED - SL_ODOMETRY.start] >= 0.5)
+            if trusted and last is not None and np.all(np.isfinite(xy)):
+                self._stride_m[side] = float(np.hypot(*(xy - last)))
+            self._landing_xy[side] = xy
+        self._was_still[side] = still
 
     def _onset(self, side: int, t_s: float) -> None:
         last = self._last_onset[side]

@@ -28,6 +28,8 @@ class PoseFrame:
         foot_rate_dps: (2,) float32 left/right angular speed of the foot (norm of the bias-corrected gyro),
             deg/s, at this frame; None where the producer has no insole IMU (the foot lock then never treats a
             foot as still).
+        foot_track: (2, 5) float32 left/right foot odometry at this frame (edge.window SL_ODOMETRY: IMU position,
+            m, that foot's odometry frame; zero velocity 0/1; trusted 0/1); None where the producer has none.
     """
 
     index: int
@@ -37,6 +39,7 @@ class PoseFrame:
     contact: np.ndarray
     degraded: bool = False
     foot_rate_dps: np.ndarray | None = None
+    foot_track: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.joints_m.shape != (NUM_JOINTS, 3):

@@ -33,7 +33,7 @@ from edge.model_frame import foot_heading_rad, rotate_model_channels, rotate_z, 
 from edge.pose import PoseFrame
 from edge.root_fusion import RootFusion
 from edge.skeleton import JOINT_INDEX
-from edge.window import IX_CONTACT, SL_GYRO, SL_QUAT, InsoleWindow
+from edge.window import IX_CONTACT, SL_GYRO, SL_ODOMETRY, SL_QUAT, InsoleWindow
 
 log = logging.getLogger(__name__)
 
@@ -156,6 +156,7 @@ class StreamingPoseEstimator:
         roots = self._root_m + np.cumsum(disp_m[start:stop], axis=0)  # (n, 3) m
         contact = window.feet[:, :, IX_CONTACT] > 0.5  # (W, 2)
         foot_rate_dps = np.linalg.norm(window.feet[:, :, SL_GYRO], axis=-1).astype(np.float32)  # (W, 2)
+        foot_track = window.feet[:, :, SL_ODOMETRY]  # (W, 2, 5)
         # Height: integrating the vertical displacement open loop drifts (measured: +0.5 m in 19 s). While a foot
         # has pressure contact the floor is known: the lowest foot joint (the toe base, where mocap puts the
         # floor) stands at z = 0. Only flight phases (no contact) keep the integrated height.
@@ -181,6 +182,7 @@ class StreamingPoseEstimator:
                 t_s=float(window.t_s[j]), joints_m=(joints_rel_m[j] + shown[k]).astype(np.float32),
                 root_velocity_m_s=(disp_m[j] * self.rate_hz).astype(np.float32),
                 contact=contact[j].copy(), degraded=degraded, foot_rate_dps=foot_rate_dps[j],
+                foot_track=foot_track[j].copy(),
             ))  # fmt: skip
         if frames:
             self._root_m, self._last_index, self._last_emit_t_s = roots[-1], frames[-1].index, frames[-1].t_s

@@ -6,6 +6,8 @@ Telemetry (per foot ``l`` / ``r``), one bundle per output frame, timetag set, fl
     /loco/foot/{l,r}/pressure 16f (N/cm^2)   /force f (N)   /cop ff (normalised)   /contact i (0/1)
     /loco/foot/{l,r}/quat ffff (w x y z, foot -> world)    /acc_world fff (g, gravity removed)
     /loco/foot/{l,r}/stale i (1 while that insole delivers no data)
+    /loco/foot/{l,r}/position fff (m, the insole IMU's odometry, edge.foot_odometry; that foot's own frame)
+    /loco/foot/{l,r}/still i (1 while the foot is at zero velocity: the odometry's stance)
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from __future__ import annotations
 from edge.config import OscConfig
 from edge.samples import Side
 from edge.sinks.osc_transport import OscMessage, OscSender, floats, ints
-from edge.window import IX_CONTACT, IX_FORCE, SL_ACC_WORLD, SL_COP, SL_PRESSURE, SL_QUAT, AlignedFrame
+from edge.window import (IX_CONTACT, IX_FORCE, IX_ZERO_VELOCITY, SL_ACC_WORLD, SL_COP, SL_FOOT_POS, SL_PRESSURE,
+                         SL_QUAT, AlignedFrame)  # fmt: skip
 
 
 def telemetry_messages(frame: AlignedFrame) -> list[OscMessage]:
@@ -30,6 +33,8 @@ def telemetry_messages(frame: AlignedFrame) -> list[OscMessage]:
             floats(f"{base}/quat", v[SL_QUAT]),
             floats(f"{base}/acc_world", v[SL_ACC_WORLD]),
             ints(f"{base}/stale", [int(frame.stale[side.index])]),
+            floats(f"{base}/position", v[SL_FOOT_POS]),
+            ints(f"{base}/still", [int(v[IX_ZERO_VELOCITY] >= 0.5)]),
         ]
     return out
 

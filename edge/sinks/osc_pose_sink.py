@@ -12,6 +12,7 @@ bundle per frame (split at 1472 bytes when ``osc.joints_named`` adds 22 messages
     /loco/root/velocity fff   m/s                             /loco/contact ff  left, right (0/1)
     /loco/gait/cadence f      steps/min                       /loco/gait/phase ff  left, right in [0, 1)
     /loco/gait/speed f        horizontal root speed, m/s (low-passed)
+    /loco/gait/stride ff      left, right: length of each foot's last stride from its odometry, m (0 = none yet)
 
 The address prefix differs from the telemetry sink's ``/loco/frame i`` and ``/loco/foot/...``, so both may go
 to one port.
@@ -69,7 +70,7 @@ class LocoPoseSink(BundledOscSink):
             self.skipped_frames += 1
             return None
         contact = np.asarray(pose.contact, dtype=bool)
-        state = self.gait.update(pose.t_s, contact, velocity)
+        state = self.gait.update(pose.t_s, contact, velocity, pose.foot_track)
         out = [
             floats("/loco/pose/frame", [pose.index]),
             floats("/loco/pose/time", [pose.t_s]),
@@ -91,5 +92,6 @@ class LocoPoseSink(BundledOscSink):
             floats("/loco/gait/cadence", [state.cadence_spm]),
             floats("/loco/gait/phase", state.phase),
             floats("/loco/gait/speed", [state.speed_m_s]),
+            floats("/loco/gait/stride", state.stride_m),
         ]
         return out

@@ -132,3 +132,53 @@ def test_gait_tracker_starts_over_when_time_goes_back_instead_of_dividing_by_a_z
         t = k / 30
         state = gait.update(t, np.array([(t % 1.0) < 0.6, ((t + 0.5) % 1.0) < 0.6]), v)
         assert all(0.0 <= p < 1.0 for p in state.phase) and np.isfinite(state.cadence_spm)
+
+
+def test_gait_stride_length_from_the_feet_odometry_skips_untrusted_landings() -> None:
+    """Stride = distance between a foot's last two landings in its odometry; an untrusted landing (first
+    stance, after a gap) measures nothing but becomes the next stride's start."""
+    gait = GaitTracker(GaitConfig())
+    v = np.zeros(3)
+    track = np.zeros((2, 5), np.float32)
+    landings = [(0.0, False), (1.3, True), (2.7, True), (10.0, False), (11.2, True)]  # left foot x, trusted
+    expected = [0.0, 1.3, 1.4, 1.4, 1.2]
+    t = 0.0
+    for (x, trusted), want in zip(landings, expected, strict=True):
+        for still in (False, True):  # swing, then stance (the landing is the rising edge)
+            track[0, :3] = (x, 0.0, 0.0)
+            track[0, 3], track[0, 4] = float(still), float(still and trusted)
+            state = gait.update(t, np.array([still, False]), v, track)
+            t += 0.5
+        assert state.stride_m[0] == pytest.approx(want, abs=1e-6)
+        assert state.stride_m[1] == 0.0  # the right foot never landed
+    assert GaitTracker(GaitConfig()).update(0.0, np.array([True, True]), v).stride_m == (0.0, 0.0)
+
+
+def test_pose_sink_sends_stride_lengths_of_a_real_walk(moticon_exports: list) -> None:
+    """A real OpenGo walk through the runtime (pipeline, bundled model, pose stream): /loco/gait/stride reads
+    the walk's strides (normal walk: median 1.41 / 1.43 m, docs/odometry.md)."""
+    from edge.config import EdgeConfig
+    from edge.model import PoseModel
+    from edge.moticon_export import read_moticon_export
+    from edge.pose_stream import StreamingPoseEstimator
+    from edge.run import Pipeline
+    from edge.window import WindowBuffer
+
+    cfg = EdgeConfig()
+    normal = next(p for p in moticon_exports if p.name == "230927_102114.txt")
+    frames = Pipeline(cfg).process(read_moticon_export(normal).samples())
+    model = PoseModel.from_config(cfg.model, cfg.window)
+    est, buf = StreamingPoseEstimator(model, cfg.odometry), WindowBuffer(cfg.window)
+    sink = LocoPoseSink(OscConfig(host="127.0.0.1", port=9), GaitConfig())
+    strides = []
+    W = model.window_frames
+    for i, frame in enumerate(frames):
+        buf.append(frame)
+        if i + 1 >= W and (i + 1 - W) % cfg.model.hop_frames == 0:
+            for pose in est.update(buf.latest(W)):
+                msgs = {m.address: [v for _, v in m.args] for m in sink.messages(pose) or []}
+                strides.append(msgs["/loco/gait/stride"])
+    for foot in (0, 1):
+        measured = [s[foot] for s, prev in zip(strides[1:], strides, strict=False) if s[foot] != prev[foot]]
+        assert len(measured) >= 5  # one value per landing, held in between
+        assert 1.3 < float(np.median(measured)) < 1.6, measured  # the last steps, stopping, are shorter

@@ -16,6 +16,7 @@ from tests.osc_receiver import OscReceiver
 
 FOOT_ADDRESSES = {
     "pressure": "f" * 16, "force": "f", "cop": "ff", "contact": "i", "quat": "ffff", "acc_world": "fff", "stale": "i",
+    "position": "fff", "still": "i",
 }  # fmt: skip
 
 
