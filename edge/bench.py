@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from edge.config import EdgeConfig
+from edge.foot_odometry import FootOdometry
 from edge.kinematics import PoseSolver
 from edge.model import PoseModel
 from edge.orientation import OrientationFilter
@@ -39,7 +40,6 @@ from edge.sinks.osc_pose_sink import LocoPoseSink
 from edge.sinks.osc_vmc_sink import VmcSink
 from edge.sinks.osc_vrchat_sink import VrchatSink
 from edge.sources import open_source
-from edge.foot_odometry import FootOdometry
 from edge.window import FootAligner, WindowBuffer, foot_vector
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import itertools
 import json
 import logging
 import math
@@ -30,10 +31,10 @@ import numpy as np
 
 from edge.config import EdgeConfig, OdometryConfig, OrientationConfig
 from edge.foot_odometry import FootIntegrator, is_still
+from edge.model import PoseModel
 from edge.moticon_export import read_moticon_export
 from edge.orientation import FootOrientationFilter
 from edge.orientation_report import GaitmapFoot, imu_stance, load_gaitmap
-from edge.model import PoseModel
 from edge.pose_stream import StreamingPoseEstimator
 from edge.run import Pipeline
 from edge.samples import Side
@@ -164,8 +165,7 @@ def moticon_walk(path: Path) -> dict[str, float]:
         zv, trusted = feet[:, f, IX_ZERO_VELOCITY] > 0.5, feet[:, f, IX_TRACK_TRUSTED] > 0.5
         pos = feet[:, f, SL_FOOT_POS][:, :2].astype(np.float64)
         starts = np.flatnonzero(zv & ~np.r_[False, zv[:-1]])  # first frame of each zero-velocity period
-        landed = [s for s in starts[1:] if trusted[s]]
-        lengths = [float(np.hypot(*(pos[s] - pos[p]))) for p, s in zip(starts, starts[1:], strict=False) if s in landed]
+        lengths = [float(np.hypot(*(pos[s] - pos[p]))) for p, s in itertools.pairwise(starts) if trusted[s]]
         out[f"{side}_strides"] = float(len(lengths))
         out[f"{side}_stride_m"] = float(np.median(lengths)) if lengths else math.nan
         out[f"{side}_distance_m"] = float(sum(lengths))

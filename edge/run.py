@@ -26,6 +26,7 @@ import numpy as np
 from edge.config import EdgeConfig, load_config
 from edge.control import ControlCommand, ControlServer
 from edge.errors import ConfigError, EdgeError, ModelArtifactError, SourceError
+from edge.foot_odometry import FootOdometry
 from edge.i2c.bus import I2cBus, open_bus
 from edge.i2c.devices import I2cPoller
 from edge.kinematics import PoseSolver
@@ -45,7 +46,6 @@ from edge.sinks.osc_vmc_sink import VmcSink
 from edge.sinks.osc_vrchat_sink import VrchatSink
 from edge.sources import InsoleSource, bundled_recording, open_source
 from edge.status import RuntimeStatus, status_messages
-from edge.foot_odometry import FootOdometry
 from edge.window import AlignedFrame, FootAligner, WindowBuffer, foot_vector
 
 log = logging.getLogger("edge.run")

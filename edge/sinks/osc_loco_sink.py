@@ -15,8 +15,17 @@ from __future__ import annotations
 from edge.config import OscConfig
 from edge.samples import Side
 from edge.sinks.osc_transport import OscMessage, OscSender, floats, ints
-from edge.window import (IX_CONTACT, IX_FORCE, IX_ZERO_VELOCITY, SL_ACC_WORLD, SL_COP, SL_FOOT_POS, SL_PRESSURE,
-                         SL_QUAT, AlignedFrame)  # fmt: skip
+from edge.window import (
+    IX_CONTACT,
+    IX_FORCE,
+    IX_ZERO_VELOCITY,
+    SL_ACC_WORLD,
+    SL_COP,
+    SL_FOOT_POS,
+    SL_PRESSURE,
+    SL_QUAT,  # fmt: skip
+    AlignedFrame,
+)
 
 
 def telemetry_messages(frame: AlignedFrame) -> list[OscMessage]:

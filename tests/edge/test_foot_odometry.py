@@ -133,7 +133,7 @@ def _pose(ankle_xy: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     return j
 
 
-def _gait(frames: int, speed: float = 1.2, rate: float = 30.0, odo_offset=((0, 0), (0, 0))):  # noqa: ANN202
+def _gait(frames: int, speed: float = 1.2, rate: float = 30.0, odo_offset=((0, 0), (0, 0))):
     """A walk at speed along X: per frame the true root, the pose and the feet vectors (odometry exact up to a
     constant per-foot offset, as each foot's odometry frame starts where that foot started)."""
     step_s = 0.55

@@ -313,8 +313,15 @@ class StreamingReconstructor:
         velocity, so a root fusion changes nothing."""
         from edge.config import WindowConfig
         from edge.pose_stream import StreamingPoseEstimator
-        from edge.window import (FOOT_VECTOR_SIZE, IX_CONTACT, IX_FORCE, SL_ODOMETRY, SL_QUAT, AlignedFrame,
-                                 WindowBuffer)  # fmt: skip
+        from edge.window import (
+            FOOT_VECTOR_SIZE,
+            IX_CONTACT,
+            IX_FORCE,
+            SL_ODOMETRY,
+            SL_QUAT,
+            AlignedFrame,
+            WindowBuffer,  # fmt: skip
+        )
 
         W = self.window
         est = StreamingPoseEstimator(self.model, self.odometry)
