@@ -56,11 +56,13 @@ class FootTrack:
         zero_velocity: the foot is taken as not moving (stance or still) at this sample.
         trusted: the track since the foot's previous zero-velocity period was integrated whole (no over-long
             swing, gap or invalid sample); False also before the first swing has landed.
+        epoch: untrusted landings so far: positions of one epoch share one frame offset, a new epoch does not.
     """
 
     position_m: np.ndarray
     zero_velocity: bool
     trusted: bool
+    epoch: int = 0
 
 
 class FootIntegrator:
@@ -82,6 +84,7 @@ class FootIntegrator:
         self.swing_ok = False  # the current swing (or stance after it) is integrated whole
         self.landed_ok = False  # the last landing came after a whole swing
         self.still_s = 0.0  # data time the unloaded foot has looked still, s
+        self.epoch = 0  # untrusted landings so far
         self.stance_s = 0.0  # data time the foot has been in (acceleration-gated) stance, s
 
     def update(self, t_s: float, acc_world_g: np.ndarray, stance: bool, still: bool, valid: bool) -> FootTrack:
@@ -121,6 +124,7 @@ class FootIntegrator:
                     for i in range(3):
                         self.p[i] -= self.v[i] * self.swing_s * 0.5
                 self.landed_ok = self.swing_ok
+                self.epoch += 0 if self.swing_ok else 1
             self.v = [0.0, 0.0, 0.0]
             self.swing_s = 0.0
             self.swing_ok = True
@@ -143,7 +147,7 @@ class FootIntegrator:
         self.swing_s = max(self.swing_s, 1e-9)  # the next zero-velocity sample is a landing (untrusted)
 
     def _track(self, zero_velocity: bool) -> FootTrack:
-        return FootTrack(np.array(self.p), zero_velocity, zero_velocity and self.landed_ok)
+        return FootTrack(np.array(self.p), zero_velocity, zero_velocity and self.landed_ok, self.epoch)
 
 
 def is_still(acc_world_g: np.ndarray, gyro_dps: np.ndarray, cfg: OdometryConfig) -> bool:

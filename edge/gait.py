@@ -10,7 +10,8 @@ frame's device time, ``reset()``. Definitions:
 - *speed*: horizontal root speed, m/s, low-passed with time constant ``speed_tau_s``.
 - *stride length*: per foot, the horizontal distance between its last two landings in its odometry
   (:mod:`edge.foot_odometry`: the start of a zero-velocity period whose track is trusted, and the one before);
-  0 before a foot's first such stride or without odometry. An untrusted landing measures nothing.
+  0 before a foot's first such stride or without odometry. An untrusted landing (or a new odometry epoch)
+  measures nothing.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from edge.config import GaitConfig
-from edge.window import IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_ODOMETRY
+from edge.window import IX_TRACK_EPOCH, IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_ODOMETRY
 
 log = logging.getLogger(__name__)
 
@@ -58,12 +59,13 @@ class GaitTracker:
         self._t_s: float | None = None
         self._was_still = [False, False]
         self._landing_xy: list[np.ndarray | None] = [None, None]  # odometry position of each foot's last landing
+        self._landing_epoch = [-1, -1]
         self._stride_m = [0.0, 0.0]
 
     def update(self, t_s: float, contact: np.ndarray, root_velocity_m_s: np.ndarray,
                foot_track: np.ndarray | None = None) -> GaitState:  # fmt: skip
         """One frame: ``contact`` (2,) bool left/right, ``root_velocity_m_s`` (3,) world frame (Z up),
-        ``foot_track`` (2, 5) the frame's foot odometry (:attr:`edge.pose.PoseFrame.foot_track`) or None."""
+        ``foot_track`` (2, 6) the frame's foot odometry (:attr:`edge.pose.PoseFrame.foot_track`) or None."""
         if self._t_s is not None and t_s < self._t_s:  # device clock went back (bridge reboot): start over
             self.reset()
         first = self._t_s is None
@@ -91,9 +93,10 @@ class GaitTracker:
             xy = np.asarray(track[:2], dtype=np.float64)
             last = self._landing_xy[side]
             trusted = bool(track[IX_TRACK_TRUSTED - SL_ODOMETRY.start] >= 0.5)
-            if trusted and last is not None and np.all(np.isfinite(xy)):
+            epoch = math.floor(float(track[IX_TRACK_EPOCH - SL_ODOMETRY.start]))
+            if trusted and last is not None and epoch == self._landing_epoch[side] and np.all(np.isfinite(xy)):
                 self._stride_m[side] = float(np.hypot(*(xy - last)))
-            self._landing_xy[side] = xy
+            self._landing_xy[side], self._landing_epoch[side] = xy, epoch
         self._was_still[side] = still
 
     def _onset(self, side: int, t_s: float) -> None:

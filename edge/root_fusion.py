@@ -13,8 +13,9 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
   of the way from the ankle joint to the toe base) put the root at m_f = P_f - J_f, up to the unknown offset
   between the foot's odometry frame and the world: so each foot keeps its own estimate of the regressor's error,
   c_f = m_f - R - b_f, with b_f set (re-anchored) whenever its track is not trusted (its first stance, a
-  landing after an over-long swing or a gap) such that c_f = c then: an untrusted foot moves nothing. Between
-  its stances c_f is held.
+  landing after an over-long swing or a gap) or its odometry epoch changed (an untrusted stance the 30 Hz
+  frames stepped over), such that c_f = c then: an untrusted foot moves nothing. Between its stances c_f is
+  held.
 - c follows the mean of the anchored feet's c_f: ``c += (mean_f c_f - c) * min(1, dt / tau)``, ``tau =
   fusion_tau_s``. Averaging the two feet's held estimates, rather than following whichever foot stands, keeps
   the small constant difference between their anchors from pulling the root sideways at every step (it did:
@@ -28,11 +29,13 @@ Fusion-shaped (STYLE R9): ``RootFusion(cfg, rate_hz)``, ``update(root_m, joints_
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from edge.config import OdometryConfig
 from edge.skeleton import JOINT_INDEX
-from edge.window import IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS
+from edge.window import IX_TRACK_EPOCH, IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS
 
 # (ankle, toe base) joint indices per foot, left then right (the feet's order in edge.window).
 _FEET = tuple((JOINT_INDEX[f"{side}Foot"], JOINT_INDEX[f"{side}ToeBase"]) for side in ("Left", "Right"))
@@ -51,6 +54,7 @@ class RootFusion:
         self._c = np.zeros(2)  # correction, m, added to the regressor's root (x, y)
         self._anchor: list[np.ndarray | None] = [None, None]  # per foot b_f, m
         self._foot_c = [np.zeros(2), np.zeros(2)]  # per foot c_f, m (held between its stances)
+        self._epoch = [-1, -1]  # per foot: the odometry epoch its anchor belongs to
 
     @property
     def correction_m(self) -> np.ndarray:
@@ -63,7 +67,7 @@ class RootFusion:
         Args:
             root_m: (3,) the regressor's root position, m, runtime world frame.
             joints_rel_m: (22, 3) the frame's root-relative joints, m, same frame.
-            feet: (2, 35) the frame's per-foot vectors (edge.window layout: odometry position and flags).
+            feet: (2, 36) the frame's per-foot vectors (edge.window layout: odometry position and flags).
         Returns:
             (3,) float64 fused root position, m (z unchanged).
         """
@@ -74,8 +78,9 @@ class RootFusion:
                     continue
                 rel = joints_rel_m[ankle, :2] + self.cfg.imu_ankle_to_toe * (joints_rel_m[toe, :2] - joints_rel_m[ankle, :2])
                 offset = feet[f, SL_FOOT_POS][:2].astype(np.float64) - rel - fused[:2]  # m_f - R
-                anchor = self._anchor[f]
-                if feet[f, IX_TRACK_TRUSTED] < 0.5 or anchor is None:
+                anchor, epoch = self._anchor[f], math.floor(float(feet[f, IX_TRACK_EPOCH]))
+                if feet[f, IX_TRACK_TRUSTED] < 0.5 or anchor is None or epoch != self._epoch[f]:
+                    self._epoch[f] = epoch
                     self._anchor[f] = offset - self._c
                     self._foot_c[f] = self._c.copy()
                 else:

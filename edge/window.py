@@ -6,12 +6,14 @@ have data past ``t_k`` — or, when one foot is late or missing, once the other 
 ``stale_after_s`` past ``t_k``: the missing foot then holds its last values and is flagged stale. A silent foot
 therefore never blocks the other. Times are device times (data time), never the wall clock (STYLE R9).
 
-Per-foot vector layout (:data:`FOOT_VECTOR_SIZE` = 35), used by the telemetry sink and the model:
+Per-foot vector layout (:data:`FOOT_VECTOR_SIZE` = 36), used by the telemetry sink and the model:
     0:16  pressure, N/cm^2          16:19 linear acceleration, world frame, gravity removed, g
     19:22 angular rate, foot frame, deg/s   22 total force, N   23:25 CoP, normalised
     25:29 orientation quaternion (w, x, y, z), foot -> world   29 contact (0/1, interpolated then thresholded)
     30:33 odometry position of the insole IMU, world frame, m (edge.foot_odometry, dead-reckoned at 100 Hz)
     33 zero velocity (0/1)   34 odometry trusted (0/1): flags thresholded like contact
+    35 odometry epoch: +1 at every untrusted landing (read as floor(value): a change says "re-anchor", even
+       where the 30 Hz grid steps over the untrusted stance itself)
 The first 25 entries are Step2Motion's 25 per-foot model channels (IMU in world acceleration).
 """
 
@@ -28,7 +30,7 @@ from edge.foot_odometry import FootTrack
 from edge.orientation import FootState
 from edge.samples import Side
 
-FOOT_VECTOR_SIZE = 35
+FOOT_VECTOR_SIZE = 36
 MODEL_CHANNELS_PER_FOOT = 25
 SL_PRESSURE = slice(0, 16)
 SL_ACC_WORLD = slice(16, 19)
@@ -40,7 +42,9 @@ IX_CONTACT = 29
 SL_FOOT_POS = slice(30, 33)
 IX_ZERO_VELOCITY = 33
 IX_TRACK_TRUSTED = 34
-SL_ODOMETRY = slice(30, 35)  # position, zero velocity, trusted: what s2m-dataset stores as foot_track
+IX_TRACK_EPOCH = 35
+SL_ODOMETRY = slice(30, 36)  # position, zero velocity, trusted, epoch: what s2m-dataset stores as foot_track
+ODOMETRY_CHANNELS = SL_ODOMETRY.stop - SL_ODOMETRY.start
 _FLAGS = (IX_CONTACT, IX_ZERO_VELOCITY, IX_TRACK_TRUSTED)
 
 # A foot whose clock steps back by more than this is taken to have restarted (bridge reboot): re-anchor.
@@ -48,7 +52,7 @@ CLOCK_RESET_S = 1.0
 
 
 def foot_vector(state: FootState, track: FootTrack) -> np.ndarray:
-    """(35,) float32 per-foot vector of one orientation and odometry output (layout in the module doc)."""
+    """(36,) float32 per-foot vector of one orientation and odometry output (layout in the module doc)."""
     v = np.empty(FOOT_VECTOR_SIZE, dtype=np.float32)
     s = state.sample
     v[SL_PRESSURE] = s.pressure_ncm2
@@ -61,6 +65,7 @@ def foot_vector(state: FootState, track: FootTrack) -> np.ndarray:
     v[SL_FOOT_POS] = track.position_m
     v[IX_ZERO_VELOCITY] = 1.0 if track.zero_velocity else 0.0
     v[IX_TRACK_TRUSTED] = 1.0 if track.trusted else 0.0
+    v[IX_TRACK_EPOCH] = track.epoch
     return v
 
 

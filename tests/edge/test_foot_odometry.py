@@ -16,7 +16,7 @@ from edge.config import OdometryConfig
 from edge.foot_odometry import FootIntegrator, is_still
 from edge.root_fusion import RootFusion
 from edge.skeleton import JOINT_INDEX
-from edge.window import FOOT_VECTOR_SIZE, IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS
+from edge.window import FOOT_VECTOR_SIZE, IX_TRACK_EPOCH, IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS
 
 G = 9.80665
 RATE_HZ = 100.0
@@ -71,6 +71,7 @@ def test_over_long_swing_is_not_trusted_and_holds_position() -> None:
     cfg = dataclasses.replace(CFG, max_swing_s=0.3)
     tracks, _ = _walk(FootIntegrator(cfg), [(1.4, 0.45)])
     assert tracks[-1].zero_velocity and not tracks[-1].trusted
+    assert tracks[-1].epoch == 2  # the first stance, then this landing: two untrusted landings
     tau = 0.3 / 0.45  # integration stopped 0.3 s into the swing (minimum jerk: x = L (10 tau^3 - 15 tau^4 + 6 tau^5))
     held_m = 1.4 * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
     assert tracks[-1].position_m[0] == pytest.approx(held_m, abs=0.1)  # one sample of timing either way
@@ -173,6 +174,21 @@ def test_fusion_removes_a_drifting_regressor_and_ignores_odometry_frame_offsets(
     assert regressor_errors[-1] > 1.0
     assert max(errors[150:]) < 0.15  # the fused root stays within the lag of a 10 cm/s drift behind tau
     assert errors[-1] < 0.1 * regressor_errors[-1]
+
+
+def test_fusion_re_anchors_on_a_new_epoch_even_when_no_untrusted_frame_is_seen() -> None:
+    """The 30 Hz grid can step over a brief untrusted stance; the epoch still says the foot's frame moved
+    (here by 10 m, as a diverged swing leaves it): the root must not follow."""
+    fusion = RootFusion(CFG, 30.0)
+    frames = _gait(240)
+    out = []
+    for k, (root, joints, feet) in enumerate(frames):
+        if k >= 120:
+            feet[0, SL_FOOT_POS][:2] += (10.0, -4.0)  # the left foot's odometry jumped ...
+            feet[0, IX_TRACK_EPOCH] = 1.0  # ... and its epoch says so; every frame it shows is trusted
+        out.append(fusion.update(root, joints, feet))
+    err = np.linalg.norm(np.array(out)[:, :2] - np.array([r for r, _, _ in frames])[:, :2], axis=1)
+    assert err.max() < 0.05
 
 
 def test_fusion_without_trusted_stance_is_the_regressor() -> None:

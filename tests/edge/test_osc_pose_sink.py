@@ -139,7 +139,7 @@ def test_gait_stride_length_from_the_feet_odometry_skips_untrusted_landings() ->
     stance, after a gap) measures nothing but becomes the next stride's start."""
     gait = GaitTracker(GaitConfig())
     v = np.zeros(3)
-    track = np.zeros((2, 5), np.float32)
+    track = np.zeros((2, 6), np.float32)
     landings = [(0.0, False), (1.3, True), (2.7, True), (10.0, False), (11.2, True)]  # left foot x, trusted
     expected = [0.0, 1.3, 1.4, 1.4, 1.2]
     t = 0.0

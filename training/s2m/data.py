@@ -7,7 +7,7 @@ One npz per split (``train.npz``, ``val.npz``, ``test.npz``), 30 Hz, all takes c
     take_start (K,) int64       first frame of each take; take_subject / take_category / take_name (K,) str
     foot_heading (F, 2) float32 each foot's AHRS heading, rad (optional: datasets before synth_v4h lack it;
                                 data.canonical_heading needs it)
-    foot_track (F, 2, 5) float32 each foot's odometry (edge.window SL_ODOMETRY; optional: datasets before
+    foot_track (F, 2, 6) float32 each foot's odometry (edge.window SL_ODOMETRY; optional: datasets before
                                 synth_v8 lack it; the runtime's root fusion reads it, training does not)
 Windows never straddle two takes. Normalisation statistics are computed on the train split and stored in
 every checkpoint (:meth:`NormStats.state_dict`).
@@ -29,7 +29,7 @@ from edge.model import destandardize, standardize
 from edge.model_frame import MODEL_ACC_XY as ACC_XY
 from edge.model_frame import window_heading_rad
 from edge.skeleton import NUM_JOINTS
-from edge.window import MODEL_CHANNELS_PER_FOOT
+from edge.window import MODEL_CHANNELS_PER_FOOT, ODOMETRY_CHANNELS
 
 INSOLE_CHANNELS = 2 * MODEL_CHANNELS_PER_FOOT
 # Where s2m-dataset writes and every training/eval command reads by default. Versioned: a dataset built by
@@ -102,8 +102,9 @@ class Split:
         if fh is not None and (fh.shape != (n, 2) or fh.dtype != np.float32 or not np.isfinite(fh).all()):
             raise FormatError(f"{self.origin}: foot_heading is {fh.dtype} {fh.shape}: expected finite float32 ({n}, 2)")
         tr = self.foot_track
-        if tr is not None and (tr.shape != (n, 2, 5) or tr.dtype != np.float32 or not np.isfinite(tr).all()):
-            raise FormatError(f"{self.origin}: foot_track is {tr.dtype} {tr.shape}: expected finite float32 ({n}, 2, 5)")
+        if tr is not None and (tr.shape != (n, 2, ODOMETRY_CHANNELS) or tr.dtype != np.float32 or not np.isfinite(tr).all()):
+            raise FormatError(f"{self.origin}: foot_track is {tr.dtype} {tr.shape}: expected finite float32 "
+                              f"({n}, 2, {ODOMETRY_CHANNELS}) (rebuild with s2m-dataset)")  # fmt: skip
         ts, k = self.take_start, self.take_start.shape[0]
         if ts.ndim != 1 or k == 0 or not np.issubdtype(ts.dtype, np.integer):
             raise FormatError(f"{self.origin}: take_start is {ts.dtype} {ts.shape}: expected int64 (K,), K >= 1")

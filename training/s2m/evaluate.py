@@ -81,7 +81,7 @@ class TakeReconstructor(Protocol):
     """Anything that turns whole takes of raw insole frames (F, 50) at ``fps`` into reconstructions.
 
     ``headings``: per take (F, 2) foot AHRS headings, rad (the split's foot_heading); a heading-canonical
-    model (edge.model_frame) needs them, the others ignore them. ``tracks``: per take (F, 2, 5) foot odometry
+    model (edge.model_frame) needs them, the others ignore them. ``tracks``: per take (F, 2, 6) foot odometry
     (the split's foot_track), read by the runtime's root fusion (exported models); the others ignore them."""
 
     label: str
@@ -309,7 +309,7 @@ class StreamingReconstructor:
         """The model's own ``edge.pose.PoseFrame`` stream for one take's (F, 50) insole frames, in order,
         indices 0..F-1 (and the padding's few beyond). ``heading`` (F, 2) rad: each foot's AHRS heading,
         given to the runtime as a pure-yaw orientation (all a heading-frame model reads of it). ``track``
-        (F, 2, 5): each foot's odometry (edge.window SL_ODOMETRY); None: no foot is ever at trusted zero
+        (F, 2, 6): each foot's odometry (edge.window SL_ODOMETRY); None: no foot is ever at trusted zero
         velocity, so a root fusion changes nothing."""
         from edge.config import WindowConfig
         from edge.pose_stream import StreamingPoseEstimator
