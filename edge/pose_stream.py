@@ -171,16 +171,19 @@ class StreamingPoseEstimator:
             else window.t_s[start] - 1.0 / self.rate_hz
         )
         shown = roots.copy()  # (n, 3) m: the emitted root, fused with the feet's odometry when on
+        velocity = disp_m[start:stop] * self.rate_hz  # (n, 3) m/s: the emitted root's, so it integrates to it
         if self.fusion is not None:
             for k, j in enumerate(range(start, stop)):
+                before = self.fusion.correction_m
                 shown[k] = self.fusion.update(roots[k], joints_rel_m[j], window.feet[j])
+                velocity[k, :2] += (self.fusion.correction_m - before) * self.rate_hz
         frames = []
         for k, j in enumerate(range(start, stop)):
             frames.append(PoseFrame(
                 index=self._last_index + max(1, round((window.t_s[j] - t0_s) * self.rate_hz)) if k == 0
                 else frames[-1].index + max(1, round((window.t_s[j] - window.t_s[j - 1]) * self.rate_hz)),
                 t_s=float(window.t_s[j]), joints_m=(joints_rel_m[j] + shown[k]).astype(np.float32),
-                root_velocity_m_s=(disp_m[j] * self.rate_hz).astype(np.float32),
+                root_velocity_m_s=velocity[k].astype(np.float32),
                 contact=contact[j].copy(), degraded=degraded, foot_rate_dps=foot_rate_dps[j],
                 foot_track=foot_track[j].copy(),
             ))  # fmt: skip

@@ -10,11 +10,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from edge.config import WindowConfig
+from edge.config import OdometryConfig, WindowConfig
 from edge.model import PoseModel, load_manifest
 from edge.pose import PoseFrame
 from edge.pose_stream import StreamingPoseEstimator
-from edge.window import FOOT_VECTOR_SIZE, IX_CONTACT, AlignedFrame, InsoleWindow, WindowBuffer
+from edge.window import (FOOT_VECTOR_SIZE, IX_CONTACT, IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS, AlignedFrame,
+                         InsoleWindow, WindowBuffer)  # fmt: skip
 from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir  # noqa: F401 - shared fixture
 
 RATE_HZ = 30.0
@@ -79,6 +80,24 @@ def test_stream_root_is_integrated_displacement_across_hops(tiny_model_dir: Path
     for p in poses:
         if p.contact.any():
             assert p.joints_m[feet, 2].min() == pytest.approx(0.0, abs=1e-5)
+
+
+def test_fused_root_velocity_integrates_to_the_fused_root(tiny_model_dir: Path) -> None:  # noqa: F811
+    """With root fusion the root leaves the regressor's path; its velocity must follow (a receiver that
+    integrates /loco/root/velocity gets the same trajectory as /loco/root/pos)."""
+    est = _estimator(tiny_model_dir)
+    model = est.model
+    est = StreamingPoseEstimator(model, OdometryConfig(fusion_tau_s=0.1))
+    frames = _frames(model, 90)
+    for f in frames:  # the standing foot's odometry walks 1 m/s forward: the regressor's path does not
+        stand = int(f.feet[1, IX_CONTACT] > 0.5)
+        f.feet[stand, IX_ZERO_VELOCITY] = f.feet[stand, IX_TRACK_TRUSTED] = 1.0
+        f.feet[:, SL_FOOT_POS.start] = f.t_s  # both feet's odometry x, m
+    poses = _stream(est, frames)
+    roots = np.stack([p.root_m for p in poses]).astype(np.float64)
+    vel = np.stack([p.root_velocity_m_s for p in poses]).astype(np.float64)
+    np.testing.assert_allclose(np.diff(roots[:, :2], axis=0), vel[1:, :2] / RATE_HZ, atol=1e-5)
+    assert est.fusion is not None and np.abs(est.fusion.correction_m).max() > 0.1
 
 
 def test_stream_history_is_previous_output(tiny_model_dir: Path) -> None:  # noqa: F811
