@@ -14,8 +14,16 @@ from edge.config import OdometryConfig, WindowConfig
 from edge.model import PoseModel, load_manifest
 from edge.pose import PoseFrame
 from edge.pose_stream import StreamingPoseEstimator
-from edge.window import (FOOT_VECTOR_SIZE, IX_CONTACT, IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS, AlignedFrame,
-                         InsoleWindow, WindowBuffer)  # fmt: skip
+from edge.window import (
+    FOOT_VECTOR_SIZE,
+    IX_CONTACT,
+    IX_TRACK_TRUSTED,
+    IX_ZERO_VELOCITY,
+    SL_FOOT_POS,
+    AlignedFrame,
+    InsoleWindow,  # fmt: skip
+    WindowBuffer,
+)
 from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir  # noqa: F401 - shared fixture
 
 RATE_HZ = 30.0

@@ -221,6 +221,23 @@ def test_paired_differences_by_hand() -> None:
     assert "| mlp | +1.3 +- " in table and "; 3/4 |" in table and table.endswith("| n/a |")
 
 
+def test_category_table_splits_a_mixed_group_by_category() -> None:
+    """Locomotion of walks and runs gets a row per category (their figures differ by 3x), dance stays one row."""
+    from s2m.eval_report import POSE_COLUMNS, ROOT_COLUMNS, category_table
+
+    def take(i: int, group: str, category: str, legs: float) -> dict:
+        metrics = {k: 1.0 for k, _ in POSE_COLUMNS + ROOT_COLUMNS}
+        return {"name": f"t{i}", "group": group, "category": category, "frames": 9, **metrics, "mpjpe_legs_cm": legs}
+
+    per = [take(0, "locomotion", "walk", 4.0), take(1, "locomotion", "walk", 6.0), take(2, "locomotion", "run", 10.0),
+           take(3, "dance", "dance (salsa)", 13.0)]  # fmt: skip
+    table = category_table([{"label": "ours", "per_take": per}])
+    rows = {line.split(" | ")[0].strip("| "): line for line in table.splitlines() if line.startswith("| ") and "ours" in line}
+    assert set(rows) == {"dance", "locomotion", "locomotion: run", "locomotion: walk"}
+    assert "| 2 | " in rows["locomotion: walk"] and "5.0(1.0)" in rows["locomotion: walk"]  # legs 4 and 6
+    assert "| 3 | " in rows["locomotion"] and "| 1 | " in rows["locomotion: run"]
+
+
 def test_split_takes_groups_categories() -> None:
     split = synthetic_split(2, 30, 1)
     object.__setattr__(split, "take_category", np.array(["walk", "dance (Indian)"]))

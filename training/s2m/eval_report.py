@@ -44,13 +44,13 @@ def split_takes(split: Split, limit: int | None) -> list[dict[str, Any]]:
 
 def summary_of(per_take: list[dict[str, Any]]) -> dict[str, Any]:
     """Metric -> Summary (mean/std over takes) for every numeric metric key."""
-    keys = [k for k in per_take[0] if k not in ("name", "group", "frames")] if per_take else []
+    keys = [k for k in per_take[0] if k not in ("name", "group", "category", "frames")] if per_take else []
     return {k: summarize([p[k] for p in per_take]) for k in keys}
 
 
 def ground_truth_row(takes: list[dict[str, Any]], fps: float) -> dict[str, Any]:
     """The reference values of skating and jitter on the mocap itself (pose errors are 0 by definition)."""
-    per = [{"name": t["name"], "group": t["group"], "frames": len(t["insole"]),
+    per = [{"name": t["name"], "group": t["group"], "category": t["category"], "frames": len(t["insole"]),
             **take_metrics(t["joints"], t["joints"], t["root_disp"], t["root_disp"], t["insole"], fps)}
            for t in takes]  # fmt: skip
     return {"label": "ground truth (mocap)", "per_take": per, "summary": summary_of(per), "cost": {},
@@ -115,24 +115,32 @@ def paired_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def group_summaries(result: dict[str, Any]) -> dict[str, dict[str, Summary]]:
-    """Category group (locomotion, dance, ...) -> metric -> Summary over that group's takes."""
+def group_summaries(result: dict[str, Any], by: str = "group") -> dict[str, dict[str, Summary]]:
+    """Category group (locomotion, dance, ...; ``by="category"``: walk, run, ...) -> metric -> Summary over
+    that group's takes."""
     groups: dict[str, list[dict[str, Any]]] = {}
     for p in result["per_take"]:
-        groups.setdefault(p["group"], []).append(p)
+        groups.setdefault(p.get(by, p["group"]), []).append(p)
     keys = [k for k, _ in POSE_COLUMNS + ROOT_COLUMNS]
     return {g: {k: summarize([p[k] for p in ps]) for k in keys} for g, ps in sorted(groups.items())}
 
 
 def category_table(results: list[dict[str, Any]]) -> str:
-    """Table 3 style: per category group and model, the pose metrics."""
+    """Table 3 style: per category group and model, the pose metrics; a group of several categories (locomotion:
+    walk and run) also gets a row per category."""
     lines = ["**Per category (Table 3 style), mean(std) over takes**", "",
-             "| category | model | takes | " + " | ".join(h for _, h in POSE_COLUMNS) + " | MRPE (cm) |",
-             "|" + "---|" * (len(POSE_COLUMNS) + 4)]  # fmt: skip
+             "| category | model | takes | " + " | ".join(h for _, h in POSE_COLUMNS) + " | MRPE (cm) | drift (%) |",
+             "|" + "---|" * (len(POSE_COLUMNS) + 5)]  # fmt: skip
     for r in results:
+        parts = {}
+        for p in r["per_take"]:
+            parts.setdefault(p["group"], set()).add(p.get("category", p["group"]))
+        cats = group_summaries(r, by="category")
         for g, s in group_summaries(r).items():
-            cells = [str(s[k]) for k, _ in POSE_COLUMNS] + [str(s["mrpe_cm"])]
-            lines.append(f"| {g} | {r['label']} | {s['mpjpe_cm'].n} | " + " | ".join(cells) + " |")
+            rows = [(g, s)] + ([(f"{g}: {c}", cats[c]) for c in sorted(parts[g])] if len(parts[g]) > 1 else [])
+            for name, t in rows:
+                cells = [str(t[k]) for k, _ in POSE_COLUMNS] + [str(t["mrpe_cm"]), str(t["drift_pct"])]
+                lines.append(f"| {name} | {r['label']} | {t['mpjpe_cm'].n} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -227,6 +235,8 @@ def json_summary(results: list[dict[str, Any]]) -> dict[str, Any]:
     preds = [r for r in results if not r.get("reference_only")]
     return {r["label"]: {"metrics": {k: s.as_dict() for k, s in r["summary"].items()},
                          "groups": {g: {k: s.as_dict() for k, s in gs.items()} for g, gs in group_summaries(r).items()},
+                         "categories": {g: {k: s.as_dict() for k, s in gs.items()}
+                                        for g, gs in group_summaries(r, by="category").items()},
                          "cost": r["cost"], **r.get("meta", {}),
                          **({"paired_vs_first": paired_differences(preds[0], r)} if any(r is q for q in preds[1:]) else {})}
             for r in results}  # fmt: skip

@@ -398,7 +398,8 @@ def evaluate_takes(recon: TakeReconstructor, takes: list[dict[str, Any]]) -> dic
     per_take = []
     for t, r in zip(takes, recs):
         m = take_metrics(r.joints_m, t["joints"], r.root_disp_m, t["root_disp"], t["insole"], recon.fps)
-        per_take.append({"name": t["name"], "group": t["group"], "frames": len(t["insole"]), **m})
+        per_take.append({"name": t["name"], "group": t["group"], "category": t.get("category", t["group"]),
+                         "frames": len(t["insole"]), **m})  # fmt: skip
     cost = {"wall_s": round(wall, 3), "s_per_take": round(wall / max(len(takes), 1), 4),
             "ms_per_window": round(1000 * wall / max(n_win, 1), 2), "windows": n_win,
             "s_per_data_minute": round(wall / max(sum(p["frames"] for p in per_take) / recon.fps / 60, 1e-9), 2)}  # fmt: skip
