@@ -108,6 +108,10 @@ class OdometryConfig:
     imu_ankle_to_toe: float = 0.4
 
     def __post_init__(self) -> None:
+        for key in ("still_gyro_dps", "still_acc_g", "stance_acc_g", "max_landing_error_m_s"):
+            _check(getattr(self, key) > 0.0, f"odometry.{key}", getattr(self, key), "> 0")
+        for key in ("still_settle_s", "stance_settle_s"):
+            _check(getattr(self, key) >= 0.0, f"odometry.{key}", getattr(self, key), ">= 0")
         _check(self.max_swing_s > 0.0, "odometry.max_swing_s", self.max_swing_s, "> 0")
         _check(self.fusion_tau_s > 0.0, "odometry.fusion_tau_s", self.fusion_tau_s, "> 0")
         _check(0.0 <= self.imu_ankle_to_toe <= 1.0, "odometry.imu_ankle_to_toe", self.imu_ankle_to_toe, "0..1")

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from edge.config import OdometryConfig
 from edge.foot_odometry import FootIntegrator, is_still
@@ -252,3 +254,27 @@ def test_moticon_walks_both_feet_travel_the_same_distance(moticon_exports: list[
         for side in ("left", "right"):
             assert w[f"{side}_strides"] >= 5, (path.name, w)
             assert 0.8 < w[f"{side}_stride_m"] < 2.0, (path.name, w)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.floats(-0.05, 0.5), st.lists(st.floats(-16.0, 16.0), min_size=3, max_size=3),
+                          st.booleans(), st.booleans(), st.booleans()), min_size=1, max_size=300))  # fmt: skip
+def test_integrator_stays_finite_and_bounded_on_any_input(rows: list) -> None:
+    """Any sample stream (time steps back, gaps, +-16 g, flickering flags, invalid samples): the position stays
+    finite and within what max_swing_s of the wildest acceleration could cover."""
+    integ = FootIntegrator(CFG)
+    t = 0.0
+    for dt, acc, stance, still, valid in rows:
+        t += dt
+        tr = integ.update(t, np.array(acc), stance, still, valid)
+        assert np.all(np.isfinite(tr.position_m))
+    bound = 0.5 * 16 * G * CFG.max_swing_s**2 * len(rows)
+    assert np.all(np.abs(tr.position_m) <= bound)
+
+
+def test_odometry_config_rejects_nonsense() -> None:
+    from edge.errors import ConfigError
+
+    for key, value in (("stance_acc_g", 0.0), ("still_settle_s", -1.0), ("fusion_tau_s", 0.0), ("imu_ankle_to_toe", 2.0)):
+        with pytest.raises(ConfigError, match=f"odometry.{key}"):
+            dataclasses.replace(CFG, **{key: value})
