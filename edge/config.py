@@ -100,6 +100,17 @@ class OdometryConfig:
     # integration failed: not trusted. Real fast walking lands with up to ~1.1 m/s of error (the AHRS's tilt
     # under 10 g swings), which the de-drift takes out (1.8 m strides, both feet agreeing).
     max_landing_error_m_s: float = 2.0
+    # Running: a loaded contact without a zero-velocity stance (a running foot in contact never turns slower
+    # than ~50-100 deg/s) gets its zero-velocity update at its quietest sample, found when the foot lifts
+    # (gaitmap's minimum-velocity event): the one of least (|gyro| / contact_gyro_dps)^2 + (|world acc| /
+    # contact_acc_g)^2, in a contact of at least contact_min_s (shorter ones are touches, not steps).
+    contact_zv: bool = True
+    contact_min_s: float = 0.1
+    contact_gyro_dps: float = 100.0
+    contact_acc_g: float = 1.0
+    # After such a late update the track is "fixed" (as good as a stance's) for this long: at least one
+    # 30 Hz frame, so the root fusion and the stride tracker see it.
+    fix_hold_s: float = 0.05
     fusion: bool = True  # the root follows the feet's odometry on long time scales, the regressor on short
     # Complementary-filter time constant of that pull; tuned on the validation walks (0.05 / 0.1 / 0.2 / 0.3 / 1 s:
     # MRPE 11.8 / 12.0 / 12.2 / 12.4 / 13.2 cm, jitter 517 / 452 / 433 / 429 / 426 m/s^3; without: 14.0, 426).
@@ -108,7 +119,8 @@ class OdometryConfig:
     imu_ankle_to_toe: float = 0.4
 
     def __post_init__(self) -> None:
-        for key in ("still_gyro_dps", "still_acc_g", "stance_acc_g", "max_landing_error_m_s"):
+        for key in ("still_gyro_dps", "still_acc_g", "stance_acc_g", "max_landing_error_m_s", "contact_gyro_dps",
+                    "contact_acc_g", "contact_min_s", "fix_hold_s"):  # fmt: skip
             _check(getattr(self, key) > 0.0, f"odometry.{key}", getattr(self, key), "> 0")
         for key in ("still_settle_s", "stance_settle_s"):
             _check(getattr(self, key) >= 0.0, f"odometry.{key}", getattr(self, key), ">= 0")

@@ -20,6 +20,12 @@ acceleration reads strides 11 % off on the gaitmap walk, 4.5 % at 100 Hz):
 - *landing* (zero velocity again after a swing): the velocity the integration reached is all error, and if it
   grew linearly over the swing (a tilt or bias error does) the position carries half of it times the swing's
   duration: that much is taken back (linear de-drift), then the velocity is zeroed.
+- *running contact*: a running foot in contact keeps turning (50-100 deg/s at 1-5 g on the synthetic runs) and
+  never meets the stance limits, yet its sensor point nearly stops once per contact (0.1-0.3 m/s). A loaded
+  contact of at least ``contact_min_s`` without a zero-velocity stance gets one late: when the foot lifts, its
+  quietest sample (least ``(|gyro| / contact_gyro_dps)^2 + (|world acc| / contact_acc_g)^2``, gaitmap's
+  minimum-velocity event) is taken as the landing, and the samples since are integrated again from zero
+  velocity there. The track is then *fixed* (as good as a stance's) for ``fix_hold_s``.
 - *untrusted track*: a swing longer than ``max_swing_s`` (jumps, a foot in the air without stillness), a
   landing whose velocity error exceeds ``max_landing_error_m_s`` (no real landing), a gap in the data or an
   implausible sample: the integration stops (position held) and the landing after it is
@@ -45,6 +51,9 @@ from edge.orientation import FootState, OrientationFlag
 STANDARD_GRAVITY_M_S2 = 9.80665
 # A longer gap between a foot's samples leaves its velocity unknown: the track is not trusted across it.
 MAX_GAP_S = 0.25
+# A contact is searched for its quietest sample within its first this many samples (3 s at 100 Hz: a contact
+# that long without standing still is not running; the bound keeps memory fixed).
+MAX_CONTACT_SAMPLES = 300
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,15 +63,18 @@ class FootTrack:
     Attributes:
         position_m: (3,) float64, m, world frame of the foot's AHRS, since its first sample.
         zero_velocity: the foot is taken as not moving (stance or still) at this sample.
-        trusted: the track since the foot's previous zero-velocity period was integrated whole (no over-long
-            swing, gap or invalid sample); False also before the first swing has landed.
+        trusted: the position is fixed and the track since the foot's previous landing was integrated whole (no
+            over-long swing, gap or invalid sample); False also before the first swing has landed.
         epoch: untrusted landings so far: positions of one epoch share one frame offset, a new epoch does not.
+        fixed: the position is as good as a stance's: at zero velocity, or within ``fix_hold_s`` after a running
+            contact's late zero-velocity update. What the root fusion and the stride tracker read.
     """
 
     position_m: np.ndarray
     zero_velocity: bool
     trusted: bool
     epoch: int = 0
+    fixed: bool = False
 
 
 class FootIntegrator:
@@ -86,8 +98,14 @@ class FootIntegrator:
         self.still_s = 0.0  # data time the unloaded foot has looked still, s
         self.epoch = 0  # untrusted landings so far
         self.stance_s = 0.0  # data time the foot has been in (acceleration-gated) stance, s
+        # The current contact's samples after integration, for a late zero-velocity update: (quietness, t_s,
+        # swing_s, swing_ok, p, v, a). Empty outside a contact and once the contact reached zero velocity.
+        self.contact: list[tuple[float, float, float, bool, list[float], list[float], list[float]]] = []
+        self.contact_zv = False  # the current contact has had a zero-velocity stance
+        self.fixed_until_s = -math.inf  # device time a late update keeps the track fixed until, s
 
-    def update(self, t_s: float, acc_world_g: np.ndarray, stance: bool, still: bool, valid: bool) -> FootTrack:
+    def update(self, t_s: float, acc_world_g: np.ndarray, stance: bool, still: bool, valid: bool,
+               quietness: float | None = None) -> FootTrack:  # fmt: skip
         """One sample.
 
         Args:
@@ -96,6 +114,8 @@ class FootIntegrator:
             stance: loaded and not rolling (the orientation stage's stance).
             still: :func:`is_still` holds for this sample.
             valid: False for a sample the orientation stage skipped (non-finite or beyond sensor range).
+            quietness: the loaded foot's :func:`contact_quietness`; None when the foot is not loaded (or the
+                recording has no pressure): no running-contact update.
         """
         a = [float(acc_world_g[i]) * STANDARD_GRAVITY_M_S2 for i in range(3)]
         if self.t_s is None or not (valid and math.isfinite(t_s) and all(map(math.isfinite, a))):
@@ -116,15 +136,16 @@ class FootIntegrator:
             self._break()
             self.a = a
             return self._track(zero_velocity)
+        in_contact = quietness is not None and self.cfg.contact_zv
+        if not in_contact and self.contact:  # the foot lifted: its contact never stood still
+            self._late_landing()
+        if zero_velocity or not in_contact:
+            self.contact.clear()
+        self.contact_zv = in_contact and (zero_velocity or self.contact_zv)
         if zero_velocity:
-            if self.swing_s > 0.0:
-                speed_sq = self.v[0] ** 2 + self.v[1] ** 2 + self.v[2] ** 2
-                self.swing_ok = self.swing_ok and speed_sq <= self.cfg.max_landing_error_m_s**2
-                if self.swing_ok:  # linear de-drift: the velocity error grew over the swing, its mean was v/2
-                    for i in range(3):
-                        self.p[i] -= self.v[i] * self.swing_s * 0.5
-                self.landed_ok = self.swing_ok
-                self.epoch += 0 if self.swing_ok else 1
+            if self.swing_s > 0.0 and self._land(self.v, self.swing_s, self.swing_ok):
+                for i in range(3):  # linear de-drift: the velocity error grew over the swing, its mean was v/2
+                    self.p[i] -= self.v[i] * self.swing_s * 0.5
             self.v = [0.0, 0.0, 0.0]
             self.swing_s = 0.0
             self.swing_ok = True
@@ -137,17 +158,61 @@ class FootIntegrator:
                     v_new = self.v[i] + 0.5 * (self.a[i] + a[i]) * dt
                     self.p[i] += 0.5 * (self.v[i] + v_new) * dt
                     self.v[i] = v_new
+            if in_contact and not self.contact_zv and len(self.contact) < MAX_CONTACT_SAMPLES:
+                self.contact.append((float(quietness), t_s, self.swing_s, self.swing_ok, self.p[:], self.v[:], a))
         self.a = a
         return self._track(zero_velocity)
+
+    def _land(self, v: list[float], swing_s: float, swing_ok: bool) -> bool:
+        """A landing after a swing of ``swing_s`` whose integration reached velocity ``v``: is it trusted?"""
+        ok = swing_ok and v[0] ** 2 + v[1] ** 2 + v[2] ** 2 <= self.cfg.max_landing_error_m_s**2
+        self.landed_ok = ok
+        self.epoch += 0 if ok else 1
+        return ok
+
+    def _late_landing(self) -> None:
+        """Zero velocity at the finished contact's quietest sample, then the samples since integrated again."""
+        samples, self.contact = self.contact, []
+        if samples[-1][1] - samples[0][1] < self.cfg.contact_min_s:
+            return  # a touch, not a step
+        k = min(range(len(samples)), key=lambda j: samples[j][0])
+        _, t_prev, swing_s, swing_ok, p, v, a_prev = samples[k]
+        p = p[:]
+        if self._land(v, swing_s, swing_ok):
+            for i in range(3):
+                p[i] -= v[i] * swing_s * 0.5
+        v = [0.0, 0.0, 0.0]
+        self.swing_s = samples[-1][1] - samples[k][1]
+        if self.swing_s > self.cfg.max_swing_s:  # a long contact after its quietest sample: hold from there
+            self.p, self.v, self.swing_ok = p, v, False
+            return
+        self.fixed_until_s = samples[-1][1] + self.cfg.fix_hold_s
+        for _, t_j, _, _, _, _, a_j in samples[k + 1 :]:
+            dt = t_j - t_prev
+            for i in range(3):
+                v_new = v[i] + 0.5 * (a_prev[i] + a_j[i]) * dt
+                p[i] += 0.5 * (v[i] + v_new) * dt
+                v[i] = v_new
+            t_prev, a_prev = t_j, a_j
+        self.p, self.v, self.swing_ok = p, v, True
 
     def _break(self) -> None:
         """Velocity unknown from here: no integration until the foot is at zero velocity again."""
         self.v = [0.0, 0.0, 0.0]
         self.swing_ok = self.landed_ok = False
         self.swing_s = max(self.swing_s, 1e-9)  # the next zero-velocity sample is a landing (untrusted)
+        self.contact.clear()
 
     def _track(self, zero_velocity: bool) -> FootTrack:
-        return FootTrack(np.array(self.p), zero_velocity, zero_velocity and self.landed_ok, self.epoch)
+        fixed = zero_velocity or (self.t_s is not None and self.t_s < self.fixed_until_s)
+        return FootTrack(np.array(self.p), zero_velocity, fixed and self.landed_ok, self.epoch, fixed)
+
+
+def contact_quietness(acc_world_g: np.ndarray, gyro_dps: np.ndarray, cfg: OdometryConfig) -> float:
+    """How far a loaded foot is from standing still: (|gyro| / contact_gyro_dps)^2 + (|world acc| / contact_acc_g)^2."""
+    return float(np.dot(gyro_dps, gyro_dps)) / cfg.contact_gyro_dps**2 + float(
+        np.dot(acc_world_g, acc_world_g)
+    ) / cfg.contact_acc_g**2
 
 
 def is_still(acc_world_g: np.ndarray, gyro_dps: np.ndarray, cfg: OdometryConfig) -> bool:
@@ -172,4 +237,6 @@ class FootOdometry:
         """Advance the state's foot by one sample; returns its track."""
         valid = not state.flags & OrientationFlag.INVALID_INPUT
         foot = self._feet[state.side.index]
-        return foot.update(state.t_s, state.acc_world_g, state.stance, is_still(state.acc_world_g, state.gyro_dps, self.cfg), valid)
+        quietness = contact_quietness(state.acc_world_g, state.gyro_dps, self.cfg) if state.contact else None
+        still = is_still(state.acc_world_g, state.gyro_dps, self.cfg)
+        return foot.update(state.t_s, state.acc_world_g, state.stance, still, valid, quietness)

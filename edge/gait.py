@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from edge.config import GaitConfig
-from edge.window import IX_TRACK_EPOCH, IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_ODOMETRY
+from edge.window import IX_TRACK_EPOCH, IX_TRACK_FIXED, IX_TRACK_TRUSTED, SL_ODOMETRY
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +65,7 @@ class GaitTracker:
     def update(self, t_s: float, contact: np.ndarray, root_velocity_m_s: np.ndarray,
                foot_track: np.ndarray | None = None) -> GaitState:  # fmt: skip
         """One frame: ``contact`` (2,) bool left/right, ``root_velocity_m_s`` (3,) world frame (Z up),
-        ``foot_track`` (2, 6) the frame's foot odometry (:attr:`edge.pose.PoseFrame.foot_track`) or None."""
+        ``foot_track`` (2, 7) the frame's foot odometry (:attr:`edge.pose.PoseFrame.foot_track`) or None."""
         if self._t_s is not None and t_s < self._t_s:  # device clock went back (bridge reboot): start over
             self.reset()
         first = self._t_s is None
@@ -88,7 +88,7 @@ class GaitTracker:
                          (self._stride_m[0], self._stride_m[1]))  # fmt: skip
 
     def _landing(self, side: int, track: np.ndarray) -> None:
-        still = bool(track[IX_ZERO_VELOCITY - SL_ODOMETRY.start] >= 0.5)
+        still = bool(track[IX_TRACK_FIXED - SL_ODOMETRY.start] >= 0.5)
         if still and not self._was_still[side]:
             xy = np.asarray(track[:2], dtype=np.float64)
             last = self._landing_xy[side]

@@ -28,7 +28,7 @@ class PoseFrame:
         foot_rate_dps: (2,) float32 left/right angular speed of the foot (norm of the bias-corrected gyro),
             deg/s, at this frame; None where the producer has no insole IMU (the foot lock then never treats a
             foot as still).
-        foot_track: (2, 6) float32 left/right foot odometry at this frame (edge.window SL_ODOMETRY: IMU position,
+        foot_track: (2, 7) float32 left/right foot odometry at this frame (edge.window SL_ODOMETRY: IMU position,
             m, that foot's odometry frame; zero velocity 0/1; trusted 0/1; epoch); None where the producer has none.
     """
 

@@ -156,7 +156,7 @@ class StreamingPoseEstimator:
         roots = self._root_m + np.cumsum(disp_m[start:stop], axis=0)  # (n, 3) m
         contact = window.feet[:, :, IX_CONTACT] > 0.5  # (W, 2)
         foot_rate_dps = np.linalg.norm(window.feet[:, :, SL_GYRO], axis=-1).astype(np.float32)  # (W, 2)
-        foot_track = window.feet[:, :, SL_ODOMETRY]  # (W, 2, 6)
+        foot_track = window.feet[:, :, SL_ODOMETRY]  # (W, 2, 7)
         # Height: integrating the vertical displacement open loop drifts (measured: +0.5 m in 19 s). While a foot
         # has pressure contact the floor is known: the lowest foot joint (the toe base, where mocap puts the
         # floor) stands at z = 0. Only flight phases (no contact) keep the integrated height.

@@ -9,8 +9,9 @@ regressor's history.
 Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.pose_stream):
 
 - fused root = regressor root R + correction c.
-- per foot f in stance (zero velocity): its odometry position P_f and the pose's IMU point J_f (``imu_ankle_to_toe``
-  of the way from the ankle joint to the toe base) put the root at m_f = P_f - J_f, up to the unknown offset
+- per foot f whose track is fixed (in stance, or just after a running contact's late zero-velocity update): its
+  odometry position P_f and the pose's IMU point J_f (``imu_ankle_to_toe`` of the way from the ankle joint to the
+  toe base) put the root at m_f = P_f - J_f, up to the unknown offset
   between the foot's odometry frame and the world: so each foot keeps its own estimate of the regressor's error,
   c_f = m_f - R - b_f, with b_f set (re-anchored) whenever its track is not trusted (its first stance, a
   landing after an over-long swing or a gap) or its odometry epoch changed (an untrusted stance the 30 Hz
@@ -35,7 +36,7 @@ import numpy as np
 
 from edge.config import OdometryConfig
 from edge.skeleton import JOINT_INDEX
-from edge.window import IX_TRACK_EPOCH, IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS
+from edge.window import IX_TRACK_EPOCH, IX_TRACK_FIXED, IX_TRACK_TRUSTED, SL_FOOT_POS
 
 # (ankle, toe base) joint indices per foot, left then right (the feet's order in edge.window).
 _FEET = tuple((JOINT_INDEX[f"{side}Foot"], JOINT_INDEX[f"{side}ToeBase"]) for side in ("Left", "Right"))
@@ -67,14 +68,14 @@ class RootFusion:
         Args:
             root_m: (3,) the regressor's root position, m, runtime world frame.
             joints_rel_m: (22, 3) the frame's root-relative joints, m, same frame.
-            feet: (2, 36) the frame's per-foot vectors (edge.window layout: odometry position and flags).
+            feet: (2, 37) the frame's per-foot vectors (edge.window layout: odometry position and flags).
         Returns:
             (3,) float64 fused root position, m (z unchanged).
         """
         fused = np.array(root_m, dtype=np.float64)
         if np.all(np.isfinite(joints_rel_m)) and np.all(np.isfinite(fused)):
             for f, (ankle, toe) in enumerate(_FEET):
-                if feet[f, IX_ZERO_VELOCITY] < 0.5:
+                if feet[f, IX_TRACK_FIXED] < 0.5:
                     continue
                 rel = joints_rel_m[ankle, :2] + self.cfg.imu_ankle_to_toe * (joints_rel_m[toe, :2] - joints_rel_m[ankle, :2])
                 offset = feet[f, SL_FOOT_POS][:2].astype(np.float64) - rel - fused[:2]  # m_f - R

@@ -6,7 +6,7 @@ have data past ``t_k`` — or, when one foot is late or missing, once the other 
 ``stale_after_s`` past ``t_k``: the missing foot then holds its last values and is flagged stale. A silent foot
 therefore never blocks the other. Times are device times (data time), never the wall clock (STYLE R9).
 
-Per-foot vector layout (:data:`FOOT_VECTOR_SIZE` = 36), used by the telemetry sink and the model:
+Per-foot vector layout (:data:`FOOT_VECTOR_SIZE` = 37), used by the telemetry sink and the model:
     0:16  pressure, N/cm^2          16:19 linear acceleration, world frame, gravity removed, g
     19:22 angular rate, foot frame, deg/s   22 total force, N   23:25 CoP, normalised
     25:29 orientation quaternion (w, x, y, z), foot -> world   29 contact (0/1, interpolated then thresholded)
@@ -14,6 +14,8 @@ Per-foot vector layout (:data:`FOOT_VECTOR_SIZE` = 36), used by the telemetry si
     33 zero velocity (0/1)   34 odometry trusted (0/1): flags thresholded like contact
     35 odometry epoch: +1 at every untrusted landing (read as floor(value): a change says "re-anchor", even
        where the 30 Hz grid steps over the untrusted stance itself)
+    36 odometry fixed (0/1): the position is as good as a stance's (zero velocity, or just after a running
+       contact's late zero-velocity update): what the root fusion and the stride tracker read
 The first 25 entries are Step2Motion's 25 per-foot model channels (IMU in world acceleration).
 """
 
@@ -30,7 +32,7 @@ from edge.foot_odometry import FootTrack
 from edge.orientation import FootState
 from edge.samples import Side
 
-FOOT_VECTOR_SIZE = 36
+FOOT_VECTOR_SIZE = 37
 MODEL_CHANNELS_PER_FOOT = 25
 SL_PRESSURE = slice(0, 16)
 SL_ACC_WORLD = slice(16, 19)
@@ -43,16 +45,17 @@ SL_FOOT_POS = slice(30, 33)
 IX_ZERO_VELOCITY = 33
 IX_TRACK_TRUSTED = 34
 IX_TRACK_EPOCH = 35
-SL_ODOMETRY = slice(30, 36)  # position, zero velocity, trusted, epoch: what s2m-dataset stores as foot_track
+IX_TRACK_FIXED = 36
+SL_ODOMETRY = slice(30, 37)  # position, zero velocity, trusted, epoch, fixed: what s2m-dataset stores as foot_track
 ODOMETRY_CHANNELS = SL_ODOMETRY.stop - SL_ODOMETRY.start
-_FLAGS = (IX_CONTACT, IX_ZERO_VELOCITY, IX_TRACK_TRUSTED)
+_FLAGS = (IX_CONTACT, IX_ZERO_VELOCITY, IX_TRACK_TRUSTED, IX_TRACK_FIXED)
 
 # A foot whose clock steps back by more than this is taken to have restarted (bridge reboot): re-anchor.
 CLOCK_RESET_S = 1.0
 
 
 def foot_vector(state: FootState, track: FootTrack) -> np.ndarray:
-    """(36,) float32 per-foot vector of one orientation and odometry output (layout in the module doc)."""
+    """(37,) float32 per-foot vector of one orientation and odometry output (layout in the module doc)."""
     v = np.empty(FOOT_VECTOR_SIZE, dtype=np.float32)
     s = state.sample
     v[SL_PRESSURE] = s.pressure_ncm2
@@ -66,6 +69,7 @@ def foot_vector(state: FootState, track: FootTrack) -> np.ndarray:
     v[IX_ZERO_VELOCITY] = 1.0 if track.zero_velocity else 0.0
     v[IX_TRACK_TRUSTED] = 1.0 if track.trusted else 0.0
     v[IX_TRACK_EPOCH] = track.epoch
+    v[IX_TRACK_FIXED] = 1.0 if track.fixed else 0.0
     return v
 
 

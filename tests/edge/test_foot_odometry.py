@@ -18,7 +18,7 @@ from edge.config import OdometryConfig
 from edge.foot_odometry import FootIntegrator, is_still
 from edge.root_fusion import RootFusion
 from edge.skeleton import JOINT_INDEX
-from edge.window import FOOT_VECTOR_SIZE, IX_TRACK_EPOCH, IX_TRACK_TRUSTED, IX_ZERO_VELOCITY, SL_FOOT_POS
+from edge.window import FOOT_VECTOR_SIZE, IX_TRACK_EPOCH, IX_TRACK_FIXED, IX_TRACK_TRUSTED, SL_FOOT_POS
 
 G = 9.80665
 RATE_HZ = 100.0
@@ -118,6 +118,74 @@ def test_loaded_heel_still_moving_does_not_land() -> None:
     assert not tr.zero_velocity
 
 
+def _run(integ: FootIntegrator, strides: int, stride_s: float = 0.7, mean_m_s: float = 2.0,
+         contact_s: float = 0.2) -> list:  # fmt: skip
+    """A running foot: forward velocity V (1 - cos(2 pi t / T)), at rest only at each t = k T, loaded for
+    contact_s around it and never slower than 60 deg/s (no stance: |gyro| > stance limit). Stride = V T."""
+    n_per = round(stride_s * RATE_HZ)
+    tracks = []
+    for i in range(strides * n_per + 1):
+        t = i / RATE_HZ
+        phase = 2 * math.pi * t / stride_s
+        acc = np.array([mean_m_s * 2 * math.pi / stride_s * math.sin(phase) / G, 0.0, 0.0])
+        gyro_dps = 60.0 + 200.0 * abs(math.sin(phase / 2))  # quietest at t = k T
+        loaded = min(t % stride_s, stride_s - t % stride_s) <= contact_s / 2
+        quietness = (gyro_dps / CFG.contact_gyro_dps) ** 2 + float(acc @ acc) / CFG.contact_acc_g**2
+        tracks.append(integ.update(t, acc, False, False, True, quietness if loaded else None))
+    return tracks
+
+
+def _fixed_onsets(tracks: list) -> list:
+    return [tr for prev, tr in zip(tracks, tracks[1:]) if tr.fixed and not prev.fixed]
+
+
+def test_running_contact_without_stance_lands_at_its_quietest_sample() -> None:
+    """A running foot never stands still: each contact's late zero-velocity update measures its stride."""
+    tracks = _run(FootIntegrator(CFG), strides=6)
+    assert not any(tr.zero_velocity for tr in tracks)
+    onsets = _fixed_onsets(tracks)
+    assert len(onsets) == 5  # every contact whose foot lifts within the recording
+    assert not onsets[0].trusted  # the first contact has no whole swing behind it
+    strides = [b.position_m[0] - a.position_m[0] for a, b in zip(onsets, onsets[1:])]
+    assert all(tr.trusted for tr in onsets[1:])
+    assert strides == pytest.approx([1.4] * 4, abs=0.01)
+    assert {tr.epoch for tr in onsets[1:]} == {onsets[0].epoch}
+
+
+def test_running_track_is_fixed_for_fix_hold_s_after_the_foot_lifts() -> None:
+    tracks = _run(FootIntegrator(CFG), strides=2)
+    held = [i for i in range(1, len(tracks)) if tracks[i].fixed]
+    first = [i for i in held if not tracks[i - 1].fixed][0]
+    run = held[held.index(first): held.index(first) + round(CFG.fix_hold_s * RATE_HZ) + 2]
+    assert len([i for i in run if tracks[i].fixed]) == round(CFG.fix_hold_s * RATE_HZ)
+    # The position there is the foot's, integrated from rest at the contact's middle (t = 0.7 s: x = V t - V T /
+    # (2 pi) sin(2 pi t / T), from x(0.7) = 1.4 whatever the integration before).
+    t = first / RATE_HZ
+    x_true = 2.0 * t - 2.0 * 0.7 / (2 * math.pi) * math.sin(2 * math.pi * t / 0.7)
+    x_at_rest = 2.0 * 0.7
+    assert tracks[first].position_m[0] - tracks[70].position_m[0] == pytest.approx(x_true - x_at_rest, abs=0.005)
+
+
+def test_running_needs_the_late_update_and_touches_are_not_steps() -> None:
+    off = _run(FootIntegrator(dataclasses.replace(CFG, contact_zv=False)), strides=6)
+    assert not any(tr.fixed or tr.trusted for tr in off)  # without it: one endless swing, never trusted
+    touches = _run(FootIntegrator(CFG), strides=6, contact_s=0.06)  # 60 ms contacts < contact_min_s
+    assert not any(tr.fixed for tr in touches)
+
+
+def test_a_contact_that_reaches_stance_keeps_its_stance_landing() -> None:
+    """Walking: the contact reaches zero velocity, so no late update moves its landing."""
+    integ = FootIntegrator(CFG)
+    t = 0.0
+    for loaded_moving in range(3):  # a heel loaded while still decelerating, then stance
+        integ.update(t, np.array([-0.5, 0.0, 0.0]), True, False, True, 5.0)
+        t += 1 / RATE_HZ
+    tracks = [integ.update(t + i / RATE_HZ, np.zeros(3), True, False, True, 0.0) for i in range(30)]
+    assert tracks[-1].zero_velocity and tracks[-1].fixed
+    lift = integ.update(t + 0.3, np.array([0.5, 0.0, 0.0]), False, False, True, None)
+    assert not lift.fixed and lift.position_m[0] == pytest.approx(tracks[-1].position_m[0], abs=1e-3)
+
+
 def test_is_still_needs_both_quiet_gyro_and_acceleration() -> None:
     assert is_still(np.zeros(3), np.zeros(3), CFG)
     assert not is_still(np.array([0.1, 0, 0]), np.zeros(3), CFG)
@@ -156,7 +224,7 @@ def _gait(frames: int, speed: float = 1.2, rate: float = 30.0, odo_offset=((0, 0
             ankles.append(np.array([x - 0.06 - root[0], lateral]))
             imu_world = np.array([x, lateral])
             feet[f, SL_FOOT_POS][:2] = imu_world + np.asarray(odo_offset[f])
-            feet[f, IX_ZERO_VELOCITY] = phase < 1.0
+            feet[f, IX_TRACK_FIXED] = phase < 1.0
             feet[f, IX_TRACK_TRUSTED] = phase < 1.0 and cycle >= 1
         out.append((root, _pose((ankles[0], ankles[1])), feet))
     return out
@@ -258,15 +326,16 @@ def test_moticon_walks_both_feet_travel_the_same_distance(moticon_exports: list[
 
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.tuples(st.floats(-0.05, 0.5), st.lists(st.floats(-16.0, 16.0), min_size=3, max_size=3),
-                          st.booleans(), st.booleans(), st.booleans()), min_size=1, max_size=300))  # fmt: skip
+                          st.booleans(), st.booleans(), st.booleans(), st.one_of(st.none(), st.floats(0.0, 50.0))),
+                min_size=1, max_size=300))  # fmt: skip
 def test_integrator_stays_finite_and_bounded_on_any_input(rows: list) -> None:
-    """Any sample stream (time steps back, gaps, +-16 g, flickering flags, invalid samples): the position stays
+    """Any sample stream (time steps back, gaps, +-16 g, flickering flags and contacts, invalid samples): the position stays
     finite and within what max_swing_s of the wildest acceleration could cover."""
     integ = FootIntegrator(CFG)
     t = 0.0
-    for dt, acc, stance, still, valid in rows:
+    for dt, acc, stance, still, valid, quietness in rows:
         t += dt
-        tr = integ.update(t, np.array(acc), stance, still, valid)
+        tr = integ.update(t, np.array(acc), stance, still, valid, quietness)
         assert np.all(np.isfinite(tr.position_m))
     bound = 0.5 * 16 * G * CFG.max_swing_s**2 * len(rows)
     assert np.all(np.abs(tr.position_m) <= bound)
@@ -275,6 +344,7 @@ def test_integrator_stays_finite_and_bounded_on_any_input(rows: list) -> None:
 def test_odometry_config_rejects_nonsense() -> None:
     from edge.errors import ConfigError
 
-    for key, value in (("stance_acc_g", 0.0), ("still_settle_s", -1.0), ("fusion_tau_s", 0.0), ("imu_ankle_to_toe", 2.0)):
+    for key, value in (("stance_acc_g", 0.0), ("still_settle_s", -1.0), ("fusion_tau_s", 0.0), ("imu_ankle_to_toe", 2.0),
+                       ("contact_gyro_dps", 0.0), ("contact_min_s", -0.1), ("fix_hold_s", 0.0)):  # fmt: skip
         with pytest.raises(ConfigError, match=f"odometry.{key}"):
             dataclasses.replace(CFG, **{key: value})

@@ -16,6 +16,7 @@ from edge.rotations import matrix_from_euler, matrix_from_quat
 from edge.sinks.osc_pose_sink import LocoPoseSink, runtime_quats
 from edge.sinks.osc_transport import encode_bundle
 from edge.skeleton import JOINT_NAMES
+from edge.window import IX_TRACK_FIXED, ODOMETRY_CHANNELS, SL_ODOMETRY
 from tests.edge.walk_fixture import STRIDE_S, ground_truth
 from tests.osc_receiver import OscReceiver
 
@@ -139,7 +140,7 @@ def test_gait_stride_length_from_the_feet_odometry_skips_untrusted_landings() ->
     stance, after a gap) measures nothing but becomes the next stride's start."""
     gait = GaitTracker(GaitConfig())
     v = np.zeros(3)
-    track = np.zeros((2, 6), np.float32)
+    track = np.zeros((2, ODOMETRY_CHANNELS), np.float32)
     landings = [(0.0, False), (1.3, True), (2.7, True), (10.0, False), (11.2, True)]  # left foot x, trusted
     expected = [0.0, 1.3, 1.4, 1.4, 1.2]
     t = 0.0
@@ -147,6 +148,7 @@ def test_gait_stride_length_from_the_feet_odometry_skips_untrusted_landings() ->
         for still in (False, True):  # swing, then stance (the landing is the rising edge)
             track[0, :3] = (x, 0.0, 0.0)
             track[0, 3], track[0, 4] = float(still), float(still and trusted)
+            track[0, IX_TRACK_FIXED - SL_ODOMETRY.start] = float(still)
             state = gait.update(t, np.array([still, False]), v, track)
             t += 0.5
         assert state.stride_m[0] == pytest.approx(want, abs=1e-6)

@@ -17,8 +17,8 @@ from edge.pose_stream import StreamingPoseEstimator
 from edge.window import (
     FOOT_VECTOR_SIZE,
     IX_CONTACT,
+    IX_TRACK_FIXED,
     IX_TRACK_TRUSTED,
-    IX_ZERO_VELOCITY,
     SL_FOOT_POS,
     AlignedFrame,
     InsoleWindow,  # fmt: skip
@@ -99,7 +99,7 @@ def test_fused_root_velocity_integrates_to_the_fused_root(tiny_model_dir: Path) 
     frames = _frames(model, 90)
     for f in frames:  # the standing foot's odometry walks 1 m/s forward: the regressor's path does not
         stand = int(f.feet[1, IX_CONTACT] > 0.5)
-        f.feet[stand, IX_ZERO_VELOCITY] = f.feet[stand, IX_TRACK_TRUSTED] = 1.0
+        f.feet[stand, IX_TRACK_FIXED] = f.feet[stand, IX_TRACK_TRUSTED] = 1.0
         f.feet[:, SL_FOOT_POS.start] = f.t_s  # both feet's odometry x, m
     poses = _stream(est, frames)
     roots = np.stack([p.root_m for p in poses]).astype(np.float64)

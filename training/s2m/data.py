@@ -7,7 +7,7 @@ One npz per split (``train.npz``, ``val.npz``, ``test.npz``), 30 Hz, all takes c
     take_start (K,) int64       first frame of each take; take_subject / take_category / take_name (K,) str
     foot_heading (F, 2) float32 each foot's AHRS heading, rad (optional: datasets before synth_v4h lack it;
                                 data.canonical_heading needs it)
-    foot_track (F, 2, 6) float32 each foot's odometry (edge.window SL_ODOMETRY; optional: datasets before
+    foot_track (F, 2, 7) float32 each foot's odometry (edge.window SL_ODOMETRY; optional: datasets before
                                 synth_v8 lack it; the runtime's root fusion reads it, training does not)
 Windows never straddle two takes. Normalisation statistics are computed on the train split and stored in
 every checkpoint (:meth:`NormStats.state_dict`).
@@ -44,8 +44,9 @@ INSOLE_CHANNELS = 2 * MODEL_CHANNELS_PER_FOOT
 # 8fdb541): before the sole frame held its roll where its references degenerate (steep or straight feet) and
 # takes whose feet turn beyond the gyro's range were left out (s2m.synth.overrange_reason); synth_v7 (commit
 # 442684f): before each foot's odometry was stored (foot_track; every other array equals synth_v7's exactly);
-# synth_v8: this code.
-DEFAULT_DATASET_DIR = "datasets/synth_v8"
+# synth_v8 (commit e68a402): before running contacts got a late zero-velocity update (foot_track's 7th channel,
+# "fixed"; every other array equals synth_v8's exactly); synth_v9: this code.
+DEFAULT_DATASET_DIR = "datasets/synth_v9"
 _STD_FLOOR = 1e-6  # channels with (near) zero spread, e.g. the root joint, get std 1
 
 

@@ -9,8 +9,8 @@ Output (one npz per split, arrays at ``rate_hz``, takes concatenated; the format
     joints (F, 22, 3) float32 root-relative joint positions, m, runtime world frame (Z up, X fwd, Y left)
     root_disp (F, 3) float32 root displacement since the previous frame, m, same frame (0 on a take's 1st)
     foot_heading (F, 2) float32 each foot's AHRS heading, rad, same frame (edge.model_frame.foot_heading_rad)
-    foot_track (F, 2, 6) float32 each foot's odometry (edge.window SL_ODOMETRY: IMU position m, same frame,
-        from the foot's first sample; zero velocity 0/1; trusted 0/1; epoch), what the root fusion reads
+    foot_track (F, 2, 7) float32 each foot's odometry (edge.window SL_ODOMETRY: IMU position m, same frame,
+        from the foot's first sample; zero velocity 0/1; trusted 0/1; epoch; fixed 0/1), what the root fusion reads
     take_start (K,) int64, take_subject / take_category / take_name (K,) str, take_mass_kg (K,) float32
 
 Frames: mocap is Y-up with +Z forward and X left; the runtime world is Z up, X forward, Y left; so
@@ -89,7 +89,7 @@ class TakeArrays:
     joints: np.ndarray  # (F, 22, 3) root-relative
     root_disp: np.ndarray  # (F, 3)
     foot_heading: np.ndarray  # (F, 2) rad
-    foot_track: np.ndarray  # (F, 2, 6) odometry: position m, zero velocity, trusted, epoch
+    foot_track: np.ndarray  # (F, 2, 7) odometry: position m, zero velocity, trusted, epoch, fixed
 
 
 def _heading(vec_xy: np.ndarray) -> np.ndarray:

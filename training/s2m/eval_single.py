@@ -56,7 +56,7 @@ def reconstruct_clip(bvh: Path, recon: TakeReconstructor, seed: int = 0) -> dict
 
 def moticon_take(path: Path) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
     """Real OpenGo export through the runtime: (F, 50) insole frames with both feet present, the file
-    time (s) of the first kept frame, (F, 2) each foot's AHRS heading, rad, and (F, 2, 6) its odometry."""
+    time (s) of the first kept frame, (F, 2) each foot's AHRS heading, rad, and (F, 2, 7) its odometry."""
     from s2m.dataset import runtime_frames
 
     t, feet, stale = runtime_frames(path, EdgeConfig())
