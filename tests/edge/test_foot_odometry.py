@@ -6,6 +6,7 @@ Motions are world accelerations (g, gravity removed) at 100 Hz; a foot swings fo
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from pathlib import Path
 
@@ -136,7 +137,7 @@ def _run(integ: FootIntegrator, strides: int, stride_s: float = 0.7, mean_m_s: f
 
 
 def _fixed_onsets(tracks: list) -> list:
-    return [tr for prev, tr in zip(tracks, tracks[1:]) if tr.fixed and not prev.fixed]
+    return [tr for prev, tr in itertools.pairwise(tracks) if tr.fixed and not prev.fixed]
 
 
 def test_running_contact_without_stance_lands_at_its_quietest_sample() -> None:
@@ -146,7 +147,7 @@ def test_running_contact_without_stance_lands_at_its_quietest_sample() -> None:
     onsets = _fixed_onsets(tracks)
     assert len(onsets) == 5  # every contact whose foot lifts within the recording
     assert not onsets[0].trusted  # the first contact has no whole swing behind it
-    strides = [b.position_m[0] - a.position_m[0] for a, b in zip(onsets, onsets[1:])]
+    strides = [b.position_m[0] - a.position_m[0] for a, b in itertools.pairwise(onsets)]
     assert all(tr.trusted for tr in onsets[1:])
     assert strides == pytest.approx([1.4] * 4, abs=0.01)
     assert {tr.epoch for tr in onsets[1:]} == {onsets[0].epoch}
@@ -155,7 +156,7 @@ def test_running_contact_without_stance_lands_at_its_quietest_sample() -> None:
 def test_running_track_is_fixed_for_fix_hold_s_after_the_foot_lifts() -> None:
     tracks = _run(FootIntegrator(CFG), strides=2)
     held = [i for i in range(1, len(tracks)) if tracks[i].fixed]
-    first = [i for i in held if not tracks[i - 1].fixed][0]
+    first = next(i for i in held if not tracks[i - 1].fixed)
     run = held[held.index(first): held.index(first) + round(CFG.fix_hold_s * RATE_HZ) + 2]
     assert len([i for i in run if tracks[i].fixed]) == round(CFG.fix_hold_s * RATE_HZ)
     # The position there is the foot's, integrated from rest at the contact's middle (t = 0.7 s: x = V t - V T /

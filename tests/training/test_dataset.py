@@ -7,6 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from s2m.dataset import TEST_SUBJECTS, VAL_SUBJECTS, build_dataset, plan_takes, split_of
+from s2m.odometry_eval import evaluate_split
+
+from edge.config import OdometryConfig
 
 
 def test_split_of_names_each_subject_once() -> None:
@@ -52,6 +55,9 @@ def test_build_dataset_small_no_subject_leak_and_format(shared_dir: Path, tmp_pa
         assert np.median(d["joints"][:, 13, 2]) > 0.4 and np.median(d["joints"][:, 4, 2]) < -0.7
         # Forces in N: in stance a foot carries a good part of the body weight.
         assert d["insole"][:, 22].max() > 300
+        # The stored foot odometry measures the walk's strides against the mocap (s2m-odometry-eval).
+        walk = evaluate_split(tmp_path / f"{split}.npz", OdometryConfig().imu_ankle_to_toe)["walk"]
+        assert walk["strides"] >= 2 and walk["median_abs_err_pct"] < 5.0 and walk["covered_pct"] > 30.0
 
 
 def _pick(specs: list) -> list:
