@@ -64,6 +64,11 @@ class DataConfig:
     # Beyond the paper: every window turned to its feet's mean heading (edge.model_frame), in training, in
     # validation and on the Pi; replaces yaw_augment. Needs a split with foot_heading.
     canonical_heading: bool = False
+    # Takes shorter than the window (89 of the 112 train-subject run takes: 60 % of the running) are trained on
+    # too: one window each, padded past the take's end with its last frame as s2m-eval pads a short held-out
+    # take, the padded frames out of the loss, repeated window / stride times so that their frames weigh as
+    # much as a long take's. Training windows only (validation keeps whole windows).
+    short_takes: bool = True
     synthetic_takes: int = 8  # source = synthetic only: takes per split
     synthetic_frames: int = 600  # source = synthetic only: frames per take
 
@@ -150,13 +155,29 @@ def window_starts(take_start: np.ndarray, n_frames: int, window: int, stride: in
     return np.concatenate(starts).astype(np.int64) if starts else np.zeros(0, np.int64)
 
 
+def short_take_windows(take_start: np.ndarray, n_frames: int, window: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """(starts, ends) (N,) int64 of the padded windows of the takes shorter than `window`: each take's start
+    and end, repeated ceil(window / stride) times (a long take's frame sits in that many windows)."""
+    ends = np.append(take_start[1:], n_frames)
+    short = ends - take_start < window
+    repeat = -(-window // stride)
+    return np.repeat(take_start[short], repeat).astype(np.int64), np.repeat(ends[short], repeat).astype(np.int64)
+
+
 class WindowDataset(torch.utils.data.Dataset):
     """Windows of one split. Item i -> dict insole (W, 50), joints (W, 22, 3), root_disp (W, 3) float32
-    [, foot_heading (W, 2) rad when the split has it]."""
+    [, foot_heading (W, 2) rad when the split has it], valid (W,) bool: the frame is the take's (False on the
+    padding of a short take's window, ``short_takes``: its last frame repeated, root_disp 0)."""
 
-    def __init__(self, split: Split, window: int, stride: int) -> None:
+    def __init__(self, split: Split, window: int, stride: int, short_takes: bool = False) -> None:
         self.window = window
-        self.starts = torch.from_numpy(window_starts(split.take_start, split.n_frames, window, stride))
+        starts = window_starts(split.take_start, split.n_frames, window, stride)
+        take_ends = np.append(split.take_start[1:], split.n_frames)
+        ends = take_ends[np.searchsorted(split.take_start, starts, side="right") - 1]
+        if short_takes:
+            short_starts, short_ends = short_take_windows(split.take_start, split.n_frames, window, stride)
+            starts, ends = np.concatenate([starts, short_starts]), np.concatenate([ends, short_ends])
+        self.starts, self.ends = torch.from_numpy(starts.astype(np.int64)), torch.from_numpy(ends.astype(np.int64))
         self.arrays = {
             "insole": torch.from_numpy(split.insole),
             "joints": torch.from_numpy(split.joints),
@@ -174,7 +195,12 @@ class WindowDataset(torch.utils.data.Dataset):
     def batch(self, idx: Tensor) -> dict[str, Tensor]:
         """Vectorised gather: idx (B,) window indices -> dict of (B, W, ...) tensors."""
         frames = self.starts[idx][:, None] + torch.arange(self.window)  # (B, W)
-        return {k: v[frames] for k, v in self.arrays.items()}
+        end = self.ends[idx][:, None]
+        valid = frames < end
+        out = {k: v[torch.minimum(frames, end - 1)] for k, v in self.arrays.items()}
+        out["root_disp"] = out["root_disp"] * valid[..., None]  # the padding stands still
+        out["valid"] = valid
+        return out
 
 
 def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int = 0, world: int = 1) -> list[Tensor]:

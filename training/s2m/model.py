@@ -429,13 +429,23 @@ def pose_loss(pred: Tensor, target: Tensor, unknown: Tensor | None, velocity_wei
     return loss + velocity_weight * masked_mae(vel_pred, vel_true, None if unknown is None else unknown[:, 1:])
 
 
-def displacement_loss(pred: Tensor, target: Tensor, cumsum_weight: float) -> Tensor:
-    """Eq. 7: MSE(d, d_hat) + lambda/W * sum_k MSE(cumsum_k d, cumsum_k d_hat); pred, target (B, W, 3)."""
-    mse = F.mse_loss(pred, target)
+def displacement_loss(pred: Tensor, target: Tensor, cumsum_weight: float, valid: Tensor | None = None) -> Tensor:
+    """Eq. 7: MSE(d, d_hat) + lambda/W * sum_k MSE(cumsum_k d, cumsum_k d_hat); pred, target (B, W, 3).
+
+    ``valid`` (B, W) bool, a prefix of each window (a padded short take): only those frames are scored, and the
+    cumulative sums there only hold valid frames."""
+    if valid is None:
+        mse = F.mse_loss(pred, target)
+        if cumsum_weight == 0.0:
+            return mse
+        # mean over k of the per-k MSE == mean over (B, W, 3) of the squared cumulative-sum error
+        return mse + cumsum_weight * F.mse_loss(pred.cumsum(dim=1), target.cumsum(dim=1))
+    w = valid.to(pred.dtype)[..., None].expand_as(pred)
+    n = w.sum().clamp_min(1.0)
+    mse = (((pred - target) ** 2) * w).sum() / n
     if cumsum_weight == 0.0:
         return mse
-    # mean over k of the per-k MSE == mean over (B, W, 3) of the squared cumulative-sum error
-    return mse + cumsum_weight * F.mse_loss(pred.cumsum(dim=1), target.cumsum(dim=1))
+    return mse + cumsum_weight * (((pred.cumsum(dim=1) - target.cumsum(dim=1)) ** 2) * w).sum() / n
 
 
 @torch.no_grad()

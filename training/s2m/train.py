@@ -261,19 +261,23 @@ def training_timesteps(batch: int, total: int, tc: TrainConfig, g: torch.Generat
 
 
 def stage_loss(stage: Stage, net: nn.Module, model: nn.Module, batch: tuple[Tensor, Tensor, Tensor],
-               cfg: Config, g: torch.Generator) -> Tensor:  # fmt: skip
-    """The stage's training loss; `net` is the (possibly DDP-wrapped) `model`."""
+               cfg: Config, g: torch.Generator, valid: Tensor | None = None) -> Tensor:  # fmt: skip
+    """The stage's training loss; `net` is the (possibly DDP-wrapped) `model`; ``valid`` (B, W) bool: the
+    frames that are the take's (None: all), the only ones scored."""
     ins, x0, disp = batch
+    if valid is not None and bool(valid.all()):
+        valid = None  # no padding in this batch: the plain loss, bit for bit
     if stage == "disp":
-        return displacement_loss(net(ins[..., list(DISP_INPUTS[cfg.disp.inputs])]), disp, cfg.disp.cumsum_weight)
+        return displacement_loss(net(ins[..., list(DISP_INPUTS[cfg.disp.inputs])]), disp, cfg.disp.cumsum_weight, valid)
     if not isinstance(model, S2MDenoiser):
-        return pose_loss(net(ins), x0, None, cfg.pose.velocity_weight)
+        return pose_loss(net(ins), x0, valid, cfg.pose.velocity_weight)
     B, W, _ = x0.shape
     mask = history_mask(B, W, cfg.train.history_prob, cfg.train.history_max or W - 1, g)
     t = training_timesteps(B, model.schedule.steps, cfg.train, g, x0.device)
     x_t = model.schedule.q_sample(x0, t, torch.randn(x0.shape, generator=g, device=x0.device))
     x_t = torch.where(mask[..., None], x0, x_t)
-    return pose_loss(net(x_t, t, ins, mask), x0, ~mask, cfg.pose.velocity_weight)
+    unknown = ~mask if valid is None else ~mask & valid
+    return pose_loss(net(x_t, t, ins, mask), x0, unknown, cfg.pose.velocity_weight)
 
 
 def root_error_cm(pred_disp: Tensor, true_disp: Tensor) -> Tensor:
@@ -405,7 +409,7 @@ def train_stage(stage: Stage, ctx: Context, resume: bool) -> dict[str, Any]:
         torch.manual_seed(seed)  # dropout
         raw = {k: v.to(ctx.device) for k, v in ctx.train.batch(batches[b]).items()}
         raw = to_model_frame(raw, cfg.data, g)
-        loss = stage_loss(stage, net, model, prepare(raw, ctx.stats, cfg.pose.combined_disp), cfg, g)
+        loss = stage_loss(stage, net, model, prepare(raw, ctx.stats, cfg.pose.combined_disp), cfg, g, raw.get("valid"))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         for group in opt.param_groups:
@@ -457,7 +461,8 @@ def run(cfg: Config, resume: bool = False) -> list[dict[str, Any]]:
             if resume and (out / f"{stage}.pt").exists():
                 stats = NormStats.from_state_dict(load_checkpoint(out / f"{stage}.pt")["norm_stats"])
                 break
-        ctx = Context(cfg, device, rank, world, WindowDataset(train_split, cfg.data.window, cfg.data.stride),
+        ctx = Context(cfg, device, rank, world,
+                      WindowDataset(train_split, cfg.data.window, cfg.data.stride, cfg.data.short_takes),
                       WindowDataset(val_split, cfg.data.window, cfg.data.val_stride), stats.to(device), out)  # fmt: skip
         ctx.log({"event": "start", "resume": resume, "world": world, "device": str(device), "config": cfg.as_dict(),
                  "train_windows": len(ctx.train), "val_windows": len(ctx.val)})  # fmt: skip
