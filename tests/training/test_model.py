@@ -151,6 +151,20 @@ def test_displacement_loss_matches_hand_computed_eq7() -> None:
     assert expected > mse * (1 + 1e-4)  # the cumsum term is not negligible in this case
 
 
+def test_displacement_loss_on_a_padded_window_scores_only_its_take() -> None:
+    """valid (a prefix: a short take padded to the window) -> the loss of the prefix alone, whatever the padding."""
+    g = torch.Generator().manual_seed(4)
+    pred, target = torch.randn(2, 8, 3, generator=g), torch.randn(2, 8, 3, generator=g)
+    valid = torch.arange(8)[None, :].expand(2, 8) < 5
+    prefix = displacement_loss(pred[:, :5], target[:, :5], 0.001)
+    assert displacement_loss(pred, target, 0.001, valid).item() == pytest.approx(prefix.item(), rel=1e-6)
+    noisy = pred.clone()
+    noisy[:, 5:] += 100.0
+    assert displacement_loss(noisy, target, 0.001, valid).item() == pytest.approx(prefix.item(), rel=1e-6)
+    assert displacement_loss(pred, target, 0.001, torch.ones(2, 8, dtype=torch.bool)).item() == pytest.approx(
+        displacement_loss(pred, target, 0.001).item(), rel=1e-6)  # fmt: skip
+
+
 def test_masked_mae_ignores_unweighted_frames() -> None:
     pred, target = torch.zeros(1, 4, 2), torch.zeros(1, 4, 2)
     pred[0, 0] = 10.0

@@ -33,7 +33,7 @@ from edge.errors import ConfigError, FormatError
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = REPO / "training" / "configs"
-TAKE_LENGTHS = (70, 45, 90, 20)  # the last take is shorter than the window: it yields no window
+TAKE_LENGTHS = (70, 45, 90, 20)  # the last take is shorter than the window: no window unless short_takes
 
 
 def write_random_split(path: Path, seed: int, lengths: tuple[int, ...] = TAKE_LENGTHS) -> dict[str, np.ndarray]:
@@ -139,6 +139,23 @@ def test_split_npz_roundtrip_and_windows_stay_inside_takes(tmp_path: Path) -> No
     assert b["insole"].shape == (3, 30, 50) and b["joints"].shape == (3, 30, 22, 3) and b["root_disp"].shape == (3, 30, 3)
     np.testing.assert_array_equal(b["insole"][1].numpy(), arrays["insole"][70:100])  # first window of take 1
     assert torch.equal(ds[9]["joints"], b["joints"][1])
+
+
+def test_short_takes_give_padded_windows_that_mark_their_padding(tmp_path: Path) -> None:
+    """The 20-frame take (window 30): ceil(30 / 5) = 6 windows at its start, its last frame repeated past its
+    end, valid on its own 20 frames, the padding standing still; long takes' windows are unchanged."""
+    arrays = write_random_split(tmp_path / "s.npz", 3)
+    split = load_split(tmp_path / "s.npz")
+    plain, padded = WindowDataset(split, 30, 5), WindowDataset(split, 30, 5, short_takes=True)
+    assert len(padded) == len(plain) + 6
+    b = padded.batch(torch.arange(len(plain), len(padded)))
+    start = int(split.take_start[3])
+    assert b["valid"].sum(1).tolist() == [20] * 6 and bool(b["valid"][:, :20].all())
+    np.testing.assert_array_equal(b["insole"][0, :20].numpy(), arrays["insole"][start : start + 20])
+    np.testing.assert_array_equal(b["insole"][0, 20:].numpy(), np.repeat(arrays["insole"][start + 19 : start + 20], 10, 0))
+    assert float(b["root_disp"][:, 20:].abs().max()) == 0.0
+    same = padded.batch(torch.arange(len(plain)))
+    assert torch.equal(same["insole"], plain.batch(torch.arange(len(plain)))["insole"]) and bool(same["valid"].all())
 
 
 def test_load_split_bad_shape_or_missing_array_raises_format_error(tmp_path: Path) -> None:
