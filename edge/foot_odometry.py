@@ -154,10 +154,7 @@ class FootIntegrator:
             if self.swing_ok and self.swing_s > self.cfg.max_swing_s:
                 self.swing_ok = False  # the double integral drifts without bound: stop and hold
             if self.swing_ok:
-                for i in range(3):
-                    v_new = self.v[i] + 0.5 * (self.a[i] + a[i]) * dt
-                    self.p[i] += 0.5 * (self.v[i] + v_new) * dt
-                    self.v[i] = v_new
+                _trapezoid(self.p, self.v, self.a, a, dt)
             if in_contact and not self.contact_zv and len(self.contact) < MAX_CONTACT_SAMPLES:
                 self.contact.append((float(quietness), t_s, self.swing_s, self.swing_ok, self.p[:], self.v[:], a))
         self.a = a
@@ -188,11 +185,7 @@ class FootIntegrator:
             return
         self.fixed_until_s = samples[-1][1] + self.cfg.fix_hold_s
         for _, t_j, _, _, _, _, a_j in samples[k + 1 :]:
-            dt = t_j - t_prev
-            for i in range(3):
-                v_new = v[i] + 0.5 * (a_prev[i] + a_j[i]) * dt
-                p[i] += 0.5 * (v[i] + v_new) * dt
-                v[i] = v_new
+            _trapezoid(p, v, a_prev, a_j, t_j - t_prev)
             t_prev, a_prev = t_j, a_j
         self.p, self.v, self.swing_ok = p, v, True
 
@@ -206,6 +199,14 @@ class FootIntegrator:
     def _track(self, zero_velocity: bool) -> FootTrack:
         fixed = zero_velocity or (self.t_s is not None and self.t_s < self.fixed_until_s)
         return FootTrack(np.array(self.p), zero_velocity, fixed and self.landed_ok, self.epoch, fixed)
+
+
+def _trapezoid(p: list[float], v: list[float], a_prev: list[float], a: list[float], dt: float) -> None:
+    """One trapezoidal step of velocity and position (m/s, m; in place) over dt s from a_prev to a (m/s^2)."""
+    for i in range(3):
+        v_new = v[i] + 0.5 * (a_prev[i] + a[i]) * dt
+        p[i] += 0.5 * (v[i] + v_new) * dt
+        v[i] = v_new
 
 
 def contact_quietness(acc_world_g: np.ndarray, gyro_dps: np.ndarray, cfg: OdometryConfig) -> float:
