@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
 import numpy as np
 import pytest
 from s2m.odometry_eval import category_group, take_strides
@@ -40,3 +43,33 @@ def test_category_groups() -> None:
     assert [category_group(c) for c in ("walk+turn", "run + leap", "dance (salsa, continuous stepping)",
                                         "jump/hop in place", "run/jog (short excerpt)", "sports: soccer")] == [
         "walk", "run", "dance", "jump/hop", "run", "other"]  # fmt: skip
+
+
+def test_a_real_mocap_run_is_measured_stride_by_stride(shared_dir: Path, tmp_path: Path) -> None:
+    """CMU 127_31 (run + duck, 4 s) synthesised and through the runtime: the late landing of running contacts
+    measures its strides against the mocap; without it only the few strides that reach stance are."""
+    from s2m.dataset import align_take, runtime_frames
+    from s2m.mocap import load_clip, read_manifest
+    from s2m.odometry_eval import imu_points
+    from s2m.synth import SynthConfig, synthesize, write_recording
+
+    from edge.config import EdgeConfig
+
+    mocap, name = shared_dir / "data" / "mocap", "cmu_asfamc_maxxgx/127_31.bvh"
+    clip = load_clip(mocap / name, read_manifest(mocap)[name])
+    rec = synthesize(clip, SynthConfig(mass_kg=70.0, seed=0))
+    export = tmp_path / "run.txt"
+    write_recording(rec, export)
+    counts = {}
+    for contact_zv in (True, False):
+        base = EdgeConfig()
+        cfg = dataclasses.replace(base, odometry=dataclasses.replace(base.odometry, contact_zv=contact_zv))
+        take = align_take(clip, *runtime_frames(export, cfg, rec.imu_quat_wxyz, rec.rate_hz))
+        assert take is not None
+        strides, _ = take_strides(take.foot_track, imu_points(take.joints, take.root_disp, cfg.odometry.imu_ankle_to_toe))
+        a = np.array(strides)
+        counts[contact_zv] = len(a)
+        if contact_zv:
+            assert np.median(np.abs(a[:, 1] / a[:, 0] - 1.0)) < 0.03
+            assert abs(a[:, 1].sum() / a[:, 0].sum() - 1.0) < 0.03
+    assert counts[True] >= 6 and counts[False] <= 2
