@@ -143,9 +143,8 @@ class FootIntegrator:
             self.contact.clear()
         self.contact_zv = in_contact and (zero_velocity or self.contact_zv)
         if zero_velocity:
-            if self.swing_s > 0.0 and self._land(self.v, self.swing_s, self.swing_ok):
-                for i in range(3):  # linear de-drift: the velocity error grew over the swing, its mean was v/2
-                    self.p[i] -= self.v[i] * self.swing_s * 0.5
+            if self.swing_s > 0.0:
+                self._land(self.p, self.v, self.swing_s, self.swing_ok)
             self.v = [0.0, 0.0, 0.0]
             self.swing_s = 0.0
             self.swing_ok = True
@@ -160,12 +159,15 @@ class FootIntegrator:
         self.a = a
         return self._track(zero_velocity)
 
-    def _land(self, v: list[float], swing_s: float, swing_ok: bool) -> bool:
-        """A landing after a swing of ``swing_s`` whose integration reached velocity ``v``: is it trusted?"""
+    def _land(self, p: list[float], v: list[float], swing_s: float, swing_ok: bool) -> None:
+        """A landing at position ``p`` (de-drifted in place when trusted) after a swing of ``swing_s`` whose
+        integration reached velocity ``v``."""
         ok = swing_ok and v[0] ** 2 + v[1] ** 2 + v[2] ** 2 <= self.cfg.max_landing_error_m_s**2
+        if ok:  # linear de-drift: the velocity error grew over the swing, its mean was v/2
+            for i in range(3):
+                p[i] -= v[i] * swing_s * 0.5
         self.landed_ok = ok
         self.epoch += 0 if ok else 1
-        return ok
 
     def _late_landing(self) -> None:
         """Zero velocity at the finished contact's quietest sample, then the samples since integrated again."""
@@ -175,9 +177,7 @@ class FootIntegrator:
         k = min(range(len(samples)), key=lambda j: samples[j][0])
         _, t_prev, swing_s, swing_ok, p, v, a_prev = samples[k]
         p = p[:]
-        if self._land(v, swing_s, swing_ok):
-            for i in range(3):
-                p[i] -= v[i] * swing_s * 0.5
+        self._land(p, v, swing_s, swing_ok)
         v = [0.0, 0.0, 0.0]
         self.swing_s = samples[-1][1] - samples[k][1]
         if self.swing_s > self.cfg.max_swing_s:  # a long contact after its quietest sample: hold from there
