@@ -67,18 +67,26 @@ def integrate_foot(acc_g: np.ndarray, gyro_dps: np.ndarray, rate_hz: float, odo:
 
 
 def decimate(values: np.ndarray, rate_hz: float) -> np.ndarray:
-    """(N, k) gaitmap samples -> (M, k) at ``rate_hz``: the mean over each output period (a 100 Hz IMU's
-    digital low-pass); below 100 Hz, the 100 Hz stream sampled linearly (as the aligner samples it)."""
+    """(N, k) gaitmap samples -> (M, k) at ``rate_hz``: the exact mean over each output period (a 100 Hz IMU's
+    digital low-pass averages, it does not point-sample); below 100 Hz, the 100 Hz stream sampled linearly
+    (as the aligner samples it).
+
+    The mean is the difference of the signal's piecewise-linear running integral at the period's borders,
+    divided by the period. Averaging the 2 or 3 native samples (204.8 Hz) that fall in each 10 ms period
+    instead weighs a period by the samples it happens to hold: the integrated gyro then gains a systematic
+    yaw drift (measured on the right foot of the gaitmap walk: -9.3 deg over the walk, against -3.9 deg with
+    the exact mean and -2.6 deg at the native rate).
+    """
     if rate_hz < 100.0:
         hundred = decimate(values, 100.0)
         t, tn = np.arange(len(hundred)) / 100.0, np.arange(0.0, (len(hundred) - 1) / 100.0, 1.0 / rate_hz)
         return np.stack([np.interp(tn, t, hundred[:, k]) for k in range(values.shape[1])], axis=1)
     t = np.arange(len(values)) / GAITMAP_RATE_HZ
+    running = np.vstack([np.zeros((1, values.shape[1])), np.cumsum((values[1:] + values[:-1]) * (0.5 / GAITMAP_RATE_HZ), axis=0)])
     tn = np.arange(0.0, t[-1] - 1.0 / rate_hz, 1.0 / rate_hz)
-    lo = np.clip(np.searchsorted(t, tn - 0.5 / rate_hz), 0, len(values) - 1)
-    hi = np.clip(np.searchsorted(t, tn + 0.5 / rate_hz), lo + 1, len(values))
-    cum = np.vstack([np.zeros((1, values.shape[1])), np.cumsum(values, axis=0)])
-    return (cum[hi] - cum[lo]) / (hi - lo)[:, None]
+    lo, hi = np.maximum(tn - 0.5 / rate_hz, 0.0), np.minimum(tn + 0.5 / rate_hz, t[-1])  # the first period is half
+    at = lambda tq: np.stack([np.interp(tq, t, running[:, k]) for k in range(values.shape[1])], axis=1)  # noqa: E731
+    return (at(hi) - at(lo)) / (hi - lo)[:, None]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,13 +95,15 @@ class GaitmapWalk:
 
     Attributes:
         strides: (s_id, reference m, odometry m) per stride (the heel marker's displacement as reference).
-        end_error_m: horizontal distance between odometry and heel marker at the last stride end, m, the
-            odometry turned and shifted onto the marker at the first stride only.
+        end_error_xy_m: (2,) odometry minus heel marker at the last stride end, m, lab frame, the odometry
+            turned and shifted onto the marker at the first stride only.
+        end_error_m: its length, m.
         path_m: the heel marker's path over the strides' borders, m.
         heading_error_deg: direction of the last stride, odometry minus mocap, after that alignment.
     """
 
     strides: list[tuple[int, float, float]]
+    end_error_xy_m: np.ndarray
     end_error_m: float
     path_m: float
     heading_error_deg: float
@@ -124,6 +134,7 @@ def gaitmap_walk(folder: Path, rate_hz: float, odo: OdometryConfig) -> dict[str,
         heading = math.degrees(_angle(aligned[-1] - aligned[-2]) - _angle(m[-1] - m[-2]))
         out[name] = GaitmapWalk(
             strides=strides,
+            end_error_xy_m=aligned[-1] - m[-1],
             end_error_m=float(np.linalg.norm(aligned[-1] - m[-1])),
             path_m=float(np.sum(np.linalg.norm(np.diff(m, axis=0), axis=1))),
             heading_error_deg=(heading + 180.0) % 360.0 - 180.0,
@@ -217,14 +228,26 @@ distance, their sum, is what the root fusion inherits.
 **The whole walk** (the odometry turned and shifted onto the heel marker at the first stride only, then left
 alone; path {left_path_m:.1f} m left, {right_path_m:.1f} m right):
 
-| IMU rate | left: end error | right: end error | heading of the last stride, left / right |
-|---|---|---|---|
-| 204.8 Hz | {native_left_end_error_m:.2f} m ({native_left_end_error_pct:.2f} % of the path) | {native_right_end_error_m:.2f} m ({native_right_end_error_pct:.2f} %) | {native_left_heading_error_deg:+.1f} / {native_right_heading_error_deg:+.1f} deg |
-| 100 Hz | {hz100_left_end_error_m:.2f} m ({hz100_left_end_error_pct:.2f} %) | {hz100_right_end_error_m:.2f} m ({hz100_right_end_error_pct:.2f} %) | {hz100_left_heading_error_deg:+.1f} / {hz100_right_heading_error_deg:+.1f} deg |
+| IMU rate | left: end error | right: end error | both feet: the mean of their end errors | heading of the last stride, left / right |
+|---|---|---|---|---|
+| 204.8 Hz | {native_left_end_error_m:.2f} m ({native_left_end_error_pct:.2f} % of the path) | {native_right_end_error_m:.2f} m ({native_right_end_error_pct:.2f} %) | {native_both_end_error_m:.2f} m ({native_both_end_error_pct:.2f} %) | {native_left_heading_error_deg:+.1f} / {native_right_heading_error_deg:+.1f} deg |
+| 100 Hz | {hz100_left_end_error_m:.2f} m ({hz100_left_end_error_pct:.2f} %) | {hz100_right_end_error_m:.2f} m ({hz100_right_end_error_pct:.2f} %) | {hz100_both_end_error_m:.2f} m ({hz100_both_end_error_pct:.2f} %) | {hz100_left_heading_error_deg:+.1f} / {hz100_right_heading_error_deg:+.1f} deg |
 
-What is left after the strides' lengths is heading: a foot AHRS has no magnetometer, and the 180 deg turn
-costs it a few degrees of yaw (gyro scale and the turn's high rates), which 20 m of walking back turns into
-decimetres. The belt IMU's heading fusion (`edge/heading_fusion.py`) steers the root's heading, not the feet's.
+This walk is the closest we have to the paper's in-the-wild drift test (4 x a 7.5 m jog out and back, 60 m,
+ended 0.75 m = 1.25 % of the path from its start): out and back with a reference. The root fusion averages the two
+feet's estimates, so a root between them inherits the mean of their end errors (the "both feet" column); the
+figure is the odometry's, the root's long-term anchor, not the pose model's.
+
+What is left after the strides' lengths is heading: a foot AHRS has no magnetometer, and each foot's yaw
+wanders by a few degrees over the walk (at the native rate the last stride points {native_left_heading_error_deg:+.1f} /
+{native_right_heading_error_deg:+.1f} deg off the mocap's, left / right), which 20 m of walking turns into decimetres. The two
+feet wander independently, so their mean errs less than the worse foot. The belt
+IMU's heading fusion (`edge/heading_fusion.py`) steers the root's heading, not the feet's.
+
+The 100 Hz rows average the 204.8 Hz samples exactly over each 10 ms period (the running integral's
+difference). An earlier revision of this report averaged the 2 or 3 samples that fall in each period; that
+decimation itself drifted the right foot's heading (-11.3 deg at the last stride, 1.87 m = 4.8 % end error),
+which this report had put down to the turn.
 
 ## Moticon OpenGo exports (no reference): both feet should agree
 The runtime pipeline as edge-run runs it (pressure stance). Strides: landing to landing of one foot.
@@ -266,6 +289,10 @@ def main(argv: list[str] | None = None) -> int:
             figures[f"{tag}_{name}_end_error_pct"] = 100 * w.end_error_m / w.path_m
             figures[f"{tag}_{name}_heading_error_deg"] = w.heading_error_deg
             figures[f"{name}_path_m"] = w.path_m
+        # A root between the feet (edge.root_fusion averages the feet's estimates) inherits their mean error.
+        both = float(np.linalg.norm(np.mean([w.end_error_xy_m for w in walk.values()], axis=0)))
+        figures[f"{tag}_both_end_error_m"] = both
+        figures[f"{tag}_both_end_error_pct"] = 100 * both / float(np.mean([w.path_m for w in walk.values()]))
     figures["mean_stride_m"] = float(np.mean([r[2] for r in rows_100]))
     moticon_rows, root_rows = [], []
     for path in sorted((insole / "moticon_opengo").glob("*.txt")):

@@ -299,17 +299,34 @@ def test_gaitmap_strides_at_100hz_match_the_mocap_reference(shared_dir: Path) ->
 
 
 def test_gaitmap_whole_walk_ends_near_the_mocap(shared_dir: Path) -> None:
-    """2 x 20 m with a turn, aligned at the first stride only: the end within 3 % of the path at the native
-    rate, 6 % at 100 Hz (measured 0.8 / 2.3 % and 0.7 / 4.8 %, left / right: the turn's yaw, docs/odometry.md)."""
+    """2 x 20 m with a turn, aligned at the first stride only: each foot's end within 3 % of the path, the mean
+    of both feet's end errors within 2 %, at the native rate and at 100 Hz (measured 0.8 / 2.3 / 1.5 % and
+    0.7 / 2.7 / 1.4 %, left / right / both: heading, docs/odometry.md)."""
     from edge.odometry_report import GAITMAP_RATE_HZ, gaitmap_walk
 
     folder = shared_dir / "data" / "insole" / "gaitmap"
     if not (folder / "position_sample.csv").is_file():
         pytest.skip(f"no gaitmap example under {folder}")
-    for rate, limit_pct in ((GAITMAP_RATE_HZ, 3.0), (100.0, 6.0)):
-        for name, walk in gaitmap_walk(folder, rate, CFG).items():
+    for rate in (GAITMAP_RATE_HZ, 100.0):
+        walks = gaitmap_walk(folder, rate, CFG)
+        for name, walk in walks.items():
             assert walk.path_m > 35.0
-            assert 100 * walk.end_error_m / walk.path_m < limit_pct, (rate, name, walk.end_error_m)
+            assert 100 * walk.end_error_m / walk.path_m < 3.0, (rate, name, walk.end_error_m)
+        both = np.linalg.norm(np.mean([w.end_error_xy_m for w in walks.values()], axis=0))
+        assert 100 * both / walks["left"].path_m < 2.0, (rate, both)
+
+
+def test_decimation_to_100hz_is_the_exact_mean_over_each_period() -> None:
+    """gaitmap's 204.8 Hz -> 100 Hz: each output is the signal's mean over its 10 ms period (a 7 Hz sine against
+    its analytic mean). Averaging the 2 or 3 samples that fall in a period errs by up to 10 % of the amplitude
+    here, and drifted the integrated heading of the real walk by about 6 deg."""
+    from edge.odometry_report import GAITMAP_RATE_HZ, decimate
+
+    f_hz, t = 7.0, np.arange(2048) / GAITMAP_RATE_HZ
+    out = decimate(np.stack([np.sin(2 * np.pi * f_hz * t)] * 2, axis=1), 100.0)[1:, 0]  # the first period is half
+    lo, hi = np.arange(1, len(out) + 1) / 100.0 - 0.005, np.arange(1, len(out) + 1) / 100.0 + 0.005
+    exact = (np.cos(2 * np.pi * f_hz * lo) - np.cos(2 * np.pi * f_hz * hi)) / (2 * np.pi * f_hz * 0.01)
+    assert np.max(np.abs(out - exact)) < 0.01
 
 
 def test_moticon_walks_both_feet_travel_the_same_distance(moticon_exports: list[Path]) -> None:
