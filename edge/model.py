@@ -296,6 +296,8 @@ class PoseModel:
         self.disp_channels = [int(c) for c in manifest.raw["disp_input_channels"]]  # 12 IMU channels
         # Trained on windows turned to their feet's heading (edge.model_frame); older manifests lack the key.
         self.canonical_heading = bool(manifest.raw.get("canonical_heading", False))
+        # ... that heading taken over the loaded frames only (edge.model_frame); older manifests lack the key.
+        self.heading_from_contact = bool(manifest.raw.get("heading_from_contact", False))
         rng = np.random.default_rng(cfg.noise_seed)
         self.noise = rng.standard_normal((self.window_frames, self.state_dim)).astype(
             np.float32

@@ -8,15 +8,27 @@ from what the model must learn; its outputs (root-relative joints, root displace
 
 Heading of a foot: the direction of its X axis (heel -> toe) projected on the floor, atan2 of the rotated
 X axis's (x, y): the ZYX yaw of its orientation. Window heading: the circular mean over the window's frames
-and both feet. One implementation, used by the runtime (``edge.pose_stream``), by training (``s2m.data``)
-and by evaluation, so the three turn windows identically (STYLE R11).
+and both feet; for a model trained with ``data.heading_from_contact`` (manifest ``heading_from_contact``),
+over the frames where that foot is loaded (total force above :data:`HEADING_CONTACT_N`), all frames if no
+foot is loaded in the window. Why: a foot on the ground points along the way the body goes; a running
+foot in swing does not. It pitches past vertical behind the knee, toes down and back, and its X axis then
+points backward. Averaged over all frames, a 2 s running window's heading sat 18.5 deg (median) off the
+direction of travel on the held-out runs, and over its loaded frames 7.4 deg (walks 6.9 -> 4.7 deg).
+One implementation, used by the runtime (``edge.pose_stream``), by training (``s2m.data``) and by
+evaluation, so the three turn windows identically (STYLE R11).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from edge.window import MODEL_CHANNELS_PER_FOOT, SL_ACC_WORLD
+from edge.window import IX_FORCE, MODEL_CHANNELS_PER_FOOT, SL_ACC_WORLD
+
+# A foot whose total force is above this counts as on the ground for the window heading (N). Part of the
+# model's frame, so a constant, not the runtime's contact setting: the same as OrientationConfig's default.
+HEADING_CONTACT_N = 30.0
+# Each foot's total force among the 50 model channels, left then right.
+MODEL_FORCE: tuple[int, int] = (IX_FORCE, MODEL_CHANNELS_PER_FOOT + IX_FORCE)
 
 # (x, y) column pairs of each foot's world-frame acceleration in the 50 model channels: the only channels
 # that turn with yaw (the gyro is in the foot frame; pressure, force and CoP are scalars or foot-frame).
@@ -33,14 +45,27 @@ def foot_heading_rad(quat_wxyz: np.ndarray) -> np.ndarray:
     return np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
 
 
-def window_heading_rad(foot_heading: np.ndarray) -> np.ndarray:
+def window_heading_rad(foot_heading: np.ndarray, channels: np.ndarray | None = None) -> np.ndarray:
     """(..., W, 2) per-frame heading of each foot, rad -> (...) the window's circular mean heading, rad.
+
+    Args:
+        foot_heading: (..., W, 2) rad, left then right.
+        channels: (..., W, 50) the window's model channels (raw units: force in N). Given, only the frames
+            where a foot is loaded count, for that foot; a window without any loaded frame uses all frames.
+            None: all frames (a model trained without ``data.heading_from_contact``).
 
     A window whose feet point every way (a spin) has a short mean vector and an arbitrary but deterministic
     heading: the same window is turned the same way in training and on the Pi.
     """
     h = np.asarray(foot_heading, dtype=np.float64)
-    return np.arctan2(np.sin(h).sum(axis=(-2, -1)), np.cos(h).sum(axis=(-2, -1)))
+    s, c = np.sin(h), np.cos(h)
+    all_s, all_c = s.sum(axis=(-2, -1)), c.sum(axis=(-2, -1))
+    if channels is None:
+        return np.arctan2(all_s, all_c)
+    loaded = np.asarray(channels)[..., list(MODEL_FORCE)] > HEADING_CONTACT_N  # (..., W, 2)
+    any_loaded = loaded.any(axis=(-2, -1))
+    return np.where(any_loaded, np.arctan2((s * loaded).sum(axis=(-2, -1)), (c * loaded).sum(axis=(-2, -1))),
+                    np.arctan2(all_s, all_c))  # fmt: skip
 
 
 def rotate_z(v: np.ndarray, angle_rad: np.ndarray | float) -> np.ndarray:

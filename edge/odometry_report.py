@@ -85,7 +85,7 @@ def decimate(values: np.ndarray, rate_hz: float) -> np.ndarray:
     running = np.vstack([np.zeros((1, values.shape[1])), np.cumsum((values[1:] + values[:-1]) * (0.5 / GAITMAP_RATE_HZ), axis=0)])
     tn = np.arange(0.0, t[-1] - 1.0 / rate_hz, 1.0 / rate_hz)
     lo, hi = np.maximum(tn - 0.5 / rate_hz, 0.0), np.minimum(tn + 0.5 / rate_hz, t[-1])  # the first period is half
-    at = lambda tq: np.stack([np.interp(tq, t, running[:, k]) for k in range(values.shape[1])], axis=1)  # noqa: E731
+    at = lambda tq: np.stack([np.interp(tq, t, running[:, k]) for k in range(values.shape[1])], axis=1)
     return (at(hi) - at(lo)) / (hi - lo)[:, None]
 
 

@@ -14,7 +14,8 @@ lowest joint of the first pose on the floor (z = 0). With an ``odometry`` config
 horizontal root then follows the stance feet's odometry on long time scales (:mod:`edge.root_fusion`).
 
 Heading-canonical models (manifest ``canonical_heading``, :mod:`edge.model_frame`): each window's world
-accelerations are turned by minus the window's mean foot heading before the model, its joints and
+accelerations are turned by minus the window's mean foot heading (over its loaded frames with manifest
+``heading_from_contact``) before the model, its joints and
 displacements turned back after; the history is kept in the world frame and turned into each window's frame.
 
 Determinism: the sampler starts every hop from the same fixed noise x_T (``model.noise_seed``), so a replay
@@ -121,7 +122,8 @@ class StreamingPoseEstimator:
         channels = window.model_channels()  # (W, 50)
         heading = 0.0
         if self.model.canonical_heading:
-            heading = float(window_heading_rad(foot_heading_rad(window.feet[:, :, SL_QUAT])))
+            heading = float(window_heading_rad(foot_heading_rad(window.feet[:, :, SL_QUAT]),
+                                               channels if self.model.heading_from_contact else None))  # fmt: skip
             channels = rotate_model_channels(channels, -heading)
             known_x0 = self._turn(known_x0, -heading)
         ins = self.model.norm.norm_insole(channels)

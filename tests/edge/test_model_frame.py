@@ -13,7 +13,9 @@ import pytest
 
 from edge.model import MANIFEST_NAME, PoseModel, load_manifest
 from edge.model_frame import (
+    HEADING_CONTACT_N,
     MODEL_ACC_XY,
+    MODEL_FORCE,
     foot_heading_rad,
     rotate_model_channels,
     rotate_z,
@@ -21,7 +23,7 @@ from edge.model_frame import (
 )
 from edge.pose_stream import StreamingPoseEstimator
 from edge.rotations import matrix_from_euler, quat_from_matrix
-from edge.window import FOOT_VECTOR_SIZE, IX_CONTACT, SL_QUAT, AlignedFrame
+from edge.window import FOOT_VECTOR_SIZE, IX_CONTACT, IX_FORCE, SL_QUAT, AlignedFrame
 from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir  # noqa: F401 - shared fixture
 from tests.edge.test_pose_stream import WINDOW
 from tests.edge.test_pose_stream import _stream as stream_hops
@@ -49,6 +51,24 @@ def test_window_heading_is_the_circular_mean_across_the_wrap() -> None:
     assert float(window_heading_rad(toe_out)) == pytest.approx(0.5)
     batch = np.stack([toe_out, toe_out + 1.0])  # (B, W, 2): leading axes broadcast
     np.testing.assert_allclose(window_heading_rad(batch), [0.5, 1.5])
+
+
+def test_window_heading_from_contact_ignores_the_swing_feet() -> None:
+    """A running foot in swing points backward (its X axis behind the knee): over the loaded frames only,
+    the window heading is the stance feet's; a window without a loaded frame falls back to all frames."""
+    W = 6
+    heading = np.full((W, 2), 0.3)
+    heading[3:, 0] = math.pi  # left foot in swing, pointing back
+    channels = np.zeros((W, 50))
+    channels[:3, MODEL_FORCE[0]] = 700.0  # left loaded while it pointed forward
+    channels[:, MODEL_FORCE[1]] = 500.0  # right loaded throughout
+    channels[3:, MODEL_FORCE[1]] = 20.0  # ... below the contact force: unloaded
+    assert float(window_heading_rad(heading, channels)) == pytest.approx(0.3)
+    assert abs(float(window_heading_rad(heading)) - 0.3) > 0.1  # all frames: pulled toward the swing foot
+    airborne = np.zeros((W, 50))
+    assert float(window_heading_rad(heading, airborne)) == pytest.approx(float(window_heading_rad(heading)))
+    batch = np.stack([heading, heading + 1.0])  # (B, W, 2) and (B, W, 50)
+    np.testing.assert_allclose(window_heading_rad(batch, np.stack([channels, channels])), [0.3, 1.3])
 
 
 def test_rotate_model_channels_turns_world_acc_xy_only() -> None:
@@ -119,3 +139,29 @@ def test_heading_frame_model_streams_yaw_equivariantly(heading_model_dir: Path,
     # the same model without the heading frame is not equivariant: the check above can fail
     plain = _poses(tiny_model_dir, 0.0), _poses(tiny_model_dir, 1.0)
     assert np.abs(plain[1] - rotate_z(plain[0], 1.0)).max() > 1e-2
+
+
+def test_contact_heading_model_ignores_where_unloaded_feet_point(heading_model_dir: Path) -> None:
+    """Manifest ``heading_from_contact``: the stream's window heading comes from loaded frames only, so turning
+    an unloaded foot around changes nothing; an all-frames heading model does see it (the check can fail)."""
+    raw = json.loads((heading_model_dir / MANIFEST_NAME).read_text(encoding="utf-8"))
+    contact_dir = heading_model_dir.parent / "contact_model"
+    shutil.copytree(heading_model_dir, contact_dir)
+    (contact_dir / MANIFEST_NAME).write_text(json.dumps({**raw, "heading_from_contact": True}), encoding="utf-8")
+
+    def stream(model_dir: Path, flip_unloaded: bool) -> np.ndarray:
+        model = PoseModel(load_manifest(model_dir, rate_hz=RATE_HZ), dataclasses.replace(TINY_RUN), WINDOW)
+        frames = _frames(model, 3 * TINY_WINDOW, 0.0)
+        if flip_unloaded:
+            for fr in frames:
+                for f in (0, 1):
+                    if fr.feet[f, IX_FORCE] <= HEADING_CONTACT_N:
+                        fr.feet[f, SL_QUAT] = _yaw_quat(foot_heading_rad(fr.feet[f, SL_QUAT]) + math.pi)
+        return np.stack([p.joints_m for p in stream_hops(StreamingPoseEstimator(model), frames)])
+
+    model = PoseModel(load_manifest(contact_dir, rate_hz=RATE_HZ), dataclasses.replace(TINY_RUN), WINDOW)
+    assert model.heading_from_contact
+    forces = np.stack([fr.feet[:, IX_FORCE] for fr in _frames(model, 3 * TINY_WINDOW, 0.0)])
+    assert 0.1 < np.mean(forces <= HEADING_CONTACT_N) < 0.9  # both loaded and unloaded frames
+    np.testing.assert_allclose(stream(contact_dir, True), stream(contact_dir, False), atol=1e-6)
+    assert np.abs(stream(heading_model_dir, True) - stream(heading_model_dir, False)).max() > 1e-2

@@ -139,6 +139,16 @@ def test_export_heading_frame_flag_reaches_the_runtime_and_must_match(tmp_path: 
     save_checkpoint(tmp_path / "ckpt" / "disp_best.pt", ck)
     assert main([str(tmp_path / "ckpt"), "--out", str(tmp_path / "m2"), *args]) != 0
     assert "trained without data.canonical_heading" in caplog.text and not (tmp_path / "m2").exists()
+    # the loaded-frames heading (data.heading_from_contact) travels and must match the same way
+    write_tiny_checkpoints(tmp_path / "ck3", seed=3, overrides=("data.canonical_heading=true", "data.heading_from_contact=true"))
+    assert main([str(tmp_path / "ck3"), "--out", str(tmp_path / "m3"), *args]) == 0
+    assert PoseModel(load_manifest(tmp_path / "m3"), TINY_RUN).heading_from_contact
+    assert not PoseModel(load_manifest(tmp_path / "m"), TINY_RUN).heading_from_contact
+    ck = load_checkpoint(tmp_path / "ck3" / "disp_best.pt")
+    ck["config"]["data"]["heading_from_contact"] = False
+    save_checkpoint(tmp_path / "ck3" / "disp_best.pt", ck)
+    assert main([str(tmp_path / "ck3"), "--out", str(tmp_path / "m4"), *args]) != 0
+    assert "trained without data.heading_from_contact" in caplog.text and not (tmp_path / "m4").exists()
 
 
 def test_export_mismatched_norm_stats_raise(tmp_path: Path) -> None:

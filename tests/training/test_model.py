@@ -31,6 +31,7 @@ from s2m.model import (
 )
 
 from edge.errors import ConfigError
+from edge.model_frame import window_heading_rad
 from edge.skeleton import NUM_JOINTS
 
 B, W = 3, 12
@@ -340,3 +341,11 @@ def test_heading_frame_batches_do_not_depend_on_the_world_yaw() -> None:
     assert not torch.allclose(to_model_frame(batch, DataConfig(source="synthetic"), g)["joints"], batch["joints"])
     with pytest.raises(ConfigError, match="foot_heading"):
         to_model_frame({k: v for k, v in batch.items() if k != "foot_heading"}, cfg, None)
+    # heading_from_contact: also yaw-free, and it turns by the loaded frames' heading (edge.model_frame)
+    contact = DataConfig(source="synthetic", canonical_heading=True, heading_from_contact=True)
+    seen_c = to_model_frame(batch, contact, None)
+    for yaw in (1.0, -2.5):
+        turned = to_model_frame(yaw_rotate(batch, torch.tensor([yaw])), contact, None)
+        torch.testing.assert_close(turned["joints"], seen_c["joints"], atol=1e-5, rtol=0)
+    angle = window_heading_rad(batch["foot_heading"].numpy(), batch["insole"].numpy())
+    torch.testing.assert_close(seen_c["joints"], yaw_rotate(batch, torch.from_numpy(-angle).float())["joints"])

@@ -64,6 +64,9 @@ class DataConfig:
     # Beyond the paper: every window turned to its feet's mean heading (edge.model_frame), in training, in
     # validation and on the Pi; replaces yaw_augment. Needs a split with foot_heading.
     canonical_heading: bool = False
+    # ... that heading over each foot's loaded frames only (edge.model_frame: a running foot in swing points
+    # backward); all frames if no foot is loaded in the window.
+    heading_from_contact: bool = False
     # Takes shorter than the window (89 of the 112 train-subject run takes: 60 % of the running) are trained on
     # too: one window each, padded past the take's end with its last frame as s2m-eval pads a short held-out
     # take, the padded frames out of the loss, repeated window / stride times so that their frames weigh as
@@ -308,7 +311,8 @@ def to_model_frame(batch: dict[str, Tensor], cfg: DataConfig, g: torch.Generator
         if "foot_heading" not in batch:
             raise ConfigError(f"data.canonical_heading needs foot_heading in the split ({cfg.dir}): rebuild it "
                               "with s2m-dataset")  # fmt: skip
-        heading = window_heading_rad(batch["foot_heading"].cpu().numpy())  # (B,)
+        channels = batch["insole"].cpu().numpy() if cfg.heading_from_contact else None  # raw: force in N
+        heading = window_heading_rad(batch["foot_heading"].cpu().numpy(), channels)  # (B,)
         return yaw_rotate(batch, torch.from_numpy(-heading).float().to(batch["insole"].device))
     if g is not None and cfg.yaw_augment:
         B = batch["insole"].shape[0]

@@ -145,6 +145,7 @@ class TorchReconstructor:
                 self.disp.load_state_dict(dk["model"])
                 self.disp.eval()
         self.canonical_heading = bool(self.config["data"].get("canonical_heading", False))
+        self.heading_from_contact = bool(self.config["data"].get("heading_from_contact", False))
         self.label = f"{run_dir.name}: {self.describe()}"
 
     def describe(self) -> str:
@@ -159,7 +160,7 @@ class TorchReconstructor:
             if focus := self.config["train"].get("focus_share", 0.0):
                 pose += f" + focus {focus:g}"
             if self.config["data"].get("canonical_heading", False):
-                pose += " + heading frame"
+                pose += " + heading frame" + (" (contact)" if self.config["data"].get("heading_from_contact") else "")
         if self.pose_cfg.velocity_weight:
             pose += f" + velocity loss {self.pose_cfg.velocity_weight:g}"
         if self.pose_cfg.combined_disp:
@@ -212,7 +213,7 @@ class TorchReconstructor:
     def _canonical_windows(self, ins_raw: np.ndarray, heading_raw: np.ndarray, known: torch.Tensor,
                            known_x0: torch.Tensor, noise: torch.Tensor) -> tuple[torch.Tensor, np.ndarray | None]:  # fmt: skip
         """:meth:`_windows` in each window's heading frame; history in and results out in the world frame."""
-        angle = window_heading_rad(heading_raw)  # (B,)
+        angle = window_heading_rad(heading_raw, ins_raw if self.heading_from_contact else None)  # (B,)
         x, d = self._windows(rotate_model_channels(ins_raw, -angle).astype(np.float32), known,
                              self._turn(known_x0, -angle), noise)  # fmt: skip
         return self._turn(x, angle), None if d is None else rotate_z(d, angle).astype(np.float32)

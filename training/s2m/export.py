@@ -244,9 +244,12 @@ def build_manifest(name: str, ck: Checkpoints, pose: S2MDenoiser, stats: NormSta
     roles = [*GRAPH_ROLES, *(f"{r}_int8" for r in GRAPH_ROLES if int8)]
     disp_cfg = ck.disp["model_args"]
     canonical = bool(data.get("canonical_heading", False))
-    if bool(ck.disp["config"]["data"].get("canonical_heading", False)) != canonical:
-        raise ModelArtifactError(f"{ck.disp_path}: trained {'without' if canonical else 'with'} data.canonical_heading, "
-                          f"unlike {ck.pose_path}: the runtime turns both models' windows the same way")  # fmt: skip
+    from_contact = canonical and bool(data.get("heading_from_contact", False))
+    disp_data = ck.disp["config"]["data"]
+    for key, value in (("canonical_heading", canonical), ("heading_from_contact", from_contact)):
+        if (canonical or key == "canonical_heading") and bool(disp_data.get(key, False)) != value:
+            raise ModelArtifactError(f"{ck.disp_path}: trained {'without' if value else 'with'} data.{key}, "
+                                     f"unlike {ck.pose_path}: the runtime turns both models' windows the same way")  # fmt: skip
     return {
         "format_version": MANIFEST_FORMAT_VERSION, "name": name,
         "created_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
@@ -259,7 +262,7 @@ def build_manifest(name: str, ck: Checkpoints, pose: S2MDenoiser, stats: NormSta
                       "zero_terminal_snr": cfg.zero_terminal_snr,
                       "alpha_bar": [float(a) for a in pose.schedule.alpha_bar]},
         "disp_input_channels": list(DISP_INPUTS[disp_cfg["inputs"]]),
-        "canonical_heading": canonical,
+        "canonical_heading": canonical, "heading_from_contact": from_contact,
         "normalization": norm, "opset": OPSET, "io": io,
         "quantization": {"float": None, "int8": INT8_SCHEME if int8 else None},
         "training": {"pose_checkpoint": {"path": str(ck.pose_path), "step": ck.pose["step"], "sha256": sha256_of(ck.pose_path)},
