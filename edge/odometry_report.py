@@ -264,8 +264,8 @@ to end):
 |---|---|---|---|---|
 {root_rows}
 
-The regressor alone reads the fast walk 10 % shorter than the normal one; the fused root follows the feet, and
-its path stays as long as its start-to-end distance (no sideways pull at each step).
+Against the feet's odometry the regressor alone reads the walks {regressor_vs_feet}; the fused root reads
+them {fused_vs_feet}, and its path stays as long as its start-to-end distance (no sideways pull at each step).
 """
 
 
@@ -307,9 +307,15 @@ def main(argv: list[str] | None = None) -> int:
             f"| {path.name} | {w['feet_start_end_m']:.2f} m | {w['root_regressor_start_end_m']:.2f} m |"
             f" {w['root_fused_start_end_m']:.2f} m | {w['root_fused_path_m']:.2f} m |"
         )
+    stems = [p.stem for p in sorted((insole / "moticon_opengo").glob("*.txt"))]
+
+    def versus_feet(root: str) -> str:
+        return " / ".join(f"{100 * (figures[f'{s}_{root}_start_end_m'] / figures[f'{s}_feet_start_end_m'] - 1):+.1f} %" for s in stems)
+
     text = _TEMPLATE.format(**figures, n=int(figures["hz100_strides"]), stance_dps=OrientationConfig().stance_gyro_dps,
                             gain=OrientationConfig().gain, moticon_rows="\n".join(moticon_rows),
-                            root_rows="\n".join(root_rows))  # fmt: skip
+                            root_rows="\n".join(root_rows), regressor_vs_feet=versus_feet("root_regressor"),
+                            fused_vs_feet=versus_feet("root_fused"))  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text, encoding="utf-8")
     print(json.dumps({k: round(v, 4) for k, v in figures.items()}))
