@@ -112,12 +112,18 @@ def test_control_module_cannot_run_anything() -> None:
 def test_run_loop_calibrates_and_switches_recording_takes_on_command(tmp_path: Path) -> None:
     port = free_port()
     cfg = load_config(None, [f"control.port={port}", "control.enabled=true", "source.speed=4",
-                             f'record.dir="{tmp_path}"', "run.duration_s=12"])  # fmt: skip
+                             f'record.dir="{tmp_path}"', "run.duration_s=19"])  # fmt: skip
     outputs = build_outputs(cfg)
     source = open_source(cfg.source.url, cfg)
 
     def operator() -> None:
-        time.sleep(1.0)
+        # stop the first take once it has frames (a fixed sleep raced the model's start on a loaded box)
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            take = outputs.recording.active if outputs.recording else None
+            if take is not None and take.frames_written > 0:
+                break
+            time.sleep(0.02)
         send(port, osc("/loco/control/record/stop"))
         time.sleep(0.5)
         send(port, osc("/loco/control/record/start", "second"), osc("/loco/control/calibrate"))
