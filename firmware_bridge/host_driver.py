@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import enum
 import logging
+import os
 import select
 import time
 from dataclasses import dataclass, field
@@ -33,6 +34,11 @@ log = logging.getLogger(__name__)
 
 WRITE_TIMEOUT_S = 1.0
 MAX_PENDING_SAMPLES = 4096  # samples held while waiting for HELLO after a reconnect
+# A port that select() calls readable but that holds no byte is either unplugged (a vanished USB device stays
+# readable with nothing to read) or saw a spurious wake-up (seen on ptys under load). Only a readiness without
+# data that lasts this long, or a device node that is gone, counts as a disconnect; a one-off is ignored.
+EMPTY_READY_LIMIT_S = 0.25
+EMPTY_READY_BACKOFF_S = 0.002  # wait between such reads, so an unplugged port does not spin a core
 _WRAP = 1 << 32
 _HALF = 1 << 31
 
@@ -220,6 +226,8 @@ class BridgeDriver:
         self.last_error = ""
         self.state = State.CLOSED
         self._serial: serial.Serial | None = None
+        # monotonic s of the first of consecutive readinesses without data (see EMPTY_READY_LIMIT_S)
+        self._empty_ready_since: float | None = None
         self._decoder = p.FrameDecoder()
         self._trackers = (SequenceTracker(), SequenceTracker())
         self._clock = DeviceClock()
@@ -299,6 +307,7 @@ class BridgeDriver:
             self._serial = None
             raise SourceError(f"serial port {self.port}: cannot open at {self.cfg.baud} baud: {e}") from e
         self._decoder.reset_buffer()
+        self._empty_ready_since = None
         self._await_hello()
 
     def _await_hello(self) -> None:
@@ -312,9 +321,33 @@ class BridgeDriver:
         assert self._serial is not None
         try:
             ready, _, _ = select.select([self._serial.fileno()], [], [], max(0.0, timeout_s))
-            return bytes(self._serial.read(self.cfg.read_chunk_bytes)) if ready else b""
+            if not ready:
+                self._empty_ready_since = None
+                return b""
+            # Ask how much is queued instead of reading blind: pyserial raises on a readable port without
+            # data, which is also what a spurious wake-up looks like.
+            waiting = int(self._serial.in_waiting)
+            if waiting > 0:
+                self._empty_ready_since = None
+                return bytes(self._serial.read(min(waiting, self.cfg.read_chunk_bytes)))
         except (serial.SerialException, OSError, ValueError) as e:
             raise DeviceDisconnectedError(f"serial port {self.port}: read failed: {e}") from e
+        return self._ready_without_data()
+
+    def _ready_without_data(self) -> bytes:
+        """A readable port held no byte: a disconnect if the node is gone or it lasts; otherwise nothing."""
+        now = time.monotonic()
+        if self._empty_ready_since is None:
+            self._empty_ready_since = now
+        lasted_s = now - self._empty_ready_since
+        if not os.path.exists(self.port) or lasted_s > EMPTY_READY_LIMIT_S:
+            self._empty_ready_since = None
+            raise DeviceDisconnectedError(
+                f"serial port {self.port}: readable but without data for {lasted_s:.2f} s"
+                f"{'' if os.path.exists(self.port) else ' and the device node is gone'} (unplugged?)"
+            )
+        time.sleep(EMPTY_READY_BACKOFF_S)
+        return b""
 
     def _send(self, packet: p.WirePacket, quiet: bool = False) -> None:
         """Write one frame (led by a delimiter that ends any partial frame). Disconnects on failure."""

@@ -12,9 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import serial
 
 from edge.config import SerialConfig
-from edge.errors import PortNotOpenError, SourceError
+from edge.errors import DeviceDisconnectedError, PortNotOpenError, SourceError
 from edge.samples import InsoleSample, Side
 from firmware_bridge import device_encoder as dev
 from firmware_bridge import protocol as p
@@ -86,6 +87,77 @@ def test_open_silent_port_times_out_naming_what_was_expected() -> None:
     finally:
         os.close(master)
         os.close(slave)
+
+
+class _WakingPort:
+    """A port as pyserial shows it: readable per select(); ``queued`` says what TIOCINQ reports, read by read.
+
+    A read of a readable port without data raises, as pyserial's does (a spurious wake-up looks like that).
+    """
+
+    def __init__(self, queued: list[int], data: bytes = b"") -> None:
+        self._r, self._w = os.pipe()
+        os.write(self._w, data or b"\0")  # keeps the pipe readable
+        self.queued = queued
+
+    def fileno(self) -> int:
+        return self._r
+
+    @property
+    def in_waiting(self) -> int:
+        return self.queued.pop(0) if len(self.queued) > 1 else self.queued[0]
+
+    def read(self, size: int) -> bytes:
+        if self.queued[0] == 0:
+            raise serial.SerialException("device reports readiness to read but returned no data")
+        return os.read(self._r, size)
+
+    def close(self) -> None:
+        os.close(self._r)
+        os.close(self._w)
+
+
+def _driver_on(port_path: Path | str, fake: _WakingPort) -> BridgeDriver:
+    driver = BridgeDriver(str(port_path), FAST)
+    driver._serial = fake  # type: ignore[assignment]  # the transport seam: only _read touches it here
+    return driver
+
+
+def test_driver_read_ignores_a_spurious_wake_up(tmp_path: Path) -> None:
+    node = tmp_path / "ttyACM0"
+    node.touch()
+    fake = _WakingPort([0, 3], b"abc")  # one wake-up without data, then the bytes
+    try:
+        driver = _driver_on(node, fake)
+        assert driver._read(0.1) == b""
+        assert driver._read(0.1) == b"abc"
+    finally:
+        fake.close()
+
+
+def test_driver_read_calls_a_lasting_readiness_without_data_a_disconnect(tmp_path: Path) -> None:
+    node = tmp_path / "ttyACM0"
+    node.touch()
+    fake = _WakingPort([0])
+    try:
+        driver = _driver_on(node, fake)
+        start = time.monotonic()
+        with pytest.raises(DeviceDisconnectedError, match=r"ttyACM0: readable but without data for 0\.2"):
+            while time.monotonic() - start < 5.0:
+                assert driver._read(0.1) == b""
+        assert 0.25 <= time.monotonic() - start < 1.0
+    finally:
+        fake.close()
+
+
+def test_driver_read_with_the_device_node_gone_is_a_disconnect_at_once(tmp_path: Path) -> None:
+    fake = _WakingPort([0])
+    try:
+        driver = _driver_on(tmp_path / "ttyACM0", fake)  # never created: the USB device has left
+        with pytest.raises(DeviceDisconnectedError, match="the device node is gone"):
+            driver._read(0.1)
+    finally:
+        fake.close()
 
 
 # -- against the simulator -------------------------------------------------------------------------------------
