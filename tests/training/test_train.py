@@ -159,6 +159,29 @@ def test_short_takes_give_padded_windows_that_mark_their_padding(tmp_path: Path)
     assert torch.equal(same["insole"], plain.batch(torch.arange(len(plain)))["insole"]) and bool(same["valid"].all())
 
 
+def test_oversample_repeats_the_windows_of_takes_by_their_longest_category_prefix(tmp_path: Path) -> None:
+    """Take categories run+turn / run / walk / walk (short): {run: 3, run+turn: 2} draws take 0's 9 windows
+    twice (the longer prefix wins), take 1's 4 three times, the walks' once; short-take windows count too."""
+    arrays = write_random_split(tmp_path / "s.npz", 3)
+    arrays["take_category"] = np.array(["run+turn", "run", "walk", "run (short)"])
+    np.savez(tmp_path / "s.npz", **arrays)
+    split = load_split(tmp_path / "s.npz")
+    plain = WindowDataset(split, 30, 5, short_takes=True)
+    heavy = WindowDataset(split, 30, 5, short_takes=True, oversample={"run": 3, "run+turn": 2})
+    take = lambda ds: np.searchsorted(split.take_start, ds.starts.numpy(), side="right") - 1
+    assert np.bincount(take(plain)).tolist() == [9, 4, 13, 6]
+    assert np.bincount(take(heavy)).tolist() == [18, 12, 13, 18]
+    assert set(heavy.starts.tolist()) == set(plain.starts.tolist())  # the same windows, only more often
+    assert bool(heavy.batch(torch.arange(len(heavy)))["valid"].sum(1).min() == 20)
+
+
+@pytest.mark.parametrize("override", ["data.oversample={run=0}", "data.oversample=4", "data.oversample={run=1.5}"])
+def test_oversample_config_is_checked(override: str) -> None:
+    with pytest.raises(ConfigError, match="data.oversample"):
+        load_config(None, [override])
+    assert load_config(None, ["data.oversample={run=4, walk=2}"]).data.oversample == {"run": 4, "walk": 2}
+
+
 def test_load_split_bad_shape_or_missing_array_raises_format_error(tmp_path: Path) -> None:
     arrays = write_random_split(tmp_path / "s.npz", 0)
     np.savez(tmp_path / "bad.npz", **{**arrays, "insole": arrays["insole"][:, :48]})

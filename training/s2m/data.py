@@ -16,7 +16,7 @@ every checkpoint (:meth:`NormStats.state_dict`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Literal
 
@@ -72,6 +72,10 @@ class DataConfig:
     # take, the padded frames out of the loss, repeated window / stride times so that their frames weigh as
     # much as a long take's. Training windows only (validation keeps whole windows).
     short_takes: bool = True
+    # Beyond the paper: {category prefix: n}: the training windows of takes whose category starts with the
+    # prefix are drawn n times as often (repeated in the epoch; the longest matching prefix counts). The shared
+    # mocap holds 26 min of salsa and 3 min of running: uniform windows give the runs ~5 % of the steps.
+    oversample: dict[str, int] = field(default_factory=dict)
     synthetic_takes: int = 8  # source = synthetic only: takes per split
     synthetic_frames: int = 600  # source = synthetic only: frames per take
 
@@ -79,6 +83,9 @@ class DataConfig:
         for name in ("window", "stride", "val_stride", "synthetic_takes", "synthetic_frames"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"data.{name} = {getattr(self, name)}: expected >= 1")
+        for prefix, n in self.oversample.items():
+            if not prefix or n < 1:
+                raise ConfigError(f"data.oversample.{prefix!r} = {n}: expected a category prefix and n >= 1")
         if self.fps <= 0.0:
             raise ConfigError(f"data.fps = {self.fps}: expected > 0")
 
@@ -167,12 +174,23 @@ def short_take_windows(take_start: np.ndarray, n_frames: int, window: int, strid
     return np.repeat(take_start[short], repeat).astype(np.int64), np.repeat(ends[short], repeat).astype(np.int64)
 
 
+def take_repeats(take_category: np.ndarray, oversample: dict[str, int]) -> np.ndarray:
+    """(K,) int: how often each take's windows are drawn, by the longest prefix of its category (1: none)."""
+    times = np.ones(len(take_category), np.int64)
+    for k, category in enumerate(take_category.astype(str)):
+        matches = [prefix for prefix in oversample if category.startswith(prefix)]
+        if matches:
+            times[k] = oversample[max(matches, key=len)]
+    return times
+
+
 class WindowDataset(torch.utils.data.Dataset):
     """Windows of one split. Item i -> dict insole (W, 50), joints (W, 22, 3), root_disp (W, 3) float32
     [, foot_heading (W, 2) rad when the split has it], valid (W,) bool: the frame is the take's (False on the
     padding of a short take's window, ``short_takes``: its last frame repeated, root_disp 0)."""
 
-    def __init__(self, split: Split, window: int, stride: int, short_takes: bool = False) -> None:
+    def __init__(self, split: Split, window: int, stride: int, short_takes: bool = False,
+                 oversample: dict[str, int] | None = None) -> None:  # fmt: skip
         self.window = window
         starts = window_starts(split.take_start, split.n_frames, window, stride)
         take_ends = np.append(split.take_start[1:], split.n_frames)
@@ -180,6 +198,11 @@ class WindowDataset(torch.utils.data.Dataset):
         if short_takes:
             short_starts, short_ends = short_take_windows(split.take_start, split.n_frames, window, stride)
             starts, ends = np.concatenate([starts, short_starts]), np.concatenate([ends, short_ends])
+        if oversample:
+            times = take_repeats(split.take_category, oversample)
+            take = np.searchsorted(split.take_start, starts, side="right") - 1
+            keep = np.repeat(np.arange(len(starts)), times[take])
+            starts, ends = starts[keep], ends[keep]
         self.starts, self.ends = torch.from_numpy(starts.astype(np.int64)), torch.from_numpy(ends.astype(np.int64))
         self.arrays = {
             "insole": torch.from_numpy(split.insole),

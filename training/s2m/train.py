@@ -143,6 +143,10 @@ def _coerce(key: str, value: Any, hint: Any) -> Any:
         return value
     if origin in (types.UnionType, typing.Union):
         return _coerce(key, value, next(a for a in args if a is not type(None)))
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key} = {value!r}: expected a table, e.g. {{ run = 4 }}")
+        return {str(k): _coerce(f"{key}.{k}", v, args[1]) for k, v in value.items()}
     if origin is tuple:
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{key} = {value!r}: expected a list")
@@ -462,7 +466,8 @@ def run(cfg: Config, resume: bool = False) -> list[dict[str, Any]]:
                 stats = NormStats.from_state_dict(load_checkpoint(out / f"{stage}.pt")["norm_stats"])
                 break
         ctx = Context(cfg, device, rank, world,
-                      WindowDataset(train_split, cfg.data.window, cfg.data.stride, cfg.data.short_takes),
+                      WindowDataset(train_split, cfg.data.window, cfg.data.stride, cfg.data.short_takes,
+                                    cfg.data.oversample),
                       WindowDataset(val_split, cfg.data.window, cfg.data.val_stride), stats.to(device), out)  # fmt: skip
         ctx.log({"event": "start", "resume": resume, "world": world, "device": str(device), "config": cfg.as_dict(),
                  "train_windows": len(ctx.train), "val_windows": len(ctx.val)})  # fmt: skip
