@@ -95,8 +95,9 @@ def test_ablation_long_budget_trains_the_shipped_cpu_config() -> None:
     """run_ablation.sh's long-budget ours (ablation.toml + its overrides) follows cpu.toml's trajectory: the two
     differ only in validation / checkpoint intervals, time caps, the output folder, the heading frame (the
     shipped model's addition of session 10; the ablation tables were measured without it, on synth_v3, whose
-    split has no foot headings) with its loaded-frames variant (session 17's) and the velocity term (session
-    12's; the tables were measured with the paper's MAE alone)."""
+    split has no foot headings) with its loaded-frames variant (session 17's), the velocity term (session
+    12's; the tables were measured with the paper's MAE alone) and the oversampled runs and walks (session
+    18's)."""
     long = load_config(CONFIGS / "ablation.toml", ["train.pose_steps=6000", "train.disp_steps=5000",
                                                    'train.lr_schedule="cosine"'])  # fmt: skip
     cpu = load_config(CONFIGS / "cpu.toml")
@@ -106,6 +107,7 @@ def test_ablation_long_budget_trains_the_shipped_cpu_config() -> None:
     assert not a["data"].pop("canonical_heading") and b["data"].pop("canonical_heading")
     assert not a["data"].pop("heading_from_contact") and b["data"].pop("heading_from_contact")
     assert a["pose"].pop("velocity_weight") == 0.0 and b["pose"].pop("velocity_weight") == 1.0
+    assert a["data"].pop("oversample") == {} and b["data"].pop("oversample") == {"run": 4, "walk": 2}
     assert a == b
     assert cpu.pose.cond_tokens and cpu.train.focus_share == 0.5
 
