@@ -286,7 +286,7 @@ class FootOrientationFilter:
             self._bias.update(raw)
             self._bias_list = self._bias.get_offset().tolist()
 
-    def start_at(self, quat_wxyz: Sequence[float]) -> None:
+    def start_at(self, quat_wxyz: Sequence[float], bias_dps: Sequence[float] | None = None) -> None:
         """Start from a known orientation (IMU foot frame -> world, w x y z) instead of the first sample's gravity.
 
         For data that begins mid-stride (a mocap clip cut from a longer take): its first samples hold motion
@@ -294,6 +294,12 @@ class FootOrientationFilter:
         Measured on synthetic 3 s CMU walks: 12-30 deg of tilt error for the whole clip, against < 1 deg for
         clips that begin standing. A filter that has run since the wearer stood up, as on the Pi, holds the
         true orientation when such a clip would begin; this sets it. Only before the first update.
+
+        ``bias_dps`` (x, y, z), deg/s, IMU foot frame: the gyro bias such a filter learned while the wearer
+        stood (``_learn_bias``). Without it a clip cut mid-walk starts with no bias estimate and, as walking
+        never holds a foot still for ``bias_settle_s``, integrates the whole bias in every swing (measured on
+        synthetic 3 s walks with the OpenGo's 1.5 deg/s per-axis bias: each foot's heading wandered by 5-6 deg
+        sd by the end; the real recordings begin standing, so the Pi would have learned it).
 
         Raises:
             RuntimeError: the filter has already started.
@@ -305,7 +311,21 @@ class FootOrientationFilter:
         norm = float(np.linalg.norm(q)) if q.shape == (4,) else 0.0
         if not (math.isfinite(norm) and norm > 1e-6):
             raise ValueError(f"start_at(): expected a finite non-zero (w, x, y, z) quaternion, got {quat_wxyz!r}")
+        if bias_dps is not None:
+            self.set_bias(bias_dps)
         self._start_quat = (q / norm).astype(np.float32)
+
+    def set_bias(self, bias_dps: Sequence[float]) -> None:
+        """Replace the gyro bias estimate: (x, y, z), deg/s, IMU foot frame (learning goes on from it).
+
+        Raises:
+            ValueError: not a finite 3-vector.
+        """
+        b = np.asarray(bias_dps, dtype=np.float64)
+        if b.shape != (3,) or not np.all(np.isfinite(b)):
+            raise ValueError(f"set_bias(): expected a finite (x, y, z) gyro bias in deg/s, got {bias_dps!r}")
+        self._bias.set_offset(b.astype(np.float32))
+        self._bias_list = b.tolist()
 
     def _start(self, t_s: float, acc: list[float]) -> None:
         self._last_t_s = t_s
@@ -365,14 +385,18 @@ class FootOrientationFilter:
             return q
         return np.array(quat_multiply(q.tolist(), self._mount_inv), dtype=np.float32)
 
-    def calibrate(self, remove_tilt: bool) -> None:
+    def calibrate(self, remove_tilt: bool, rest_gyro_dps: Sequence[float] | None = None) -> None:
         """Standing calibration: heading := 0 (foot X = world forward), optionally capture the mounting tilt.
 
         Call only while the foot stands flat and faces forward. With ``remove_tilt`` the current roll/pitch
         (the sensor's tilt in the shoe) becomes the foot frame's zero, so a standing foot reads identity.
+        ``rest_gyro_dps``: the mean raw gyro (IMU foot frame) over the quiet standing just before: the zero-rate
+        offset, which becomes the bias estimate (:meth:`set_bias`).
         """
         if self._last_t_s is None:
             return
+        if rest_gyro_dps is not None:
+            self.set_bias(rest_gyro_dps)
         self._ahrs.set_heading(0.0)
         if remove_tilt:
             tilt = self._ahrs.get_quaternion()  # zero yaw now: pure tilt, IMU foot frame -> level
@@ -402,6 +426,8 @@ class OrientationFilter:
         for foot in self._feet:
             foot.reset()
         self._quiet_since_s: list[float | None] = [None, None]
+        self._quiet_gyro_sum = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]  # per foot: raw gyro summed since quiet_since
+        self._quiet_n = [0, 0]
         self._last_t_s: list[float | None] = [None, None]
         self._calibrated = False
         self.invalid_samples = 0  # samples whose IMU was skipped (non-finite or beyond sensor range)
@@ -416,21 +442,32 @@ class OrientationFilter:
         return self._calibrated
 
     def calibrate(self) -> bool:
-        """Standing calibration now: both feet's heading -> 0 (world X = forward), mounting tilt captured.
+        """Standing calibration now: both feet's heading -> 0 (world X = forward), mounting tilt captured, and
+        each foot that has stood quiet for at least half of ``calibration_s`` takes its mean raw gyro over that
+        time as its bias.
+
+        Why the bias: walking never holds a foot still for ``bias_settle_s``, so a bias not learned while
+        standing is integrated in every swing (the OpenGo's zero-rate offsets are 1-3 deg/s per axis; at 1.5
+        deg/s each foot's heading wandered by 5-6 deg sd over synthetic 3 s walks). imufusion's own learning
+        (time constant ``bias_time_constant_s``) held 50-70 % of it by the first step of the real recordings,
+        which begin with ~2 s of standing; the quiet window's mean holds all of it.
 
         Returns:
             True when both feet had data (only those that had are calibrated otherwise).
         """
-        for foot in self._feet:
-            foot.calibrate(self.cfg.remove_mount_tilt)
+        for i, foot in enumerate(self._feet):
+            n, since, last = self._quiet_n[i], self._quiet_since_s[i], self._last_t_s[i]
+            quiet_long = since is not None and last is not None and last - since >= 0.5 * self.cfg.calibration_s
+            rest = [v / n for v in self._quiet_gyro_sum[i]] if quiet_long and n > 0 else None
+            foot.calibrate(self.cfg.remove_mount_tilt, rest)
         both = all(foot.initialised for foot in self._feet)
         self._calibrated = self._calibrated or both
         log.info("standing calibration %s", "done" if both else "partial (a foot has no data yet)")
         return both
 
-    def start_at(self, side: Side, quat_wxyz: Sequence[float]) -> None:
-        """One foot's known starting orientation (:meth:`FootOrientationFilter.start_at`)."""
-        self._feet[side.index].start_at(quat_wxyz)
+    def start_at(self, side: Side, quat_wxyz: Sequence[float], bias_dps: Sequence[float] | None = None) -> None:
+        """One foot's known starting orientation and gyro bias (:meth:`FootOrientationFilter.start_at`)."""
+        self._feet[side.index].start_at(quat_wxyz, bias_dps)
 
     def update(self, sample: InsoleSample) -> FootState:
         """Advance the sample's foot; returns its orientation with the sample passed through."""
@@ -447,10 +484,10 @@ class OrientationFilter:
         rate_sq = (gyro[0] - b[0]) ** 2 + (gyro[1] - b[1]) ** 2 + (gyro[2] - b[2]) ** 2
         stance = contact and rate_sq < self.cfg.stance_gyro_dps**2
         foot.update(sample.t_s, acc, gyro, stance)
-        self._track_quiet(sample, contact and rate_sq < self.cfg.calibration_gyro_dps**2)
+        self._track_quiet(sample, contact and rate_sq < self.cfg.calibration_gyro_dps**2, gyro)
         return self._state(sample, foot, contact, stance, valid=True)
 
-    def _track_quiet(self, sample: InsoleSample, quiet: bool) -> None:
+    def _track_quiet(self, sample: InsoleSample, quiet: bool, gyro_dps: list[float]) -> None:
         i = sample.side.index
         self._last_t_s[i] = sample.t_s
         if not quiet:
@@ -458,6 +495,10 @@ class OrientationFilter:
             return
         if self._quiet_since_s[i] is None:
             self._quiet_since_s[i] = sample.t_s
+            self._quiet_gyro_sum[i], self._quiet_n[i] = [0.0, 0.0, 0.0], 0
+        acc = self._quiet_gyro_sum[i]
+        acc[0], acc[1], acc[2] = acc[0] + gyro_dps[0], acc[1] + gyro_dps[1], acc[2] + gyro_dps[2]
+        self._quiet_n[i] += 1
         if self._calibrated or not self.cfg.auto_calibrate:
             return
         quiet_s = []

@@ -358,3 +358,46 @@ def test_start_at_refuses_a_started_filter_and_a_bad_quaternion() -> None:
     filt.start_at([0.0, 0.0, 0.0, 2.0])  # normalised: 180 deg about Z
     filt.update(0.0, [0.0, 0.0, 1.0], np.zeros(3), stance=True)
     assert abs(filt.euler_deg[2]) == pytest.approx(180.0, abs=1e-3)
+
+
+def test_start_at_with_the_learned_bias_keeps_a_walking_foot_from_integrating_it() -> None:
+    """A clip cut mid-walk: a filter that stood still first would hold the gyro bias; walking never holds a
+    foot still long enough to learn it, so without it every unloaded second integrates the bias into yaw."""
+    bias = np.array([0.8, -1.2, 1.5])  # deg/s, IMU foot frame (the OpenGo's zero-rate offsets are 1-3)
+    with_bias, without = FootOrientationFilter(OrientationConfig()), FootOrientationFilter(OrientationConfig())
+    with_bias.start_at([1.0, 0.0, 0.0, 0.0], bias)
+    without.start_at([1.0, 0.0, 0.0, 0.0])
+    assert with_bias.bias_dps == pytest.approx(tuple(bias))
+    for i in range(500):  # 5 s, foot level and still in truth, never "stance" (no heading hold, no learning)
+        for filt in (with_bias, without):
+            filt.update(i / RATE_HZ, [0.0, 0.0, 1.0], bias, stance=False)
+    assert abs(with_bias.euler_deg[2]) < 0.05
+    assert abs(without.euler_deg[2]) == pytest.approx(1.5 * 5.0, abs=0.3)  # z bias x 5 s
+
+
+def test_start_at_refuses_a_bad_bias() -> None:
+    for bad in ([1.0, 2.0], [0.0, math.nan, 0.0], [[1.0, 2.0, 3.0], [1.0, 2.0, 3.0]]):
+        with pytest.raises(ValueError, match="bias"):
+            FootOrientationFilter(OrientationConfig()).start_at([1.0, 0.0, 0.0, 0.0], bad)
+
+
+def test_standing_calibration_takes_the_quiet_mean_gyro_as_the_bias_and_walking_keeps_heading() -> None:
+    """The auto calibration's quiet standing measures each gyro's zero-rate offset; afterwards 3 s of
+    unloaded motion (no heading hold, no bias learning) integrates no yaw from it."""
+    rng = np.random.default_rng(1)
+    offsets = {Side.LEFT: np.array([1.2, -0.8, 2.1]), Side.RIGHT: np.array([-2.4, -3.4, 2.5])}  # the real files'
+    filt = OrientationFilter(OrientationConfig())
+    t = 0.0
+    for _ in range(int(1.2 * RATE_HZ)):  # standing still, both feet loaded: calibrates after calibration_s
+        for side in Side:
+            filt.update(_sample(side, t, np.array([0.0, 0.0, 1.0]), offsets[side] + rng.normal(0, 0.15, 3), 400.0))
+        t += 1.0 / RATE_HZ
+    assert filt.calibrated
+    for side in Side:
+        assert filt.foot(side).bias_dps == pytest.approx(tuple(offsets[side]), abs=0.1)
+    for _ in range(int(3.0 * RATE_HZ)):  # feet in the air, still in truth: only the offset on the gyro
+        for side in Side:
+            filt.update(_sample(side, t, np.array([0.0, 0.0, 1.0]), offsets[side] + rng.normal(0, 0.15, 3), 0.0))
+        t += 1.0 / RATE_HZ
+    for side in Side:
+        assert abs(filt.foot(side).euler_deg[2]) < 0.5  # 7 deg of yaw without the offset removed

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -107,3 +108,103 @@ def test_runtime_frames_start_from_the_true_orientation_of_a_mid_stride_clip(sha
 
     assert median_tilt_error_deg(start=True) < 3.0
     assert median_tilt_error_deg(start=False) > 8.0
+
+
+def test_heading_offset_counts_the_loaded_frames_only() -> None:
+    """A swinging foot's IMU heading parts from its ankle-to-toe heading; only the loaded frames set the turn."""
+    from s2m.dataset import heading_offset_rad
+
+    from edge.skeleton import JOINT_INDEX
+    from edge.window import FOOT_VECTOR_SIZE, IX_FORCE, SL_QUAT
+
+    frames = 40
+    pos = np.zeros((frames, 22, 3))
+    for side in ("Left", "Right"):
+        pos[:, JOINT_INDEX[f"{side}ToeBase"], 0] = 0.15  # both feet point along +X
+    feet = np.zeros((frames, 2, FOOT_VECTOR_SIZE))
+    loaded = np.arange(frames) < 25
+    yaw = np.where(loaded, np.radians(4.0), np.radians(70.0))[:, None].repeat(2, axis=1)
+    feet[:, :, SL_QUAT.start], feet[:, :, SL_QUAT.stop - 1] = np.cos(yaw / 2), np.sin(yaw / 2)
+    feet[:, :, IX_FORCE] = np.where(loaded, 600.0, 0.0)[:, None]
+    assert math.degrees(heading_offset_rad(pos, feet)) == pytest.approx(4.0, abs=1e-6)
+    feet[:, :, IX_FORCE] = 0.0  # never loaded: every frame counts
+    assert math.degrees(heading_offset_rad(pos, feet)) == pytest.approx(math.degrees(math.atan2(
+        25 * math.sin(math.radians(4)) + 15 * math.sin(math.radians(70)),
+        25 * math.cos(math.radians(4)) + 15 * math.cos(math.radians(70)))), abs=1e-6)
+
+
+def test_align_take_keeps_the_mocap_frame_when_the_ahrs_started_from_the_truth(shared_dir: Path, tmp_path: Path) -> None:
+    """The AHRS starts from the true orientation, so its world is the mocap's: the joints are the mocap's, not
+    turned, and the loaded feet's runtime headings agree with the mocap's (a turn by the old all-frames offset
+    was up to several degrees off it)."""
+    from s2m.dataset import _MOCAP_TO_WORLD, align_take, heading_offset_rad, runtime_frames
+    from s2m.mocap import load_clip, read_manifest
+    from s2m.synth import SynthConfig, synthesize, write_recording
+
+    from edge.config import EdgeConfig
+
+    mocap = shared_dir / "data" / "mocap"
+    rel = next((r for r in read_manifest(mocap) if r.endswith("walking_extra__walking_36.bvh")), None)
+    if rel is None:
+        pytest.skip("shared mocap lacks train__walking_extra__walking_36")
+    clip = load_clip(mocap / rel, read_manifest(mocap)[rel])
+    rec = synthesize(clip, SynthConfig(seed=3))
+    export = tmp_path / "walk.txt"
+    write_recording(rec, export, seed=3)
+    t_s, feet, stale = runtime_frames(export, EdgeConfig(), rec.imu_quat_wxyz, rec.rate_hz)
+    take = align_take(clip, t_s, feet, stale, ahrs_from_truth=True)
+    assert take is not None
+    both = ~stale.any(axis=1)
+    first, last = int(np.argmax(both)), len(both) - int(np.argmax(both[::-1]))
+    src_t = np.arange(clip.num_frames) / clip.fps
+    t_clip = np.clip(t_s[first:last], 0.0, src_t[-1])
+    flat = clip.positions_m.reshape(clip.num_frames, -1)
+    pos = np.stack([np.interp(t_clip, src_t, flat[:, k]) for k in range(flat.shape[1])], axis=1)
+    pos = pos.reshape(-1, 22, 3)[:, :, _MOCAP_TO_WORLD]
+    np.testing.assert_allclose(take.joints, pos - pos[:, :1], atol=1e-5)
+    assert abs(math.degrees(heading_offset_rad(pos, feet[first:last]))) < 2.0
+    turned = align_take(clip, t_s, feet, stale)  # the gravity-start path turns by the loaded-frames offset
+    assert turned is not None and not np.allclose(turned.joints, take.joints, atol=1e-5)
+
+
+def test_runtime_frames_start_with_the_learned_gyro_bias(shared_dir: Path, tmp_path: Path) -> None:
+    """Started with the bias a standing filter would hold, a mid-walk clip's loaded feet keep their heading;
+    started without it (synth_v9), each swing integrated the synthetic 1.5 deg/s per-axis bias."""
+    from s2m.dataset import _MOCAP_TO_WORLD, runtime_frames
+    from s2m.mocap import load_clip, read_manifest
+    from s2m.synth import SynthConfig, synthesize, write_recording
+
+    from edge.config import EdgeConfig
+    from edge.model_frame import foot_heading_rad
+    from edge.skeleton import JOINT_INDEX
+    from edge.window import IX_FORCE, SL_QUAT
+
+    mocap = shared_dir / "data" / "mocap"
+    rel = next((r for r in read_manifest(mocap) if r.endswith("walking_extra__walking_36.bvh")), None)
+    if rel is None:
+        pytest.skip("shared mocap lacks train__walking_extra__walking_36")
+    clip = load_clip(mocap / rel, read_manifest(mocap)[rel])
+    rec = synthesize(clip, SynthConfig(seed=3))
+    assert rec.gyro_bias_dps.shape == rec.gyro_dps.shape and np.abs(rec.gyro_bias_dps).max() > 0.1
+    export = tmp_path / "walk.txt"
+    write_recording(rec, export, seed=3)
+    src_t = np.arange(clip.num_frames) / clip.fps
+
+    def heading_drift_deg(bias: bool) -> float:
+        """Summed over the feet: |change of a loaded foot's median heading error (runtime - mocap) from the
+        clip's first third to its last| (medians: at heel strike and push-off the two headings part)."""
+        args = (rec.imu_quat_wxyz, rec.rate_hz) + ((rec.gyro_bias_dps,) if bias else ())
+        t_s, feet, stale = runtime_frames(export, EdgeConfig(), *args)
+        pos = np.stack([np.interp(np.clip(t_s, 0, src_t[-1]), src_t, clip.positions_m[:, j, k])
+                        for j in range(22) for k in range(3)], axis=1).reshape(-1, 22, 3)[:, :, _MOCAP_TO_WORLD]  # fmt: skip
+        drift, third = 0.0, len(t_s) // 3
+        for f, side in enumerate(("Left", "Right")):
+            v = pos[:, JOINT_INDEX[f"{side}ToeBase"], :2] - pos[:, JOINT_INDEX[f"{side}Foot"], :2]
+            err = np.degrees(np.angle(np.exp(1j * (foot_heading_rad(feet[:, f, SL_QUAT]) - np.arctan2(v[:, 1], v[:, 0])))))
+            loaded = (feet[:, f, IX_FORCE] > 30.0) & ~stale[:, f]
+            early, late = err[:third][loaded[:third]], err[-third:][loaded[-third:]]
+            drift += abs(float(np.median(late) - np.median(early)))
+        return drift
+
+    with_bias, without = heading_drift_deg(True), heading_drift_deg(False)
+    assert with_bias < 0.6 * without, (with_bias, without)

@@ -64,7 +64,7 @@ def test_a_real_mocap_run_is_measured_stride_by_stride(shared_dir: Path, tmp_pat
     for contact_zv in (True, False):
         base = EdgeConfig()
         cfg = dataclasses.replace(base, odometry=dataclasses.replace(base.odometry, contact_zv=contact_zv))
-        take = align_take(clip, *runtime_frames(export, cfg, rec.imu_quat_wxyz, rec.rate_hz))
+        take = align_take(clip, *runtime_frames(export, cfg, rec.imu_quat_wxyz, rec.rate_hz, rec.gyro_bias_dps), ahrs_from_truth=True)
         assert take is not None
         strides, _ = take_strides(take.foot_track, imu_points(take.joints, take.root_disp, cfg.odometry.imu_ankle_to_toe))
         a = np.array(strides)

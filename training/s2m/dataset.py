@@ -17,9 +17,12 @@ Frames: mocap is Y-up with +Z forward and X left; the runtime world is Z up, X f
 (x, y, z)_world = (z, x, y)_mocap. Each foot's AHRS starts from that foot's true orientation at its first sample
 (a clip is cut from a longer take, often mid-stride: a filter running on the Pi since the wearer stood up would
 hold it; started from the first sample's gravity it is 12-30 deg off for the whole of a 3 s walk) and then runs
-as on the Pi; its heading drifts from the truth as the Pi's does, or is reset by standing calibration. The joints
-are turned about Z by the circular mean offset between the runtime foot headings and the mocap foot headings,
-so poses and world accelerations share one frame.
+as on the Pi; its heading drifts from the truth as the Pi's does, or is reset by standing calibration. So the
+runtime's world frame is the mocap's and the joints are not turned: the poses, the root and the feet's
+odometry share the frame the Pi would report in, and the AHRS's heading drift counts as the error it is.
+(Until synth_v10 the joints were turned by the mean offset between the runtime and mocap foot headings over
+every frame; swing frames, where the two headings part, scattered it by 2.1 deg sd per held-out walk.) Real
+recordings whose AHRS starts from gravity (s2m-underpressure) are turned by that offset over the loaded frames.
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ from edge.rotations import matrix_from_quat, quat_from_matrix
 from edge.run import Pipeline
 from edge.samples import InsoleSample, Side
 from edge.skeleton import JOINT_INDEX
-from edge.window import SL_ODOMETRY, SL_QUAT
+from edge.window import IX_FORCE, SL_ODOMETRY, SL_QUAT
 from s2m.augment import mirror
 from s2m.data import DEFAULT_DATASET_DIR
 from s2m.mocap import DEFAULT_MOCAP_DIR, ManifestEntry, load_clip, read_manifest, sliding_feet_reason
@@ -105,7 +108,8 @@ def _rotate_z(v: np.ndarray, angle: float) -> np.ndarray:
 
 
 def runtime_frames(
-    export: Path, cfg: EdgeConfig, imu_quat_wxyz: np.ndarray | None = None, rate_hz: float = 100.0
+    export: Path, cfg: EdgeConfig, imu_quat_wxyz: np.ndarray | None = None, rate_hz: float = 100.0,
+    gyro_bias_dps: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Run one export through the runtime: tick times (F,), feet vectors (F, 2, 30), stale (F, 2).
 
@@ -114,44 +118,78 @@ def runtime_frames(
             time 0 (:attr:`s2m.synth.SynthRecording.imu_quat_wxyz`); each foot's AHRS then starts from it at
             its first sample (:meth:`edge.orientation.FootOrientationFilter.start_at`), as a filter that has
             run since the wearer stood would. None: the AHRS starts from the first sample's gravity.
+        gyro_bias_dps: (2, T, 3) each gyro's true bias, deg/s, runtime IMU axes
+            (:attr:`s2m.synth.SynthRecording.gyro_bias_dps`); with ``imu_quat_wxyz``, each AHRS also starts
+            with its bias at the first sample, as that filter would have learned it while the wearer stood.
     """
     rec = read_moticon_export(export)
     if rec.warnings:
         raise ValueError(f"{export}: the runtime reader warned: {rec.warnings[0]}")
     samples = rec.samples()
-    start = None if imu_quat_wxyz is None else start_quats(samples, imu_quat_wxyz, rate_hz)
+    start = None if imu_quat_wxyz is None else start_states(samples, imu_quat_wxyz, rate_hz, gyro_bias_dps)
     return pipeline_frames(samples, cfg, start)
 
 
-def start_quats(samples: list[InsoleSample], imu_quat_wxyz: np.ndarray, rate_hz: float) -> dict[Side, np.ndarray]:
-    """Each foot's true orientation at its first sample, IMU -> runtime world (Z up), (4,) w x y z."""
+def start_states(samples: list[InsoleSample], imu_quat_wxyz: np.ndarray, rate_hz: float,
+                 gyro_bias_dps: np.ndarray | None = None) -> dict[Side, tuple[np.ndarray, np.ndarray | None]]:  # fmt: skip
+    """Each foot's true state at its first sample: orientation, IMU -> runtime world (Z up), (4,) w x y z, and
+    gyro bias (3,) deg/s in the runtime IMU axes (None without ``gyro_bias_dps``)."""
     to_world = np.eye(3)[_MOCAP_TO_WORLD]  # rows pick mocap (z, x, y): runtime = P @ mocap
-    out: dict[Side, np.ndarray] = {}
+    out: dict[Side, tuple[np.ndarray, np.ndarray | None]] = {}
     for sample in samples:
         if sample.side in out:
             continue
         track = imu_quat_wxyz[sample.side.index]
         i = int(np.clip(round(sample.t_s * rate_hz), 0, len(track) - 1))
-        out[sample.side] = quat_from_matrix(to_world @ matrix_from_quat(track[i]))
+        bias = None if gyro_bias_dps is None else gyro_bias_dps[sample.side.index, i]
+        out[sample.side] = (quat_from_matrix(to_world @ matrix_from_quat(track[i])), bias)
     return out
 
 
 def pipeline_frames(
-    samples: list[InsoleSample], cfg: EdgeConfig, start: dict[Side, np.ndarray] | None = None
+    samples: list[InsoleSample], cfg: EdgeConfig, start: dict[Side, tuple[np.ndarray, np.ndarray | None]] | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Samples through a fresh :class:`edge.run.Pipeline`: tick times (F,) s, feet (F, 2, 30), stale (F, 2).
 
-    ``start`` gives feet their known starting orientation (:func:`start_quats`)."""
+    ``start`` gives feet their known starting orientation and gyro bias (:func:`start_states`)."""
     pipeline = Pipeline(cfg)
-    for side, quat in (start or {}).items():
-        pipeline.orientation.start_at(side, quat)
+    for side, (quat, bias) in (start or {}).items():
+        pipeline.orientation.start_at(side, quat, bias)
     frames = pipeline.process(samples)
     t = np.array([f.t_s for f in frames])
     return t, np.stack([f.feet for f in frames]), np.stack([f.stale for f in frames])
 
 
-def align_take(clip: MotionClip, t_s: np.ndarray, feet: np.ndarray, stale: np.ndarray) -> TakeArrays | None:
-    """Mocap joints at the runtime's tick times, in the runtime's world frame (see module doc)."""
+def heading_offset_rad(pos: np.ndarray, feet: np.ndarray, loaded_n: float | None = None) -> float:
+    """Circular mean of (runtime foot heading - mocap foot heading) over both feet's loaded frames, rad.
+
+    Args:
+        pos: (F, 22, 3) mocap joints, m, runtime axes. feet: (F, 2, C) the runtime's feet vectors (edge.window).
+        loaded_n: force, N, above which a foot's heading counts; None: the runtime's contact threshold.
+    Why loaded frames only: a swinging foot pitches steeply, where the IMU's heading and the ankle-to-toe
+    heading part (measured on the held-out walks: over every frame the offset scattered 2.1 deg sd per take, over
+    the loaded frames it agreed with the feet's odometry). All frames when no foot is ever loaded.
+    """
+    d = []
+    for foot, (ankle, toe) in enumerate((("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToeBase"))):
+        mocap_heading = _heading(pos[:, JOINT_INDEX[toe], :2] - pos[:, JOINT_INDEX[ankle], :2])
+        d.append(foot_heading_rad(feet[:, foot, SL_QUAT]) - mocap_heading)
+    offsets = np.stack(d, axis=1)  # (F, 2)
+    limit = EdgeConfig().orientation.contact_force_n if loaded_n is None else loaded_n
+    loaded = feet[:, :, IX_FORCE] > limit
+    picked = offsets[loaded] if loaded.any() else offsets.ravel()
+    return float(np.arctan2(np.sin(picked).mean(), np.cos(picked).mean()))
+
+
+def align_take(clip: MotionClip, t_s: np.ndarray, feet: np.ndarray, stale: np.ndarray,
+               ahrs_from_truth: bool = False) -> TakeArrays | None:  # fmt: skip
+    """Mocap joints at the runtime's tick times, in the runtime's world frame (see module doc).
+
+    ``ahrs_from_truth``: each foot's AHRS started from its true orientation (:func:`start_states`), so its world
+    frame is the mocap's and the joints are not turned (a turn would hide part of the AHRS's later heading drift
+    and add an error of its own). False (recordings whose AHRS started from gravity, yaw unknown): the joints
+    are turned by the circular mean offset between the runtime and mocap foot headings over the loaded frames.
+    """
     both = ~stale.any(axis=1)
     if both.sum() < 10:
         return None
@@ -162,14 +200,8 @@ def align_take(clip: MotionClip, t_s: np.ndarray, feet: np.ndarray, stale: np.nd
     flat = clip.positions_m.reshape(clip.num_frames, -1)
     pos = np.stack([np.interp(t_clip, src_t, flat[:, k]) for k in range(flat.shape[1])], axis=1)
     pos = pos.reshape(-1, 22, 3)[:, :, _MOCAP_TO_WORLD].astype(np.float64)
-    offsets = []
-    for foot, (ankle, toe) in enumerate((("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToeBase"))):
-        mocap_heading = _heading(pos[:, JOINT_INDEX[toe], :2] - pos[:, JOINT_INDEX[ankle], :2])
-        runtime_heading = foot_heading_rad(feet[:, foot, SL_QUAT])
-        offsets.append(runtime_heading - mocap_heading)
-    d = np.concatenate(offsets)
-    offset = float(np.arctan2(np.sin(d).mean(), np.cos(d).mean()))
-    pos = _rotate_z(pos, offset)
+    if not ahrs_from_truth:
+        pos = _rotate_z(pos, heading_offset_rad(pos, feet))
     root = pos[:, 0, :]
     disp = np.zeros_like(root)
     disp[1:] = np.diff(root, axis=0)
@@ -200,8 +232,8 @@ def build_take(spec: TakeSpec) -> TakeArrays | str:
     with tempfile.TemporaryDirectory() as tmp:
         export = Path(tmp) / f"{clip.name}.txt"
         write_recording(rec, export, seed=spec.seed)
-        t_s, feet, stale = runtime_frames(export, EdgeConfig(), rec.imu_quat_wxyz, rec.rate_hz)
-    take = align_take(clip, t_s, feet, stale)
+        t_s, feet, stale = runtime_frames(export, EdgeConfig(), rec.imu_quat_wxyz, rec.rate_hz, rec.gyro_bias_dps)
+    take = align_take(clip, t_s, feet, stale, ahrs_from_truth=True)
     if take is None:
         return f"{clip.name}: fewer than 10 frames with both insoles"
     take.mass_kg = spec.mass_kg

@@ -46,7 +46,7 @@ def reconstruct_clip(bvh: Path, recon: TakeReconstructor, seed: int = 0) -> dict
         if defect is not None:  # evaluated all the same (the user asked for this clip), but said so
             log.warning("%s: %s; s2m-dataset leaves such takes out", bvh, defect)
         write_recording(rec, export, seed=seed)
-        take = align_take(clip, *runtime_frames(export, EdgeConfig(), rec.imu_quat_wxyz, rec.rate_hz))
+        take = align_take(clip, *runtime_frames(export, EdgeConfig(), rec.imu_quat_wxyz, rec.rate_hz, rec.gyro_bias_dps), ahrs_from_truth=True)
     if take is None:
         raise RecordingError(f"{bvh}: fewer than 10 frames with both insoles after the runtime pipeline")
     r = recon.reconstruct([take.insole], [take.foot_heading], [take.foot_track])[0]

@@ -118,6 +118,8 @@ class SynthRecording:
         ideal_force_n: (2, T) noise-free per-foot force before quantisation, N.
         imu_quat_wxyz: (2, T, 4) true orientation of each IMU, (w, x, y, z), from the runtime's IMU axes
             (:func:`edge.samples.foot_frame_imu` of the export) to the mocap world (Y up).
+        gyro_bias_dps: (2, T, 3) each gyro's true bias (constant + drift), deg/s, in those runtime IMU axes: what
+            a filter that has stood still long enough holds as its bias (s2m.dataset starts the AHRS with it).
         speed_m_s: mean horizontal speed of the hips, m/s.
     """
 
@@ -138,6 +140,7 @@ class SynthRecording:
     ideal_force_n: np.ndarray
     imu_quat_wxyz: np.ndarray
     speed_m_s: float
+    gyro_bias_dps: np.ndarray
 
     def channels(self) -> np.ndarray:
         """(2, T, 25) per-foot channels in Step2Motion order (16 pressure, 3 acc, 3 gyro, force, 2 CoP)."""
@@ -251,6 +254,7 @@ def synthesize(clip: MotionClip, cfg: SynthConfig) -> SynthRecording:
     force = np.round(np.einsum("ktc,c->kt", pressure, layout.areas_cm2))
     cop = cop_norm(pressure, layout, force, cfg.cop_min_force_n)
     acc, gyro, imu_quat = np.zeros((2, n, 3)), np.zeros((2, n, 3)), np.zeros((2, n, 4))
+    gyro_bias = np.zeros((2, n, 3))
     bw = cfg.mass_kg * GRAVITY_M_S2
     for k, foot in enumerate(body.feet):
         acc_f, gyro_f = ideal_imu(foot, layout, cfg.rate_hz, cfg.imu)
@@ -272,7 +276,7 @@ def synthesize(clip: MotionClip, cfg: SynthConfig) -> SynthRecording:
                 n, touch, v_land, foot.rotation, cfg.rate_hz, cfg.imu, mocap_cutoff_hz=cfg.foot_cutoff_hz
             )
             acc_f, gyro_f = acc_f + d_acc, gyro_f + d_gyro
-        acc[k], gyro[k], mount = sensor_imu(foot.side, acc_f, gyro_f, cfg.rate_hz, cfg.imu, rng)
+        acc[k], gyro[k], mount, gyro_bias[k] = sensor_imu(foot.side, acc_f, gyro_f, cfg.rate_hz, cfg.imu, rng)
         imu_quat[k] = quat_from_matrix(foot.rotation @ mount)
     if rng is not None:
         present, row_kept = _row_masks(n, cfg, rng)
@@ -287,7 +291,7 @@ def synthesize(clip: MotionClip, cfg: SynthConfig) -> SynthRecording:
         name=clip.name, category=clip.category, size=size, mass_kg=cfg.mass_kg, rate_hz=cfg.rate_hz,
         t_s=body.t_s, pressure_ncm2=pressure, acc_g=acc, gyro_dps=gyro, force_n=force, cop=cop,
         present=present, row_kept=row_kept, step_codes=step_events(force, cfg.step_force_n, cfg.rate_hz),
-        ideal_force_n=load.force_n, imu_quat_wxyz=imu_quat, speed_m_s=speed,
+        ideal_force_n=load.force_n, imu_quat_wxyz=imu_quat, speed_m_s=speed, gyro_bias_dps=gyro_bias,
     )  # fmt: skip
 
 

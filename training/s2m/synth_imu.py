@@ -200,7 +200,7 @@ def sensor_imu(
     rate_hz: float,
     params: ImuParams,
     rng: np.random.Generator | None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Foot-frame IMU -> what the insole exports (its own axes, noisy, quantised).
 
     Args:
@@ -209,20 +209,22 @@ def sensor_imu(
     Returns:
         acc_g (T, 3) in g and gyro_dps (T, 3) in deg/s, insole axes, quantised;
         mount (3, 3) the foot-from-sensor rotation drawn (the runtime's IMU axes, before the left foot's
-        export mirroring, are ``foot @ mount``).
+        export mirroring, are ``foot @ mount``);
+        gyro_bias_dps (T, 3) the gyro's bias (constant + drift) in those runtime IMU axes, deg/s (zeros when
+        ideal).
     """
     n = acc_foot_g.shape[0]
     if rng is None:
         mount = mounting_rotation(params.tilt_deg, 0.0)
         acc, gyro = acc_foot_g @ mount, gyro_foot_dps @ mount
+        gyro_bias = np.zeros((n, 3))
     else:
         mount = mounting_rotation(
             params.tilt_deg + rng.normal(0, params.spread_deg), rng.normal(0, params.spread_deg)
         )
         acc = acc_foot_g @ mount + _bias(n, rate_hz, params.acc_bias_g, params.acc_drift_g_rt_s, rng)
-        gyro = gyro_foot_dps @ mount + _bias(
-            n, rate_hz, params.gyro_bias_dps, params.gyro_drift_dps_rt_s, rng
-        )
+        gyro_bias = _bias(n, rate_hz, params.gyro_bias_dps, params.gyro_drift_dps_rt_s, rng)
+        gyro = gyro_foot_dps @ mount + gyro_bias
         acc = acc + rng.normal(0.0, params.acc_noise_g, (n, 3))
         gyro = gyro + rng.normal(0.0, params.gyro_noise_dps, (n, 3))
     acc = np.clip(acc, -ACC_LIMIT_G, ACC_LIMIT_G - ACC_STEP_G)
@@ -230,4 +232,4 @@ def sensor_imu(
     acc_s, gyro_s = sensor_frame_imu(side, acc, gyro)
     acc_q = np.round(acc_s.astype(np.float64) / ACC_STEP_G) * ACC_STEP_G
     gyro_q = np.round(gyro_s.astype(np.float64) / GYRO_STEP_DPS) * GYRO_STEP_DPS
-    return acc_q + 0.0, gyro_q + 0.0, mount
+    return acc_q + 0.0, gyro_q + 0.0, mount, gyro_bias
