@@ -330,13 +330,15 @@ def test_decimation_to_100hz_is_the_exact_mean_over_each_period() -> None:
 
 
 def test_moticon_walks_both_feet_travel_the_same_distance(moticon_exports: list[Path]) -> None:
-    """Real OpenGo walks through the runtime pipeline: both feet's odometry agree within 10 % on the distance
-    (measured 0.3-5.8 %), with most strides trusted and stride lengths of a walk (0.8-2.0 m)."""
+    """Real OpenGo walks through the runtime pipeline: both feet's odometry agree within 3 % on the distance
+    (measured 0.5-1.8 % since the standing calibration sets each gyro's bias; 0.3-5.8 % before, when the
+    right foot's 2.5 deg/s yaw offset was half learned by the first step), with most strides trusted and
+    stride lengths of a walk (0.8-2.0 m)."""
     from edge.odometry_report import moticon_walk
 
     for path in moticon_exports:
         w = moticon_walk(path)
-        assert abs(w["left_right_distance_diff_pct"]) < 10.0, (path.name, w)
+        assert abs(w["left_right_distance_diff_pct"]) < 3.0, (path.name, w)
         for side in ("left", "right"):
             assert w[f"{side}_strides"] >= 5, (path.name, w)
             assert 0.8 < w[f"{side}_stride_m"] < 2.0, (path.name, w)

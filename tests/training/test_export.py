@@ -19,7 +19,7 @@ from edge import model as edge_model
 from edge.errors import ModelArtifactError
 from edge.model import MANIFEST_FORMAT_VERSION, PoseModel, load_manifest, sha256_of
 from edge.skeleton import JOINT_NAMES
-from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir, write_tiny_checkpoints
+from tests.edge.test_model import TINY_RUN, TINY_WINDOW, model_copy, tiny_model_dir, write_tiny_checkpoints
 
 
 def _torch_models(model_dir: Path) -> tuple[s2m_model.S2MDenoiser, torch.nn.Module, NormStats]:
@@ -177,3 +177,44 @@ def test_norm_stats_use_the_runtime_normalisation(tiny_model_dir: Path) -> None:
 @pytest.mark.parametrize("steps", [1, 2, 3, 4, 10, 200])
 def test_ddim_timesteps_runtime_equals_training(steps: int) -> None:
     assert edge_model.ddim_timesteps(200, steps) == s2m_model.ddim_timesteps(200, steps)
+
+
+def test_recover_returns_the_exported_weights_and_resumes(tmp_path: Path) -> None:
+    """s2m-recover: the float graphs give back every trained weight exactly; the checkpoints load for
+    --resume (model_args, step, normalisation from the manifest). The weights are perturbed first, as training
+    leaves them: an untrained model's equal tensors (zero biases) export to a different graph."""
+    from s2m.export import export
+    from s2m.recover import main as recover_main
+
+    write_tiny_checkpoints(tmp_path / "ckpt")
+    g = torch.Generator().manual_seed(0)
+    for stage in ("pose", "disp"):
+        path = tmp_path / "ckpt" / f"{stage}_best.pt"
+        ck = load_checkpoint(path)
+        ck["model"] = {k: v + 0.01 * torch.randn(v.shape, generator=g) if v.is_floating_point() else v
+                       for k, v in ck["model"].items()}  # fmt: skip
+        save_checkpoint(path, ck)
+    export(tmp_path / "ckpt", tmp_path / "model", TINY_RUN, int8=False, parity_windows=1)
+    assert recover_main([str(tmp_path / "model"), "--out", str(tmp_path / "run")]) == 0
+    ck = find_checkpoints(tmp_path / "ckpt")
+    for stage, original in (("pose", ck.pose), ("disp", ck.disp)):
+        got = load_checkpoint(tmp_path / "run" / f"{stage}.pt")
+        assert got["model_args"] == original["model_args"] and got["step"] == original["step"]
+        params = {k for k, _ in (s2m_model.S2MDenoiser(s2m_model.PoseConfig(**original["model_args"])) if stage == "pose"
+                  else s2m_model.build_disp_model(s2m_model.DispConfig(**original["model_args"]))).named_parameters()}
+        for k in params:
+            torch.testing.assert_close(got["model"][k], original["model"][k], rtol=0, atol=1e-6, msg=f"{stage}.{k}")
+        for k, v in original["norm_stats"].items():
+            torch.testing.assert_close(got["norm_stats"][k], v.float(), rtol=1e-6, atol=1e-6)
+        assert got["optimizer"]["param_groups"] and not got["optimizer"]["state"]  # fresh Adam moments
+
+
+def test_recover_refuses_another_architecture(model_copy: Path, tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    from s2m.recover import main as recover_main
+
+    raw = json.loads((model_copy / "manifest.json").read_text(encoding="utf-8"))
+    raw["pose_model"]["d_ff"] *= 2
+    (model_copy / "manifest.json").write_text(json.dumps(raw), encoding="utf-8")
+    assert recover_main([str(model_copy), "--out", str(tmp_path / "run")]) == 2
+    assert "architecture" in capsys.readouterr().err
