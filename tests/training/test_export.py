@@ -19,7 +19,7 @@ from edge import model as edge_model
 from edge.errors import ModelArtifactError
 from edge.model import MANIFEST_FORMAT_VERSION, PoseModel, load_manifest, sha256_of
 from edge.skeleton import JOINT_NAMES
-from tests.edge.test_model import TINY_RUN, TINY_WINDOW, model_copy, tiny_model_dir, write_tiny_checkpoints
+from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir, write_tiny_checkpoints
 
 
 def _torch_models(model_dir: Path) -> tuple[s2m_model.S2MDenoiser, torch.nn.Module, NormStats]:
@@ -209,10 +209,14 @@ def test_recover_returns_the_exported_weights_and_resumes(tmp_path: Path) -> Non
         assert got["optimizer"]["param_groups"] and not got["optimizer"]["state"]  # fresh Adam moments
 
 
-def test_recover_refuses_another_architecture(model_copy: Path, tmp_path: Path,
+def test_recover_refuses_another_architecture(tiny_model_dir: Path, tmp_path: Path,
                                               capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    import shutil
+
     from s2m.recover import main as recover_main
 
+    model_copy = tmp_path / "model"
+    shutil.copytree(tiny_model_dir, model_copy)
     raw = json.loads((model_copy / "manifest.json").read_text(encoding="utf-8"))
     raw["pose_model"]["d_ff"] *= 2
     (model_copy / "manifest.json").write_text(json.dumps(raw), encoding="utf-8")
