@@ -133,15 +133,10 @@ def test_heading_offset_counts_the_loaded_frames_only() -> None:
         25 * math.cos(math.radians(4)) + 15 * math.cos(math.radians(70)))), abs=1e-6)
 
 
-def test_align_take_keeps_the_mocap_frame_when_the_ahrs_started_from_the_truth(shared_dir: Path, tmp_path: Path) -> None:
-    """The AHRS starts from the true orientation, so its world is the mocap's: the joints are the mocap's, not
-    turned, and the loaded feet's runtime headings agree with the mocap's (a turn by the old all-frames offset
-    was up to several degrees off it)."""
-    from s2m.dataset import _MOCAP_TO_WORLD, align_take, heading_offset_rad, runtime_frames
+def _synthetic_walk_36(shared_dir: Path, tmp_path: Path) -> tuple:
+    """(clip, SynthRecording, export path) of the shared CMU walk walking_36, synthesised with seed 3."""
     from s2m.mocap import load_clip, read_manifest
     from s2m.synth import SynthConfig, synthesize, write_recording
-
-    from edge.config import EdgeConfig
 
     mocap = shared_dir / "data" / "mocap"
     rel = next((r for r in read_manifest(mocap) if r.endswith("walking_extra__walking_36.bvh")), None)
@@ -151,6 +146,18 @@ def test_align_take_keeps_the_mocap_frame_when_the_ahrs_started_from_the_truth(s
     rec = synthesize(clip, SynthConfig(seed=3))
     export = tmp_path / "walk.txt"
     write_recording(rec, export, seed=3)
+    return clip, rec, export
+
+
+def test_align_take_keeps_the_mocap_frame_when_the_ahrs_started_from_the_truth(shared_dir: Path, tmp_path: Path) -> None:
+    """The AHRS starts from the true orientation, so its world is the mocap's: the joints are the mocap's, not
+    turned, and the loaded feet's runtime headings agree with the mocap's (a turn by the old all-frames offset
+    was up to several degrees off it)."""
+    from s2m.dataset import _MOCAP_TO_WORLD, align_take, heading_offset_rad, runtime_frames
+
+    from edge.config import EdgeConfig
+
+    clip, rec, export = _synthetic_walk_36(shared_dir, tmp_path)
     t_s, feet, stale = runtime_frames(export, EdgeConfig(), rec.imu_quat_wxyz, rec.rate_hz)
     take = align_take(clip, t_s, feet, stale, ahrs_from_truth=True)
     assert take is not None
@@ -171,23 +178,14 @@ def test_runtime_frames_start_with_the_learned_gyro_bias(shared_dir: Path, tmp_p
     """Started with the bias a standing filter would hold, a mid-walk clip's loaded feet keep their heading;
     started without it (synth_v9), each swing integrated the synthetic 1.5 deg/s per-axis bias."""
     from s2m.dataset import _MOCAP_TO_WORLD, runtime_frames
-    from s2m.mocap import load_clip, read_manifest
-    from s2m.synth import SynthConfig, synthesize, write_recording
 
     from edge.config import EdgeConfig
     from edge.model_frame import foot_heading_rad
     from edge.skeleton import JOINT_INDEX
     from edge.window import IX_FORCE, SL_QUAT
 
-    mocap = shared_dir / "data" / "mocap"
-    rel = next((r for r in read_manifest(mocap) if r.endswith("walking_extra__walking_36.bvh")), None)
-    if rel is None:
-        pytest.skip("shared mocap lacks train__walking_extra__walking_36")
-    clip = load_clip(mocap / rel, read_manifest(mocap)[rel])
-    rec = synthesize(clip, SynthConfig(seed=3))
+    clip, rec, export = _synthetic_walk_36(shared_dir, tmp_path)
     assert rec.gyro_bias_dps.shape == rec.gyro_dps.shape and np.abs(rec.gyro_bias_dps).max() > 0.1
-    export = tmp_path / "walk.txt"
-    write_recording(rec, export, seed=3)
     src_t = np.arange(clip.num_frames) / clip.fps
 
     def heading_drift_deg(bias: bool) -> float:
