@@ -17,11 +17,15 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
   landing after an over-long swing or a gap) or its odometry epoch changed (an untrusted stance the 30 Hz
   frames stepped over), such that c_f = c then: an untrusted foot moves nothing. Between its stances c_f is
   held.
-- c follows the mean of the anchored feet's c_f: ``c += (mean_f c_f - c) * min(1, dt / tau)``, ``tau =
+- c follows the mean of the measured feet's c_f: ``c += (mean_f c_f - c) * min(1, dt / tau)``, ``tau =
   fusion_tau_s``. Averaging the two feet's held estimates, rather than following whichever foot stands, keeps
   the small constant difference between their anchors from pulling the root sideways at every step (it did:
-  the real walks' root path was 50 % longer than its start-to-end distance). The regressor fills the swing
-  phases and anything without a stance foot (running flight, jumps).
+  the real walks' root path was 50 % longer than its start-to-end distance). A foot counts once a trusted stance
+  has measured it since its anchor: one that is only anchored holds the c of its anchoring, which says nothing
+  of the regressor's error since, and would halve the first foot's correction until its own next stance (at a
+  start, and after every re-anchoring: on the 1 s held-out runs drift 9.3 -> 8.8 %, the walks unchanged).
+  With no foot measured c holds. The regressor fills the swing phases and anything without a stance foot
+  (running flight, jumps).
 
 The correction only moves the root trajectory (every joint with it); the root-relative pose is the model's.
 Fusion-shaped (STYLE R9): ``RootFusion(cfg, rate_hz)``, ``update(root_m, joints_rel_m, feet) -> root_m``,
@@ -56,6 +60,7 @@ class RootFusion:
         self._anchor: list[np.ndarray | None] = [None, None]  # per foot b_f, m
         self._foot_c = [np.zeros(2), np.zeros(2)]  # per foot c_f, m (held between its stances)
         self._epoch = [-1, -1]  # per foot: the odometry epoch its anchor belongs to
+        self._measured = [False, False]  # per foot: a trusted stance has measured c_f since its anchor
 
     @property
     def correction_m(self) -> np.ndarray:
@@ -84,10 +89,12 @@ class RootFusion:
                     self._epoch[f] = epoch
                     self._anchor[f] = offset - self._c
                     self._foot_c[f] = self._c.copy()
+                    self._measured[f] = False
                 else:
                     self._foot_c[f] = offset - anchor
-            anchored = [c for c, b in zip(self._foot_c, self._anchor, strict=True) if b is not None]
-            if anchored:
-                self._c += (np.mean(anchored, axis=0) - self._c) * self.gain
+                    self._measured[f] = True
+            measured = [c for c, m in zip(self._foot_c, self._measured, strict=True) if m]
+            if measured:
+                self._c += (np.mean(measured, axis=0) - self._c) * self.gain
         fused[:2] += self._c
         return fused

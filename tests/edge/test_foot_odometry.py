@@ -270,6 +270,22 @@ def test_fusion_without_trusted_stance_is_the_regressor() -> None:
         np.testing.assert_allclose(fusion.update(regressor, joints, feet), regressor, atol=1e-9)
 
 
+def test_fusion_follows_the_one_measured_foot_fully_while_the_other_is_only_anchored() -> None:
+    """A foot that is only anchored holds the correction of its anchoring, which says nothing of the
+    regressor's error since: it must not halve what the measured foot corrects (a start mid-walk, a re-anchor)."""
+    fusion = RootFusion(CFG, 30.0)
+    corrections = []
+    for k, (root, joints, feet) in enumerate(_gait(60)):
+        if k >= 12:
+            feet[1, IX_TRACK_TRUSTED] = 0.0  # the right foot re-anchors at every stance from 0.4 s on
+        fusion.update(root + [0.1 * k / 30.0, 0.0, 0.0], joints, feet)  # the regressor drifts 10 cm/s forward
+        corrections.append(fusion.correction_m[0])
+    # the left foot anchored at the end of its first stance (0.53 s) and was measured over its second
+    # (1.1-1.65 s): 10 cm/s x 1.1 s of drift to remove, 0.3 s behind tau; averaged with the anchored-only right
+    # foot the correction reached -0.066 m
+    assert corrections[-1] == pytest.approx(-0.1 * (1.65 - 0.53), abs=0.015)
+
+
 def test_fusion_root_path_does_not_zigzag_between_feet() -> None:
     """A regressor that is right already stays right: the two feet's anchors never pull it sideways."""
     fusion = RootFusion(CFG, 30.0)
