@@ -165,9 +165,20 @@ class ModelConfig:
         "int8"  # the manifest's dynamically quantized graphs: ~1.2x faster, +0.1 cm
     )
     noise_seed: int = 0  # the fixed initial noise x_T (drawn once, reused every hop: deterministic output)
+    # A cold start (a window with no history: the first, or after a long gap) has no past for its first frames,
+    # where both models read worst (the displacement regressor's first 10 frames 2x its middle's error). When
+    # the window's foot forces repeat with a stride period (autocorrelation >= cold_start_min_corr at a lag of
+    # 0.4-1.5 s), its first frames are first reconstructed with cold_start_past_frames frames of that
+    # periodic gait copied before them as their past (edge/pose_stream.py; at most window_frames -
+    # lookahead_frames - 1); 0 = off.
+    cold_start_past_frames: int = 25
+    cold_start_min_corr: float = 0.7
 
     def __post_init__(self) -> None:
         _check(1 <= self.steps <= 1000, "model.steps", self.steps, "1..1000")
+        _check(self.cold_start_past_frames >= 0, "model.cold_start_past_frames", self.cold_start_past_frames, ">= 0")
+        _check(-1.0 <= self.cold_start_min_corr <= 1.0, "model.cold_start_min_corr", self.cold_start_min_corr,
+               "-1..1")  # fmt: skip
         _check(self.hop_frames >= 1, "model.hop_frames", self.hop_frames, ">= 1")
         _check(self.lookahead_frames >= 0, "model.lookahead_frames", self.lookahead_frames, ">= 0")
         _check(1 <= self.threads <= 64, "model.threads", self.threads, "1..64")

@@ -18,6 +18,14 @@ accelerations are turned by minus the window's mean foot heading (over its loade
 ``heading_from_contact``) before the model, its joints and
 displacements turned back after; the history is kept in the world frame and turned into each window's frame.
 
+Cold start (``model.cold_start_past_frames``, n): a window without history has no past for its first frames,
+where both models read worst. When its foot forces repeat with a stride period P (:func:`gait_period_frames`),
+the window is first run with a periodic past: n frames copied from one period later (frame t < 0 reads frame
+t + kP) before its first W - n frames. That pass gives the first W - n - L frames (all with lookahead L, at
+window positions n.. where the models read as in steady streaming): their poses are then the known history of
+the real window's pass, their displacements are kept. No period (standing, irregular motion): the window runs
+alone, as before.
+
 Determinism: the sampler starts every hop from the same fixed noise x_T (``model.noise_seed``), so a replay
 gives bit-identical poses. Time comes from the windows' device times (STYLE R9); no clock is read here.
 """
@@ -34,11 +42,62 @@ from edge.model_frame import foot_heading_rad, rotate_model_channels, rotate_z, 
 from edge.pose import PoseFrame
 from edge.root_fusion import RootFusion
 from edge.skeleton import JOINT_INDEX
-from edge.window import IX_CONTACT, SL_GYRO, SL_ODOMETRY, SL_QUAT, InsoleWindow
+from edge.window import (
+    IX_CONTACT,
+    IX_FORCE,
+    MODEL_CHANNELS_PER_FOOT,
+    SL_GYRO,
+    SL_ODOMETRY,
+    SL_QUAT,
+    InsoleWindow,
+)
 
 log = logging.getLogger(__name__)
 
 _FOOT_JOINTS = [JOINT_INDEX[n] for n in ("LeftFoot", "LeftToeBase", "RightFoot", "RightToeBase")]
+_FORCE = [IX_FORCE, MODEL_CHANNELS_PER_FOOT + IX_FORCE]  # each foot's total force in window.model_channels()
+
+
+def gait_period_frames(force_n: np.ndarray, rate_hz: float, min_corr: float, min_s: float = 0.4,
+                       max_s: float = 1.5) -> int | None:
+    """The stride period of a window's foot forces, frames, or None when they do not repeat.
+
+    Args:
+        force_n: (W, 2) each foot's total force, N, at rate_hz.
+        min_corr: the least mean (over the feet) Pearson correlation of the force with itself one period
+            later; a foot whose force does not vary (standing, lifted) counts as 0.
+        min_s, max_s: the stride periods considered, s (a run's ~0.6 s to a slow walk's ~1.4 s), and only lags
+            that leave at least 10 frames of overlap.
+    """
+    W = len(force_n)
+    best, best_lag = -np.inf, None
+    for lag in range(max(2, round(min_s * rate_hz)), min(round(max_s * rate_hz), W - 10) + 1):
+        a, b = force_n[:-lag], force_n[lag:]
+        corr = 0.0
+        for k in range(force_n.shape[1]):
+            sa, sb = float(a[:, k].std()), float(b[:, k].std())
+            if sa > 1e-6 and sb > 1e-6:
+                corr += float(np.mean((a[:, k] - a[:, k].mean()) * (b[:, k] - b[:, k].mean()))) / (sa * sb)
+        corr /= force_n.shape[1]
+        if corr > best:
+            best, best_lag = corr, lag
+    if best_lag is None or best < min_corr:
+        return None
+    # The gait must fill the window: every whole period from its end back, and its first one (the frames the
+    # periodic past copies), spans at least half the window's force range on each foot. A walk that stops
+    # (a still tail) or a lifted foot is not a periodic gait, however well its other part correlates.
+    span = np.ptp(force_n, axis=0)  # (2,) N
+    starts = list(range(W - best_lag, -1, -best_lag)) + [0]
+    for s in starts:
+        if np.any(np.ptp(force_n[s : s + best_lag], axis=0) < 0.5 * span) or np.any(span < 1e-6):
+            return None
+    return best_lag
+
+
+def periodic_past_index(n: int, period: int) -> np.ndarray:
+    """(n,) int: for window frames t = -n..-1, the frame t + k * period (the least k >= 1 that reaches 0..)."""
+    t = np.arange(-n, 0)
+    return t + period * np.ceil(-t / period).astype(np.int64)
 
 
 class StreamingPoseEstimator:
@@ -46,7 +105,8 @@ class StreamingPoseEstimator:
 
     Counters: ``windows_run`` (model passes), ``restarts`` (passes after the first that had no history: a
     gap longer than the window's history, or a device clock reset), ``clock_restarts`` (the restarts where
-    window time went back: a clock reset, never a gap or windows the worker dropped while it caught up).
+    window time went back: a clock reset, never a gap or windows the worker dropped while it caught up),
+    ``periodic_starts`` (the passes without history that found a gait period and ran with a periodic past).
     """
 
     def __init__(self, model: PoseModel, odometry: OdometryConfig | None = None) -> None:
@@ -71,6 +131,7 @@ class StreamingPoseEstimator:
         self.windows_run = 0
         self.restarts = 0
         self.clock_restarts = 0
+        self.periodic_starts = 0
 
     def _history(self, t_s: np.ndarray) -> tuple[int, np.ndarray]:
         """(H, known_x0 (W, D)): the window's leading frames already emitted, matched by device time.
@@ -120,21 +181,20 @@ class StreamingPoseEstimator:
             return []
         H, known_x0 = self._history(t_s)
         channels = window.model_channels()  # (W, 50)
-        heading = 0.0
-        if self.model.canonical_heading:
-            heading = float(window_heading_rad(foot_heading_rad(window.feet[:, :, SL_QUAT]),
-                                               channels if self.model.heading_from_contact else None))  # fmt: skip
-            channels = rotate_model_channels(channels, -heading)
-            known_x0 = self._turn(known_x0, -heading)
-        ins = self.model.norm.norm_insole(channels)
-        x0 = self.model.sample(
-            ins, np.arange(W) < H, known_x0
-        )  # (W, D) normalised, = known_x0 on known frames
-        disp_m = self.model.norm.denorm_disp(self.model.displacement(ins)).astype(
-            np.float64
-        )  # (W, 3) m/frame
-        if heading:
-            x0, disp_m = self._turn(x0, heading), rotate_z(disp_m, heading)
+        quat = window.feet[:, :, SL_QUAT]  # (W, 2, 4)
+        known, cold_disp_m = H, None
+        n = min(self.model.cfg.cold_start_past_frames, W - L - 1)  # the real window keeps >= 1 frame of its own
+        if H == 0 and n > 0:
+            period = gait_period_frames(channels[:, _FORCE], self.rate_hz, self.model.cfg.cold_start_min_corr)
+            if period is not None:
+                self.periodic_starts += 1
+                ext = np.concatenate([periodic_past_index(n, period), np.arange(W - n)])
+                x0_past, disp_past = self._pass(channels[ext], quat[ext], 0, known_x0)
+                known = W - n - L
+                known_x0[:known], cold_disp_m = x0_past[n : n + known], disp_past[n : n + known]
+        x0, disp_m = self._pass(channels, quat, known, known_x0)
+        if cold_disp_m is not None:
+            disp_m[:known] = cold_disp_m
         joints_rel_m = self.model.norm.denorm_joints(x0)  # (W, 22, 3) root-relative, m
         joints_rel_m[:, 0] = 0.0  # the representation's root is the origin by definition
         if self._root_m is None:  # very first window: start on the floor at the origin
@@ -144,6 +204,25 @@ class StreamingPoseEstimator:
         self._prev_x0, self._prev_t_s = x0, t_s
         self.windows_run += 1
         return frames
+
+    def _pass(self, channels: np.ndarray, quat: np.ndarray, known: int,
+              known_x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """One model pass over a window: channels (W, 50) model units, quat (W, 2, 4) the feet's orientations,
+        the first ``known`` frames of known_x0 (W, D; normalised, world frame) given as history. Returns (x0 (W, D)
+        normalised, world frame; displacement (W, 3) m/frame, world frame)."""
+        heading = 0.0
+        if self.model.canonical_heading:
+            heading = float(window_heading_rad(foot_heading_rad(quat),
+                                               channels if self.model.heading_from_contact else None))  # fmt: skip
+            channels = rotate_model_channels(channels, -heading)
+            known_x0 = self._turn(known_x0, -heading)
+        ins = self.model.norm.norm_insole(channels)
+        W = len(channels)
+        x0 = self.model.sample(ins, np.arange(W) < known, known_x0)  # (W, D) normalised, = known_x0 on known frames
+        disp_m = self.model.norm.denorm_disp(self.model.displacement(ins)).astype(np.float64)  # (W, 3) m/frame
+        if heading:
+            x0, disp_m = self._turn(x0, heading), rotate_z(disp_m, heading)
+        return x0, disp_m
 
     def _turn(self, x_norm: np.ndarray, angle_rad: float) -> np.ndarray:
         """(W, D) normalised joints turned about Z by angle (in metres: exact for any normalisation)."""

@@ -195,3 +195,90 @@ def test_stream_int8_close_to_float(tiny_model_dir: Path) -> None:  # noqa: F811
     err_m = np.mean([np.linalg.norm(x - y, axis=-1).mean() for x, y in zip(*rel, strict=True)])
     spread_m = np.mean([np.linalg.norm(x, axis=-1).mean() for x in rel[0]])
     assert 0.0 < err_m < 0.05 * spread_m
+
+
+# ---- cold start with a periodic past ---------------------------------------------------------------------------
+
+
+def _gait_forces(frames: int, period: int, stop_at: int | None = None) -> np.ndarray:
+    """(frames, 2) N: each foot loaded 62 % of every stride (a walk's stance), the feet half a stride apart;
+    still from frame stop_at."""
+    k = np.arange(frames, dtype=np.float64)
+    if stop_at is not None:
+        k = np.minimum(k, stop_at)
+    phase = np.stack([k / period, k / period + 0.5], axis=1) % 1.0
+    return np.where(phase < 0.62, np.sin(np.pi * phase / 0.62), 0.0) * 800.0
+
+
+def test_gait_period_is_the_stride_and_only_a_gait_has_one() -> None:
+    from edge.pose_stream import gait_period_frames
+
+    for period in (20, 33, 40):  # a run, a walk, a slow walk at 30 Hz
+        assert gait_period_frames(_gait_forces(60, period), RATE_HZ, 0.7) in (period - 1, period, period + 1)
+    rng = np.random.default_rng(0)
+    assert gait_period_frames(np.full((60, 2), 400.0), RATE_HZ, 0.7) is None  # standing
+    assert gait_period_frames(rng.normal(400.0, 50.0, (60, 2)), RATE_HZ, 0.7) is None  # no rhythm
+    assert gait_period_frames(_gait_forces(60, 33, stop_at=40), RATE_HZ, 0.7) is None  # a walk that stops
+    lifted = _gait_forces(60, 33)
+    lifted[:, 1] = 0.0
+    assert gait_period_frames(lifted, RATE_HZ, 0.7) is None  # one foot never loaded
+
+
+def test_periodic_past_reads_the_window_one_period_later() -> None:
+    from edge.pose_stream import periodic_past_index
+
+    for n, period in ((25, 33), (25, 20), (8, 13)):
+        idx = periodic_past_index(n, period)
+        t = np.arange(-n, 0)
+        assert idx.shape == (n,) and idx.min() >= 0 and idx.max() < period + n
+        assert np.all((idx - t) % period == 0) and np.all(idx - t > 0)
+
+
+def test_cold_start_on_a_gait_runs_a_periodic_past_first(tiny_model_dir: Path) -> None:  # noqa: F811
+    """The first window of a periodic gait: a pass over [periodic past, the window's first W - n frames], then
+    the window itself with that pass's first W - n - L frames as history and their displacements kept."""
+    from edge.window import IX_FORCE
+
+    n, period, W, L = 8, 13, TINY_WINDOW, TINY_RUN.lookahead_frames
+    run = dataclasses.replace(TINY_RUN, cold_start_past_frames=n)
+    est = StreamingPoseEstimator(PoseModel(load_manifest(tiny_model_dir, rate_hz=RATE_HZ), run, WINDOW))
+    frames = _frames(est.model, W)
+    force = _gait_forces(W, period)
+    for f, row in zip(frames, force, strict=True):
+        f.feet[:, IX_FORCE] = row
+    samples: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    disps: list[np.ndarray] = []
+    sample, displacement = est.model.sample, est.model.displacement
+
+    def spy_sample(ins: np.ndarray, known: np.ndarray, known_x0: np.ndarray) -> np.ndarray:
+        out = sample(ins, known, known_x0)
+        samples.append((ins.copy(), known.copy(), known_x0.copy(), out))
+        return out
+
+    def spy_disp(ins: np.ndarray) -> np.ndarray:
+        out = displacement(ins)
+        disps.append(out)
+        return out
+
+    est.model.sample, est.model.displacement = spy_sample, spy_disp  # type: ignore[method-assign]
+    poses = _stream(est, frames)
+    assert len(samples) == 2 and est.periodic_starts == 1 and est.restarts == 0
+    (ins_p, known_p, _, x0_p), (ins_w, known_w, known_x0_w, _) = samples
+    k = W - n - L
+    assert not known_p.any() and known_w.sum() == k and known_w[:k].all()
+    from edge.pose_stream import periodic_past_index
+
+    np.testing.assert_array_equal(ins_p[:n], ins_w[periodic_past_index(n, period)])  # the past: one period on
+    np.testing.assert_array_equal(ins_p[n:], ins_w[: W - n])
+    np.testing.assert_array_equal(known_x0_w[:k], x0_p[n : n + k])
+    assert [p.index for p in poses] == list(range(W - L))
+    roots = np.stack([p.root_m for p in poses]).astype(np.float64)
+    past_disp = est.model.norm.denorm_disp(disps[0])  # (W, 3) m/frame of the periodic pass
+    np.testing.assert_allclose(np.diff(roots[:k, :2], axis=0), past_disp[n + 1 : n + k, :2], atol=1e-5)
+    # off, or a window without a rhythm: one pass, as before
+    plain = StreamingPoseEstimator(PoseModel(load_manifest(tiny_model_dir, rate_hz=RATE_HZ),
+                                             dataclasses.replace(run, cold_start_past_frames=0), WINDOW))  # fmt: skip
+    _stream(plain, frames)
+    noise = StreamingPoseEstimator(PoseModel(load_manifest(tiny_model_dir, rate_hz=RATE_HZ), run, WINDOW))
+    _stream(noise, _frames(noise.model, W))
+    assert plain.windows_run == noise.windows_run == 1 and plain.periodic_starts == noise.periodic_starts == 0

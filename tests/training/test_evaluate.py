@@ -333,3 +333,14 @@ def test_heading_frame_reconstruction_turns_with_the_insole_world(tmp_path: Path
     np.testing.assert_allclose(turned.joints_m, rotate_z(base.joints_m, 0.8), atol=2e-4)
     assert base.root_disp_m is not None and turned.root_disp_m is not None
     np.testing.assert_allclose(turned.root_disp_m, rotate_z(base.root_disp_m, 0.8), atol=2e-5)
+
+
+def test_exported_model_cold_start_can_be_turned_off_for_a_paired_row() -> None:
+    """s2m-eval --cold-start off|both: the runtime's periodic cold start (edge ModelConfig) off, said in the label."""
+    bundled = Path(__file__).resolve().parents[2] / "models" / "default"
+    on = ev.open_reconstructor(bundled, None, None, 0, "best")
+    off = ev.open_reconstructor(bundled, None, None, 0, "best", cold_start=False)
+    assert isinstance(on, ev.StreamingReconstructor) and isinstance(off, ev.StreamingReconstructor)
+    assert on.model.cfg.cold_start_past_frames > 0 and off.model.cfg.cold_start_past_frames == 0
+    assert off.label == on.label + ", no periodic cold start"
+    assert ev.build_parser().parse_args(["x", "--cold-start", "both"]).cold_start == "both"

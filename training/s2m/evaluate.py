@@ -296,7 +296,8 @@ class StreamingReconstructor:
         cfg = ModelConfig(dir=str(model_dir), **({"steps": steps} if steps is not None else {}), **overrides)
         label = (f"{Path(model_dir).name}: onnx stream K={cfg.steps} hop={cfg.hop_frames} "
                  f"L={cfg.lookahead_frames} {cfg.precision}{finish_label(finish)}"
-                 f"{' + root fusion' if odometry is not None and odometry.fusion else ''}")  # fmt: skip
+                 f"{' + root fusion' if odometry is not None and odometry.fusion else ''}"
+                 f"{', no periodic cold start' if cfg.cold_start_past_frames == 0 else ''}")  # fmt: skip
         return cls(PoseModel.from_config(cfg, WindowConfig()), label, finish, odometry)
 
     def reconstruct(self, insoles: Sequence[np.ndarray], headings: Sequence[np.ndarray] | None = None,
@@ -375,17 +376,20 @@ def finish_label(finish: Any) -> str:
                                                   ("foot lock", finish.foot_lock.enabled)) if on)  # fmt: skip
 
 
-def open_reconstructor(path: str | Path, steps: int | None, history: int | None, seed: int,
-                       checkpoint: str, finish: bool = False, fusion: bool = True) -> TakeReconstructor:  # fmt: skip
+def open_reconstructor(path: str | Path, steps: int | None, history: int | None, seed: int, checkpoint: str,
+                       finish: bool = False, fusion: bool = True,
+                       cold_start: bool = True) -> TakeReconstructor:  # fmt: skip
     """A training run dir (torch) or an exported model dir (manifest.json: ONNX via edge.pose_stream, its root
-    fused with the feet's odometry as edge-run does unless ``fusion`` is False; with ``finish``, then through
-    edge-run's default output chain: smoothing and foot lock)."""
+    fused with the feet's odometry as edge-run does unless ``fusion`` is False, its cold starts with a periodic
+    past (``edge.config.ModelConfig.cold_start_past_frames``) unless ``cold_start`` is False; with ``finish``,
+    then through edge-run's default output chain: smoothing and foot lock)."""
     from edge.config import EdgeConfig, OdometryConfig
 
     p = Path(path)
     if (p / "manifest.json").is_file():
         return StreamingReconstructor.from_dir(p, steps, finish=EdgeConfig() if finish else None,
-                                               odometry=OdometryConfig(fusion=fusion))  # fmt: skip
+                                               odometry=OdometryConfig(fusion=fusion),
+                                               **({} if cold_start else {"cold_start_past_frames": 0}))  # fmt: skip
     return TorchReconstructor(p, steps, history, seed, checkpoint)
 
 
@@ -412,8 +416,10 @@ def _results(paths: list[str], args: argparse.Namespace, takes: list[dict[str, A
     """Few-step results of every model, plus the K = T reference rows over the first ``--reference`` takes."""
     results = []
     fusions = {"on": (True,), "off": (False,), "both": (True, False)}[args.root_fusion]
-    for p, fusion in ((p, f) for p in paths for f in fusions):
-        recon = open_reconstructor(p, args.steps, args.history, args.seed, args.checkpoint, args.finish, fusion)
+    cold_starts = {"on": (True,), "off": (False,), "both": (True, False)}[args.cold_start]
+    for p, fusion, cold in ((p, f, c) for p in paths for f in fusions for c in cold_starts):
+        recon = open_reconstructor(p, args.steps, args.history, args.seed, args.checkpoint, args.finish, fusion,
+                                   cold)  # fmt: skip
         res = evaluate_takes(recon, takes)
         res["cost"].update(steps=getattr(recon, "steps", None), history=getattr(recon, "history", None))
         res["meta"] = {
@@ -484,6 +490,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--root-fusion", choices=("on", "off", "both"), default="on",
                     help="exported models: root fused with the feet's odometry as edge-run does (on), the "
                          "displacement regressor alone (off), or each model both ways")  # fmt: skip
+    ap.add_argument("--cold-start", choices=("on", "off", "both"), default="on",
+                    help="exported models: a window without history of a periodic gait first runs with a periodic "
+                         "past as edge-run does (on, edge.config.ModelConfig.cold_start_past_frames), alone (off), "
+                         "or each model both ways")  # fmt: skip
     ap.add_argument("--finish", action="store_true",
                     help="exported models: also run edge-run's output chain (smoothing, foot lock) on the poses")  # fmt: skip
     return ap
@@ -499,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
             if not args.model:
                 raise EvaluationError("--clip / --moticon need --model RUN_DIR|MODEL_DIR")
             recon = open_reconstructor(args.model, args.steps, args.history, args.seed, args.checkpoint, args.finish,
-                                       args.root_fusion != "off")  # fmt: skip
+                                       args.root_fusion != "off", args.cold_start != "off")  # fmt: skip
             if args.clip is not None:
                 result: dict[str, Any] = reconstruct_clip(args.clip, recon, args.seed)
             else:
