@@ -114,11 +114,11 @@ class OdometryConfig:
     fusion: bool = True  # the root follows the feet's odometry on long time scales, the regressor on short
     # Complementary-filter time constant of that pull; tuned on the validation walks (0.05 / 0.1 / 0.2 / 0.3 / 1 s:
     # MRPE 11.8 / 12.0 / 12.2 / 12.4 / 13.2 cm, jitter 517 / 452 / 433 / 429 / 426 m/s^3; without: 14.0, 426).
-    fusion_tau_s: float = 0.3
+    # Session 20: 0.17 s with the velocity state below (0.3 before; validation drift 3.57 -> 3.28 %, docs/results/ablation.md).
+    fusion_tau_s: float = 0.17
     # Second order: the fusion also estimates the regressor's velocity error (its drift rate: a heading or
     # speed error lasts for seconds) and carries it between the feet's measurements, integral time constant
-    # fusion_velocity_tau_s; 0 = first order only (session 20, on the validation walks: 0.33 s with tau 0.3 s
-    # 3.18 % drift, 0.6 s 3.34 %, off 3.57 %; tau 0.17 s with 0.33 s 3.28 %, docs/results/ablation.md). After
+    # fusion_velocity_tau_s (critically damped with fusion_tau_s 0.17); 0 = first order only. After
     # fusion_velocity_hold_s without any foot at rest (sitting with the feet up, a jump, lost odometry) nothing
     # measures that error any more: it is dropped.
     fusion_velocity_tau_s: float = 0.33

@@ -272,9 +272,8 @@ def test_fusion_without_trusted_stance_is_the_regressor() -> None:
 
 def test_fusion_follows_the_one_measured_foot_fully_while_the_other_is_only_anchored() -> None:
     """A foot that is only anchored holds the correction of its anchoring, which says nothing of the
-    regressor's error since: it must not halve what the measured foot corrects (a start mid-walk, a re-anchor).
-    First order, so that the correction holds between stances."""
-    fusion = RootFusion(dataclasses.replace(CFG, fusion_velocity_tau_s=0.0), 30.0)
+    regressor's error since: it must not halve what the measured foot corrects (a start mid-walk, a re-anchor)."""
+    fusion = RootFusion(CFG, 30.0)
     corrections = []
     for k, (root, joints, feet) in enumerate(_gait(60)):
         if k >= 12:
@@ -292,7 +291,7 @@ def test_second_order_fusion_learns_a_steady_drift_rate_and_forgets_it_off_the_f
     first-order pull's lag out (the rest is the other foot's held, stale estimate between its stances). With no
     foot at rest for fusion_velocity_hold_s the learned rate is dropped: the correction settles on the feet's
     held estimates instead of running on."""
-    cfg = dataclasses.replace(CFG, fusion_tau_s=0.3, fusion_velocity_tau_s=0.33)
+    cfg = dataclasses.replace(CFG, fusion_tau_s=0.17, fusion_velocity_tau_s=0.33)
     drift = np.array([0.1, 0.05, 0.0])  # m/s
     errors, rates = {}, []
     for label, c in (("first", dataclasses.replace(cfg, fusion_velocity_tau_s=0.0)), ("second", cfg)):
