@@ -114,15 +114,7 @@ class OdometryConfig:
     fusion: bool = True  # the root follows the feet's odometry on long time scales, the regressor on short
     # Complementary-filter time constant of that pull; tuned on the validation walks (0.05 / 0.1 / 0.2 / 0.3 / 1 s:
     # MRPE 11.8 / 12.0 / 12.2 / 12.4 / 13.2 cm, jitter 517 / 452 / 433 / 429 / 426 m/s^3; without: 14.0, 426).
-    # Session 20: 0.17 s with the velocity state below (0.3 before; validation drift 3.57 -> 3.28 %, docs/results/ablation.md).
-    fusion_tau_s: float = 0.17
-    # Second order: the fusion also estimates the regressor's velocity error (its drift rate: a heading or
-    # speed error lasts for seconds) and carries it between the feet's measurements, integral time constant
-    # fusion_velocity_tau_s (critically damped with fusion_tau_s 0.17); 0 = first order only. After
-    # fusion_velocity_hold_s without any foot at rest (sitting with the feet up, a jump, lost odometry) nothing
-    # measures that error any more: it is dropped.
-    fusion_velocity_tau_s: float = 0.33
-    fusion_velocity_hold_s: float = 1.0
+    fusion_tau_s: float = 0.3
     # The insole IMU sits in the midfoot: this fraction of the way from the ankle joint to the toe base.
     imu_ankle_to_toe: float = 0.4
 
@@ -134,8 +126,6 @@ class OdometryConfig:
             _check(getattr(self, key) >= 0.0, f"odometry.{key}", getattr(self, key), ">= 0")
         _check(self.max_swing_s > 0.0, "odometry.max_swing_s", self.max_swing_s, "> 0")
         _check(self.fusion_tau_s > 0.0, "odometry.fusion_tau_s", self.fusion_tau_s, "> 0")
-        _check(self.fusion_velocity_tau_s >= 0.0, "odometry.fusion_velocity_tau_s", self.fusion_velocity_tau_s, ">= 0")
-        _check(self.fusion_velocity_hold_s > 0.0, "odometry.fusion_velocity_hold_s", self.fusion_velocity_hold_s, "> 0")
         _check(0.0 <= self.imu_ankle_to_toe <= 1.0, "odometry.imu_ankle_to_toe", self.imu_ankle_to_toe, "0..1")
 
 

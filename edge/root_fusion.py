@@ -26,12 +26,6 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
   start, and after every re-anchoring: on the 1 s held-out runs drift 9.3 -> 8.8 %, the walks unchanged).
   With no foot measured c holds. The regressor fills the swing phases and anything without a stance foot
   (running flight, jumps).
-- Second order (``fusion_velocity_tau_s`` > 0): c also moves by v every frame, v the regressor's velocity
-  error (m/frame), which the same residual drives: ``e = mean_f c_f - c``, ``c += v + e * kp``, ``v += e * ki``,
-  kp = min(1, dt / tau), ki = (dt / fusion_velocity_tau_s)^2. A first-order pull lags a steady drift by about
-  tau times its rate, and between a foot's stances its held c_f goes stale at that rate. The regressor's errors
-  are mostly such drifts: a speed read 5 % slow, a heading a degree off. v is dropped after
-  ``fusion_velocity_hold_s`` with no foot at rest, when nothing measures it any more.
 
 The correction only moves the root trajectory (every joint with it); the root-relative pose is the model's.
 Fusion-shaped (STYLE R9): ``RootFusion(cfg, rate_hz)``, ``update(root_m, joints_rel_m, feet) -> root_m``,
@@ -58,9 +52,6 @@ class RootFusion:
     def __init__(self, cfg: OdometryConfig, rate_hz: float) -> None:
         self.cfg = cfg
         self.gain = min(1.0, 1.0 / (rate_hz * cfg.fusion_tau_s))
-        tau_v = cfg.fusion_velocity_tau_s
-        self.velocity_gain = (1.0 / (rate_hz * tau_v)) ** 2 if tau_v > 0.0 else 0.0
-        self.hold_frames = cfg.fusion_velocity_hold_s * rate_hz
         self.reset()
 
     def reset(self) -> None:
@@ -70,8 +61,6 @@ class RootFusion:
         self._foot_c = [np.zeros(2), np.zeros(2)]  # per foot c_f, m (held between its stances)
         self._epoch = [-1, -1]  # per foot: the odometry epoch its anchor belongs to
         self._measured = [False, False]  # per foot: a trusted stance has measured c_f since its anchor
-        self._v = np.zeros(2)  # the regressor's velocity error, m/frame (second order)
-        self._frames_unfixed = 0  # frames since a foot was last at rest
 
     @property
     def correction_m(self) -> np.ndarray:
@@ -90,10 +79,6 @@ class RootFusion:
         """
         fused = np.array(root_m, dtype=np.float64)
         if np.all(np.isfinite(joints_rel_m)) and np.all(np.isfinite(fused)):
-            self._frames_unfixed = 0 if np.any(feet[:, IX_TRACK_FIXED] >= 0.5) else self._frames_unfixed + 1
-            if self._frames_unfixed > self.hold_frames:
-                self._v[:] = 0.0
-            self._c += self._v
             for f, (ankle, toe) in enumerate(_FEET):
                 if feet[f, IX_TRACK_FIXED] < 0.5:
                     continue
@@ -110,8 +95,6 @@ class RootFusion:
                     self._measured[f] = True
             measured = [c for c, m in zip(self._foot_c, self._measured, strict=True) if m]
             if measured:
-                residual = np.mean(measured, axis=0) - self._c
-                self._c += residual * self.gain
-                self._v += residual * self.velocity_gain
+                self._c += (np.mean(measured, axis=0) - self._c) * self.gain
         fused[:2] += self._c
         return fused

@@ -286,42 +286,6 @@ def test_fusion_follows_the_one_measured_foot_fully_while_the_other_is_only_anch
     assert corrections[-1] == pytest.approx(-0.1 * (1.65 - 0.53), abs=0.015)
 
 
-def test_second_order_fusion_learns_a_steady_drift_rate_and_forgets_it_off_the_feet() -> None:
-    """A regressor that drifts at a steady rate: the velocity state learns that rate, which takes part of a
-    first-order pull's lag out (the rest is the other foot's held, stale estimate between its stances). With no
-    foot at rest for fusion_velocity_hold_s the learned rate is dropped: the correction settles on the feet's
-    held estimates instead of running on."""
-    cfg = dataclasses.replace(CFG, fusion_tau_s=0.17, fusion_velocity_tau_s=0.33)
-    drift = np.array([0.1, 0.05, 0.0])  # m/s
-    errors, rates = {}, []
-    for label, c in (("first", dataclasses.replace(cfg, fusion_velocity_tau_s=0.0)), ("second", cfg)):
-        fusion = RootFusion(c, 30.0)
-        err = []
-        for k, (root, joints, feet) in enumerate(_gait(300)):
-            fused = fusion.update(root + drift * k / 30.0, joints, feet)
-            err.append(np.linalg.norm(fused[:2] - root[:2]))
-            if label == "second" and k >= 150:
-                rates.append(fusion._v * 30.0)  # m/s
-        errors[label] = float(np.mean(err[150:]))
-    np.testing.assert_allclose(np.mean(rates, axis=0), -drift[:2], rtol=0.1)
-    assert errors["second"] < 0.85 * errors["first"]
-    # off the feet (both lifted, e.g. sitting with the feet up): after the hold, the correction stops moving
-    fusion = RootFusion(cfg, 30.0)
-    frames = _gait(240)
-    for k, (root, joints, feet) in enumerate(frames[:180]):
-        fusion.update(root + drift * k / 30.0, joints, feet)
-    assert np.linalg.norm(fusion._v) * 30.0 > 0.05
-    held, rate = [], []
-    for root, joints, feet in frames[180:]:
-        feet[:, IX_TRACK_FIXED] = 0.0
-        fusion.update(root, joints, feet)
-        held.append(fusion.correction_m)
-        rate.append(np.linalg.norm(fusion._v) * 30.0)
-    hold = int(cfg.fusion_velocity_hold_s * 30.0)
-    assert max(rate[hold + 1 :]) < 1e-3  # m/s: dropped after the hold
-    assert np.linalg.norm(held[-1] - held[-15]) < 1e-3  # m: the correction no longer moves
-
-
 def test_fusion_root_path_does_not_zigzag_between_feet() -> None:
     """A regressor that is right already stays right: the two feet's anchors never pull it sideways."""
     fusion = RootFusion(CFG, 30.0)
