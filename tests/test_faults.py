@@ -326,7 +326,9 @@ def test_one_insole_silent_frames_flagged_degraded_and_output_continues(
     assert arrival[inside].max() < right_back
     pose_t, degraded = run.times("/loco/pose/time"), run.times("/loco/pose/degraded")
     assert degraded[(pose_t > 2.0) & (pose_t < 3.4)].all() and not degraded[pose_t > 6.0].any()
-    assert np.sum((pose_t > 1.7) & (pose_t < 3.4)) >= 0.8 * 1.7 * 30  # poses kept coming, flagged
+    # Poses kept coming, flagged: a blocked pipeline sends none here. Half the frames, not all: at speed 2 a loaded
+    # CI box's pose worker drops windows to keep up (alone 51 of 51; once 38 during a full clean-clone run).
+    assert np.sum((pose_t > 1.7) & (pose_t < 3.4)) >= 0.5 * 1.7 * 30
 
 
 # -- corrupted bytes -------------------------------------------------------------------------------------------
