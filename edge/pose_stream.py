@@ -20,11 +20,11 @@ displacements turned back after; the history is kept in the world frame and turn
 
 Cold start (``model.cold_start_past_frames``, n): a window without history has no past for its first frames,
 where both models read worst. When its foot forces repeat with a stride period P (:func:`gait_period_frames`),
-the window is first run with a periodic past: n frames copied from one period later (frame t < 0 reads frame
-t + kP) before its first W - n frames. That pass gives the first W - n - L frames (all with lookahead L, at
-window positions n.. where the models read as in steady streaming): their poses are then the known history of
-the real window's pass, their displacements are kept. No period (standing, irregular motion): the window runs
-alone, as before.
+the window is run with a periodic past instead: n frames copied from one period later (frame t < 0 reads frame
+t + kP) before its first W - n frames. That pass emits the first W - n - L frames (all with lookahead L, at
+window positions n.. where the models read as in steady streaming); the next window takes them as its history
+and emits the rest, so a cold start still costs one model pass. No period (standing, irregular motion): the
+window runs as before.
 
 Determinism: the sampler starts every hop from the same fixed noise x_T (``model.noise_seed``), so a replay
 gives bit-identical poses. Time comes from the windows' device times (STYLE R9); no clock is read here.
@@ -166,7 +166,8 @@ class StreamingPoseEstimator:
             window: the newest W frames (``WindowBuffer.latest()``), W = the manifest's window_frames.
         Returns:
             One PoseFrame per window frame up to W-1-L newer than the last emitted pose: ``hop_frames``
-            when called every hop; W - L on the first call; [] (and no model run) when there is none.
+            when called every hop; W - L on the first call (W - n - L on a periodic cold start, the rest on
+            the next call); [] (and no model run) when there is none.
             ``index`` counts frames by device time, so it jumps over frames lost in a gap.
         Raises:
             ValueError: the window does not have W frames.
@@ -182,25 +183,28 @@ class StreamingPoseEstimator:
         H, known_x0 = self._history(t_s)
         channels = window.model_channels()  # (W, 50)
         quat = window.feet[:, :, SL_QUAT]  # (W, 2, 4)
-        known, cold_disp_m = H, None
         n = min(self.model.cfg.cold_start_past_frames, W - L - 1)  # the real window keeps >= 1 frame of its own
+        period = None
         if H == 0 and n > 0:
             period = gait_period_frames(channels[:, _FORCE], self.rate_hz, self.model.cfg.cold_start_min_corr)
-            if period is not None:
-                self.periodic_starts += 1
-                ext = np.concatenate([periodic_past_index(n, period), np.arange(W - n)])
-                x0_past, disp_past = self._pass(channels[ext], quat[ext], 0, known_x0)
-                known = W - n - L
-                known_x0[:known], cold_disp_m = x0_past[n : n + known], disp_past[n : n + known]
-        x0, disp_m = self._pass(channels, quat, known, known_x0)
-        if cold_disp_m is not None:
-            disp_m[:known] = cold_disp_m
+        if period is not None:
+            # one pass over [periodic past, the window's first W - n frames]; it emits their first W - n - L
+            # frames, and the next window continues from them as its history (one model pass per call, as always)
+            self.periodic_starts += 1
+            ext = np.concatenate([periodic_past_index(n, period), np.arange(W - n)])
+            x0_past, disp_past = self._pass(channels[ext], quat[ext], 0, known_x0)
+            x0, disp_m = np.zeros_like(x0_past), np.zeros_like(disp_past)  # rows W - n.. are never emitted
+            x0[: W - n], disp_m[: W - n] = x0_past[n:], disp_past[n:]
+            stop = W - n - L
+        else:
+            x0, disp_m = self._pass(channels, quat, H, known_x0)
+            stop = W - L
         joints_rel_m = self.model.norm.denorm_joints(x0)  # (W, 22, 3) root-relative, m
         joints_rel_m[:, 0] = 0.0  # the representation's root is the origin by definition
         if self._root_m is None:  # very first window: start on the floor at the origin
             self._root_m = np.array([0.0, 0.0, -float(joints_rel_m[0, :, 2].min())]) - disp_m[0]
         start = max(H, int(np.searchsorted(t_s, self._last_emit_t_s + 0.5 / self.rate_hz)))
-        frames = self._emit(window, joints_rel_m, disp_m, start, W - L)
+        frames = self._emit(window, joints_rel_m, disp_m, start, stop)
         self._prev_x0, self._prev_t_s = x0, t_s
         self.windows_run += 1
         return frames

@@ -235,24 +235,26 @@ def test_periodic_past_reads_the_window_one_period_later() -> None:
 
 
 def test_cold_start_on_a_gait_runs_a_periodic_past_first(tiny_model_dir: Path) -> None:  # noqa: F811
-    """The first window of a periodic gait: a pass over [periodic past, the window's first W - n frames], then
-    the window itself with that pass's first W - n - L frames as history and their displacements kept."""
+    """The first window of a periodic gait runs once, over [periodic past, its first W - n frames], and emits
+    their first W - n - L frames; the next window takes them as its history and emits the rest."""
+    from edge.pose_stream import periodic_past_index
     from edge.window import IX_FORCE
 
     n, period, W, L = 8, 13, TINY_WINDOW, TINY_RUN.lookahead_frames
+    hop = TINY_RUN.hop_frames
     run = dataclasses.replace(TINY_RUN, cold_start_past_frames=n)
     est = StreamingPoseEstimator(PoseModel(load_manifest(tiny_model_dir, rate_hz=RATE_HZ), run, WINDOW))
-    frames = _frames(est.model, W)
-    force = _gait_forces(W, period)
+    frames = _frames(est.model, W + hop)
+    force = _gait_forces(W + hop, period)
     for f, row in zip(frames, force, strict=True):
         f.feet[:, IX_FORCE] = row
-    samples: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    calls: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     disps: list[np.ndarray] = []
     sample, displacement = est.model.sample, est.model.displacement
 
     def spy_sample(ins: np.ndarray, known: np.ndarray, known_x0: np.ndarray) -> np.ndarray:
         out = sample(ins, known, known_x0)
-        samples.append((ins.copy(), known.copy(), known_x0.copy(), out))
+        calls.append((ins.copy(), known.copy(), known_x0.copy(), out))
         return out
 
     def spy_disp(ins: np.ndarray) -> np.ndarray:
@@ -261,24 +263,36 @@ def test_cold_start_on_a_gait_runs_a_periodic_past_first(tiny_model_dir: Path) -
         return out
 
     est.model.sample, est.model.displacement = spy_sample, spy_disp  # type: ignore[method-assign]
-    poses = _stream(est, frames)
-    assert len(samples) == 2 and est.periodic_starts == 1 and est.restarts == 0
-    (ins_p, known_p, _, x0_p), (ins_w, known_w, known_x0_w, _) = samples
+    buf = WindowBuffer(WINDOW)
+    for f in frames[:W]:
+        buf.append(f)
+    window0 = buf.latest()
+    assert window0 is not None
+    first = est.update(window0)
     k = W - n - L
-    assert not known_p.any() and known_w.sum() == k and known_w[:k].all()
-    from edge.pose_stream import periodic_past_index
-
-    np.testing.assert_array_equal(ins_p[:n], ins_w[periodic_past_index(n, period)])  # the past: one period on
-    np.testing.assert_array_equal(ins_p[n:], ins_w[: W - n])
-    np.testing.assert_array_equal(known_x0_w[:k], x0_p[n : n + k])
-    assert [p.index for p in poses] == list(range(W - L))
-    roots = np.stack([p.root_m for p in poses]).astype(np.float64)
+    assert len(calls) == 1 and est.periodic_starts == 1 and [p.index for p in first] == list(range(k))
+    ins_p, known_p, _, x0_p = calls[0]
+    assert not known_p.any()
+    ins_w = est.model.norm.norm_insole(window0.model_channels())
+    np.testing.assert_allclose(ins_p[:n], ins_w[periodic_past_index(n, period)], rtol=0, atol=1e-6)  # one period on
+    np.testing.assert_allclose(ins_p[n:], ins_w[: W - n], rtol=0, atol=1e-6)
+    roots = np.stack([p.root_m for p in first]).astype(np.float64)
     past_disp = est.model.norm.denorm_disp(disps[0])  # (W, 3) m/frame of the periodic pass
-    np.testing.assert_allclose(np.diff(roots[:k, :2], axis=0), past_disp[n + 1 : n + k, :2], atol=1e-5)
-    # off, or a window without a rhythm: one pass, as before
+    np.testing.assert_allclose(np.diff(roots[:, :2], axis=0), past_disp[n + 1 : n + k, :2], atol=1e-5)
+    # the next window: the emitted frames are its history, it emits the rest up to W + hop - 1 - L
+    for f in frames[W:]:
+        buf.append(f)
+    window1 = buf.latest()
+    assert window1 is not None
+    second = est.update(window1)
+    assert [p.index for p in second] == list(range(k, W + hop - L)) and est.restarts == 0
+    _, known_1, known_x0_1, _ = calls[1]
+    H = k - hop  # window 1 starts hop frames later
+    assert known_1.sum() == H and known_1[:H].all()
+    np.testing.assert_array_equal(known_x0_1[:H], x0_p[n + hop : n + k])
+    # off, or a window without a rhythm: the plain cold start
     plain = StreamingPoseEstimator(PoseModel(load_manifest(tiny_model_dir, rate_hz=RATE_HZ),
                                              dataclasses.replace(run, cold_start_past_frames=0), WINDOW))  # fmt: skip
-    _stream(plain, frames)
+    assert len(plain.update(window0)) == W - L and plain.periodic_starts == 0
     noise = StreamingPoseEstimator(PoseModel(load_manifest(tiny_model_dir, rate_hz=RATE_HZ), run, WINDOW))
-    _stream(noise, _frames(noise.model, W))
-    assert plain.windows_run == noise.windows_run == 1 and plain.periodic_starts == noise.periodic_starts == 0
+    assert len(_stream(noise, _frames(noise.model, W))) == W - L and noise.periodic_starts == 0
