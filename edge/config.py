@@ -165,7 +165,7 @@ class ModelConfig:
         "int8"  # the manifest's dynamically quantized graphs: ~1.2x faster, +0.1 cm
     )
     noise_seed: int = 0  # the fixed initial noise x_T (drawn once, reused every hop: deterministic output)
-    # A cold start (a window with no history: the first, or after a long gap) has no past for its first frames,
+    # A stream's first window (no history) has no past for its first frames,
     # where both models read worst (the displacement regressor's first 10 frames 2x its middle's error). When
     # the window's foot forces repeat with a stride period (autocorrelation >= cold_start_min_corr at a lag of
     # 0.4-1.5 s), its first frames are first reconstructed with cold_start_past_frames frames of that

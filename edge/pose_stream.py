@@ -18,13 +18,14 @@ accelerations are turned by minus the window's mean foot heading (over its loade
 ``heading_from_contact``) before the model, its joints and
 displacements turned back after; the history is kept in the world frame and turned into each window's frame.
 
-Cold start (``model.cold_start_past_frames``, n): a window without history has no past for its first frames,
-where both models read worst. When its foot forces repeat with a stride period P (:func:`gait_period_frames`),
+Cold start (``model.cold_start_past_frames``, n): the first window of a stream has no past for its first
+frames, where both models read worst. When its foot forces repeat with a stride period P (:func:`gait_period_frames`),
 the window is run with a periodic past instead: n frames copied from one period later (frame t < 0 reads frame
 t + kP) before its first W - n frames. That pass emits the first W - n - L frames (all with lookahead L, at
 window positions n.. where the models read as in steady streaming); the next window takes them as its history
 and emits the rest, so a cold start still costs one model pass. No period (standing, irregular motion): the
-window runs as before.
+window runs as before. Restarts later in a stream (a long gap, a clock reset, windows the worker dropped)
+start plainly: there the output has to catch up, and the periodic start emits W - n - L frames, not W - L.
 
 Determinism: the sampler starts every hop from the same fixed noise x_T (``model.noise_seed``), so a replay
 gives bit-identical poses. Time comes from the windows' device times (STYLE R9); no clock is read here.
@@ -185,7 +186,7 @@ class StreamingPoseEstimator:
         quat = window.feet[:, :, SL_QUAT]  # (W, 2, 4)
         n = min(self.model.cfg.cold_start_past_frames, W - L - 1)  # the real window keeps >= 1 frame of its own
         period = None
-        if H == 0 and n > 0:
+        if H == 0 and n > 0 and self.windows_run == 0:  # a stream's start (after reset()) only: see the module doc
             period = gait_period_frames(channels[:, _FORCE], self.rate_hz, self.model.cfg.cold_start_min_corr)
         if period is not None:
             # one pass over [periodic past, the window's first W - n frames]; it emits their first W - n - L
