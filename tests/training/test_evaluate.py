@@ -282,6 +282,12 @@ def test_gait_check_on_a_real_walk_writes_bvh_and_reports(tmp_path: Path) -> Non
     assert isinstance(res["pass"], bool) and Path(res["bvh"]).stat().st_size > 0
 
 
+def test_moticon_mode_without_recordings_is_an_error_not_a_pass(tmp_path: Path, monkeypatch, caplog) -> None:
+    monkeypatch.setattr(ev, "MOTICON_DIR", tmp_path / "no_walks_here")
+    rc = ev.main(["--moticon", "--model", str(Path(__file__).resolve().parents[2] / "models" / "default"), "--out", str(tmp_path)])
+    assert rc == 2 and "no OpenGo exports" in caplog.text and "no_walks_here" in caplog.text
+
+
 @pytest.mark.skipif(not MOTICON.is_file(), reason="shared Moticon recordings not present")
 def test_bundled_model_keeps_cadence_on_the_real_walks(tmp_path: Path) -> None:
     """Issue 4's real-walk check on what ships: models/default streamed as edge-run streams it (K, hop,

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from s2m import gait_cycles as gc
-from s2m.realism import compare, hits, real_feet, real_walks, synth_feet
+from s2m.realism import compare, hits, main, played_at, real_feet, real_walks, synth_feet
 from s2m.synth import LAYOUT_RELPATH, SynthConfig, synthesize
 
-from tests.training.synth_clips import standing_clip
+from tests.training.synth_clips import accelerating_clip, standing_clip
 
 RATE = 100.0
 
@@ -140,3 +140,21 @@ def test_evaluate_and_report_on_three_walks(shared_dir: Path, tmp_path: Path) ->
         "cadence_speed.png",
         "cell_share.png",
     }
+
+
+def test_played_at_keeps_the_recorded_clip_and_renames_the_stretched_ones() -> None:
+    clip = accelerating_clip(0.5, seconds=2.0)
+    out = played_at([clip], (0.8, 1.0, 1.25))
+    assert [c.name for c in out] == [f"{clip.name}@x0.8", clip.name, f"{clip.name}@x1.25"]
+    assert out[1] is clip
+    # slower playback at the same fps: more frames, the same path
+    assert len(out[0].positions_m) == pytest.approx(len(clip.positions_m) / 0.8, abs=2)
+    assert len(out[2].positions_m) == pytest.approx(len(clip.positions_m) / 1.25, abs=2)
+    np.testing.assert_allclose(out[0].positions_m[-1, 0], clip.positions_m[-1, 0], atol=0.01)  # grid: < 1 frame
+
+
+@pytest.mark.parametrize("bad", ["0.8,x", "0,1", ""])
+def test_playback_speeds_refuses_bad_factors(bad: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["--playback-speeds", bad])
+    assert "playback-speeds" in capsys.readouterr().err

@@ -514,6 +514,8 @@ def main(argv: list[str] | None = None) -> int:
                 result: dict[str, Any] = reconstruct_clip(args.clip, recon, args.seed)
             else:
                 files = args.moticon or sorted(Path(MOTICON_DIR).glob("*.txt"))
+                if not files:  # an empty set would "pass" the cadence check
+                    raise EvaluationError(f"no OpenGo exports (*.txt) under {MOTICON_DIR}: name them after --moticon")
                 out = Path(args.out) / "moticon"
                 out.mkdir(parents=True, exist_ok=True)
                 walks = [gait_check(f, recon, out) for f in files]

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import logging
 from dataclasses import dataclass
@@ -312,6 +313,24 @@ def walk_clips(mocap_dir: Path, category: str = "walk") -> tuple[list[MotionClip
     return clips, excluded
 
 
+def played_at(clips: list[MotionClip], factors: tuple[float, ...]) -> list[MotionClip]:
+    """Each clip once per playback-speed factor (1: as recorded; others renamed ``name@xF``)."""
+    from s2m.augment import change_speed
+
+    return [c if f == 1.0 else dataclasses.replace(change_speed(c, f), name=f"{c.name}@x{f:g}")
+            for f in factors for c in clips]  # fmt: skip
+
+
+def _speeds(text: str) -> tuple[float, ...]:
+    try:
+        out = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated factors like 0.8,1,1.25, got {text!r}") from None
+    if not out or min(out) <= 0.0:
+        raise argparse.ArgumentTypeError(f"playback speeds must be > 0, got {text!r}")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """CLI: ``s2m-realism [--shared DIR] [--out docs/realism.md] [--seed S] [--mass KG]``."""
     ap = argparse.ArgumentParser(prog="s2m-realism", description="Synthetic vs real insole walking report.")
@@ -324,6 +343,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="insole turned toe-out from the mocap foot segment, deg (SynthConfig)")  # fmt: skip
     ap.add_argument("--zmp-cop", type=float, default=ContactParams().zmp_cop, metavar="S",
                     help="how far a foot alone moves its CoP to the ZMP, 0..1 (ContactParams.zmp_cop)")  # fmt: skip
+    ap.add_argument("--playback-speeds", type=_speeds, default=(1.0,), metavar="F,F,...",
+                    help="each walk also played this many times faster (s2m.augment.change_speed, as the "
+                         "dataset augments), e.g. 0.8,1,1.25; default 1 (the mocap as recorded)")  # fmt: skip
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
     logging.basicConfig(
@@ -332,11 +354,15 @@ def main(argv: list[str] | None = None) -> int:
     from s2m.realism_report import write_report
 
     clips, excluded = walk_clips(args.shared / "data/mocap")
+    clips = played_at(clips, args.playback_speeds)
     cfg = SynthConfig(mass_kg=args.mass, insole_size=args.insole_size, seed=args.seed,
                       layout_path=args.shared / LAYOUT_RELPATH,
                       foot_progression_offset_deg=args.foot_progression_offset,
                       contact=ContactParams(zmp_cop=args.zmp_cop))  # fmt: skip
     result = evaluate(clips, args.shared, cfg)
+    if args.playback_speeds != (1.0,):
+        played = ", ".join(f"x{f:g}" for f in args.playback_speeds)
+        result["config"] += f", every walk played at {played} (s2m.augment.change_speed)"
     result["synthetic"]["excluded"] = excluded  # type: ignore[index]
     write_report(result, args.out, args.shared)
     print(json.dumps({k: v for k, v in result.items() if not k.startswith("_")}, default=_json_default))

@@ -26,6 +26,13 @@ _LIMITS = """\
   in-sample; slow and fast are the honest check (same subject, other speeds).
 - **Slow walking is barely in the mocap.** Only one CMU `walk` take matches the real slow cadence (~59 steps/min)
   within ±10 %, so the slow-walk figures rest on a handful of cycles of one other person.
+  Slowed-down normal walks do not stand in for it: with every walk also played x0.8 and x1.25 (the dataset's
+  playback-speed augmentation; `s2m-realism --playback-speeds 0.8,1,1.25`) the slow walk is matched by 4 takes
+  (18 cycles) instead of 1, and 9 figures miss instead of 7: slow gyro pitch 0.86 -> 0.75, slow acc Z stays
+  negative (-0.23), normal acc Z 0.70 -> 0.54 and normal cells 12 -> 11 / 12. A time-stretched gait keeps its
+  shape and scales its accelerations by the factor squared; real slow walking changes its shape (a longer
+  double support, a flatter force curve), so the augmentation widens the cadence range the model sees, not
+  its realism.
 - **Mocap COM and foot kinematics are low-passed** (14 Hz COM, 16 Hz feet) to keep marker noise out of second
   derivatives. The COM cut-off was 10 Hz until this revision: zero-phase smoothing spread the loading rise to
   both sides, so the force threshold (the cycle's 0 %) fired early and every synthetic IMU feature sat ~3 % of
