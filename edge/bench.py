@@ -34,7 +34,7 @@ from edge.kinematics import PoseSolver
 from edge.model import PoseModel
 from edge.orientation import OrientationFilter
 from edge.pose_filter import PoseFinish
-from edge.pose_stream import StreamingPoseEstimator
+from edge.pose_stream import StreamingPoseEstimator, available_cpus, mirror_pose_plan
 from edge.sinks.osc_loco_sink import LocoOscSink
 from edge.sinks.osc_pose_sink import LocoPoseSink
 from edge.sinks.osc_vmc_sink import VmcSink
@@ -142,6 +142,7 @@ def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
         wall_s += time.perf_counter() - start + parse_s
         data_s += (last_t - first_t) if first_t is not None and last_t is not None else 0.0
         source.close()
+        estimator.close()
         if first_t is None:
             break
     for sink in [telemetry, *pose_sinks]:
@@ -218,6 +219,9 @@ def run_bench(cfg: EdgeConfig, min_data_s: float = 60.0, realtime_s: float = 15.
             "lookahead": cfg.model.lookahead_frames,
             "threads": cfg.model.threads,
             "precision": cfg.model.precision,
+            # the mirror average as this process runs it ("auto" resolves by the CPUs it may use)
+            "mirror_pose": dict(zip(("on", "concurrent"), mirror_pose_plan(cfg.model.mirror_pose, available_cpus()))),
+            "mirror_root": cfg.model.mirror_root,
         },  # fmt: skip
         "compute": compute,
         "realtime": realtime,

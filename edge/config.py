@@ -173,6 +173,15 @@ class ModelConfig:
     # lookahead_frames - 1); 0 = off.
     cold_start_past_frames: int = 25
     cold_start_min_corr: float = 0.7
+    # Mirror average (edge/model_frame.py, edge/pose_stream.py): each window is also read as its left/right
+    # mirror image and the two answers, the second mirrored back, averaged. The root's (mirror_root) costs one
+    # more displacement pass (~0.6 ms). The pose's (mirror_pose) costs a second encoder + denoiser pass: on a
+    # second thread where the process has >= 2 CPUs (about the latency of one pass), else after the first (twice
+    # it). "auto": on with >= 2 CPUs only, so a one-core runtime keeps its latency; "on": always; "off": never.
+    # Held-out test takes, both on: MPJPE_legs 5.50 -> 5.02 cm, MPJVE_legs 37.4 -> 33.8 cm/s, jitter 577 -> 490
+    # m/s^3, MRPE 12.5 -> 11.9 cm (docs/results/ablation.md, session 21).
+    mirror_pose: Literal["auto", "on", "off"] = "auto"
+    mirror_root: bool = True
 
     def __post_init__(self) -> None:
         _check(1 <= self.steps <= 1000, "model.steps", self.steps, "1..1000")
@@ -183,6 +192,8 @@ class ModelConfig:
         _check(self.lookahead_frames >= 0, "model.lookahead_frames", self.lookahead_frames, ">= 0")
         _check(1 <= self.threads <= 64, "model.threads", self.threads, "1..64")
         _check(self.precision in ("float", "int8"), "model.precision", self.precision, '"float" or "int8"')
+        _check(self.mirror_pose in ("auto", "on", "off"), "model.mirror_pose", self.mirror_pose,
+               '"auto", "on" or "off"')  # fmt: skip
 
 
 @dataclass(frozen=True)

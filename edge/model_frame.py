@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from edge.window import IX_FORCE, MODEL_CHANNELS_PER_FOOT, SL_ACC_WORLD
+from edge.skeleton import MIRROR_INDEX
+from edge.window import IX_FORCE, MODEL_CHANNELS_PER_FOOT, SL_ACC_WORLD, SL_GYRO
 
 # A foot whose total force is above this counts as on the ground for the window heading (N). Part of the
 # model's frame, so a constant, not the runtime's contact setting: the same as OrientationConfig's default.
@@ -88,4 +89,44 @@ def rotate_model_channels(insole: np.ndarray, angle_rad: np.ndarray | float) -> 
     for ix, iy in MODEL_ACC_XY:
         out[..., ix] = c * insole[..., ix] - s * insole[..., iy]
         out[..., iy] = s * insole[..., ix] + c * insole[..., iy]
+    return out
+
+
+# --- the left/right mirror image (edge.pose_stream's mirror average) ------------------------------------------
+# Walking is left/right symmetric, and the dataset holds every take also mirrored, but a trained model is only
+# roughly mirror-equivariant: on the held-out test walks the displacement regressor alone drifts 2.3 % on the
+# takes as recorded and 2.8 % on their mirror images. Reading a window twice, as it is and mirrored, and
+# mirroring the second answer back before averaging cancels the part of the error that is not symmetric.
+#
+# The mirror reflects the frame's Y (Z up, X along the heading in a heading-canonical window) and swaps the feet.
+# Per foot, in the edge.window layout: world acc (x, y, z) -> (x, -y, z); the gyro, a rate about the
+# right-handed foot frame's axes (edge.samples: X toes, Y left, Z up), -> (-x, y, -z), as an axial vector's
+# components do under a reflection of Y; pressure cells, force and CoP keep their values, because each insole
+# reports them in its own frame, and the two insoles are mirror images with the same cell numbers
+# (MOTICON_FORMATS.md §3-4). Checked against the synthesis: a mocap walk and its mirrored mocap give channels
+# that these signs map onto each other (tests/training/test_model_frame_mirror.py).
+MIRROR_CHANNEL_SIGN: np.ndarray = np.ones(MODEL_CHANNELS_PER_FOOT, dtype=np.float32)
+MIRROR_CHANNEL_SIGN[[SL_ACC_WORLD.start + 1, SL_GYRO.start, SL_GYRO.start + 2]] = -1.0
+MIRROR_CHANNEL_SIGN.flags.writeable = False
+
+
+def mirror_model_channels(insole: np.ndarray) -> np.ndarray:
+    """(..., 50) model channels (raw units, edge.window layout) -> those of the mirror image: feet swapped,
+    acc Y, gyro X and gyro Z negated."""
+    x = np.asarray(insole)
+    feet = x.reshape(*x.shape[:-1], 2, MODEL_CHANNELS_PER_FOOT)[..., ::-1, :] * MIRROR_CHANNEL_SIGN
+    return feet.reshape(x.shape).astype(x.dtype, copy=False)
+
+
+def mirror_joints(joints_m: np.ndarray) -> np.ndarray:
+    """(..., 22, 3) joint positions -> the mirror image's: Y negated, each Left* joint swapped with its Right* twin."""
+    out = np.array(np.asarray(joints_m)[..., list(MIRROR_INDEX), :], copy=True)
+    out[..., 1] *= -1.0
+    return out
+
+
+def mirror_vectors(v: np.ndarray) -> np.ndarray:
+    """(..., 3) vectors (e.g. the root's displacement) -> the mirror image's: Y negated."""
+    out = np.array(v, copy=True)
+    out[..., 1] *= -1.0
     return out

@@ -201,6 +201,7 @@ def _stream_roots(frames: list, odometry: OdometryConfig, cfg: EdgeConfig) -> np
         window = buf.latest(W) if i + 1 >= W and (i + 1 - W) % hop == 0 else None
         if window is not None:
             roots.extend(p.joints_m[0, :2] for p in estimator.update(window) if np.all(np.isfinite(p.joints_m[0])))
+    estimator.close()
     return np.array(roots, dtype=np.float64)
 
 

@@ -27,6 +27,12 @@ and emits the rest, so a cold start still costs one model pass. No period (stand
 window runs as before. Restarts later in a stream (a long gap, a clock reset, windows the worker dropped)
 start plainly: there the output has to catch up, and the periodic start emits W - n - L frames, not W - L.
 
+Mirror average (``model.mirror_pose``, ``model.mirror_root``): every window is also read as its left/right
+mirror image (:func:`edge.model_frame.mirror_model_channels`, the history mirrored with it), and the answers,
+mirrored back, are averaged with the first: the stream is then exactly mirror-equivariant, and the part of
+the models' error that is not symmetric cancels. The pose's mirror pass runs on a second thread when the
+process has two CPUs (:func:`mirror_pose_plan`); call :meth:`StreamingPoseEstimator.close` to stop it.
+
 Determinism: the sampler starts every hop from the same fixed noise x_T (``model.noise_seed``), so a replay
 gives bit-identical poses. Time comes from the windows' device times (STYLE R9); no clock is read here.
 """
@@ -34,12 +40,22 @@ gives bit-identical poses. Time comes from the windows' device times (STYLE R9);
 from __future__ import annotations
 
 import logging
+import os
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
 from edge.config import OdometryConfig
 from edge.model import PoseModel
-from edge.model_frame import foot_heading_rad, rotate_model_channels, rotate_z, window_heading_rad
+from edge.model_frame import (
+    foot_heading_rad,
+    mirror_joints,
+    mirror_model_channels,
+    mirror_vectors,
+    rotate_model_channels,
+    rotate_z,
+    window_heading_rad,
+)
 from edge.pose import PoseFrame
 from edge.root_fusion import RootFusion
 from edge.skeleton import JOINT_INDEX
@@ -101,6 +117,21 @@ def periodic_past_index(n: int, period: int) -> np.ndarray:
     return t + period * np.ceil(-t / period).astype(np.int64)
 
 
+def available_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
+
+
+def mirror_pose_plan(mode: str, cpus: int) -> tuple[bool, bool]:
+    """(read the pose mirrored too, on a second thread) for ``ModelConfig.mirror_pose`` and ``cpus`` CPUs."""
+    if mode == "off":
+        return False, False
+    return (mode == "on" or cpus >= 2), cpus >= 2
+
+
 class StreamingPoseEstimator:
     """Stateful, Fusion-shaped: ``update(window) -> list[PoseFrame]`` once per hop, ``reset()`` to restart.
 
@@ -118,7 +149,16 @@ class StreamingPoseEstimator:
         self.hop_frames = model.cfg.hop_frames
         self.lookahead_frames = model.cfg.lookahead_frames
         self.rate_hz = model.manifest.rate_hz
+        # The mirror image's pose pass (edge.config.ModelConfig.mirror_pose), on its own thread with >= 2 CPUs.
+        self.mirror_pose, concurrent = mirror_pose_plan(model.cfg.mirror_pose, available_cpus())
+        self._mirror_pool = ThreadPoolExecutor(1, thread_name_prefix="mirror-pose") if concurrent else None
         self.reset()
+
+    def close(self) -> None:
+        """Stop the mirror pass's thread (if any); the estimator can still run, passes then go one after the other."""
+        if self._mirror_pool is not None:
+            self._mirror_pool.shutdown(wait=True)
+            self._mirror_pool = None
 
     def reset(self) -> None:
         """Forget the history, the trajectory and the counters."""
@@ -221,13 +261,33 @@ class StreamingPoseEstimator:
                                                channels if self.model.heading_from_contact else None))  # fmt: skip
             channels = rotate_model_channels(channels, -heading)
             known_x0 = self._turn(known_x0, -heading)
-        ins = self.model.norm.norm_insole(channels)
-        W = len(channels)
-        x0 = self.model.sample(ins, np.arange(W) < known, known_x0)  # (W, D) normalised, = known_x0 on known frames
-        disp_m = self.model.norm.denorm_disp(self.model.displacement(ins)).astype(np.float64)  # (W, 3) m/frame
+        norm, mirror_root = self.model.norm, self.model.cfg.mirror_root
+        ins = norm.norm_insole(channels)
+        known_mask = np.arange(len(channels)) < known
+        # The mirror image's reading, mirrored back and averaged with the first (edge.model_frame). Its pose pass
+        # draws the same x_T as the first: the average is then exactly mirror-equivariant, and it scored better
+        # than a mirrored x_T (validation MPJPE_legs 4.64 vs 4.79 cm).
+        ins_m = norm.norm_insole(mirror_model_channels(channels)) if self.mirror_pose or mirror_root else None
+        mirrored: Future[np.ndarray] | None = None
+        if self.mirror_pose and self._mirror_pool is not None:
+            mirrored = self._mirror_pool.submit(self.model.sample, ins_m, known_mask, self._mirror(known_x0))
+        x0 = self.model.sample(ins, known_mask, known_x0)  # (W, D) normalised, = known_x0 on known frames
+        if self.mirror_pose:
+            x0_m = mirrored.result() if mirrored is not None else self.model.sample(ins_m, known_mask,
+                                                                                    self._mirror(known_x0))  # fmt: skip
+            x0 = (0.5 * (x0 + self._mirror(x0_m))).astype(np.float32)
+        disp_m = norm.denorm_disp(self.model.displacement(ins)).astype(np.float64)  # (W, 3) m/frame
+        if mirror_root:
+            disp_mirror = mirror_vectors(norm.denorm_disp(self.model.displacement(ins_m)).astype(np.float64))
+            disp_m = 0.5 * (disp_m + disp_mirror)
         if heading:
             x0, disp_m = self._turn(x0, heading), rotate_z(disp_m, heading)
         return x0, disp_m
+
+    def _mirror(self, x_norm: np.ndarray) -> np.ndarray:
+        """(W, D) normalised joints -> their mirror image's (in metres: exact for any normalisation)."""
+        norm = self.model.norm
+        return norm.norm_joints(mirror_joints(norm.denorm_joints(x_norm)))
 
     def _turn(self, x_norm: np.ndarray, angle_rad: float) -> np.ndarray:
         """(W, D) normalised joints turned about Z by angle (in metres: exact for any normalisation)."""

@@ -244,3 +244,4 @@ class PoseWorker:
             self._thread = None
         else:
             self._release(time.perf_counter(), len(self._pending), measure=False)
+        self.estimator.close()  # its mirror-pass thread

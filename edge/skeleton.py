@@ -26,4 +26,19 @@ LEFT_LEG_JOINTS: tuple[int, ...] = (1, 2, 3, 4)
 RIGHT_LEG_JOINTS: tuple[int, ...] = (5, 6, 7, 8)
 REST_JOINTS: tuple[int, ...] = (0, *range(9, 22))
 
+
+def _mirror_index() -> tuple[int, ...]:
+    """Each joint's left/right counterpart (itself for the spine and head)."""
+    swap = {"Left": "Right", "Right": "Left"}
+    out = []
+    for name in JOINT_NAMES:
+        side = next((s for s in swap if name.startswith(s)), None)
+        out.append(JOINT_INDEX[swap[side] + name[len(side) :]] if side else JOINT_INDEX[name])
+    return tuple(out)
+
+
+# (22,) index of each joint's mirror twin: the left/right swap of a mirror image (training's mirror augmentation,
+# the runtime's mirror average).
+MIRROR_INDEX: tuple[int, ...] = _mirror_index()
+
 assert NUM_JOINTS == 22 and len(PARENTS) == NUM_JOINTS

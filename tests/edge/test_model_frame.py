@@ -14,15 +14,20 @@ import pytest
 from edge.model import MANIFEST_NAME, PoseModel, load_manifest
 from edge.model_frame import (
     HEADING_CONTACT_N,
+    MIRROR_CHANNEL_SIGN,
     MODEL_ACC_XY,
     MODEL_FORCE,
     foot_heading_rad,
+    mirror_joints,
+    mirror_model_channels,
+    mirror_vectors,
     rotate_model_channels,
     rotate_z,
     window_heading_rad,
 )
 from edge.pose_stream import StreamingPoseEstimator
 from edge.rotations import matrix_from_euler, quat_from_matrix
+from edge.skeleton import JOINT_INDEX
 from edge.window import FOOT_VECTOR_SIZE, IX_CONTACT, IX_FORCE, SL_QUAT, AlignedFrame
 from tests.edge.test_model import TINY_RUN, TINY_WINDOW, tiny_model_dir  # noqa: F401 - shared fixture
 from tests.edge.test_pose_stream import WINDOW
@@ -165,3 +170,57 @@ def test_contact_heading_model_ignores_where_unloaded_feet_point(heading_model_d
     assert 0.1 < np.mean(forces <= HEADING_CONTACT_N) < 0.9  # both loaded and unloaded frames
     np.testing.assert_allclose(stream(contact_dir, True), stream(contact_dir, False), atol=1e-6)
     assert np.abs(stream(heading_model_dir, True) - stream(heading_model_dir, False)).max() > 1e-2
+
+
+def test_mirror_image_swaps_the_feet_and_flips_acc_y_gyro_x_gyro_z() -> None:
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(6, 50)).astype(np.float32)
+    m = mirror_model_channels(x)
+    np.testing.assert_array_equal(m[:, :25], x[:, 25:] * MIRROR_CHANNEL_SIGN)
+    np.testing.assert_array_equal(m[:, 25:], x[:, :25] * MIRROR_CHANNEL_SIGN)
+    assert [int(c) for c in np.flatnonzero(MIRROR_CHANNEL_SIGN < 0)] == [17, 19, 21]  # acc y, gyro x, gyro z
+    np.testing.assert_array_equal(mirror_model_channels(m), x)
+    assert m.dtype == np.float32
+    j = rng.normal(size=(3, 22, 3))
+    mj = mirror_joints(j)
+    for a, b in (("LeftFoot", "RightFoot"), ("RightHand", "LeftHand"), ("Head", "Head")):
+        np.testing.assert_array_equal(mj[:, JOINT_INDEX[a]], j[:, JOINT_INDEX[b]] * [1.0, -1.0, 1.0])
+    np.testing.assert_array_equal(mirror_joints(mj), j)
+    np.testing.assert_array_equal(mirror_vectors(j[:, 0]), j[:, 0] * [1.0, -1.0, 1.0])
+    # the mirror commutes with a yaw turn the other way: mirroring a heading-frame window is mirroring the world
+    np.testing.assert_allclose(mirror_model_channels(rotate_model_channels(x, 0.8)),
+                               rotate_model_channels(m, -0.8), atol=1e-6)  # fmt: skip
+
+
+def _mirrored(frames: list[AlignedFrame]) -> list[AlignedFrame]:
+    """The mirror image of aligned frames: feet swapped, model channels mirrored, headings negated."""
+    out = []
+    for fr in frames:
+        feet = fr.feet[::-1].copy()
+        feet[:, :25] = mirror_model_channels(fr.feet[:, :25].reshape(50)).reshape(2, 25)
+        feet[:, SL_QUAT] = feet[:, SL_QUAT] * [1.0, -1.0, 1.0, -1.0]  # Y reflected: (w, x, y, z) -> (w, -x, y, -z)
+        out.append(dataclasses.replace(fr, feet=feet, stale=fr.stale[::-1].copy()))
+    return out
+
+
+@pytest.mark.parametrize("heading_frame", [False, True])
+def test_mirror_averaged_stream_is_exactly_mirror_equivariant(heading_frame: bool, heading_model_dir: Path,
+                                                              tiny_model_dir: Path) -> None:  # noqa: F811  # fmt: skip
+    """Mirror the insoles (feet swapped, the world reflected) and the whole output (poses, history, root path)
+    is the mirror image of the first: the mirror average reads both the same way. Without it, it is not."""
+    model_dir = heading_model_dir if heading_frame else tiny_model_dir
+
+    def stream(run: object, mirror: bool) -> np.ndarray:
+        model = PoseModel(load_manifest(model_dir, rate_hz=RATE_HZ), run, WINDOW)  # type: ignore[arg-type]
+        frames = _frames(model, 3 * TINY_WINDOW, 0.3)
+        est = StreamingPoseEstimator(model)
+        poses = np.stack([p.joints_m for p in stream_hops(est, _mirrored(frames) if mirror else frames)])
+        est.close()
+        return poses
+
+    both = dataclasses.replace(TINY_RUN, mirror_pose="on", mirror_root=True)
+    base, mirrored = stream(both, False), stream(both, True)
+    assert len(base) > 2 * TINY_WINDOW
+    np.testing.assert_allclose(mirrored, mirror_joints(base), atol=2e-5)
+    one = dataclasses.replace(TINY_RUN, mirror_pose="off", mirror_root=False)
+    assert np.abs(stream(one, True) - mirror_joints(stream(one, False))).max() > 1e-2

@@ -30,8 +30,12 @@ RATE_HZ = 30.0
 WINDOW = WindowConfig(rate_hz=RATE_HZ, window_frames=TINY_WINDOW)
 
 
-def _estimator(model_dir: Path, precision: str = "float") -> StreamingPoseEstimator:
-    run = dataclasses.replace(TINY_RUN, precision=precision)  # type: ignore[arg-type]
+# One model pass per window (no mirror average), for the tests that follow the passes' inputs and outputs.
+ONE_PASS = dataclasses.replace(TINY_RUN, mirror_pose="off", mirror_root=False)
+
+
+def _estimator(model_dir: Path, precision: str = "float", run: Any = TINY_RUN) -> StreamingPoseEstimator:
+    run = dataclasses.replace(run, precision=precision)  # type: ignore[arg-type]
     return StreamingPoseEstimator(PoseModel(load_manifest(model_dir, rate_hz=RATE_HZ), run, WINDOW))
 
 
@@ -109,7 +113,7 @@ def test_fused_root_velocity_integrates_to_the_fused_root(tiny_model_dir: Path) 
 
 
 def test_stream_history_is_previous_output(tiny_model_dir: Path) -> None:  # noqa: F811
-    est = _estimator(tiny_model_dir)
+    est = _estimator(tiny_model_dir, run=ONE_PASS)
     calls: list[dict[str, Any]] = []
     sample = est.model.sample
 
@@ -242,7 +246,7 @@ def test_cold_start_on_a_gait_runs_a_periodic_past_first(tiny_model_dir: Path) -
 
     n, period, W, L = 8, 13, TINY_WINDOW, TINY_RUN.lookahead_frames
     hop = TINY_RUN.hop_frames
-    run = dataclasses.replace(TINY_RUN, cold_start_past_frames=n)
+    run = dataclasses.replace(ONE_PASS, cold_start_past_frames=n)
     est = StreamingPoseEstimator(PoseModel(load_manifest(tiny_model_dir, rate_hz=RATE_HZ), run, WINDOW))
     frames = _frames(est.model, W + hop)
     force = _gait_forces(W + hop, period)
@@ -296,3 +300,42 @@ def test_cold_start_on_a_gait_runs_a_periodic_past_first(tiny_model_dir: Path) -
     assert len(plain.update(window0)) == W - L and plain.periodic_starts == 0
     noise = StreamingPoseEstimator(PoseModel(load_manifest(tiny_model_dir, rate_hz=RATE_HZ), run, WINDOW))
     assert len(_stream(noise, _frames(noise.model, W))) == W - L and noise.periodic_starts == 0
+
+
+def test_mirror_pose_plan_uses_a_second_cpu_or_stays_off_on_one() -> None:
+    from edge.pose_stream import mirror_pose_plan
+
+    assert mirror_pose_plan("auto", 1) == (False, False)  # one core: the latency of one pass, as before
+    assert mirror_pose_plan("auto", 4) == (True, True)
+    assert mirror_pose_plan("on", 1) == (True, False)  # asked for: the two passes one after the other
+    assert mirror_pose_plan("on", 2) == (True, True)
+    assert mirror_pose_plan("off", 8) == (False, False)
+
+
+def test_mirror_pass_on_a_second_thread_gives_the_same_poses(tiny_model_dir: Path,  # noqa: F811
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    import edge.pose_stream as ps
+
+    run = dataclasses.replace(TINY_RUN, mirror_pose="on")
+    out = {}
+    for cpus in (1, 2):
+        monkeypatch.setattr(ps, "available_cpus", lambda n=cpus: n)
+        est = _estimator(tiny_model_dir, run=run)
+        assert (est._mirror_pool is not None) == (cpus == 2)
+        out[cpus] = np.stack([p.joints_m for p in _stream(est, _frames(est.model, 40))])
+        est.close()
+        assert est._mirror_pool is None
+        assert len(est.update(_latest(est, _frames(est.model, TINY_WINDOW)))) > 0  # after close: one thread
+    np.testing.assert_array_equal(out[1], out[2])
+    plain = _estimator(tiny_model_dir, run=ONE_PASS)
+    assert np.abs(np.stack([p.joints_m for p in _stream(plain, _frames(plain.model, 40))]) - out[1]).max() > 1e-3
+
+
+def _latest(est: StreamingPoseEstimator, frames: list[AlignedFrame]) -> InsoleWindow:
+    est.reset()
+    buf = WindowBuffer(WINDOW)
+    for f in frames:
+        buf.append(f)
+    window = buf.latest()
+    assert window is not None
+    return window

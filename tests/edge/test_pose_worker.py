@@ -24,6 +24,10 @@ class FakeEstimator:
 
     def __init__(self) -> None:
         self.last_t_s = -np.inf
+        self.closed = False
+
+    def close(self) -> None:  # the estimator's mirror-pass thread
+        self.closed = True
 
     def update(self, window: InsoleWindow) -> list[PoseFrame]:
         ts = [t for t in window.t_s[: W - LOOKAHEAD] if t > self.last_t_s + 1e-6]
@@ -90,6 +94,7 @@ def test_threaded_worker_measures_end_to_end_from_each_pose_own_frame() -> None:
         drive(worker, range(f, f + 1))
         time.sleep(0.002)  # frames 2 ms apart: the data delay of HOP-1+L frames is ~14 ms
     worker.close()
+    assert worker.estimator.closed  # the worker stops the estimator's own thread too
     e2e = np.array(worker.stats.end_to_end_s)
     assert e2e.size == 1 + 4 * HOP  # the first hop's paced pose, then one per frame; not the burst or close
     assert np.all(e2e >= (HOP - 1 + LOOKAHEAD) * 0.002 * 0.9)

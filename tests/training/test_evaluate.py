@@ -132,7 +132,8 @@ class TorchPoseModel:
 
         self.r, st = recon, recon.stats
         self.window_frames, self.state_dim = recon.window, recon.pose_cfg.state_dim
-        self.cfg = ModelConfig(steps=2, hop_frames=hop, lookahead_frames=lookahead)
+        # the mirror average needs PoseModel's noise and joint normalisation: tested with the ONNX model
+        self.cfg = ModelConfig(steps=2, hop_frames=hop, lookahead_frames=lookahead, mirror_pose="off", mirror_root=False)
         self.manifest = SimpleNamespace(rate_hz=30.0)
         self.canonical_heading = False  # a random-yaw run (edge.model.PoseModel reads it from the manifest)
         self.norm = SimpleNamespace(

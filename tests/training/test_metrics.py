@@ -133,6 +133,20 @@ def test_heel_strikes_at_forward_peaks_give_the_cadence() -> None:
     assert cadence_spm(np.concatenate([left, right])) == pytest.approx(108.0, rel=0.03)
 
 
+def test_heel_strike_of_a_stop_is_where_the_flat_top_begins() -> None:
+    """A last step that ends a walk: the left ankle lands 0.3 m ahead at frame 45 and stays there, creeping
+    3 mm further over the next 0.5 s (a settling pose). The strike is the landing, not the top's far end."""
+    j = _walking_ankles(seconds=4.0)
+    j[:, 7, 0] = 0.0  # the right foot stands
+    x = 0.3 * np.sin(np.clip(np.arange(len(j)) - 30, 0, 15) / 15 * np.pi / 2)  # 0 -> 0.3 m over frames 30-45
+    x[45:60] += np.linspace(0.0, 0.003, 15)
+    x[60:] = 0.303
+    j[:, 3, 0] = x - 0.2 * (np.arange(len(j)) > 100)  # later it steps back: the top ends
+    left, right = heel_strikes_s(j, FPS)
+    assert right.size == 0 and left.size == 1
+    assert left[0] == pytest.approx(44 / FPS, abs=1.5 / FPS)  # plain argmax: frame 60 or later
+
+
 def test_heel_strikes_none_while_standing() -> None:
     left, right = heel_strikes_s(_still(90), FPS)
     assert left.size == right.size == 0

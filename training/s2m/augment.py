@@ -12,24 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edge.skeleton import JOINT_INDEX, JOINT_NAMES
+from edge.skeleton import MIRROR_INDEX as SKELETON_MIRROR_INDEX
 from s2m.mocap import resample_positions
 from s2m.motion import MotionClip
 
 log = logging.getLogger(__name__)
 
 
-def _mirror_index() -> np.ndarray:
-    """(22,) index of each joint's left/right counterpart (itself for the spine and head)."""
-    swap = {"Left": "Right", "Right": "Left"}
-    out = []
-    for name in JOINT_NAMES:
-        side = next((s for s in swap if name.startswith(s)), None)
-        out.append(JOINT_INDEX[swap[side] + name[len(side) :]] if side else JOINT_INDEX[name])
-    return np.asarray(out)
-
-
-MIRROR_INDEX = _mirror_index()
+MIRROR_INDEX = np.asarray(SKELETON_MIRROR_INDEX)  # each joint's left/right twin (edge.skeleton)
 
 
 def _with_positions(clip: MotionClip, positions_m: np.ndarray, fps: float | None = None) -> MotionClip:

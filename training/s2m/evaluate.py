@@ -19,6 +19,7 @@ Every run prints one JSON object on its last line (STYLE R15). Metric definition
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import logging
 import math
@@ -293,11 +294,13 @@ class StreamingReconstructor:
         from edge.model import PoseModel
 
         finish, odometry = overrides.pop("finish", None), overrides.pop("odometry", None)
+        overrides.setdefault("mirror_pose", "on")  # scores must not depend on the CPUs of the box ("auto")
         cfg = ModelConfig(dir=str(model_dir), **({"steps": steps} if steps is not None else {}), **overrides)
         label = (f"{Path(model_dir).name}: onnx stream K={cfg.steps} hop={cfg.hop_frames} "
                  f"L={cfg.lookahead_frames} {cfg.precision}{finish_label(finish)}"
                  f"{' + root fusion' if odometry is not None and odometry.fusion else ''}"
-                 f"{', no periodic cold start' if cfg.cold_start_past_frames == 0 else ''}")  # fmt: skip
+                 f"{', no periodic cold start' if cfg.cold_start_past_frames == 0 else ''}"
+                 f"{mirror_label(cfg)}")  # fmt: skip
         return cls(PoseModel.from_config(cfg, WindowConfig()), label, finish, odometry)
 
     def reconstruct(self, insoles: Sequence[np.ndarray], headings: Sequence[np.ndarray] | None = None,
@@ -348,6 +351,7 @@ class StreamingReconstructor:
                 poses.extend(est.update(buf.latest()))
                 if poses and poses[-1].index >= len(x) - 1:
                     break
+        est.close()
         return poses
 
 
@@ -368,6 +372,12 @@ def finished_reconstruction(poses: Sequence[Any], frames: int, finish: Any = Non
     return Reconstruction(world - root[:, None], disp)
 
 
+def mirror_label(cfg: Any) -> str:
+    """'' with both mirror averages on (the default), else which of them is off (an edge.config.ModelConfig)."""
+    off = [name for name, on in (("pose", cfg.mirror_pose != "off"), ("root", cfg.mirror_root)) if not on]
+    return f", no mirror average ({' and '.join(off)})" if off else ""
+
+
 def finish_label(finish: Any) -> str:
     """' + smoothing + foot lock' (the stages an EdgeConfig's output chain has on), '' for None."""
     if finish is None:
@@ -377,19 +387,21 @@ def finish_label(finish: Any) -> str:
 
 
 def open_reconstructor(path: str | Path, steps: int | None, history: int | None, seed: int, checkpoint: str,
-                       finish: bool = False, fusion: bool = True,
-                       cold_start: bool = True) -> TakeReconstructor:  # fmt: skip
+                       finish: bool = False, fusion: bool = True, cold_start: bool = True,
+                       mirror: bool = True) -> TakeReconstructor:  # fmt: skip
     """A training run dir (torch) or an exported model dir (manifest.json: ONNX via edge.pose_stream, its root
     fused with the feet's odometry as edge-run does unless ``fusion`` is False, its cold starts with a periodic
-    past (``edge.config.ModelConfig.cold_start_past_frames``) unless ``cold_start`` is False; with ``finish``,
-    then through edge-run's default output chain: smoothing and foot lock)."""
+    past (``edge.config.ModelConfig.cold_start_past_frames``) unless ``cold_start`` is False, each window also
+    read mirrored for pose and root (``mirror_pose``, ``mirror_root``) unless ``mirror`` is False; with
+    ``finish``, then through edge-run's default output chain: smoothing and foot lock)."""
     from edge.config import EdgeConfig, OdometryConfig
 
     p = Path(path)
     if (p / "manifest.json").is_file():
         return StreamingReconstructor.from_dir(p, steps, finish=EdgeConfig() if finish else None,
                                                odometry=OdometryConfig(fusion=fusion),
-                                               **({} if cold_start else {"cold_start_past_frames": 0}))  # fmt: skip
+                                               **({} if cold_start else {"cold_start_past_frames": 0}),
+                                               **({} if mirror else {"mirror_pose": "off", "mirror_root": False}))  # fmt: skip
     return TorchReconstructor(p, steps, history, seed, checkpoint)
 
 
@@ -415,11 +427,11 @@ def evaluate_takes(recon: TakeReconstructor, takes: list[dict[str, Any]]) -> dic
 def _results(paths: list[str], args: argparse.Namespace, takes: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Few-step results of every model, plus the K = T reference rows over the first ``--reference`` takes."""
     results = []
-    fusions = {"on": (True,), "off": (False,), "both": (True, False)}[args.root_fusion]
-    cold_starts = {"on": (True,), "off": (False,), "both": (True, False)}[args.cold_start]
-    for p, fusion, cold in ((p, f, c) for p in paths for f in fusions for c in cold_starts):
+    ways = {"on": (True,), "off": (False,), "both": (True, False)}
+    for p, fusion, cold, mirror in itertools.product(paths, ways[args.root_fusion], ways[args.cold_start],
+                                                     ways[args.mirror]):  # fmt: skip
         recon = open_reconstructor(p, args.steps, args.history, args.seed, args.checkpoint, args.finish, fusion,
-                                   cold)  # fmt: skip
+                                   cold, mirror)  # fmt: skip
         res = evaluate_takes(recon, takes)
         res["cost"].update(steps=getattr(recon, "steps", None), history=getattr(recon, "history", None))
         res["meta"] = {
@@ -494,6 +506,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="exported models: a window without history of a periodic gait first runs with a periodic "
                          "past as edge-run does (on, edge.config.ModelConfig.cold_start_past_frames), alone (off), "
                          "or each model both ways")  # fmt: skip
+    ap.add_argument("--mirror", choices=("on", "off", "both"), default="on",
+                    help="exported models: each window also read as its mirror image and averaged, pose and root, "
+                         "as edge-run does with >= 2 CPUs (on, edge.config.ModelConfig.mirror_pose / mirror_root), "
+                         "one reading (off), or each model both ways")  # fmt: skip
     ap.add_argument("--finish", action="store_true",
                     help="exported models: also run edge-run's output chain (smoothing, foot lock) on the poses")  # fmt: skip
     return ap
@@ -509,7 +525,8 @@ def main(argv: list[str] | None = None) -> int:
             if not args.model:
                 raise EvaluationError("--clip / --moticon need --model RUN_DIR|MODEL_DIR")
             recon = open_reconstructor(args.model, args.steps, args.history, args.seed, args.checkpoint, args.finish,
-                                       args.root_fusion != "off", args.cold_start != "off")  # fmt: skip
+                                       args.root_fusion != "off", args.cold_start != "off",
+                                       args.mirror != "off")  # fmt: skip
             if args.clip is not None:
                 result: dict[str, Any] = reconstruct_clip(args.clip, recon, args.seed)
             else:

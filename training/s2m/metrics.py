@@ -144,12 +144,16 @@ def heading_rad(joints_m: np.ndarray) -> np.ndarray:
 
 
 def heel_strikes_s(joints_m: np.ndarray, fps: float, min_interval_s: float = 0.35,
-                   prominence_m: float = 0.08) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+                   prominence_m: float = 0.08, plateau_m: float = 0.005) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Heel-strike times (s from frame 0) of the (left, right) foot from a reconstructed pose sequence.
 
     Zeni's coordinate method: a foot strikes when its ankle is furthest ahead of the root along the body
     heading. Peaks must be ``prominence_m`` high (standing makes none) and ``min_interval_s`` apart (a stride
     is two steps, so this is loose). The heading is smoothed over 1 s to ignore the pelvis' own yaw swing.
+    The strike is where the peak's plateau begins: the first frame before the peak from which the ankle stays
+    within ``plateau_m`` of its height. Why: the last step of a walk ends a stop, where the ankle stays ahead
+    of the root; its maximum then lies anywhere on a flat top (measured on a real walk: 3 mm of rise over
+    the 0.4 s after the landing), while in steady gait the peak is sharp and this moves it by a frame at most.
     """
     rel = root_aligned(joints_m)
     yaw = heading_rad(rel)
@@ -161,7 +165,13 @@ def heel_strikes_s(joints_m: np.ndarray, fps: float, min_interval_s: float = 0.3
     for ankle, _ in FOOT_JOINTS:
         ahead = np.einsum("fk,fk->f", rel[:, ankle, :2], fwd)
         peaks, _ = find_peaks(ahead, prominence=prominence_m, distance=max(1, int(min_interval_s * fps)))
-        out.append(peaks / fps)
+        onsets = []
+        for p in peaks:
+            k = p
+            while k > 0 and ahead[k - 1] >= ahead[p] - plateau_m:
+                k -= 1
+            onsets.append(k)
+        out.append(np.asarray(onsets, dtype=np.float64) / fps)
     return out[0], out[1]
 
 
