@@ -160,6 +160,16 @@ class StreamingPoseEstimator:
             self._mirror_pool.shutdown(wait=True)
             self._mirror_pool = None
 
+    def warm_up(self) -> None:
+        """Run the model once on a still window and discard the result: onnxruntime's first run of a session (and
+        the mirror pass's first, on its thread) allocates and is 2-4x slower, measured 40 vs 17-24 ms per hop.
+        Changes no state: the stream's first window is then a stream's first window as before."""
+        W = self.window_frames
+        channels = np.tile(np.asarray(self.model.norm.insole_mean, dtype=np.float32), (W, 1))  # (W, 50) model units
+        quat = np.zeros((W, 2, 4), np.float32)
+        quat[..., 0] = 1.0  # identity orientation: heading 0
+        self._pass(channels, quat, 0, np.zeros((W, self.model.state_dim), np.float32))
+
     def reset(self) -> None:
         """Forget the history, the trajectory and the counters."""
         self._prev_x0: np.ndarray | None = None  # (W, D) normalised x0 of the last window, world frame

@@ -156,6 +156,7 @@ def build_outputs(
         model = PoseModel.from_config(cfg.model, cfg.window)
         sinks: list[PoseSinkFn] = [sink.send for sink in out.pose_sinks]
         estimator = StreamingPoseEstimator(model, cfg.odometry)
+        estimator.warm_up()  # now, while the first window fills, not in the first pose's latency
         if out.i2c is not None and out.i2c.has_pelvis and cfg.i2c.heading_fusion:
             out.pelvis = PelvisHeading(cfg.i2c, out.i2c, estimator)
         out.worker = PoseWorker(estimator, PoseFinish(cfg), sinks, threaded=threaded,

@@ -339,3 +339,11 @@ def _latest(est: StreamingPoseEstimator, frames: list[AlignedFrame]) -> InsoleWi
     window = buf.latest()
     assert window is not None
     return window
+
+
+def test_warm_up_changes_nothing_the_stream_then_emits(tiny_model_dir: Path) -> None:  # noqa: F811
+    cold, warm = _estimator(tiny_model_dir), _estimator(tiny_model_dir)
+    warm.warm_up()
+    assert warm.windows_run == 0 and warm._prev_x0 is None
+    a, b = (np.stack([p.joints_m for p in _stream(e, _frames(e.model, 40))]) for e in (cold, warm))
+    np.testing.assert_array_equal(a, b)
