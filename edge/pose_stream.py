@@ -150,8 +150,8 @@ class StreamingPoseEstimator:
         self.lookahead_frames = model.cfg.lookahead_frames
         self.rate_hz = model.manifest.rate_hz
         # The mirror image's pose pass (edge.config.ModelConfig.mirror_pose), on its own thread with >= 2 CPUs.
-        self.mirror_pose, concurrent = mirror_pose_plan(model.cfg.mirror_pose, available_cpus())
-        self._mirror_pool = ThreadPoolExecutor(1, thread_name_prefix="mirror-pose") if concurrent else None
+        self.mirror_pose, self.mirror_concurrent = mirror_pose_plan(model.cfg.mirror_pose, available_cpus())
+        self._mirror_pool = ThreadPoolExecutor(1, thread_name_prefix="mirror-pose") if self.mirror_concurrent else None
         self.reset()
 
     def close(self) -> None:

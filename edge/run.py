@@ -157,6 +157,8 @@ def build_outputs(
         sinks: list[PoseSinkFn] = [sink.send for sink in out.pose_sinks]
         estimator = StreamingPoseEstimator(model, cfg.odometry)
         estimator.warm_up()  # now, while the first window fills, not in the first pose's latency
+        log.info("mirror average: pose %s, root %s", ("on, second thread" if estimator.mirror_concurrent else "on")
+                 if estimator.mirror_pose else "off", "on" if cfg.model.mirror_root else "off")  # fmt: skip
         if out.i2c is not None and out.i2c.has_pelvis and cfg.i2c.heading_fusion:
             out.pelvis = PelvisHeading(cfg.i2c, out.i2c, estimator)
         out.worker = PoseWorker(estimator, PoseFinish(cfg), sinks, threaded=threaded,
