@@ -279,12 +279,13 @@ class StreamingPoseEstimator:
         # than a mirrored x_T (validation MPJPE_legs 4.64 vs 4.79 cm).
         ins_m = norm.norm_insole(mirror_model_channels(channels)) if self.mirror_pose or mirror_root else None
         mirrored: Future[np.ndarray] | None = None
-        if self.mirror_pose and self._mirror_pool is not None:
-            mirrored = self._mirror_pool.submit(self.model.sample, ins_m, known_mask, self._mirror(known_x0))
+        if self.mirror_pose:
+            mirror_args = (ins_m, known_mask, self._mirror(known_x0))
+            if self._mirror_pool is not None:  # concurrently with the first pass, on the second CPU
+                mirrored = self._mirror_pool.submit(self.model.sample, *mirror_args)
         x0 = self.model.sample(ins, known_mask, known_x0)  # (W, D) normalised, = known_x0 on known frames
         if self.mirror_pose:
-            x0_m = mirrored.result() if mirrored is not None else self.model.sample(ins_m, known_mask,
-                                                                                    self._mirror(known_x0))  # fmt: skip
+            x0_m = mirrored.result() if mirrored is not None else self.model.sample(*mirror_args)
             x0 = (0.5 * (x0 + self._mirror(x0_m))).astype(np.float32)
         disp_m = norm.denorm_disp(self.model.displacement(ins)).astype(np.float64)  # (W, 3) m/frame
         if mirror_root:
