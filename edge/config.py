@@ -115,6 +115,14 @@ class OdometryConfig:
     # Complementary-filter time constant of that pull; tuned on the validation walks (0.05 / 0.1 / 0.2 / 0.3 / 1 s:
     # MRPE 11.8 / 12.0 / 12.2 / 12.4 / 13.2 cm, jitter 517 / 452 / 433 / 429 / 426 m/s^3; without: 14.0, 426).
     fusion_tau_s: float = 0.3
+    # The regressor's horizontal steps scaled by a speed scale that each stride measures (edge/root_fusion.py):
+    # the weight of a stride is multiplied by fusion_scale_forget at every later one (0.8: ~5 strides of memory),
+    # the scale starts at 1 with the weight of a fusion_scale_prior_m stride, and stays in [min, max].
+    fusion_speed_scale: bool = True
+    fusion_scale_forget: float = 0.8
+    fusion_scale_prior_m: float = 0.5
+    fusion_scale_min: float = 0.8
+    fusion_scale_max: float = 1.25
     # The insole IMU sits in the midfoot: this fraction of the way from the ankle joint to the toe base.
     imu_ankle_to_toe: float = 0.4
 
@@ -126,6 +134,10 @@ class OdometryConfig:
             _check(getattr(self, key) >= 0.0, f"odometry.{key}", getattr(self, key), ">= 0")
         _check(self.max_swing_s > 0.0, "odometry.max_swing_s", self.max_swing_s, "> 0")
         _check(self.fusion_tau_s > 0.0, "odometry.fusion_tau_s", self.fusion_tau_s, "> 0")
+        _check(0.0 <= self.fusion_scale_forget <= 1.0, "odometry.fusion_scale_forget", self.fusion_scale_forget, "0..1")
+        _check(self.fusion_scale_prior_m > 0.0, "odometry.fusion_scale_prior_m", self.fusion_scale_prior_m, "> 0")
+        _check(0.0 < self.fusion_scale_min <= 1.0 <= self.fusion_scale_max, "odometry.fusion_scale_min/max",
+               (self.fusion_scale_min, self.fusion_scale_max), "0 < min <= 1 <= max")  # fmt: skip
         _check(0.0 <= self.imu_ankle_to_toe <= 1.0, "odometry.imu_ankle_to_toe", self.imu_ankle_to_toe, "0..1")
 
 

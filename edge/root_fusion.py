@@ -26,10 +26,22 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
   start, and after every re-anchoring: on the 1 s held-out runs drift 9.3 -> 8.8 %, the walks unchanged).
   With no foot measured c holds. The regressor fills the swing phases and anything without a stance foot
   (running flight, jumps).
+- Speed scale (``fusion_speed_scale``): the regressor's horizontal steps are scaled by s before the above, so R is
+  the scaled path. Why: the regressor's error is mostly a speed bias along the track (held-out walks read 1-6 %
+  short, runs 4-5 % long), and c only removes what has built up by the next stance; between stances, and after
+  a take's last one, the bias builds again. Each stride of a foot measures it: from the first fixed frame of one
+  stance to the first of its next (same epoch, trusted), the root moved Δm = Δ(P_f - J_f) while the regressor
+  moved ΔR (unscaled). Both ends at the same event of the gait, so an error of the pose's foot reach cancels
+  (measured from the end of one stance to the start of the next, over the swing alone, the real walks read
+  s = 1.15-1.25 where the feet's odometry says 0.98-1.06: the root moves ~0.7 m in a swing, the small
+  difference of the feet's 1.4 m stride and their reach about the root). and s = (Σ Δm·ΔR + k) / (Σ |ΔR|² + k) over the strides, each earlier one weighed down by
+  ``fusion_scale_forget`` per stride, k = ``fusion_scale_prior_m``² (s = 1 until strides outweigh it), clamped
+  to [``fusion_scale_min``, ``fusion_scale_max``]. A scalar on the regressor's own steps cannot pull the path sideways.
 
 The correction only moves the root trajectory (every joint with it); the root-relative pose is the model's.
 Fusion-shaped (STYLE R9): ``RootFusion(cfg, rate_hz)``, ``update(root_m, joints_rel_m, feet) -> root_m``,
-``reset()``; :attr:`correction_m` is readable.
+``reset()``; :attr:`correction_m` (all that is added to the regressor's root: the scaling's part and c) and
+:attr:`speed_scale` are readable.
 """
 
 from __future__ import annotations
@@ -43,6 +55,7 @@ from edge.skeleton import JOINT_INDEX
 from edge.window import IX_TRACK_EPOCH, IX_TRACK_FIXED, IX_TRACK_TRUSTED, SL_FOOT_POS
 
 # (ankle, toe base) joint indices per foot, left then right (the feet's order in edge.window).
+_MIN_STRIDE_M = 0.2  # shorter regressor strides (shuffling, turning on the spot) say nothing of a speed bias
 _FEET = tuple((JOINT_INDEX[f"{side}Foot"], JOINT_INDEX[f"{side}ToeBase"]) for side in ("Left", "Right"))
 
 
@@ -61,11 +74,38 @@ class RootFusion:
         self._foot_c = [np.zeros(2), np.zeros(2)]  # per foot c_f, m (held between its stances)
         self._epoch = [-1, -1]  # per foot: the odometry epoch its anchor belongs to
         self._measured = [False, False]  # per foot: a trusted stance has measured c_f since its anchor
+        self._scale = 1.0  # speed scale s of the regressor's horizontal steps
+        self._scale_sums = np.zeros(2)  # forgotten sums of (Δm·ΔR, |ΔR|²) over strides, m²
+        self._scaled_m = np.zeros(2)  # (s - 1) x the regressor's steps so far, m: the scaling's part
+        self._last_root: np.ndarray | None = None  # the regressor's previous horizontal root, m
+        # per foot: (m_f, regressor root, epoch) at its last stance's first fixed frame; was the previous frame fixed
+        self._last_fixed: list[tuple[np.ndarray, np.ndarray, int] | None] = [None, None]
+        self._was_fixed = [False, False]
 
     @property
     def correction_m(self) -> np.ndarray:
-        """(2,) horizontal correction now added to the regressor's root, m."""
-        return self._c.copy()
+        """(2,) horizontal correction now added to the regressor's root (speed scaling + c), m."""
+        return self._scaled_m + self._c
+
+    @property
+    def speed_scale(self) -> float:
+        """The speed scale s now applied to the regressor's horizontal steps."""
+        return self._scale
+
+    def _measure_stride(self, f: int, m_f: np.ndarray, root: np.ndarray, epoch: int, trusted: bool) -> None:
+        """Foot f fixed at m_f (its root estimate, m) with the unscaled regressor root at ``root``: at the first
+        fixed frame of a stance, one stride of the speed scale, from the first fixed frame of its last stance."""
+        if self._was_fixed[f]:
+            return
+        last = self._last_fixed[f]
+        if trusted and last is not None and last[2] == epoch:
+            dm, dr = m_f - last[0], root - last[1]
+            if float(dr @ dr) >= _MIN_STRIDE_M**2:
+                self._scale_sums = self._scale_sums * self.cfg.fusion_scale_forget + [float(dm @ dr), float(dr @ dr)]
+                k = self.cfg.fusion_scale_prior_m**2
+                s = (self._scale_sums[0] + k) / (self._scale_sums[1] + k)
+                self._scale = float(np.clip(s, self.cfg.fusion_scale_min, self.cfg.fusion_scale_max))
+        self._last_fixed[f] = (m_f, root, epoch)
 
     def update(self, root_m: np.ndarray, joints_rel_m: np.ndarray, feet: np.ndarray) -> np.ndarray:
         """One frame.
@@ -79,13 +119,24 @@ class RootFusion:
         """
         fused = np.array(root_m, dtype=np.float64)
         if np.all(np.isfinite(joints_rel_m)) and np.all(np.isfinite(fused)):
+            root = fused[:2].copy()  # the regressor's, unscaled
+            if self.cfg.fusion_speed_scale and self._last_root is not None:
+                self._scaled_m += (self._scale - 1.0) * (root - self._last_root)
+            self._last_root = root
+            fused[:2] += self._scaled_m  # R: the scaled regressor path
             for f, (ankle, toe) in enumerate(_FEET):
-                if feet[f, IX_TRACK_FIXED] < 0.5:
+                fixed = feet[f, IX_TRACK_FIXED] >= 0.5
+                if not fixed:
+                    self._was_fixed[f] = False
                     continue
                 rel = joints_rel_m[ankle, :2] + self.cfg.imu_ankle_to_toe * (joints_rel_m[toe, :2] - joints_rel_m[ankle, :2])
-                offset = feet[f, SL_FOOT_POS][:2].astype(np.float64) - rel - fused[:2]  # m_f - R
+                m_f = feet[f, SL_FOOT_POS][:2].astype(np.float64) - rel
+                offset = m_f - fused[:2]  # m_f - R
                 anchor, epoch = self._anchor[f], math.floor(float(feet[f, IX_TRACK_EPOCH]))
-                if feet[f, IX_TRACK_TRUSTED] < 0.5 or anchor is None or epoch != self._epoch[f]:
+                trusted = feet[f, IX_TRACK_TRUSTED] >= 0.5
+                self._measure_stride(f, m_f, root, epoch, trusted)
+                self._was_fixed[f] = True
+                if not trusted or anchor is None or epoch != self._epoch[f]:
                     self._epoch[f] = epoch
                     self._anchor[f] = offset - self._c
                     self._foot_c[f] = self._c.copy()
@@ -96,5 +147,7 @@ class RootFusion:
             measured = [c for c, m in zip(self._foot_c, self._measured, strict=True) if m]
             if measured:
                 self._c += (np.mean(measured, axis=0) - self._c) * self.gain
+        else:
+            self._last_root = None  # a frame without a root: the next step is not a step of the regressor's
         fused[:2] += self._c
         return fused

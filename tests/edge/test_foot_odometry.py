@@ -273,7 +273,7 @@ def test_fusion_without_trusted_stance_is_the_regressor() -> None:
 def test_fusion_follows_the_one_measured_foot_fully_while_the_other_is_only_anchored() -> None:
     """A foot that is only anchored holds the correction of its anchoring, which says nothing of the
     regressor's error since: it must not halve what the measured foot corrects (a start mid-walk, a re-anchor)."""
-    fusion = RootFusion(CFG, 30.0)
+    fusion = RootFusion(dataclasses.replace(CFG, fusion_speed_scale=False), 30.0)  # c alone
     corrections = []
     for k, (root, joints, feet) in enumerate(_gait(60)):
         if k >= 12:
@@ -295,6 +295,48 @@ def test_fusion_root_path_does_not_zigzag_between_feet() -> None:
     p = np.array(path)
     length = np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1))
     assert length == pytest.approx(np.linalg.norm(p[-1] - p[0]), rel=0.01)
+
+
+def _run_scaled(cfg: OdometryConfig, speed_factor: float, reach: float = 1.0, frames: int = 450):
+    """A 15 s walk through a fusion whose regressor reads speed_factor x the true root steps, with the pose's
+    feet at ``reach`` x their true distance from the root. -> (fused root errors m, speed scales) per frame."""
+    fusion = RootFusion(cfg, 30.0)
+    errors, scales = [], []
+    for root, joints, feet in _gait(frames, odo_offset=((1.0, -2.0), (-3.0, 0.5))):
+        joints = joints.copy()
+        joints[:, :2] *= reach
+        regressor = np.array([root[0] * speed_factor, root[1], root[2]])
+        fused = fusion.update(regressor, joints, feet)
+        errors.append(float(np.linalg.norm(fused[:2] - root[:2])))
+        scales.append(fusion.speed_scale)
+    return np.array(errors), np.array(scales)
+
+
+def test_speed_scale_learns_a_regressor_that_reads_slow() -> None:
+    """A regressor 10 % slow: each stride measures it, the scale goes to 1 / 0.9, and the root no longer falls
+    behind between stances as it does with the first-order pull alone. (What it lost before the first foot's
+    anchor, ~5 cm, no odometry can give back: the odometry only knows where the feet went since.)"""
+    errors, scales = _run_scaled(CFG, 0.9)
+    assert scales[-1] == pytest.approx(1 / 0.9, rel=0.01)
+    plain, _ = _run_scaled(dataclasses.replace(CFG, fusion_speed_scale=False), 0.9)
+    assert np.ptp(errors[300:]) < 0.002 < 0.2 * np.ptp(plain[300:])  # 0.7 mm vs 19 mm of sawtooth
+    assert errors[300:].max() < 0.06 < 0.6 * plain[300:].max()
+
+
+def test_speed_scale_is_not_fooled_by_a_pose_that_under_reaches() -> None:
+    """A pose whose feet reach 80 % as far from the root as they do: measured stance to stance at the same event
+    of the gait the reach error cancels (over the swing alone it would read the root ~30 % fast)."""
+    _, scales = _run_scaled(CFG, 1.0, reach=0.8)
+    assert scales[-1] == pytest.approx(1.0, abs=0.01)
+
+
+def test_speed_scale_stays_in_its_range_and_off_means_one() -> None:
+    _, scales = _run_scaled(CFG, 0.5)
+    assert scales.max() == pytest.approx(CFG.fusion_scale_max)
+    # off: the estimate still runs (readable), but the root is not scaled: the errors of a scale held at 1
+    errors_off, _ = _run_scaled(dataclasses.replace(CFG, fusion_speed_scale=False), 0.5)
+    errors_plain, _ = _run_scaled(dataclasses.replace(CFG, fusion_speed_scale=False, fusion_scale_max=1.0), 0.5)
+    np.testing.assert_allclose(errors_off, errors_plain)
 
 
 # ---- real data -----------------------------------------------------------------------------------------------
