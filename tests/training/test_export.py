@@ -10,6 +10,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from s2m import export as export_mod
 from s2m import model as s2m_model
 from s2m.data import NormStats
 from s2m.export import FLOAT_TOLERANCE, find_checkpoints, load_models, main
@@ -151,13 +152,42 @@ def test_export_heading_frame_flag_reaches_the_runtime_and_must_match(tmp_path: 
     assert "trained without data.heading_from_contact" in caplog.text and not (tmp_path / "m4").exists()
 
 
-def test_export_mismatched_norm_stats_raise(tmp_path: Path) -> None:
+def test_export_rebases_a_displacement_model_trained_with_other_statistics(tmp_path: Path) -> None:
+    """A displacement checkpoint whose normalisation differs from the pose model's (another dataset version) is
+    re-expressed in the pose model's, exactly: on raw insoles it predicts the same metres as before."""
     write_tiny_checkpoints(tmp_path / "ckpt")
     ck = load_checkpoint(tmp_path / "ckpt" / "disp_best.pt")
-    ck["norm_stats"]["insole_std"] = ck["norm_stats"]["insole_std"] * 2.0
+    g = torch.Generator().manual_seed(5)
+    own = {k: v.clone() for k, v in ck["norm_stats"].items()}
+    own["insole_std"] = own["insole_std"] * (0.5 + torch.rand(own["insole_std"].shape, generator=g))
+    own["insole_mean"] = own["insole_mean"] + torch.randn(own["insole_mean"].shape, generator=g)
+    own["disp_std"] = own["disp_std"] * 1.7
+    ck["norm_stats"] = own
     save_checkpoint(tmp_path / "ckpt" / "disp_best.pt", ck)
-    with pytest.raises(ModelArtifactError, match=r"disp_best\.pt: norm_stats\.insole_std differs"):
-        find_checkpoints(tmp_path / "ckpt")
+    cks = find_checkpoints(tmp_path / "ckpt")
+    _, disp, stats = load_models(cks)  # rebased onto the pose model's statistics
+    original = s2m_model.build_disp_model(s2m_model.DispConfig(**ck["model_args"]))
+    original.load_state_dict(ck["model"])
+    original.eval()
+    own_stats = NormStats.from_state_dict(own)
+    raw = torch.randn(3, TINY_WINDOW, 50, generator=g) * 5.0 + 2.0
+    ch = list(s2m_model.DISP_INPUTS[s2m_model.DispConfig(**ck["model_args"]).inputs])
+    with torch.no_grad():
+        want = own_stats.denorm_disp(original(own_stats.norm_insole(raw)[..., ch]))
+        got = stats.denorm_disp(disp(stats.norm_insole(raw)[..., ch]))
+        unrebased = stats.denorm_disp(original(stats.norm_insole(raw)[..., ch]))
+    torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5 * float(want.abs().max()))
+    assert float((unrebased - want).abs().max()) > 0.1 * float(want.abs().max())  # the statistics mattered
+    # the MLP baseline (flattened window) folds the same way
+    mlp = s2m_model.MLPRegressor(len(ch), 3, TINY_WINDOW, 16, 2, 0.0).eval()
+    ref = {k: v.clone() for k, v in mlp.state_dict().items()}
+    export_mod.rebase_disp_norm(mlp, tuple(ch), own_stats, stats)
+    before = s2m_model.MLPRegressor(len(ch), 3, TINY_WINDOW, 16, 2, 0.0).eval()
+    before.load_state_dict(ref)
+    with torch.no_grad():
+        torch.testing.assert_close(stats.denorm_disp(mlp(stats.norm_insole(raw)[..., ch])),
+                                   own_stats.denorm_disp(before(own_stats.norm_insole(raw)[..., ch])),
+                                   rtol=1e-4, atol=1e-5)  # fmt: skip
     with pytest.raises(ModelArtifactError, match=r"pose\.pt not found"):
         find_checkpoints(tmp_path / "ckpt", latest=True)
 

@@ -45,8 +45,10 @@ from s2m.model import (
     INSOLE_CHANNELS,
     Condition,
     DispConfig,
+    MLPRegressor,
     PoseConfig,
     S2MDenoiser,
+    TransformerRegressor,
     build_disp_model,
     ddim_sample,
 )
@@ -78,9 +80,11 @@ class Checkpoints:
 def find_checkpoints(ckpt_dir: Path, latest: bool = False, disp: Path | None = None) -> Checkpoints:
     """``pose_best.pt`` / ``disp_best.pt`` of ckpt_dir (``latest``: ``pose.pt`` / ``disp.pt``).
 
+    The two may have been trained with different normalisation statistics (e.g. on two versions of a dataset):
+    :func:`load_models` then re-expresses the displacement model in the pose model's, exactly.
+
     Raises:
-        ModelArtifactError: a checkpoint is missing, of the wrong stage/kind, or the two disagree on the
-            normalisation statistics or the window.
+        ModelArtifactError: a checkpoint is missing, of the wrong stage/kind, or the two disagree on the window.
     """
     suffix = "" if latest else "_best"
     pose_path, disp_path = ckpt_dir / f"pose{suffix}.pt", disp or ckpt_dir / f"disp{suffix}.pt"
@@ -96,24 +100,62 @@ def find_checkpoints(ckpt_dir: Path, latest: bool = False, disp: Path | None = N
         raise ModelArtifactError(
             f"{disp_path}: stage {ck.disp['stage']!r}, kind {dc.kind!r}: expected a learned disp model"
         )
-    for key, a in ck.pose["norm_stats"].items():
-        if not torch.equal(a, ck.disp["norm_stats"][key]):
-            raise ModelArtifactError(
-                f"{disp_path}: norm_stats.{key} differs from {pose_path}'s (other dataset?)"
-            )
     if pc.window != dc.window:
         raise ModelArtifactError(f"{disp_path}: window {dc.window} != pose window {pc.window} ({pose_path})")
     return ck
 
 
 def load_models(ck: Checkpoints) -> tuple[S2MDenoiser, nn.Module, NormStats]:
-    """The eval-mode torch models and the training normalisation of both checkpoints."""
+    """The eval-mode torch models and the pose model's training normalisation, which the runtime applies to
+    both (the displacement model rebased onto it by :func:`rebase_disp_norm` where its own differs)."""
     pose = S2MDenoiser(PoseConfig(**ck.pose["model_args"]))
     pose.load_state_dict(ck.pose["model"])
-    disp = build_disp_model(DispConfig(**ck.disp["model_args"]))
+    dc = DispConfig(**ck.disp["model_args"])
+    disp = build_disp_model(dc)
     assert disp is not None  # find_checkpoints refused double integration
     disp.load_state_dict(ck.disp["model"])
-    return pose.eval(), disp.eval(), NormStats.from_state_dict(ck.pose["norm_stats"])
+    stats = NormStats.from_state_dict(ck.pose["norm_stats"])
+    if not norm_stats_equal(ck):
+        log.info("%s: normalisation statistics differ from %s's: rebased onto them", ck.disp_path, ck.pose_path)
+        rebase_disp_norm(disp, DISP_INPUTS[dc.inputs], NormStats.from_state_dict(ck.disp["norm_stats"]), stats)
+    return pose.eval(), disp.eval(), stats
+
+
+def norm_stats_equal(ck: Checkpoints) -> bool:
+    """Whether the displacement model was trained with the pose model's normalisation of insoles and
+    displacements (the joints' statistics are the pose model's alone)."""
+    return all(torch.equal(ck.pose["norm_stats"][k], ck.disp["norm_stats"][k])
+               for k in ("insole_mean", "insole_std", "disp_std"))  # fmt: skip
+
+
+def _first_and_last_linear(disp: nn.Module, n_in: int) -> tuple[nn.Linear, nn.Linear, int]:
+    """The input and output Linear layers of a displacement model and how many frames each one's features
+    repeat over (1 per frame for the transformer; the window for the MLP over the flattened window)."""
+    if isinstance(disp, TransformerRegressor):
+        return disp.embed[0], disp.head, 1
+    if isinstance(disp, MLPRegressor):
+        return disp.net[0], disp.net[-1], disp.net[0].in_features // n_in
+    raise ModelArtifactError(f"cannot rebase the normalisation of a {type(disp).__name__}")
+
+
+@torch.no_grad()
+def rebase_disp_norm(disp: nn.Module, channels: tuple[int, ...], own: NormStats, target: NormStats) -> None:
+    """Make ``disp`` (trained on insoles normalised with ``own`` and emitting displacements scaled by
+    ``own.disp_std``) compute the same function on ``target``'s normalisation, in place and exactly.
+
+    Why exact: a normalisation is affine per channel, x_own = x_target * a + b with a = std_t / std_o and
+    b = (mean_t - mean_o) / std_o, and the model's first op is a Linear layer, W x_own + c = (W a) x_target +
+    (W b + c); the output's scale folds into the last Linear layer the same way (displacements have mean 0).
+    """
+    first, last, reps = _first_and_last_linear(disp, len(channels))
+    ch = list(channels)
+    a = (target.insole_std[ch] / own.insole_std[ch]).repeat(reps)
+    b = ((target.insole_mean[ch] - own.insole_mean[ch]) / own.insole_std[ch]).repeat(reps)
+    first.bias += first.weight @ b.to(first.weight.dtype)
+    first.weight *= a.to(first.weight.dtype)
+    out = (own.disp_std / target.disp_std).repeat(last.out_features // own.disp_std.numel())
+    last.weight *= out[:, None].to(last.weight.dtype)
+    last.bias *= out.to(last.bias.dtype)
 
 
 def condition_names(pose: S2MDenoiser) -> list[str]:
@@ -266,7 +308,8 @@ def build_manifest(name: str, ck: Checkpoints, pose: S2MDenoiser, stats: NormSta
         "normalization": norm, "opset": OPSET, "io": io,
         "quantization": {"float": None, "int8": INT8_SCHEME if int8 else None},
         "training": {"pose_checkpoint": {"path": str(ck.pose_path), "step": ck.pose["step"], "sha256": sha256_of(ck.pose_path)},
-                     "disp_checkpoint": {"path": str(ck.disp_path), "step": ck.disp["step"], "sha256": sha256_of(ck.disp_path)},
+                     "disp_checkpoint": {"path": str(ck.disp_path), "step": ck.disp["step"], "sha256": sha256_of(ck.disp_path),
+                                         "norm_rebased_onto_pose": not norm_stats_equal(ck)},
                      "config": ck.pose["config"], "disp_config": ck.disp["config"], **dataset_provenance(data)},
         "evaluation": {"checkpoint": {"pose_val_mpjpe_cm": ck.pose["best_val"], "disp_val_mrpe_cm": ck.disp["best_val"],
                                       "pose_eval_ddim_steps": ck.pose["config"]["train"]["eval_ddim_steps"]}},
