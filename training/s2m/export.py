@@ -408,7 +408,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lookahead", type=int, default=ModelConfig.lookahead_frames, help="lookahead, frames")
     ap.add_argument("--int8", action="store_true", help="also write MatMul-only dynamic int8 graphs")
     ap.add_argument("--latest", action="store_true", help="pose.pt/disp.pt instead of the *_best.pt files")
-    ap.add_argument("--disp", type=Path, help="displacement checkpoint from elsewhere (same dataset/stats)")
+    ap.add_argument("--disp", type=Path, help="displacement checkpoint from elsewhere (same window; other "
+                    "normalisation statistics are rebased onto the pose model's)")
     ap.add_argument("--parity-windows", type=int, default=8, help="validation windows for the parity check")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
