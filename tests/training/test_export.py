@@ -192,6 +192,55 @@ def test_export_rebases_a_displacement_model_trained_with_other_statistics(tmp_p
         find_checkpoints(tmp_path / "ckpt", latest=True)
 
 
+def test_export_ensemble_is_the_mean_of_its_members_and_recovers_to_them(tmp_path: Path) -> None:
+    """Several --disp checkpoints: the runtime's one disp graph returns the mean of the members' displacements
+    (one of them trained with other statistics, rebased); s2m-recover gives each member back (disp_0.pt, ...),
+    and re-exporting those reproduces the graph."""
+    from s2m.export import export
+    from s2m.recover import main as recover_main
+
+    write_tiny_checkpoints(tmp_path / "a", seed=1)
+    write_tiny_checkpoints(tmp_path / "b", seed=2)
+    g = torch.Generator().manual_seed(0)
+    for run in ("a", "b"):  # trained weights (an untrained model's equal zero biases export to another graph)
+        for stage in ("pose", "disp"):
+            ck = load_checkpoint(tmp_path / run / f"{stage}_best.pt")
+            ck["model"] = {k: v + 0.01 * torch.randn(v.shape, generator=g) if v.is_floating_point() else v
+                           for k, v in ck["model"].items()}  # fmt: skip
+            save_checkpoint(tmp_path / run / f"{stage}_best.pt", ck)
+    other = load_checkpoint(tmp_path / "b" / "disp_best.pt")
+    other["norm_stats"]["insole_std"] = other["norm_stats"]["insole_std"] * 1.3
+    save_checkpoint(tmp_path / "b" / "disp_best.pt", other)
+    members = [tmp_path / "a" / "disp_best.pt", tmp_path / "b" / "disp_best.pt"]
+    m = export(tmp_path / "a", tmp_path / "ens", TINY_RUN, int8=False, disp_ckpt=members, parity_windows=1)
+    assert m["disp_model"]["kind"] == "ensemble" and len(m["disp_model"]["members"]) == 2
+    assert [c["norm_rebased_onto_pose"] for c in m["training"]["disp_checkpoints"]] == [False, True]
+    singles = [export(tmp_path / "a", tmp_path / f"single{i}", TINY_RUN, int8=False, disp_ckpt=[p], parity_windows=1)
+               for i, p in enumerate(members)]  # fmt: skip
+    assert all(s["disp_model"]["kind"] == "transformer" for s in singles)
+    ins = np.random.default_rng(0).normal(size=(TINY_WINDOW, 50)).astype(np.float32)
+    got = PoseModel(load_manifest(tmp_path / "ens"), TINY_RUN).displacement(ins)
+    each = [PoseModel(load_manifest(tmp_path / f"single{i}"), TINY_RUN).displacement(ins) for i in (0, 1)]
+    np.testing.assert_allclose(got, 0.5 * (each[0] + each[1]), rtol=0, atol=1e-5 * np.abs(got).max())
+    assert np.abs(each[0] - each[1]).max() > 0.1 * np.abs(got).max()  # two different members
+    assert recover_main([str(tmp_path / "ens"), "--out", str(tmp_path / "run")]) == 0
+    assert not (tmp_path / "run" / "disp.pt").exists()
+    again = export(tmp_path / "run", tmp_path / "ens2", TINY_RUN, int8=False, latest=True,
+                   disp_ckpt=[tmp_path / "run" / "disp_0.pt", tmp_path / "run" / "disp_1.pt"], parity_windows=1)  # fmt: skip
+    assert again["training"]["disp_checkpoints"][1]["norm_rebased_onto_pose"] is False  # recovered: rebased already
+    np.testing.assert_allclose(PoseModel(load_manifest(tmp_path / "ens2"), TINY_RUN).displacement(ins), got,
+                               rtol=0, atol=1e-5 * np.abs(got).max())  # fmt: skip
+
+
+def test_export_ensemble_members_must_read_the_same_inputs(tmp_path: Path) -> None:
+    write_tiny_checkpoints(tmp_path / "a", seed=1)
+    ck = load_checkpoint(tmp_path / "a" / "disp_best.pt")
+    ck["model_args"] = {**ck["model_args"], "inputs": "pressure_imu"}
+    save_checkpoint(tmp_path / "a" / "disp_other.pt", ck)
+    with pytest.raises(ModelArtifactError, match=r"disp_other\.pt: reads inputs 'pressure_imu'"):
+        find_checkpoints(tmp_path / "a", disp=[tmp_path / "a" / "disp_best.pt", tmp_path / "a" / "disp_other.pt"])
+
+
 def test_norm_stats_use_the_runtime_normalisation(tiny_model_dir: Path) -> None:
     """STYLE R11: training's torch NormStats and the runtime's numpy Normalization give the same arrays."""
     _, _, stats = _torch_models(tiny_model_dir)

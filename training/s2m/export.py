@@ -1,6 +1,6 @@
 """s2m-export: trained checkpoints -> ONNX graphs + ``manifest.json`` for the edge runtime (STYLE R10).
 
-    s2m-export runs/cpu --out models/default [--int8] [--steps 4 --hop 5 --lookahead 5] [--latest] [--disp CKPT]
+    s2m-export runs/cpu --out models/default [--int8] [--steps 4 --hop 5 --lookahead 5] [--latest] [--disp CKPT ...]
 
 Reads ``CHECKPOINT_DIR/pose_best.pt`` and ``disp_best.pt`` (``--latest``: ``pose.pt``/``disp.pt``) and writes
 three graphs (shapes in :mod:`edge.model`): the insole encoder (once per window), the one-step x0 denoiser
@@ -21,6 +21,7 @@ import logging
 import shutil
 import subprocess
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,7 @@ from s2m.model import (
     INSOLE_CHANNELS,
     Condition,
     DispConfig,
+    DispEnsemble,
     MLPRegressor,
     PoseConfig,
     S2MDenoiser,
@@ -69,63 +71,82 @@ REPO = Path(__file__).resolve().parents[2]
 
 @dataclasses.dataclass(frozen=True)
 class Checkpoints:
-    """The two checkpoints an export reads (train.py payloads) and their files."""
+    """The checkpoints an export reads (train.py payloads) and their files: the pose model's and one or more
+    displacement models' (more: the runtime's regressor is their mean, s2m.model.DispEnsemble)."""
 
     pose_path: Path
-    disp_path: Path
+    disp_paths: tuple[Path, ...]
     pose: dict[str, Any]
-    disp: dict[str, Any]
+    disps: tuple[dict[str, Any], ...]
+
+    @property
+    def disp(self) -> dict[str, Any]:
+        """The first (or only) displacement checkpoint: its inputs and window are every member's."""
+        return self.disps[0]
 
 
-def find_checkpoints(ckpt_dir: Path, latest: bool = False, disp: Path | None = None) -> Checkpoints:
-    """``pose_best.pt`` / ``disp_best.pt`` of ckpt_dir (``latest``: ``pose.pt`` / ``disp.pt``).
+def find_checkpoints(ckpt_dir: Path, latest: bool = False, disp: Sequence[Path] = ()) -> Checkpoints:
+    """``pose_best.pt`` / ``disp_best.pt`` of ckpt_dir (``latest``: ``pose.pt`` / ``disp.pt``); ``disp``: the
+    displacement checkpoints to use instead (several: their mean is the runtime's regressor).
 
-    The two may have been trained with different normalisation statistics (e.g. on two versions of a dataset):
-    :func:`load_models` then re-expresses the displacement model in the pose model's, exactly.
+    They may have been trained with other normalisation statistics than the pose model (e.g. on another version
+    of a dataset): :func:`load_models` then re-expresses each displacement model in the pose model's, exactly.
 
     Raises:
-        ModelArtifactError: a checkpoint is missing, of the wrong stage/kind, or the two disagree on the window.
+        ModelArtifactError: a checkpoint is missing or of the wrong stage/kind, a displacement model's window
+            differs from the pose model's, or the displacement models read different inputs.
     """
     suffix = "" if latest else "_best"
-    pose_path, disp_path = ckpt_dir / f"pose{suffix}.pt", disp or ckpt_dir / f"disp{suffix}.pt"
-    for p in (pose_path, disp_path):
+    pose_path = ckpt_dir / f"pose{suffix}.pt"
+    disp_paths = tuple(disp) or (ckpt_dir / f"disp{suffix}.pt",)
+    for p in (pose_path, *disp_paths):
         if not p.is_file():
             raise ModelArtifactError(f"checkpoint {p} not found (train both stages, or pass --disp CKPT)")
-    ck = Checkpoints(pose_path, disp_path, load_checkpoint(pose_path), load_checkpoint(disp_path))
-    pc, dc = PoseConfig(**ck.pose["model_args"]), DispConfig(**ck.disp["model_args"])
+    ck = Checkpoints(pose_path, disp_paths, load_checkpoint(pose_path), tuple(load_checkpoint(p) for p in disp_paths))
+    pc = PoseConfig(**ck.pose["model_args"])
     if ck.pose["stage"] != "pose" or pc.kind not in ("s2m", "s2m_std_xattn") or pc.combined_disp:
         raise ModelArtifactError(f"{pose_path}: stage {ck.pose['stage']!r}, kind {pc.kind!r}, combined_disp "
                                  f"{pc.combined_disp}: the runtime needs a diffusion pose model without combined disp")  # fmt: skip
-    if ck.disp["stage"] != "disp" or dc.kind == "double_integration":
-        raise ModelArtifactError(
-            f"{disp_path}: stage {ck.disp['stage']!r}, kind {dc.kind!r}: expected a learned disp model"
-        )
-    if pc.window != dc.window:
-        raise ModelArtifactError(f"{disp_path}: window {dc.window} != pose window {pc.window} ({pose_path})")
+    first = DispConfig(**ck.disp["model_args"])
+    for disp_path, d in zip(disp_paths, ck.disps, strict=True):
+        dc = DispConfig(**d["model_args"])
+        if d["stage"] != "disp" or dc.kind == "double_integration":
+            raise ModelArtifactError(
+                f"{disp_path}: stage {d['stage']!r}, kind {dc.kind!r}: expected a learned disp model"
+            )
+        if pc.window != dc.window:
+            raise ModelArtifactError(f"{disp_path}: window {dc.window} != pose window {pc.window} ({pose_path})")
+        if dc.inputs != first.inputs:
+            raise ModelArtifactError(f"{disp_path}: reads inputs {dc.inputs!r}, {disp_paths[0]} reads "
+                                     f"{first.inputs!r}: an ensemble's members share one input")  # fmt: skip
     return ck
 
 
 def load_models(ck: Checkpoints) -> tuple[S2MDenoiser, nn.Module, NormStats]:
     """The eval-mode torch models and the pose model's training normalisation, which the runtime applies to
-    both (the displacement model rebased onto it by :func:`rebase_disp_norm` where its own differs)."""
+    both (each displacement model rebased onto it by :func:`rebase_disp_norm` where its own differs; several
+    are wrapped in one s2m.model.DispEnsemble)."""
     pose = S2MDenoiser(PoseConfig(**ck.pose["model_args"]))
     pose.load_state_dict(ck.pose["model"])
-    dc = DispConfig(**ck.disp["model_args"])
-    disp = build_disp_model(dc)
-    assert disp is not None  # find_checkpoints refused double integration
-    disp.load_state_dict(ck.disp["model"])
     stats = NormStats.from_state_dict(ck.pose["norm_stats"])
-    if not norm_stats_equal(ck):
-        log.info("%s: normalisation statistics differ from %s's: rebased onto them", ck.disp_path, ck.pose_path)
-        rebase_disp_norm(disp, DISP_INPUTS[dc.inputs], NormStats.from_state_dict(ck.disp["norm_stats"]), stats)
-    return pose.eval(), disp.eval(), stats
+    members = []
+    for path, d, same in zip(ck.disp_paths, ck.disps, norm_stats_equal(ck), strict=True):
+        dc = DispConfig(**d["model_args"])
+        disp = build_disp_model(dc)
+        assert disp is not None  # find_checkpoints refused double integration
+        disp.load_state_dict(d["model"])
+        if not same:
+            log.info("%s: normalisation statistics differ from %s's: rebased onto them", path, ck.pose_path)
+            rebase_disp_norm(disp, DISP_INPUTS[dc.inputs], NormStats.from_state_dict(d["norm_stats"]), stats)
+        members.append(disp.eval())
+    return pose.eval(), (members[0] if len(members) == 1 else DispEnsemble(members).eval()), stats
 
 
-def norm_stats_equal(ck: Checkpoints) -> bool:
-    """Whether the displacement model was trained with the pose model's normalisation of insoles and
+def norm_stats_equal(ck: Checkpoints) -> list[bool]:
+    """Per displacement checkpoint: was it trained with the pose model's normalisation of insoles and
     displacements (the joints' statistics are the pose model's alone)."""
-    return all(torch.equal(ck.pose["norm_stats"][k], ck.disp["norm_stats"][k])
-               for k in ("insole_mean", "insole_std", "disp_std"))  # fmt: skip
+    keys = ("insole_mean", "insole_std", "disp_std")
+    return [all(torch.equal(ck.pose["norm_stats"][k], d["norm_stats"][k]) for k in keys) for d in ck.disps]
 
 
 def _first_and_last_linear(disp: nn.Module, n_in: int) -> tuple[nn.Linear, nn.Linear, int]:
@@ -285,13 +306,17 @@ def build_manifest(name: str, ck: Checkpoints, pose: S2MDenoiser, stats: NormSta
     norm["disp_mean"] = [0.0] * len(norm["disp_std"])  # displacements are scaled only (s2m.data.NormStats)
     roles = [*GRAPH_ROLES, *(f"{r}_int8" for r in GRAPH_ROLES if int8)]
     disp_cfg = ck.disp["model_args"]
+    if len(ck.disps) > 1:  # s2m.model.DispEnsemble: s2m-recover rebuilds it from the members' configs
+        disp_cfg = {"kind": "ensemble", "inputs": disp_cfg["inputs"], "window": disp_cfg["window"],
+                    "members": [d["model_args"] for d in ck.disps]}  # fmt: skip
     canonical = bool(data.get("canonical_heading", False))
     from_contact = canonical and bool(data.get("heading_from_contact", False))
-    disp_data = ck.disp["config"]["data"]
-    for key, value in (("canonical_heading", canonical), ("heading_from_contact", from_contact)):
-        if (canonical or key == "canonical_heading") and bool(disp_data.get(key, False)) != value:
-            raise ModelArtifactError(f"{ck.disp_path}: trained {'without' if value else 'with'} data.{key}, "
-                                     f"unlike {ck.pose_path}: the runtime turns both models' windows the same way")  # fmt: skip
+    for disp_path, d in zip(ck.disp_paths, ck.disps, strict=True):
+        disp_data = d["config"]["data"]
+        for key, value in (("canonical_heading", canonical), ("heading_from_contact", from_contact)):
+            if (canonical or key == "canonical_heading") and bool(disp_data.get(key, False)) != value:
+                raise ModelArtifactError(f"{disp_path}: trained {'without' if value else 'with'} data.{key}, "
+                                         f"unlike {ck.pose_path}: the runtime turns both models' windows the same way")  # fmt: skip
     return {
         "format_version": MANIFEST_FORMAT_VERSION, "name": name,
         "created_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
@@ -308,10 +333,10 @@ def build_manifest(name: str, ck: Checkpoints, pose: S2MDenoiser, stats: NormSta
         "normalization": norm, "opset": OPSET, "io": io,
         "quantization": {"float": None, "int8": INT8_SCHEME if int8 else None},
         "training": {"pose_checkpoint": {"path": str(ck.pose_path), "step": ck.pose["step"], "sha256": sha256_of(ck.pose_path)},
-                     "disp_checkpoint": {"path": str(ck.disp_path), "step": ck.disp["step"], "sha256": sha256_of(ck.disp_path),
-                                         "norm_rebased_onto_pose": not norm_stats_equal(ck)},
-                     "config": ck.pose["config"], "disp_config": ck.disp["config"], **dataset_provenance(data)},
-        "evaluation": {"checkpoint": {"pose_val_mpjpe_cm": ck.pose["best_val"], "disp_val_mrpe_cm": ck.disp["best_val"],
+                     "disp_checkpoints": [{"path": str(p), "step": d["step"], "sha256": sha256_of(p), "norm_rebased_onto_pose": not same}
+                                          for p, d, same in zip(ck.disp_paths, ck.disps, norm_stats_equal(ck), strict=True)],
+                     "config": ck.pose["config"], "disp_configs": [d["config"] for d in ck.disps], **dataset_provenance(data)},
+        "evaluation": {"checkpoint": {"pose_val_mpjpe_cm": ck.pose["best_val"], "disp_val_mrpe_cm": [d["best_val"] for d in ck.disps],
                                       "pose_eval_ddim_steps": ck.pose["config"]["train"]["eval_ddim_steps"]}},
         "files": {r: {"path": f"{r}.onnx", "sha256": sha256_of(out / f"{r}.onnx")} for r in roles},
     }  # fmt: skip
@@ -366,7 +391,7 @@ def parity(model_dir: Path, ck: Checkpoints, pose: S2MDenoiser, disp: nn.Module,
 
 
 def export(ckpt_dir: Path, out: Path, run: ModelConfig, int8: bool = True, latest: bool = False,
-           disp_ckpt: Path | None = None, parity_windows: int = 8) -> dict[str, Any]:  # fmt: skip
+           disp_ckpt: Sequence[Path] = (), parity_windows: int = 8) -> dict[str, Any]:  # fmt: skip
     """The whole export: graphs, optional int8 copies, manifest, parity (raises ModelArtifactError if float fails)."""
     ck = find_checkpoints(ckpt_dir, latest, disp_ckpt)
     pose, disp, stats = load_models(ck)
@@ -408,8 +433,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lookahead", type=int, default=ModelConfig.lookahead_frames, help="lookahead, frames")
     ap.add_argument("--int8", action="store_true", help="also write MatMul-only dynamic int8 graphs")
     ap.add_argument("--latest", action="store_true", help="pose.pt/disp.pt instead of the *_best.pt files")
-    ap.add_argument("--disp", type=Path, help="displacement checkpoint from elsewhere (same window; other "
-                    "normalisation statistics are rebased onto the pose model's)")
+    ap.add_argument("--disp", type=Path, action="append", default=[],
+                    help="displacement checkpoint from elsewhere (same window; other normalisation statistics are "
+                    "rebased onto the pose model's); repeated: the runtime's regressor is the mean of them all")  # fmt: skip
     ap.add_argument("--parity-windows", type=int, default=8, help="validation windows for the parity check")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")

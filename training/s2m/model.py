@@ -14,6 +14,7 @@ The condition path (8 group MLPs and every layer's K/V) depends on neither x_t n
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
@@ -380,6 +381,20 @@ class MLPRegressor(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         B, W, _ = x.shape
         return self.net(x.reshape(B, -1)).view(B, W, self.out_ch)
+
+
+class DispEnsemble(nn.Module):
+    """The mean of several displacement models' outputs, all on the same normalised inputs (B, W, in_ch) ->
+    (B, W, 3). Beyond the paper: regressors trained on other data or seeds err differently (the runtime's
+    shipped one reads the held-out runs fast, one trained on the newer dataset reads the walks slow), and the
+    mean of their readings cancels part of that. Exported as one graph: the runtime sees one regressor."""
+
+    def __init__(self, members: Sequence[nn.Module]) -> None:
+        super().__init__()
+        self.members = nn.ModuleList(members)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.stack([m(x) for m in self.members]).mean(dim=0)
 
 
 def build_pose_model(cfg: PoseConfig) -> nn.Module:

@@ -11,7 +11,10 @@ An untrained model whose tensors still equal each other (zero biases) exports to
 merges equal constants) and is refused as another architecture; trained weights do not collide.
 
 Writes ``RUN_DIR/pose.pt`` and ``RUN_DIR/disp.pt`` in train.py's checkpoint format: the step, config and
-normalisation from manifest.json, a fresh Adam state (the moments are not exported). The last stdout line is
+normalisation from manifest.json, a fresh Adam state (the moments are not exported). A displacement ensemble
+(s2m.model.DispEnsemble) comes back as one checkpoint per member, ``disp_0.pt``, ``disp_1.pt``, ...: re-export
+with ``s2m-export RUN_DIR --latest --disp RUN_DIR/disp_0.pt --disp RUN_DIR/disp_1.pt ...``. Each holds the
+member as the graph has it, in the pose model's normalisation. The last stdout line is
 a JSON summary (paths, steps, largest relative difference per graph).
 """
 
@@ -34,7 +37,7 @@ from torch import nn
 
 from edge.errors import ModelArtifactError
 from s2m.export import FLOAT_TOLERANCE, DenoiserGraph, EncoderGraph, condition_names, export_graphs
-from s2m.model import INSOLE_CHANNELS, DispConfig, PoseConfig, S2MDenoiser, build_disp_model
+from s2m.model import INSOLE_CHANNELS, DispConfig, DispEnsemble, PoseConfig, S2MDenoiser, build_disp_model
 from s2m.train import save_checkpoint
 
 log = logging.getLogger(__name__)
@@ -133,10 +136,12 @@ def recover(model_dir: Path, out: Path) -> dict[str, Any]:
     if "config" not in training:
         raise ModelArtifactError(f"{model_dir / 'manifest.json'}: no training.config to resume from")
     pose = S2MDenoiser(PoseConfig(**manifest["pose_model"])).eval()
-    disp = build_disp_model(DispConfig(**manifest["disp_model"]))
-    if disp is None:
+    ensemble = manifest["disp_model"].get("kind") == "ensemble"
+    member_args = manifest["disp_model"]["members"] if ensemble else [manifest["disp_model"]]
+    members = [build_disp_model(DispConfig(**args)) for args in member_args]
+    if any(m is None for m in members):
         raise ModelArtifactError(f"{model_dir}: a non-learned displacement model has nothing to recover")
-    disp.eval()
+    disp = (DispEnsemble(members) if ensemble else members[0]).eval()
     channels = len(manifest["disp_input_channels"])
     recover_weights(model_dir, pose, disp, channels)
     errors = verify(model_dir, pose, disp, channels)
@@ -147,16 +152,21 @@ def recover(model_dir: Path, out: Path) -> dict[str, Any]:
              for k in ("insole_mean", "insole_std", "joints_mean", "joints_std", "disp_std")}  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     summary: dict[str, Any] = {"model_dir": str(model_dir), "max_rel_err": errors}
-    for stage, model, args in (("pose", pose, manifest["pose_model"]), ("disp", disp, manifest["disp_model"])):
-        step = int(training.get(f"{stage}_checkpoint", {}).get("step", 0))
+    # manifests before the ensembles name one "disp_checkpoint"
+    disp_steps = [int(c.get("step", 0)) for c in training.get("disp_checkpoints", [training.get("disp_checkpoint", {})])]
+    disp_steps += [0] * (len(members) - len(disp_steps))
+    saves = [("pose", "pose", pose, manifest["pose_model"], int(training.get("pose_checkpoint", {}).get("step", 0)))]
+    saves += [("disp", f"disp_{i}" if ensemble else "disp", m, args, step)
+              for i, (m, args, step) in enumerate(zip(members, member_args, disp_steps))]  # fmt: skip
+    for stage, name, model, args, step in saves:
         opt = torch.optim.Adam(model.parameters(), lr=float(training["config"]["train"]["lr"]))
-        path = out / f"{stage}.pt"
+        path = out / f"{name}.pt"
         save_checkpoint(path, {
             "stage": stage, "step": step, "total_steps": step, "best_val": float("inf"), "model_args": args,
             "config": training["config"], "model": model.state_dict(), "optimizer": opt.state_dict(),
             "norm_stats": stats, "recovered_from": f"{model_dir} (s2m-recover)",
         })  # fmt: skip
-        summary[stage] = {"path": str(path), "step": step}
+        summary[name] = {"path": str(path), "step": step}
     return summary
 
 
