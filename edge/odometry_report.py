@@ -266,7 +266,8 @@ to end):
 {root_rows}
 
 Against the feet's odometry the regressor alone reads the walks {regressor_vs_feet}; the fused root reads
-them {fused_vs_feet}, and its path stays as long as its start-to-end distance (no sideways pull at each step).
+them {fused_vs_feet}. Its path is {fused_path_excess} longer than its start-to-end distance: the root's sway
+and the pull at each step (a fusion that followed whichever foot stood made it 50 %, edge/root_fusion.py).
 """
 
 
@@ -316,7 +317,9 @@ def main(argv: list[str] | None = None) -> int:
     text = _TEMPLATE.format(**figures, n=int(figures["hz100_strides"]), stance_dps=OrientationConfig().stance_gyro_dps,
                             gain=OrientationConfig().gain, moticon_rows="\n".join(moticon_rows),
                             root_rows="\n".join(root_rows), regressor_vs_feet=versus_feet("root_regressor"),
-                            fused_vs_feet=versus_feet("root_fused"))  # fmt: skip
+                            fused_vs_feet=versus_feet("root_fused"),
+                            fused_path_excess=" / ".join(f"{100 * (figures[f'{s}_root_fused_path_m'] / figures[f'{s}_root_fused_start_end_m'] - 1):.1f} %"
+                                                         for s in stems))  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text, encoding="utf-8")
     print(json.dumps({k: round(v, 4) for k, v in figures.items()}))
