@@ -183,6 +183,9 @@ class StreamingPoseEstimator:
         self.restarts = 0
         self.clock_restarts = 0
         self.periodic_starts = 0
+        # the last update() ran with no history (the stream's start, or a restart): all but the last hop of
+        # its poses are old data, the start-up backlog that edge.pose_worker keeps from the live sinks
+        self.last_restarted = False
 
     def _history(self, t_s: np.ndarray) -> tuple[int, np.ndarray]:
         """(H, known_x0 (W, D)): the window's leading frames already emitted, matched by device time.
@@ -232,6 +235,7 @@ class StreamingPoseEstimator:
         if self._prev_x0 is not None and abs(t_s[-1] - self._prev_t_s[-1]) < 0.5 / self.rate_hz:
             return []
         H, known_x0 = self._history(t_s)
+        self.last_restarted = H == 0
         channels = window.model_channels()  # (W, 50)
         quat = window.feet[:, :, SL_QUAT]  # (W, 2, 4)
         n = min(self.model.cfg.cold_start_past_frames, W - L - 1)  # the real window keeps >= 1 frame of its own

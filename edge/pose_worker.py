@@ -12,6 +12,14 @@ pose therefore leaves a constant ``hop - 1 + lookahead`` frames after its own fr
 processing time, instead of in bursts; a new window flushes whatever of the previous hop is still waiting
 (those poses are late, never dropped). Pacing follows the data, so it holds at any replay speed.
 
+Start-up backlog: the first window (and the first after a gap longer than its history: the estimator's
+``last_restarted``) finishes up to W - lookahead frames at once, all but its last hop already ~2 s old. They go
+to the ``record_sinks`` only (the BVH recording keeps every frame); the live ``sinks`` (OSC, VRChat, VMC) start
+at the first paced pose. Why: a live receiver gains nothing from 50 stale poses in 60 ms, and sending them cost
+that hop 60 ms of OSC encoding (plus 15 ms of rotation solves), enough to push its first window past the hop on
+a busy core (edge-run --bench: 4 poses late at every start). Any other window that finishes more than a hop
+(after dropped windows, or the second of a periodic cold start) sends its older poses to every sink at once.
+
 Latency, per pose (seconds, ``perf_counter``):
 
 - ``processing_s``: read of the sample that released the pose (its hop's window, or its tick) -> last sink sent.
@@ -51,6 +59,7 @@ class PoseWorkerStats:
     windows_dropped: int = 0
     poses_out: int = 0
     poses_late: int = 0  # released by a newer window instead of their tick (inference or ticks fell behind)
+    poses_backlog: int = 0  # start-up backlog: released to the record sinks only (module doc)
     errors: int = 0
     paced_first_s: float = 0.0  # perf_counter of the first paced (measured) pose sent
     paced_last_s: float = 0.0  # ... and of the newest
@@ -80,7 +89,9 @@ class PoseWorkerStats:
 
 class PoseWorker:
     """Runs ``estimator`` on submitted windows; each hop's poses go through ``correct`` (optional), ``finish``
-    (the output chain, :class:`edge.pose_filter.PoseFinish`: smoothing and foot lock) and ``prepare`` (e.g. one batched rotation solve per hop) and then, paced by :meth:`tick`, to ``sinks``."""
+    (the output chain, :class:`edge.pose_filter.PoseFinish`: smoothing and foot lock) and ``prepare`` (the live
+    sinks' batched rotation solve, on the poses they will get) and then, paced by :meth:`tick`, to ``sinks``
+    (live) and ``record_sinks`` (every pose, the start-up backlog included; module doc)."""
 
     def __init__(
         self,
@@ -91,10 +102,12 @@ class PoseWorker:
         threaded: bool = True,
         prepare: PreparePosesFn | None = None,
         correct: CorrectPosesFn | None = None,
+        record_sinks: Sequence[PoseSinkFn] = (),
     ) -> None:
         self.estimator = estimator
         self.finish = finish
         self.sinks = list(sinks)
+        self.record_sinks = list(record_sinks)
         self.prepare = prepare
         self.correct = correct  # e.g. the pelvis-IMU heading (edge/pelvis_heading.py), before foot lock
         self.stats = PoseWorkerStats()
@@ -172,14 +185,18 @@ class PoseWorker:
             if self.correct is not None and poses:
                 poses = self.correct(poses, [self._frame_read(p.t_s) for p in poses])
             locked = [self.finish.update(pose) for pose in poses]
+            # More than a hop of poses at once have no earlier output to pace against: all but the last hop go
+            # now, kept out of the latency figures, and the output settles into one pose per frame. After a
+            # (re)start they are the backlog: recorded only (module doc).
+            burst = max(len(locked) - self.estimator.hop_frames, 0)
+            if burst and self.estimator.last_restarted:
+                self._send(locked[:burst], self.record_sinks)
+                self.stats.poses_backlog += burst
+                locked, burst = locked[burst:], 0
             if self.prepare is not None and locked:
                 self.prepare(locked)
             self._pending.extend(locked)
-            # The first window (and the first after a gap longer than its history) emits up to W - lookahead
-            # poses at once, with no earlier output to pace against: all but one hop of them go now, as a
-            # start-up burst kept out of the latency figures, and the output settles into one pose per frame.
-            burst = len(locked) - self.estimator.hop_frames
-            if burst > 0:
+            if burst:
                 self._release(sample_read_s, burst, measure=False)
             self._release(sample_read_s, 1)
         except Exception:  # noqa: BLE001 - a model or sink bug must not kill the live output thread
@@ -189,16 +206,10 @@ class PoseWorker:
         """Send up to ``count`` waiting poses; latencies (if ``measure``) are measured from ``sample_read_s``."""
         for _ in range(min(count, len(self._pending))):
             pose = self._pending.popleft()
-            try:
-                c = time.perf_counter()
-                now = time.time()
-                for sink in self.sinks:
-                    sink(pose, now)
-                done = time.perf_counter()
-            except Exception:  # noqa: BLE001 - one failing sink must not stop the others or the thread
-                self._count_error()
+            c = time.perf_counter()
+            if not self._send([pose], self.sinks + self.record_sinks):
                 continue
-            self.stats.poses_out += 1
+            done = time.perf_counter()
             if not measure:
                 continue
             if self.stats.paced_poses == 0:
@@ -211,6 +222,21 @@ class PoseWorker:
             if own is not None:
                 self.stats.end_to_end_s.append(done - own)
         self.stats.trim()
+
+    def _send(self, poses: Sequence[PoseFrame], sinks: Sequence[PoseSinkFn]) -> bool:
+        """Each pose to every sink, in order (counted in poses_out); False when a sink failed on the last."""
+        ok = True
+        for pose in poses:
+            ok = True
+            now = time.time()
+            for sink in sinks:
+                try:
+                    sink(pose, now)
+                except Exception:  # noqa: BLE001 - one failing sink must not stop the others or the thread
+                    self._count_error()
+                    ok = False
+            self.stats.poses_out += 1
+        return ok
 
     def _frame_read(self, frame_t_s: float) -> float | None:
         """Read time of the sample that completed the aligned frame at device time ``frame_t_s``, if known."""

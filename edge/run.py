@@ -154,15 +154,16 @@ def build_outputs(
     out.i2c = I2cPoller.from_config(cfg.i2c, i2c_bus_factory)  # None: off, no bus, or nothing on it
     if out.pose_sinks:
         model = PoseModel.from_config(cfg.model, cfg.window)
-        sinks: list[PoseSinkFn] = [sink.send for sink in out.pose_sinks]
+        live: list[PoseSinkFn] = [sink.send for sink in out.pose_sinks if sink is not out.recording]
+        record: list[PoseSinkFn] = [out.recording.send] if out.recording is not None else []
         estimator = StreamingPoseEstimator(model, cfg.odometry)
         estimator.warm_up()  # now, while the first window fills, not in the first pose's latency
         log.info("mirror average: pose %s, root %s", ("on, second thread" if estimator.mirror_concurrent else "on")
                  if estimator.mirror_pose else "off", "on" if cfg.model.mirror_root else "off")  # fmt: skip
         if out.i2c is not None and out.i2c.has_pelvis and cfg.i2c.heading_fusion:
             out.pelvis = PelvisHeading(cfg.i2c, out.i2c, estimator)
-        out.worker = PoseWorker(estimator, PoseFinish(cfg), sinks, threaded=threaded,
-                                prepare=solver.prepare, correct=out.pelvis.correct if out.pelvis else None)  # fmt: skip
+        out.worker = PoseWorker(estimator, PoseFinish(cfg), live, threaded=threaded, prepare=solver.prepare,
+                                correct=out.pelvis.correct if out.pelvis else None, record_sinks=record)  # fmt: skip
     if out.i2c is not None:
         out.i2c.start()
     return out

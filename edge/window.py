@@ -265,7 +265,13 @@ class InsoleWindow:
 
 
 class WindowBuffer:
-    """Bounded ring buffer of aligned frames (``cfg.capacity_frames``); memory never grows with run time."""
+    """Bounded ring buffer of aligned frames (``cfg.capacity_frames``); memory never grows with run time.
+
+    A window never mixes two time bases: a frame older than the newest (the aligner re-anchored after a device
+    clock reset) empties the buffer first (counted in ``restarts``), so the next window is the new base's own,
+    once it has refilled. A window across both would have times going back mid-window, which the pose history
+    (edge.pose_stream) reads as frames already emitted: the poses stopped until the new clock passed the old.
+    """
 
     def __init__(self, cfg: WindowConfig) -> None:
         self.cfg = cfg
@@ -273,12 +279,16 @@ class WindowBuffer:
         self._t = np.zeros(cap, dtype=np.float64)
         self._feet = np.zeros((cap, 2, FOOT_VECTOR_SIZE), dtype=np.float32)
         self._stale = np.zeros((cap, 2), dtype=bool)
-        self._count = 0  # frames ever appended
+        self._count = 0  # frames appended since the buffer was last emptied
+        self.restarts = 0
 
     def __len__(self) -> int:
         return min(self._count, self.cfg.capacity_frames)
 
     def append(self, frame: AlignedFrame) -> None:
+        if self._count and frame.t_s < self._t[(self._count - 1) % self.cfg.capacity_frames] - 0.5 / self.cfg.rate_hz:
+            self._count = 0  # a new time base (class doc)
+            self.restarts += 1
         i = self._count % self.cfg.capacity_frames
         self._t[i], self._feet[i], self._stale[i] = frame.t_s, frame.feet, frame.stale
         self._count += 1

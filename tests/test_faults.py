@@ -408,7 +408,7 @@ def test_device_clock_jump_reanchors_and_the_pose_history_restarts(
 ) -> None:
     faults = FaultPlan(clock_jumps=(ClockJump(2.0, jump_s),))
     with caplog.at_level("ERROR", logger="edge.pose_worker"):
-        run = run_faulted(tmp_path, pipelines, 6.0, 2.0, faults, make_cfg=with_pose)
+        run = run_faulted(tmp_path, pipelines, 8.0, 2.0, faults, make_cfg=with_pose)
     assert run.sim.stats.clock_jumps == 1
     for side in Side:
         dt = np.diff([s.t_s for s in run.source.delivered(side)])
@@ -418,7 +418,7 @@ def test_device_clock_jump_reanchors_and_the_pose_history_restarts(
     assert np.sum(np.diff(t) < 0) == (1 if jump_s < 0 else 0)
     assert run.pipe.aligner.clock_resets == (1 if jump_s < 0 else 0)  # back: a new time base; forward: a gap
     jumped = t >= 2.0 + jump_s if jump_s > 0 else np.arange(len(t)) > np.argmin(np.diff(t))
-    assert np.sum(jumped) >= 0.8 * 4.0 * 30  # telemetry went on after the jump
+    assert np.sum(jumped) >= 0.8 * 6.0 * 30  # telemetry went on after the jump
     worker = run.outputs.worker
     assert worker is not None
     if worker.stats.errors and _gait_zero_division(caplog.records):
@@ -429,8 +429,11 @@ def test_device_clock_jump_reanchors_and_the_pose_history_restarts(
     assert worker.stats.errors == 0
     pose_t = run.times("/loco/pose/time")
     after = pose_t >= 2.0 + jump_s if jump_s > 0 else np.arange(len(pose_t)) > np.argmin(np.diff(pose_t))
-    # poses went on (after a re-anchor the 60-frame window refills first: 2 s of the 4 s left)
-    assert np.sum(after) >= 0.8 * 2.0 * 30 and np.all(np.isfinite(run.times("/loco/joints")))
+    # poses went on live: after a re-anchor the 60-frame window refills first (2 s of the 6 s left), and the
+    # restarted window's older 50 poses are the start-up backlog, recorded only (edge/pose_worker.py)
+    assert np.sum(after) >= 0.8 * (4.0 * 30 - 50) and np.all(np.isfinite(run.times("/loco/joints")))
+    # the start's backlog and each restart's (at least 25 each: a periodic cold start's)
+    assert worker.stats.poses_backlog >= 25 * (1 + worker.estimator.restarts)
     if jump_s > 0:
         # Forward: a gap in time, not a new time base. The aligner crosses it in one step (no tick-by-tick walk
         # over the gap); the streaming estimator bridges it as it bridges any gap (edge/pose_stream.py,
@@ -444,6 +447,7 @@ def test_device_clock_jump_reanchors_and_the_pose_history_restarts(
         assert np.max(np.diff(run.times("/loco/pose/frame"))) >= jump_s * 30 * 0.9
     else:
         assert worker.estimator.clock_restarts >= 1  # time went back: the pose history restarted
+        assert run.pipe.windows.restarts == 1  # ... on a window of the new time base only
 
 
 def test_device_clock_wraparound_is_seamless(tmp_path: Path, pipelines: list[SpyPipeline]) -> None:

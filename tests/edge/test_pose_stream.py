@@ -157,10 +157,14 @@ def _window_at(first_frame: int) -> InsoleWindow:
 
 def test_stream_long_gap_or_clock_reset_restarts_history(tiny_model_dir: Path) -> None:  # noqa: F811
     est, L = _estimator(tiny_model_dir), TINY_RUN.lookahead_frames
-    first = est.update(_window_at(0))
+    est.update(_window_at(0))
+    assert est.last_restarted  # the stream's start: its poses but the last hop are the start-up backlog
+    hop = TINY_RUN.hop_frames
+    first = est.update(_window_at(hop))
+    assert first and not est.last_restarted
     later = est.update(_window_at(100))  # shares no frame with the last window: no history
-    assert est.restarts == 1 and est.clock_restarts == 0 and len(later) == TINY_WINDOW - L
-    assert later[0].index == 100 and later[0].index - first[-1].index == 100 - (TINY_WINDOW - L - 1)
+    assert est.restarts == 1 and est.clock_restarts == 0 and len(later) == TINY_WINDOW - L and est.last_restarted
+    assert later[0].index == 100 and later[0].index - first[-1].index == 100 - (hop + TINY_WINDOW - L - 1)
     np.testing.assert_allclose(
         later[0].root_m - first[-1].root_m, later[0].root_velocity_m_s / RATE_HZ, atol=1e-5
     )

@@ -25,11 +25,13 @@ class FakeEstimator:
     def __init__(self) -> None:
         self.last_t_s = -np.inf
         self.closed = False
+        self.last_restarted = False
 
     def close(self) -> None:  # the estimator's mirror-pass thread
         self.closed = True
 
     def update(self, window: InsoleWindow) -> list[PoseFrame]:
+        self.last_restarted = bool(window.t_s[0] > self.last_t_s + 1e-6)  # no emitted frame in it: no history
         ts = [t for t in window.t_s[: W - LOOKAHEAD] if t > self.last_t_s + 1e-6]
         if ts:
             self.last_t_s = ts[-1]
@@ -59,20 +61,34 @@ def drive(worker: PoseWorker, frames: range) -> None:
             worker.tick(f / RATE_HZ, time.perf_counter())
 
 
-def test_one_pose_leaves_per_frame_after_the_start_up_burst() -> None:
-    rec = Recorder()
-    worker = PoseWorker(FakeEstimator(), FootLock(FootLockConfig(enabled=False)), [rec], threaded=False)
-    drive(worker, range(W))  # first window at frame W-1 emits W-L poses: all but the last hop go at once
-    assert len(rec.sent) == W - LOOKAHEAD - HOP + 1
-    before = len(rec.sent)
+def test_one_pose_leaves_per_frame_after_the_start_up_backlog() -> None:
+    live, record = Recorder(), Recorder()
+    worker = PoseWorker(FakeEstimator(), FootLock(FootLockConfig(enabled=False)), [live], threaded=False,
+                        record_sinks=[record])  # fmt: skip
+    drive(worker, range(W))  # first window at frame W-1 emits W-L poses: all but the last hop are the backlog
+    backlog = W - LOOKAHEAD - HOP
+    assert len(record.sent) == backlog + 1 and worker.stats.poses_backlog == backlog
+    assert [i for i, _ in live.sent] == [backlog]  # live sinks start at the first paced pose
+    before = len(live.sent)
     for f in range(W, W + 3 * HOP):
         drive(worker, range(f, f + 1))
-        assert len(rec.sent) == before + (f - W + 1), f"frame {f}: exactly one pose per frame"
-    indices = [i for i, _ in rec.sent]
-    assert indices == sorted(indices) and len(set(indices)) == len(indices)
+        assert len(live.sent) == before + (f - W + 1), f"frame {f}: exactly one pose per frame"
+    assert [i for i, _ in record.sent] == list(range(W + 3 * HOP - (HOP - 1 + LOOKAHEAD)))  # every frame, in order
+    assert [i for i, _ in live.sent] == [i for i, _ in record.sent][backlog:]
     assert worker.stats.poses_late == 0 and worker.stats.errors == 0
+    assert worker.stats.poses_out == len(record.sent)
     # Pose f leaves at frame f + HOP - 1 + L: the data delay is constant.
-    assert rec.sent[-1][0] == W + 3 * HOP - 1 - (HOP - 1 + LOOKAHEAD)
+    assert live.sent[-1][0] == W + 3 * HOP - 1 - (HOP - 1 + LOOKAHEAD)
+
+
+def test_a_gap_longer_than_the_history_backlogs_again() -> None:
+    live, record = Recorder(), Recorder()
+    worker = PoseWorker(FakeEstimator(), FootLock(FootLockConfig(enabled=False)), [live], threaded=False,
+                        record_sinks=[record])  # fmt: skip
+    drive(worker, range(W + HOP))
+    drive(worker, range(3 * W, 4 * W))  # 2 W frames later: the window shares nothing with the last one
+    assert worker.stats.poses_backlog == 2 * (W - LOOKAHEAD - HOP)
+    assert len(live.sent) == len(record.sent) - worker.stats.poses_backlog
 
 
 def test_a_new_window_flushes_the_poses_still_waiting_in_order_and_counts_them_late() -> None:
@@ -84,7 +100,7 @@ def test_a_new_window_flushes_the_poses_still_waiting_in_order_and_counts_them_l
     indices = [i for i, _ in rec.sent]
     assert indices == list(range(indices[0], indices[0] + len(indices)))
     worker.close()
-    assert worker.stats.poses_out == len(rec.sent) == W - LOOKAHEAD + HOP
+    assert worker.stats.poses_out == len(rec.sent) + worker.stats.poses_backlog == W - LOOKAHEAD + HOP
 
 
 def test_threaded_worker_measures_end_to_end_from_each_pose_own_frame() -> None:
@@ -96,7 +112,7 @@ def test_threaded_worker_measures_end_to_end_from_each_pose_own_frame() -> None:
     worker.close()
     assert worker.estimator.closed  # the worker stops the estimator's own thread too
     e2e = np.array(worker.stats.end_to_end_s)
-    assert e2e.size == 1 + 4 * HOP  # the first hop's paced pose, then one per frame; not the burst or close
+    assert e2e.size == 1 + 4 * HOP  # the first hop's paced pose, then one per frame; not the backlog or close
     assert np.all(e2e >= (HOP - 1 + LOOKAHEAD) * 0.002 * 0.9)
     assert np.all(np.array(worker.stats.processing_s) < e2e)
     assert worker.stats.poses_out == W - LOOKAHEAD + 4 * HOP  # close sends the poses still waiting
@@ -117,7 +133,7 @@ def test_a_failing_sink_is_counted_and_the_other_poses_still_go_out() -> None:
     drive(worker, range(W + 2 * HOP))
     worker.close()
     assert worker.stats.errors == calls["n"] // 3 > 0
-    assert len(rec.sent) == calls["n"] - worker.stats.errors
+    assert len(rec.sent) == calls["n"] == worker.stats.poses_out - worker.stats.poses_backlog  # all of them
 
 
 @pytest.mark.parametrize("queue_size", [1, 2])
@@ -135,7 +151,7 @@ def test_windows_beyond_the_queue_drop_the_oldest(queue_size: int) -> None:
     assert worker.stats.windows_in == 6
 
 
-def test_paced_rate_counts_one_pose_per_frame_after_the_burst() -> None:
+def test_paced_rate_counts_one_pose_per_frame_after_the_backlog() -> None:
     worker = PoseWorker(FakeEstimator(), FootLock(FootLockConfig(enabled=False)), [Recorder()], threaded=False)
     for f in range(W + 10 * HOP):
         drive(worker, range(f, f + 1))

@@ -97,6 +97,23 @@ def test_window_buffer_is_bounded_and_returns_newest_in_order() -> None:
     assert buf.latest(11) is None
 
 
+def test_window_buffer_never_mixes_two_time_bases() -> None:
+    cfg = WindowConfig(window_frames=20, capacity_frames=60)
+    a, buf = FootAligner(cfg), WindowBuffer(cfg)
+    for f in _feed(a, [(s, k / 100, 1.0) for k in range(200) for s in Side]):
+        buf.append(f)
+    assert buf.latest() is not None
+    reset = _feed(a, [(s, k / 100, 2.0) for k in range(50) for s in Side])  # device clock restarted at 0
+    assert a.clock_resets == 1 and 14 <= len(reset) < 20
+    for f in reset:
+        buf.append(f)
+    assert buf.restarts == 1 and buf.latest() is None  # refilling from the new base
+    for f in _feed(a, [(s, k / 100, 2.0) for k in range(50, 100) for s in Side]):
+        buf.append(f)
+    w = buf.latest()
+    assert w is not None and np.all(np.diff(w.t_s) > 0) and np.all(w.feet[:, :, IX_FORCE] == 2.0)
+
+
 def test_aligner_crosses_a_35_minute_gap_in_one_step_and_emits_what_the_tick_walk_would() -> None:
     import time
 
