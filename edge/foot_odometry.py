@@ -47,6 +47,7 @@ import numpy as np
 
 from edge.config import OdometryConfig
 from edge.orientation import FootState, OrientationFlag
+from edge.samples import CLOCK_RESET_S
 
 STANDARD_GRAVITY_M_S2 = 9.80665
 # A longer gap between a foot's samples leaves its velocity unknown: the track is not trusted across it.
@@ -124,8 +125,12 @@ class FootIntegrator:
             self._break()
             return self._track(False)
         dt = t_s - self.t_s
-        if dt <= 0.0:
+        if -CLOCK_RESET_S <= dt <= 0.0:  # a duplicate or reordered sample
             return self._track(stance)
+        if dt < 0.0:  # the device clock restarted: a new time base from here, the track broken as by a gap
+            self.t_s, self.a, self.still_s, self.stance_s, self.fixed_until_s = t_s, a, 0.0, 0.0, -math.inf
+            self._break()
+            return self._track(False)
         self.t_s = t_s
         self.still_s = self.still_s + dt if still else 0.0
         quiet = a[0] ** 2 + a[1] ** 2 + a[2] ** 2 < (self.cfg.stance_acc_g * STANDARD_GRAVITY_M_S2) ** 2

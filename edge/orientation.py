@@ -14,7 +14,8 @@ Per update: the gyro is bias-corrected (imufusion ``Bias``, fed only once a load
 imufusion's ``Ahrs`` integrates it with gravity correction over the measured dt from ``t_s`` (never the wall
 clock, STYLE R9).
 Sensor faults never raise: non-finite samples are skipped (the state is held and flagged), dt <= 0 updates
-nothing, long gaps are integrated over one nominal period and flagged (STYLE R5).
+nothing, long gaps are integrated over one nominal period and flagged (STYLE R5), and so is a time stepping
+back by more than ``edge.samples.CLOCK_RESET_S`` (a restarted device clock), which starts a new time base.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 
 from edge.config import OrientationConfig
 from edge.rotations import quat_multiply  # re-exported: edge.orientation.quat_multiply stays public
-from edge.samples import ACC_LIMIT_G, GYRO_LIMIT_DPS, InsoleSample, Side, foot_frame_imu
+from edge.samples import ACC_LIMIT_G, CLOCK_RESET_S, GYRO_LIMIT_DPS, InsoleSample, Side, foot_frame_imu
 
 log = logging.getLogger(__name__)
 
@@ -49,8 +50,8 @@ class OrientationFlag(enum.IntFlag):
     ACCELERATION_RECOVERY = enum.auto()  # imufusion forced gravity back in after a long rejection
     OVERRANGE_RECOVERY = enum.auto()  # gyro beyond range: imufusion is re-converging
     INVALID_INPUT = enum.auto()  # non-finite/implausible sample: state held, outputs are the last ones
-    TIME_GAP = enum.auto()  # dt was > max_gap_s: integrated over one nominal period instead
-    STALE_TIME = enum.auto()  # dt <= 0 (duplicate / out of order): nothing integrated
+    TIME_GAP = enum.auto()  # dt > max_gap_s, or < -CLOCK_RESET_S (clock restart): one nominal period integrated
+    STALE_TIME = enum.auto()  # -CLOCK_RESET_S <= dt <= 0 (duplicate / out of order): nothing integrated
     HEADING_HELD = enum.auto()  # stance and still: yaw rate removed before integration
     CALIBRATED = enum.auto()  # a standing calibration has set heading (and mounting tilt)
 
@@ -250,12 +251,13 @@ class FootOrientationFilter:
             self._start(t_s, acc)
             return self._flags
         dt_s = t_s - self._last_t_s
-        if dt_s <= 0.0:
+        if -CLOCK_RESET_S <= dt_s <= 0.0:  # a duplicate or reordered sample
             self._flags = OrientationFlag(calibrated | OrientationFlag.STALE_TIME)
             return self._flags
         self._last_t_s = t_s
         flags = int(calibrated)
-        if dt_s > self.cfg.max_gap_s:
+        # A gap, or a restarted device clock (a new time base from here: the foot itself turned on meanwhile)
+        if dt_s > self.cfg.max_gap_s or dt_s < 0.0:
             dt_s = self._nominal_dt_s  # the gyro between samples is unknown; gravity fixes tilt afterwards
             flags |= OrientationFlag.TIME_GAP
         b = self._bias_list
@@ -493,7 +495,7 @@ class OrientationFilter:
         if not quiet:
             self._quiet_since_s[i] = None
             return
-        if self._quiet_since_s[i] is None:
+        if self._quiet_since_s[i] is None or sample.t_s < self._quiet_since_s[i]:  # (or a restarted clock)
             self._quiet_since_s[i] = sample.t_s
             self._quiet_gyro_sum[i], self._quiet_n[i] = [0.0, 0.0, 0.0], 0
         acc = self._quiet_gyro_sum[i]

@@ -30,7 +30,7 @@ import numpy as np
 from edge.config import WindowConfig
 from edge.foot_odometry import FootTrack
 from edge.orientation import FootState
-from edge.samples import Side
+from edge.samples import CLOCK_RESET_S, Side
 
 FOOT_VECTOR_SIZE = 37
 MODEL_CHANNELS_PER_FOOT = 25
@@ -50,8 +50,6 @@ SL_ODOMETRY = slice(30, 37)  # position, zero velocity, trusted, epoch, fixed: w
 ODOMETRY_CHANNELS = SL_ODOMETRY.stop - SL_ODOMETRY.start
 _FLAGS = (IX_CONTACT, IX_ZERO_VELOCITY, IX_TRACK_TRUSTED, IX_TRACK_FIXED)
 
-# A foot whose clock steps back by more than this is taken to have restarted (bridge reboot): re-anchor.
-CLOCK_RESET_S = 1.0
 
 
 def foot_vector(state: FootState, track: FootTrack) -> np.ndarray:

@@ -419,6 +419,10 @@ def test_device_clock_jump_reanchors_and_the_pose_history_restarts(
     assert run.pipe.aligner.clock_resets == (1 if jump_s < 0 else 0)  # back: a new time base; forward: a gap
     jumped = t >= 2.0 + jump_s if jump_s > 0 else np.arange(len(t)) > np.argmin(np.diff(t))
     assert np.sum(jumped) >= 0.8 * 6.0 * 30  # telemetry went on after the jump
+    for side in ("l", "r"):  # ... and moving: orientation and odometry start a new time base, they do not freeze
+        quat = np.array(run.rx.values(f"/loco/foot/{side}/quat"), dtype=float)[-len(t) :][jumped]
+        still = np.array(run.rx.values(f"/loco/foot/{side}/still"), dtype=float)[-len(t) :][jumped]
+        assert np.ptp(quat, axis=0).max() > 0.05 and 0 < still.mean() < 1
     worker = run.outputs.worker
     assert worker is not None
     if worker.stats.errors and _gait_zero_division(caplog.records):

@@ -91,6 +91,20 @@ def test_a_gap_breaks_trust_until_the_next_whole_swing() -> None:
     assert after_gap[-1].trusted
 
 
+def test_a_restarted_device_clock_breaks_trust_like_a_gap_instead_of_freezing_the_track() -> None:
+    """A bridge reboot restarts the device clock at 0: the track must go on at once, not wait (here 100 s)
+    for the new clock to pass the old."""
+    integ = FootIntegrator(CFG)
+    tracks, _ = _walk(integ, [(1.4, 0.45)], t0=100.0)
+    after, _ = _walk(integ, [(1.4, 0.45), (1.2, 0.4)], t0=0.0)
+    first_stance = round(0.3 * RATE_HZ)
+    assert not any(tr.trusted for tr in after[:first_stance])  # velocity unknown across the restart
+    assert after[-1].trusted and after[-1].epoch == tracks[-1].epoch + 1
+    assert after[-1].position_m[0] == pytest.approx(1.4 + 1.4 + 1.2, abs=0.01)  # both strides measured
+    before = integ.update(0.0, np.zeros(3), True, False, True)  # 1 s back or less: a reordered sample, dropped
+    np.testing.assert_array_equal(before.position_m, after[-1].position_m)
+
+
 def test_mid_swing_stillness_instant_is_not_a_zero_velocity_update() -> None:
     """At full speed a foot neither turns nor accelerates for an instant: only lasting stillness counts."""
     integ = FootIntegrator(CFG)

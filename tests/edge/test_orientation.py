@@ -194,6 +194,18 @@ def test_duplicate_backward_and_gap_times_never_crash() -> None:
     assert filt.euler_deg[0] == pytest.approx(1.0, abs=0.05)  # one nominal period, not 100 s of rotation
 
 
+def test_a_restarted_device_clock_starts_a_new_time_base_instead_of_freezing() -> None:
+    """A bridge reboot restarts the device clock at 0: the filter must go on at once, not skip every sample
+    (here 100 s of them) until the new clock passes the old."""
+    filt = FootOrientationFilter(OrientationConfig())
+    for k in range(100):
+        filt.update(100.0 + k / RATE_HZ, [0, 0, 1], [0, 0, 0], False)
+    flags = [filt.update(k / RATE_HZ, [0, 0, 1], [50, 0, 0], False) for k in range(100)]  # 1 s at 50 deg/s
+    assert flags[0] & OrientationFlag.TIME_GAP and not any(f & OrientationFlag.STALE_TIME for f in flags)
+    assert filt.euler_deg[0] == pytest.approx(50.0, abs=2.0)  # the roll integrated from the restart on
+    assert filt.update(0.5, [0, 0, 1], [50, 0, 0], False) & OrientationFlag.STALE_TIME  # 0.49 s back: reordered
+
+
 _ANY_FLOAT32 = st.floats(allow_nan=True, allow_infinity=True, width=32)
 
 
