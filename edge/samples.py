@@ -178,7 +178,7 @@ class IngestHealth:
     lost: list[int] = field(default_factory=lambda: [0, 0])  # sequence gaps per foot
     duplicates: list[int] = field(default_factory=lambda: [0, 0])  # repeated/old sequence numbers per foot
     rejected: int = 0  # malformed or implausible samples dropped
-    reconnects: int = 0
+    reconnects: int = 0  # the link re-opened, or a UDP sender's stream restarted (its time went back)
 
     def as_dict(self) -> dict[str, object]:
         return {

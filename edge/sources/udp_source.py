@@ -3,6 +3,12 @@
 One datagram per sample, ASCII, whitespace-separated, 51 values (MOTICON_FORMATS.md §2.1). Its field order
 differs from the text export: timestamp, then per foot (left, right) acc XYZ, gyro XYZ, CoP XY, 16 pressures,
 total force. Malformed datagrams are counted as rejected, never raised.
+
+A timestamp more than ``edge.samples.CLOCK_RESET_S`` older than the newest is the sender's stream restarted
+(OpenGo's live stream stopped and started again counts from its new start): the samples continue after the
+newest delivered one, as many frames later as the host clock says passed (counted in ``health.reconnects``).
+Without that, every datagram was rejected (its number from the first timestamp came out negative) or dropped
+as a duplicate until the new timestamps passed the old, as the serial link's reboot handling already avoids.
 """
 
 from __future__ import annotations
@@ -11,12 +17,13 @@ import logging
 import math
 import select
 import socket
+import time
 
 import numpy as np
 
 from edge.config import SourceConfig
 from edge.errors import PortNotOpenError, SourceError
-from edge.samples import IngestHealth, InsoleSample, SequenceTracker, Side, make_sample
+from edge.samples import CLOCK_RESET_S, IngestHealth, InsoleSample, SequenceTracker, Side, make_sample
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +71,8 @@ class UdpSource:
         self._health = IngestHealth()
         self._sequence = SequenceTracker(self._health)
         self._t0: float | None = None
+        self._offset_s = 0.0  # added to the sender's time: moves a restarted stream after the newest sample
+        self._newest: tuple[float, float] | None = None  # (t_s, host perf_counter s) of the newest delivered
 
     def open(self) -> None:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -97,24 +106,35 @@ class UdpSource:
             except OSError as e:  # e.g. ICMP errors surfaced on some stacks: count, carry on
                 log.debug("udp recv error: %s", e)
                 break
-            out.extend(self._decode(payload))
+            out.extend(self._decode(payload, time.perf_counter()))
         return out
 
-    def _decode(self, payload: bytes) -> list[InsoleSample]:
+    def _decode(self, payload: bytes, received_s: float) -> list[InsoleSample]:
         parsed = parse_udp_datagram(payload)
         if parsed is None:
             self._health.rejected += 1
             return []
         stamp, channels = parsed
-        t_s = stamp * self.cfg.udp_time_scale_s
+        t_s = stamp * self.cfg.udp_time_scale_s + self._offset_s
+        if self._newest is not None and t_s < self._newest[0] - CLOCK_RESET_S:  # the stream restarted (module doc)
+            newest_t_s, newest_rx_s = self._newest
+            later_s = max(received_s - newest_rx_s, 1.0 / self.cfg.udp_rate_hz)
+            self._offset_s += newest_t_s + later_s - t_s
+            log.info("udp source: the sender's time went back %.3f s: its stream restarted; continuing %.3f s "
+                     "after the newest sample", newest_t_s - t_s, later_s)  # fmt: skip
+            t_s = newest_t_s + later_s
+            self._health.reconnects += 1
         if self._t0 is None:
             self._t0 = t_s
-        seq = int(round((t_s - self._t0) * self.cfg.udp_rate_hz))
+        seq = round((t_s - self._t0) * self.cfg.udp_rate_hz)
         if not math.isfinite(t_s) or seq < 0:
             self._health.rejected += 1
             return []
         samples = [make_sample(side, t_s, seq, channels[side.index]) for side in Side]
-        return [s for s in samples if self._sequence.accept(s)]
+        delivered = [s for s in samples if self._sequence.accept(s)]
+        if delivered and (self._newest is None or t_s > self._newest[0]):
+            self._newest = (t_s, received_s)
+        return delivered
 
     def close(self) -> None:
         if self._sock is not None:

@@ -59,3 +59,27 @@ def test_udp_source_receives_on_loopback_and_counts_rejects() -> None:
     assert abs(got[0].t_s - 1.0) < 1e-9
     h = src.health
     assert h.lost == [1, 1] and h.duplicates == [1, 1] and h.rejected == 1
+
+
+def test_a_restarted_udp_stream_continues_after_the_newest_sample() -> None:
+    """OpenGo's live stream stopped and started again counts from its new start: every later datagram used
+    to be rejected (negative sample number) or dropped as a duplicate until its time passed the old."""
+    src = open_source("udp:127.0.0.1:0", EdgeConfig())
+    assert isinstance(src, UdpSource)
+    with src:
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        base = _golden_datagram().split(b" ", 1)[1]
+        for stamp_ms in (5000, 5010, 5020, 0, 10, 20):  # restarted at 0
+            tx.sendto(f"{stamp_ms}.0 ".encode() + base, src.address)
+        got = []
+        for _ in range(50):
+            got += src.read(0.05)
+            if len(got) >= 12:
+                break
+        tx.close()
+    left = [s for s in got if s.side.value == "l"]
+    assert len(left) == 6 and src.health.reconnects == 1 and src.health.rejected == 0
+    t = np.array([s.t_s for s in left])
+    assert np.all(np.diff(t) > 0) and t[3] - t[2] >= 0.01 - 1e-9  # after the newest, by the host's clock
+    np.testing.assert_allclose(np.diff(t[3:]), 0.01, atol=1e-9)  # the new stream's own spacing
+    assert [s.seq for s in left] == sorted({s.seq for s in left}) and src.health.duplicates == [0, 0]
