@@ -183,9 +183,11 @@ class StreamingPoseEstimator:
         self.restarts = 0
         self.clock_restarts = 0
         self.periodic_starts = 0
-        # the last update() ran with no history (the stream's start, or a restart): all but the last hop of
-        # its poses are old data, the start-up backlog that edge.pose_worker keeps from the live sinks
-        self.last_restarted = False
+        # The last update() was the start-up: a pass with no history (the stream's start, or a restart), or the
+        # one after a periodic cold start, which finishes the frames that start left. All but the last hop of its
+        # poses are old data: the start-up backlog, which edge.pose_worker keeps from the live sinks.
+        self.last_start_up = False
+        self._periodic_pending = False  # the last pass was a periodic cold start
 
     def _history(self, t_s: np.ndarray) -> tuple[int, np.ndarray]:
         """(H, known_x0 (W, D)): the window's leading frames already emitted, matched by device time.
@@ -235,7 +237,7 @@ class StreamingPoseEstimator:
         if self._prev_x0 is not None and abs(t_s[-1] - self._prev_t_s[-1]) < 0.5 / self.rate_hz:
             return []
         H, known_x0 = self._history(t_s)
-        self.last_restarted = H == 0
+        self.last_start_up, self._periodic_pending = H == 0 or self._periodic_pending, False
         channels = window.model_channels()  # (W, 50)
         quat = window.feet[:, :, SL_QUAT]  # (W, 2, 4)
         n = min(self.model.cfg.cold_start_past_frames, W - L - 1)  # the real window keeps >= 1 frame of its own
@@ -246,6 +248,7 @@ class StreamingPoseEstimator:
             # one pass over [periodic past, the window's first W - n frames]; it emits their first W - n - L
             # frames, and the next window continues from them as its history (one model pass per call, as always)
             self.periodic_starts += 1
+            self._periodic_pending = True
             ext = np.concatenate([periodic_past_index(n, period), np.arange(W - n)])
             x0_past, disp_past = self._pass(channels[ext], quat[ext], 0, known_x0)
             x0, disp_m = np.zeros_like(x0_past), np.zeros_like(disp_past)  # rows W - n.. are never emitted

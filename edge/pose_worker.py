@@ -12,13 +12,13 @@ pose therefore leaves a constant ``hop - 1 + lookahead`` frames after its own fr
 processing time, instead of in bursts; a new window flushes whatever of the previous hop is still waiting
 (those poses are late, never dropped). Pacing follows the data, so it holds at any replay speed.
 
-Start-up backlog: the first window (and the first after a gap longer than its history: the estimator's
-``last_restarted``) finishes up to W - lookahead frames at once, all but its last hop already ~2 s old. They go
-to the ``record_sinks`` only (the BVH recording keeps every frame); the live ``sinks`` (OSC, VRChat, VMC) start
-at the first paced pose. Why: a live receiver gains nothing from 50 stale poses in 60 ms, and sending them cost
-that hop 60 ms of OSC encoding (plus 15 ms of rotation solves), enough to push its first window past the hop on
-a busy core (edge-run --bench: 4 poses late at every start). Any other window that finishes more than a hop
-(after dropped windows, or the second of a periodic cold start) sends its older poses to every sink at once.
+Start-up backlog: the first window (and the first after a gap longer than its history; with a periodic cold
+start, the first two: the estimator's ``last_start_up``) finish up to W - lookahead frames at once, all but the
+last hop already ~2 s old. They go to the ``record_sinks`` only (the BVH recording keeps every frame); the live
+``sinks`` (OSC, VRChat, VMC) start at the first paced pose. Why: a live receiver gains nothing from 50 stale
+poses in 60 ms, and sending them cost that hop 60 ms of OSC encoding (plus 15 ms of rotation solves), enough
+to push its first window past the hop on a busy core (edge-run --bench: 4 poses late at every start). Any
+other window that finishes more than a hop (after dropped windows) sends its older poses to every sink at once.
 
 Latency, per pose (seconds, ``perf_counter``):
 
@@ -189,7 +189,7 @@ class PoseWorker:
             # now, kept out of the latency figures, and the output settles into one pose per frame. After a
             # (re)start they are the backlog: recorded only (module doc).
             burst = max(len(locked) - self.estimator.hop_frames, 0)
-            if burst and self.estimator.last_restarted:
+            if burst and self.estimator.last_start_up:
                 self._send(locked[:burst], self.record_sinks)
                 self.stats.poses_backlog += burst
                 locked, burst = locked[burst:], 0

@@ -158,12 +158,12 @@ def _window_at(first_frame: int) -> InsoleWindow:
 def test_stream_long_gap_or_clock_reset_restarts_history(tiny_model_dir: Path) -> None:  # noqa: F811
     est, L = _estimator(tiny_model_dir), TINY_RUN.lookahead_frames
     est.update(_window_at(0))
-    assert est.last_restarted  # the stream's start: its poses but the last hop are the start-up backlog
+    assert est.last_start_up  # the stream's start: its poses but the last hop are the start-up backlog
     hop = TINY_RUN.hop_frames
     first = est.update(_window_at(hop))
-    assert first and not est.last_restarted
+    assert first and not est.last_start_up
     later = est.update(_window_at(100))  # shares no frame with the last window: no history
-    assert est.restarts == 1 and est.clock_restarts == 0 and len(later) == TINY_WINDOW - L and est.last_restarted
+    assert est.restarts == 1 and est.clock_restarts == 0 and len(later) == TINY_WINDOW - L and est.last_start_up
     assert later[0].index == 100 and later[0].index - first[-1].index == 100 - (hop + TINY_WINDOW - L - 1)
     np.testing.assert_allclose(
         later[0].root_m - first[-1].root_m, later[0].root_velocity_m_s / RATE_HZ, atol=1e-5
@@ -279,6 +279,7 @@ def test_cold_start_on_a_gait_runs_a_periodic_past_first(tiny_model_dir: Path) -
     first = est.update(window0)
     k = W - n - L
     assert len(calls) == 1 and est.periodic_starts == 1 and [p.index for p in first] == list(range(k))
+    assert est.last_start_up
     ins_p, known_p, _, x0_p = calls[0]
     assert not known_p.any()
     ins_w = est.model.norm.norm_insole(window0.model_channels())
@@ -294,6 +295,11 @@ def test_cold_start_on_a_gait_runs_a_periodic_past_first(tiny_model_dir: Path) -
     assert window1 is not None
     second = est.update(window1)
     assert [p.index for p in second] == list(range(k, W + hop - L)) and est.restarts == 0
+    assert est.last_start_up  # it finishes the start's frames: the start-up backlog too (edge/pose_worker.py)
+    for f in _frames(est.model, W + 2 * hop)[W + hop :]:
+        buf.append(f)
+    window2 = buf.latest()
+    assert window2 is not None and len(est.update(window2)) == hop and not est.last_start_up
     _, known_1, known_x0_1, _ = calls[1]
     H = k - hop  # window 1 starts hop frames later
     assert known_1.sum() == H and known_1[:H].all()

@@ -25,13 +25,13 @@ class FakeEstimator:
     def __init__(self) -> None:
         self.last_t_s = -np.inf
         self.closed = False
-        self.last_restarted = False
+        self.last_start_up = False
 
     def close(self) -> None:  # the estimator's mirror-pass thread
         self.closed = True
 
     def update(self, window: InsoleWindow) -> list[PoseFrame]:
-        self.last_restarted = bool(window.t_s[0] > self.last_t_s + 1e-6)  # no emitted frame in it: no history
+        self.last_start_up = bool(window.t_s[0] > self.last_t_s + 1e-6)  # no emitted frame in it: no history
         ts = [t for t in window.t_s[: W - LOOKAHEAD] if t > self.last_t_s + 1e-6]
         if ts:
             self.last_t_s = ts[-1]
