@@ -76,3 +76,26 @@ def test_edge_run_duration_and_bad_source_errors(moticon_exports: list[Path], tm
     assert bad.returncode == 1 and "missing.txt" in bad.stderr
     bad = run_edge(["--source", "tcp:1234"])
     assert bad.returncode == 2 and "unknown scheme 'tcp'" in bad.stderr
+
+
+def test_edge_run_records_the_start_up_backlog_and_streams_live_poses_from_the_first_paced_one(
+    tmp_path: Path,
+) -> None:
+    """The first window finishes ~2 s of frames at once: the BVH gets every one of them, the live OSC pose
+    stream starts at the first paced pose instead of a 50-pose burst (edge/pose_worker.py)."""
+    rx = OscReceiver()
+    try:
+        proc = run_edge(["--osc", f"127.0.0.1:{rx.port}", "--record", str(tmp_path), "--speed", "2",
+                         "--duration", "6", "--quiet"])  # fmt: skip
+        time.sleep(0.3)
+    finally:
+        rx.close()
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    (bvh,) = summary["recording"]["takes"]
+    frames_line = next(line for line in Path(bvh).read_text().splitlines() if line.startswith("Frames:"))
+    recorded = int(frames_line.split()[1])
+    live = [int(v[0]) for v in rx.values("/loco/pose/frame")]
+    backlog = 60 - 5 - 5  # window - lookahead - hop of the default model config
+    assert recorded == summary["poses"] > backlog + 60  # every pose made is recorded, from the stream's first frame
+    assert live[0] == backlog and live == sorted(live) and len(live) == recorded - backlog
