@@ -31,12 +31,12 @@ STEP_RIGHT_HEEL_STRIKE = 21
 STEP_RIGHT_TOE_OFF = 25
 STEP_EVENT_CODES = (STEP_LEFT_HEEL_STRIKE, STEP_LEFT_TOE_OFF, STEP_RIGHT_HEEL_STRIKE, STEP_RIGHT_TOE_OFF)
 
-# Sensor limits used to flag implausible values (LSM6DS family at +-16 g / +-2000 dps, Moticon pressure range).
 # A device time stepping back by more than this is a restarted device clock (bridge reboot: it counts from 0
 # again), not a duplicate or reordered sample: every stage that keeps a time starts a new time base there
 # instead of dropping samples until the new clock passes the old.
 CLOCK_RESET_S = 1.0
 
+# Sensor limits used to flag implausible values (LSM6DS family at +-16 g / +-2000 dps, Moticon pressure range).
 ACC_LIMIT_G = 16.0
 GYRO_LIMIT_DPS = 2000.0 * 1.15  # LSM6DSL full scale is 2000 dps; 0.07 dps * 32767 = 2293 dps
 PRESSURE_LIMIT_NCM2 = 100.0

@@ -51,7 +51,6 @@ ODOMETRY_CHANNELS = SL_ODOMETRY.stop - SL_ODOMETRY.start
 _FLAGS = (IX_CONTACT, IX_ZERO_VELOCITY, IX_TRACK_TRUSTED, IX_TRACK_FIXED)
 
 
-
 def foot_vector(state: FootState, track: FootTrack) -> np.ndarray:
     """(37,) float32 per-foot vector of one orientation and odometry output (layout in the module doc)."""
     v = np.empty(FOOT_VECTOR_SIZE, dtype=np.float32)
