@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import itertools
 import socket
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from edge.config import EdgeConfig
 from edge.sources import open_source
@@ -83,3 +86,24 @@ def test_a_restarted_udp_stream_continues_after_the_newest_sample() -> None:
     assert np.all(np.diff(t) > 0) and t[3] - t[2] >= 0.01 - 1e-9  # after the newest, by the host's clock
     np.testing.assert_allclose(np.diff(t[3:]), 0.01, atol=1e-9)  # the new stream's own spacing
     assert [s.seq for s in left] == sorted({s.seq for s in left}) and src.health.duplicates == [0, 0]
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.floats(-1e12, 1e12, allow_nan=False), st.floats(0.0, 5.0, allow_nan=False)), max_size=60
+    )
+)
+def test_any_timestamp_sequence_delivers_increasing_times_and_numbers(stamps: list[tuple[float, float]]) -> None:
+    """Whatever the sender's clock does (restarts, jumps, repeats), no exception, and each foot's delivered
+    times and sample numbers only go up (what every later stage relies on)."""
+    src = UdpSource("127.0.0.1", 0, EdgeConfig().source)
+    base = _golden_datagram().split(b" ", 1)[1]
+    got, rx_s = [], 0.0
+    for stamp_ms, wait_s in stamps:
+        rx_s += wait_s
+        got += src._decode(f"{stamp_ms!r} ".encode() + base, rx_s)
+    for side in ("l", "r"):
+        mine = [s for s in got if s.side.value == side]
+        assert all(b.t_s > a.t_s and b.seq > a.seq for a, b in itertools.pairwise(mine))
+        assert all(np.isfinite(s.t_s) for s in mine)
