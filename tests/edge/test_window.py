@@ -82,6 +82,13 @@ def test_aligner_any_input_order_never_raises_and_times_increase(events: list) -
     assert idx == sorted(set(idx))
     assert all(np.isfinite(f.feet).all() for f in frames) or not frames
     assert all(b > c for b, c in zip(t[1:], t[:-1], strict=False)) or a.clock_resets > 0
+    # and whatever the clocks did, every window a WindowBuffer hands out has times going forward only
+    buf = WindowBuffer(WindowConfig(window_frames=8, capacity_frames=16))
+    for f in frames:
+        buf.append(f)
+        w = buf.latest()
+        assert w is None or bool(np.all(np.diff(w.t_s) > 0))
+    assert buf.restarts <= a.clock_resets
 
 
 def test_window_buffer_is_bounded_and_returns_newest_in_order() -> None:
