@@ -192,6 +192,7 @@ def _realtime_pass(cfg: EdgeConfig, duration_s: float) -> dict[str, Any]:
         "inference_threaded": _percentiles_ms(w.inference_s if w else []),
         "windows_dropped": w.windows_dropped if w else 0,
         "poses_late": w.poses_late if w else 0,
+        "poses_backlog": w.poses_backlog if w else 0,  # start-up frames recorded only, not sent live
         "worker_errors": w.errors if w else 0,
         "data_delay_ms": round(
             1e3 * (cfg.model.hop_frames - 1 + cfg.model.lookahead_frames) / cfg.window.rate_hz, 1

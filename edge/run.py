@@ -438,6 +438,7 @@ def _summary(cfg: EdgeConfig, stats: RunStats, source: InsoleSource, outputs: Ou
         w = outputs.worker.stats
         summary["poses"] = w.poses_out
         summary["pose_windows"] = {"in": w.windows_in, "dropped": w.windows_dropped, "errors": w.errors}
+        summary["poses_backlog"] = w.poses_backlog  # of "poses": the start-up frames recorded only, not sent live
     if outputs.status is not None:
         summary["status_datagrams"] = outputs.status.datagrams_sent
     if outputs.i2c is not None:

@@ -99,3 +99,4 @@ def test_edge_run_records_the_start_up_backlog_and_streams_live_poses_from_the_f
     backlog = 60 - 5 - 5  # window - lookahead - hop of the default model config
     assert recorded == summary["poses"] > backlog + 60  # every pose made is recorded, from the stream's first frame
     assert live[0] == backlog and live == sorted(live) and len(live) == recorded - backlog
+    assert summary["poses_backlog"] == backlog
