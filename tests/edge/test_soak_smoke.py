@@ -42,7 +42,9 @@ def test_soak_one_minute_prints_the_summary_json_and_counts_no_errors(
     )
     assert summary["windows"]["in"] > 0 and 0 <= summary["windows"]["dropped"] <= summary["windows"]["in"]
     osc = summary["osc_datagrams"]
-    assert osc["sent"] > 1000 and osc["received"] >= 0.9 * osc["sent"] and osc["send_errors"] == 0
+    # telemetry for every frame, plus the live pose bundles (at 15x most windows are dropped and restart the
+    # pose history: their start-up backlog is recorded only, edge/pose_worker.py)
+    assert osc["sent"] > summary["frames"] > 500 and osc["received"] >= 0.9 * osc["sent"] and osc["send_errors"] == 0
     assert summary["recording"]["frames"] > 0 and summary["recording"]["write_errors"] == 0
     assert summary["errors"]["total"] == 0, summary["errors"]
     assert summary["pass"]["zero_crashes"] and set(summary["pass"]) == {
