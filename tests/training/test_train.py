@@ -26,6 +26,7 @@ from s2m.train import (
     load_config,
     main,
     run,
+    stage_loss,
     training_timesteps,
 )
 
@@ -218,6 +219,33 @@ def test_training_timesteps_focus_on_the_few_step_sampler() -> None:
     assert 0.47 < visited < 0.54 and half.unique().numel() > 150
     with pytest.raises(ConfigError, match="focus_share"):
         TrainConfig(focus_share=1.5)
+
+
+def test_pose_loss_reads_the_history_as_the_sampler_does(tmp_path: Path) -> None:
+    """The sampler replaces the known (history) frames by their clean values, so the pose loss must not see
+    the network's own estimate there: whatever the network says on known frames, the loss is the same, and the
+    seam step from the last known frame to the first predicted one is scored against the history."""
+    from s2m.model import S2MDenoiser
+
+    cfg = tiny_config(tmp_path, tmp_path / "out", history_prob=1.0)
+    cfg = dataclasses.replace(cfg, pose=dataclasses.replace(cfg.pose, velocity_weight=1.0))
+    model = S2MDenoiser(cfg.pose)
+    B, W = 4, cfg.data.window
+    x0 = torch.randn(B, W, cfg.pose.state_dim, generator=torch.Generator().manual_seed(1))
+    batch = (torch.zeros(B, W, 50), x0, torch.zeros(B, W, 3))
+
+    def net_saying(known_value: float, shift: float):
+        def net(x_t, t, ins, mask):  # the truth on predicted frames (+ shift), known_value on the known ones
+            return torch.where(mask[..., None], torch.full_like(x0, known_value), x0 + shift)
+        return net
+
+    def loss(net) -> float:
+        return stage_loss("pose", net, model, batch, cfg, torch.Generator().manual_seed(0)).item()
+
+    assert loss(net_saying(0.0, 0.0)) == 0.0  # exact on every predicted frame, seam included
+    assert loss(net_saying(0.0, 0.5)) == loss(net_saying(7.0, 0.5)) > 0.0
+    # A shifted prediction steps off the history at the seam (the velocity term) besides its positions.
+    assert loss(net_saying(0.0, 0.5)) > 0.5 + 1e-3
 
 
 def test_learning_rate_constant_or_cosine_to_the_final_ratio() -> None:

@@ -432,7 +432,8 @@ def pose_loss(pred: Tensor, target: Tensor, unknown: Tensor | None, velocity_wei
 
     Args:
         pred, target: (B, W, D) normalised states; the velocity term reads the first POSE_DIM channels only
-            (a combined state's displacement already is a per-frame difference).
+            (a combined state's displacement already is a per-frame difference). With history, pred carries
+            the history on its known frames, as the sampler's output does (s2m.train.stage_loss).
         unknown: (B, W) bool, the frames the loss scores (None: all). A difference (f, f+1) counts when
             frame f+1 is one of them, so the step from the last given history frame to the first predicted
             one is scored too: that seam is where a streamed pose would jump.

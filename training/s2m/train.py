@@ -281,7 +281,12 @@ def stage_loss(stage: Stage, net: nn.Module, model: nn.Module, batch: tuple[Tens
     x_t = model.schedule.q_sample(x0, t, torch.randn(x0.shape, generator=g, device=x0.device))
     x_t = torch.where(mask[..., None], x0, x_t)
     unknown = ~mask if valid is None else ~mask & valid
-    return pose_loss(net(x_t, t, ins, mask), x0, unknown, cfg.pose.velocity_weight)
+    # The sampler replaces the known frames by the history (s2m.model.ddim_sample, edge.model.PoseModel.sample),
+    # so the loss does too: the velocity term's seam step then runs from the given last history frame to the first
+    # predicted one, the step a stream shows at every hop. Scored on the network's own estimate of the known
+    # frame (unscored otherwise), it taught continuity with a frame the stream never shows.
+    pred = torch.where(mask[..., None], x0, net(x_t, t, ins, mask))
+    return pose_loss(pred, x0, unknown, cfg.pose.velocity_weight)
 
 
 def root_error_cm(pred_disp: Tensor, true_disp: Tensor) -> Tensor:
