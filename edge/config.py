@@ -194,6 +194,10 @@ class ModelConfig:
     # m/s^3, MRPE 12.5 -> 11.9 cm (docs/results/ablation.md, session 21).
     mirror_pose: Literal["auto", "on", "off"] = "auto"
     mirror_root: bool = True
+    # Hop cross-fade (edge/pose_stream.py): a window's new frames fade in from the last window's estimate of
+    # them (its lookahead) to its own, so the stream does not step at every hop seam. Held-out walks, the seam
+    # frame's leg velocity error 24 -> 19 cm/s (the others 18); docs/results/ablation.md, session 24.
+    crossfade_hops: bool = True
 
     def __post_init__(self) -> None:
         _check(1 <= self.steps <= 1000, "model.steps", self.steps, "1..1000")

@@ -18,6 +18,12 @@ accelerations are turned by minus the window's mean foot heading (over its loade
 ``heading_from_contact``) before the model, its joints and
 displacements turned back after; the history is kept in the world frame and turned into each window's frame.
 
+Hop cross-fade (``model.crossfade_hops``): the inpainted window continues its history, but reads the new
+frames with more future than the last window did and places them a little differently; emitted as they are,
+the stream steps at every hop seam. The new frames fade in linearly from the last window's estimate of them
+(its lookahead, which joins its emitted frames smoothly) to this window's own, reaching it at the hop's last
+frame; those blended frames are what the next window takes as its history.
+
 Cold start (``model.cold_start_past_frames``, n): the first window of a stream has no past for its first
 frames, where both models read worst. When its foot forces repeat with a stride period P (:func:`gait_period_frames`),
 the window is run with a periodic past instead: n frames copied from one period later (frame t < 0 reads frame
@@ -174,6 +180,7 @@ class StreamingPoseEstimator:
         """Forget the history, the trajectory and the counters."""
         self._prev_x0: np.ndarray | None = None  # (W, D) normalised x0 of the last window, world frame
         self._prev_t_s = np.zeros(0)  # (W,) device times of the last window, s
+        self._prev_rows = 0  # the leading rows of _prev_x0 that are estimates (the rest were never computed)
         self._last_emit_t_s = -np.inf  # device time of the newest emitted pose, s
         self._last_index = -1  # index of the newest emitted pose
         self._root_m: np.ndarray | None = None  # regressor root of the newest emitted pose, m, world frame
@@ -257,6 +264,8 @@ class StreamingPoseEstimator:
         else:
             x0, disp_m = self._pass(channels, quat, H, known_x0)
             stop = W - L
+        if self.model.cfg.crossfade_hops and H > 0:
+            self._crossfade(x0, t_s, H, stop)
         joints_rel_m = self.model.norm.denorm_joints(x0)  # (W, 22, 3) root-relative, m
         joints_rel_m[:, 0] = 0.0  # the representation's root is the origin by definition
         if self._root_m is None:  # very first window: start on the floor at the origin
@@ -264,8 +273,32 @@ class StreamingPoseEstimator:
         start = max(H, int(np.searchsorted(t_s, self._last_emit_t_s + 0.5 / self.rate_hz)))
         frames = self._emit(window, joints_rel_m, disp_m, start, stop)
         self._prev_x0, self._prev_t_s = x0, t_s
+        self._prev_rows = W - n if period is not None else W  # a periodic pass estimates the first W - n frames
         self.windows_run += 1
         return frames
+
+    def _crossfade(self, x0: np.ndarray, t_s: np.ndarray, H: int, stop: int) -> None:
+        """In place: the new frames x0[H:stop] (W, D normalised, world frame) fade in from the last window's
+        estimate of them (its lookahead) to this window's own, linearly, reaching it at the last frame the last
+        window covers.
+
+        Why: inpainting continues the history, but not exactly. This window reads the new frames with more
+        future than the last one did and places them a little differently, so the stream stepped at every hop
+        seam: held-out walks' leg velocity error 24 vs 18 cm/s at the seam frame against the other four. The
+        last window's estimate of the new frames joins its own emitted frames smoothly; the fade spreads the
+        difference between the two estimates over the hop instead of one frame step.
+        """
+        tol = 0.5 / self.rate_hz
+        prev_t_s, new_t_s = self._prev_t_s[: self._prev_rows], t_s[H:stop]
+        if len(prev_t_s) == 0 or len(new_t_s) == 0:
+            return
+        pos = np.minimum(np.searchsorted(prev_t_s, new_t_s - tol), len(prev_t_s) - 1)
+        covered = np.abs(prev_t_s[pos] - new_t_s) < tol
+        m = len(covered) if covered.all() else int(np.argmin(covered))  # the leading new frames it covers
+        if m == 0:
+            return
+        w = (np.arange(1, m + 1, dtype=np.float32) / m)[:, None]  # (m, 1): this window's weight
+        x0[H : H + m] = w * x0[H : H + m] + (1.0 - w) * self._prev_x0[pos[:m]]
 
     def _pass(self, channels: np.ndarray, quat: np.ndarray, known: int,
               known_x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip

@@ -14,6 +14,7 @@ from edge.config import OdometryConfig, WindowConfig
 from edge.model import PoseModel, load_manifest
 from edge.pose import PoseFrame
 from edge.pose_stream import StreamingPoseEstimator
+from edge.skeleton import JOINT_INDEX
 from edge.window import (
     FOOT_VECTOR_SIZE,
     IX_CONTACT,
@@ -113,7 +114,7 @@ def test_fused_root_velocity_integrates_to_the_fused_root(tiny_model_dir: Path) 
 
 
 def test_stream_history_is_previous_output(tiny_model_dir: Path) -> None:  # noqa: F811
-    est = _estimator(tiny_model_dir, run=ONE_PASS)
+    est = _estimator(tiny_model_dir, run=dataclasses.replace(ONE_PASS, crossfade_hops=False))
     calls: list[dict[str, Any]] = []
     sample = est.model.sample
 
@@ -130,6 +131,68 @@ def test_stream_history_is_previous_output(tiny_model_dir: Path) -> None:  # noq
         assert cur["known"].sum() == H and cur["known"][:H].all()
         np.testing.assert_array_equal(cur["known_x0"][:H], prev["x0"][hop : hop + H])
         np.testing.assert_array_equal(cur["x0"][:H], prev["x0"][hop : hop + H])  # inpainted frames kept
+
+
+def _constant_window_model(est: StreamingPoseEstimator) -> list[np.ndarray]:
+    """Make est's pose pass say the same value c on every new frame of its c-th window (the history kept):
+    every window disagrees with the last by 1, the case of a stream that steps at its hop seams."""
+    known_seen: list[np.ndarray] = []
+
+    def sample(ins: np.ndarray, known: np.ndarray, known_x0: np.ndarray) -> np.ndarray:
+        known_seen.append(known_x0[known].copy())
+        return np.where(known[:, None], known_x0, float(len(known_seen))).astype(np.float32)
+
+    est.model.sample = sample  # type: ignore[method-assign]
+    return known_seen
+
+
+def _emitted_state(est: StreamingPoseEstimator, poses: list[PoseFrame]) -> np.ndarray:
+    """(n,) the normalised value of one joint channel in each emitted pose (root-relative, as the model says)."""
+    j = JOINT_INDEX["LeftToeBase"]
+    rel = np.stack([p.joints_m - p.root_m for p in poses])[:, j, 0]  # X
+    return (rel - est.model.norm.joints_mean[3 * j]) / est.model.norm.joints_std[3 * j]
+
+
+def test_hop_crossfade_spreads_each_windows_change_over_its_hop(tiny_model_dir: Path) -> None:  # noqa: F811
+    """Windows that disagree by 1: without the cross-fade the stream steps by 1 at each seam and stands still
+    between; with it (lookahead = hop: the last window covers every new frame) it moves 1 / hop per frame and
+    reaches each window's own value at the hop's last frame, and that blend is the next window's history."""
+    hop = 4
+    run = dataclasses.replace(ONE_PASS, lookahead_frames=hop, cold_start_past_frames=0)
+    steps = {}
+    for crossfade in (False, True):
+        est = _estimator(tiny_model_dir, run=dataclasses.replace(run, crossfade_hops=crossfade))
+        known_seen = _constant_window_model(est)
+        poses = _stream(est, _frames(est.model, TINY_WINDOW + 6 * hop))
+        state = _emitted_state(est, poses)
+        steady = state[TINY_WINDOW - hop - 1 :]  # from the first window's last frame on
+        steps[crossfade] = np.diff(steady)
+        np.testing.assert_allclose(steady[::hop], np.arange(1, len(steady[::hop]) + 1), atol=1e-4)
+        if crossfade:  # the history given to the last window: the blended frames as emitted
+            H = TINY_WINDOW - 2 * hop
+            j = 3 * JOINT_INDEX["LeftToeBase"]
+            np.testing.assert_allclose(known_seen[-1][-hop:, j], state[-2 * hop : -hop], atol=1e-4)
+            assert known_seen[-1].shape[0] == H
+    np.testing.assert_allclose(steps[False], np.tile([1.0, 0, 0, 0], len(steps[False]) // hop), atol=1e-4)
+    np.testing.assert_allclose(steps[True], 1.0 / hop, atol=1e-4)
+
+
+def test_hop_crossfade_blends_only_frames_the_last_window_estimated(tiny_model_dir: Path) -> None:  # noqa: F811
+    """Lookahead shorter than the hop: only the first L new frames have an earlier estimate (fade over those),
+    the rest are the window's own; after a periodic cold start, whose pass estimates only the window's first
+    W - n frames, the next window fades over those frames only."""
+    hop, L, W = TINY_RUN.hop_frames, TINY_RUN.lookahead_frames, TINY_WINDOW
+    est = _estimator(tiny_model_dir, run=dataclasses.replace(ONE_PASS, cold_start_past_frames=0))
+    _constant_window_model(est)
+    state = _emitted_state(est, _stream(est, _frames(est.model, W + 3 * hop)))
+    c = 3.0  # the third window's new frames: half-way from window 2's value on the first, then its own
+    np.testing.assert_allclose(state[W - L + hop : W - L + 2 * hop], [c - 0.5, c, c, c], atol=1e-4)
+    # the periodic pass's rows past W - n were never computed: not blended in
+    x0 = np.full((W, est.model.state_dim), 5.0, np.float32)
+    est._prev_x0, est._prev_t_s, est._prev_rows = np.zeros_like(x0), np.arange(W) / RATE_HZ, W - 10
+    later = np.arange(W) / RATE_HZ + 20 / RATE_HZ  # a window 20 frames on: its frames 0..3 are the last's 20..23
+    est._crossfade(x0, later, 0, 4)
+    np.testing.assert_array_equal(x0, 5.0)
 
 
 def test_stream_is_deterministic(tiny_model_dir: Path) -> None:  # noqa: F811
