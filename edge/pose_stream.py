@@ -264,6 +264,9 @@ class StreamingPoseEstimator:
         else:
             x0, disp_m = self._pass(channels, quat, H, known_x0)
             stop = W - L
+        # The root fusion reads this window's own estimate of the standing feet (it has the most future); the
+        # cross-fade is for the stream's motion (fused on the blend instead: test locomotion MRPE +0.05 cm).
+        fusion_rel_m = self.model.norm.denorm_joints(x0) if self.fusion is not None else None  # (W, 22, 3) m
         if self.model.cfg.crossfade_hops and H > 0:
             self._crossfade(x0, t_s, H, stop)
         joints_rel_m = self.model.norm.denorm_joints(x0)  # (W, 22, 3) root-relative, m
@@ -271,7 +274,7 @@ class StreamingPoseEstimator:
         if self._root_m is None:  # very first window: start on the floor at the origin
             self._root_m = np.array([0.0, 0.0, -float(joints_rel_m[0, :, 2].min())]) - disp_m[0]
         start = max(H, int(np.searchsorted(t_s, self._last_emit_t_s + 0.5 / self.rate_hz)))
-        frames = self._emit(window, joints_rel_m, disp_m, start, stop)
+        frames = self._emit(window, joints_rel_m, disp_m, start, stop, fusion_rel_m)
         self._prev_x0, self._prev_t_s = x0, t_s
         self._prev_rows = W - n if period is not None else W  # a periodic pass estimates the first W - n frames
         self.windows_run += 1
@@ -346,8 +349,9 @@ class StreamingPoseEstimator:
         return norm.norm_joints(rotate_z(norm.denorm_joints(x_norm), angle_rad))
 
     def _emit(self, window: InsoleWindow, joints_rel_m: np.ndarray, disp_m: np.ndarray, start: int,
-              stop: int) -> list[PoseFrame]:  # fmt: skip
-        """PoseFrames of window frames [start, stop): global joints = root-relative joints + integrated root."""
+              stop: int, fusion_rel_m: np.ndarray | None = None) -> list[PoseFrame]:  # fmt: skip
+        """PoseFrames of window frames [start, stop): global joints = root-relative joints + integrated root.
+        ``fusion_rel_m`` (W, 22, 3) m: the root-relative joints the root fusion reads (default joints_rel_m)."""
         assert self._root_m is not None
         degraded = bool(window.stale.any())  # any stale frame in the window shaped this hop's poses
         roots = self._root_m + np.cumsum(disp_m[start:stop], axis=0)  # (n, 3) m
@@ -372,7 +376,8 @@ class StreamingPoseEstimator:
         if self.fusion is not None:
             for k, j in enumerate(range(start, stop)):
                 before = self.fusion.correction_m
-                shown[k] = self.fusion.update(roots[k], joints_rel_m[j], window.feet[j])
+                shown[k] = self.fusion.update(roots[k], (joints_rel_m if fusion_rel_m is None else fusion_rel_m)[j],
+                                              window.feet[j])  # fmt: skip
                 velocity[k, :2] += (self.fusion.correction_m - before) * self.rate_hz
         frames = []
         for k, j in enumerate(range(start, stop)):

@@ -195,6 +195,29 @@ def test_hop_crossfade_blends_only_frames_the_last_window_estimated(tiny_model_d
     np.testing.assert_array_equal(x0, 5.0)
 
 
+def test_root_fusion_reads_each_windows_own_feet_not_the_crossfade(tiny_model_dir: Path) -> None:  # noqa: F811
+    """The cross-fade changes the emitted joints, not the fused root: the fusion places the root from the
+    window's own estimate of the standing feet (the one with the most future)."""
+    roots = {}
+    for crossfade in (False, True):
+        run = dataclasses.replace(ONE_PASS, crossfade_hops=crossfade, cold_start_past_frames=0)
+        model = PoseModel(load_manifest(tiny_model_dir, rate_hz=RATE_HZ), run, WINDOW)
+        est = StreamingPoseEstimator(model, OdometryConfig(fusion_tau_s=0.1))
+        _constant_window_model(est)  # new frames that do not depend on the history: the same either way
+        frames = _frames(model, 60)
+        for f in frames:  # the standing foot's odometry walks 1 m/s forward
+            stand = int(f.feet[1, IX_CONTACT] > 0.5)
+            f.feet[stand, IX_TRACK_FIXED] = f.feet[stand, IX_TRACK_TRUSTED] = 1.0
+            f.feet[:, SL_FOOT_POS.start] = f.t_s
+        poses = _stream(est, frames)
+        roots[crossfade] = np.stack([p.root_m for p in poses])
+        joints = np.stack([p.joints_m - p.root_m for p in poses])
+        roots[(crossfade, "joints")] = joints
+        assert est.fusion is not None and np.abs(est.fusion.correction_m).max() > 0.1
+    np.testing.assert_allclose(roots[True][:, :2], roots[False][:, :2], atol=1e-6)
+    assert np.abs(roots[(True, "joints")] - roots[(False, "joints")]).max() > 1e-3  # the stream did change
+
+
 def test_stream_is_deterministic(tiny_model_dir: Path) -> None:  # noqa: F811
     runs = [
         _stream(_estimator(tiny_model_dir), _frames(_estimator(tiny_model_dir).model, 40)) for _ in range(2)

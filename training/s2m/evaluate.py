@@ -300,6 +300,7 @@ class StreamingReconstructor:
                  f"L={cfg.lookahead_frames} {cfg.precision}{finish_label(finish)}"
                  f"{' + root fusion' if odometry is not None and odometry.fusion else ''}"
                  f"{', no periodic cold start' if cfg.cold_start_past_frames == 0 else ''}"
+                 f"{', no hop cross-fade' if not cfg.crossfade_hops else ''}"
                  f"{mirror_label(cfg)}")  # fmt: skip
         return cls(PoseModel.from_config(cfg, WindowConfig()), label, finish, odometry)
 
