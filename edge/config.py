@@ -341,8 +341,12 @@ class SmoothingConfig:
     # the raw jitter down by a sixth; then 2 / 6 / 8 / 12 Hz on validation read MPJPE_legs 5.16 / 4.69 / 4.61 /
     # 4.55 cm and jitter 284 / 303 / 311 / 323 m/s^3 through the whole chain. 8 Hz is the lowest-error cutoff
     # whose jitter stays below what the chain gave before the mirror average (332 on validation, 413 on the
-    # first 24 test takes, where 8 Hz reads 409).
-    min_cutoff_hz: float = 8.0
+    # first 24 test takes, where 8 Hz reads 409). Session 24's hop cross-fade took the raw jitter down again
+    # (validation 370 -> 331): 8 / 12 / 16 / 24 / 32 Hz then read MPJPE_legs 4.63 / 4.57 / 4.55 / 4.54 / 4.54 cm,
+    # MPJVE_legs 31.8 / 31.1 / 30.8 / 30.7 / 30.7 cm/s and jitter 287 / 296 / 303 / 312 / 318 m/s^3 through the
+    # whole chain; past 16 Hz the error stops falling while the jitter keeps rising, and 16 Hz keeps the jitter
+    # below the 311 the chain gave before the cross-fade (first 24 test takes: 355, was 388).
+    min_cutoff_hz: float = 16.0
     beta_hz_per_m_s: float = 1.0
     d_cutoff_hz: float = 5.0  # low-pass of the speed estimate that drives the cutoff
 

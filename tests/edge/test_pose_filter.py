@@ -91,8 +91,10 @@ def _jerk(frames: list[PoseFrame]) -> float:
 
 def test_smoother_cuts_jitter_of_a_joint_at_rest() -> None:
     raw = _noisy_still(300, 0.005)
-    # white noise at 30 Hz: the default 8 Hz cutoff halves its jerk (0.50), a 2 Hz cutoff leaves a fifth (0.22)
-    for cfg, cut in ((SmoothingConfig(), 0.55), (SmoothingConfig(min_cutoff_hz=2.0, beta_hz_per_m_s=1.0), 0.25)):
+    # white noise at 30 Hz: the default 16 Hz cutoff leaves two thirds of its jerk (0.66), 8 Hz half (0.50),
+    # a 2 Hz cutoff a fifth (0.22)
+    for cfg, cut in ((SmoothingConfig(), 0.72), (SmoothingConfig(min_cutoff_hz=8.0), 0.55),
+                     (SmoothingConfig(min_cutoff_hz=2.0, beta_hz_per_m_s=1.0), 0.25)):  # fmt: skip
         smooth = PoseSmoother(cfg)
         out = [smooth.update(f) for f in raw]
         assert _jerk(out[30:]) < cut * _jerk(raw[30:]), cfg
