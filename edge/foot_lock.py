@@ -33,7 +33,8 @@ The corrected ankle is reached by analytic two-bone IK from the predicted hip: t
 frame's predicted lengths, the knee stays in the predicted knee plane; an unreachable target is clamped to the
 stretched leg (the toe then moves with the ankle). Thigh and shin keep their lengths exactly; the foot keeps
 the length it had at contact onset while flat (the prediction's while the heel is up). Frames with non-finite
-joints pass through untouched (the sinks skip and count them).
+joints pass through untouched (the sinks skip and count them). A gap of more than 0.5 s in pose time, or time
+going back (a device clock reset), starts the feet over: the insoles did not see what they did meanwhile.
 """
 
 from __future__ import annotations
@@ -56,7 +57,9 @@ LEGS: tuple[tuple[int, int, int, int], ...] = tuple(
     for side in ("Left", "Right")
 )
 _FORWARD = np.array([1.0, 0.0, 0.0])
+_UP = np.array([0.0, 0.0, 1.0])
 _HORIZONTAL = np.array([1.0, 1.0, 0.0])
+_RESTART_GAP_S = 0.5  # a longer gap in pose time (or time going back) forgets the feet, as PoseSmoother does
 
 
 def two_bone_ik(
@@ -81,6 +84,8 @@ def two_bone_ik(
     pole = bend - float(np.dot(bend, u)) * u
     if float(np.linalg.norm(pole)) < 1e-6:
         pole = _FORWARD - float(np.dot(_FORWARD, u)) * u
+    if float(np.linalg.norm(pole)) < 1e-6:  # the target straight ahead too: the knee bends up
+        pole = _UP - float(np.dot(_UP, u)) * u
     pole /= max(float(np.linalg.norm(pole)), 1e-9)
     x = (l1 * l1 - l2 * l2 + dist * dist) / (2.0 * dist)
     h = math.sqrt(max(l1 * l1 - x * x, 0.0))
@@ -146,7 +151,9 @@ class FootLock:
         if not np.all(np.isfinite(joints)):
             self.passed_through += 1
             return pose
-        dt = 0.0 if self._t_s is None else max(pose.t_s - self._t_s, 0.0)
+        dt = 0.0 if self._t_s is None else pose.t_s - self._t_s
+        if not 0.0 <= dt <= _RESTART_GAP_S:  # the insoles' contact history no longer holds: start over
+            self._feet, dt = [_Foot(), _Foot()], 0.0
         self._t_s = pose.t_s
         joints = joints + self._body_offset_m  # the body where earlier stances put it
         rate = pose.foot_rate_dps
@@ -181,7 +188,8 @@ class FootLock:
         """(2, 3) ankle and toe translations of this foot for this frame; updates the foot's pin state."""  # fmt: skip
         ankle, toe = joints[leg[2]], joints[leg[3]]
         cfg = self.cfg
-        if contact and not foot.in_contact:  # onset: pin where the foot is shown now
+        onset = contact and not foot.in_contact
+        if onset:  # pin where the foot is shown now
             foot.onset_shown = foot.correction.copy() if foot.weight > 0.0 else np.zeros((2, 3))
             foot.contact_s = 0.0
             foot.pivot = 0.0
@@ -189,7 +197,7 @@ class FootLock:
             foot.contact_s += dt
         foot.in_contact = contact
         foot.still_s = foot.still_s + dt if contact and rate_dps < cfg.still_gyro_dps else 0.0
-        if contact and foot.contact_s <= cfg.settle_s and not self._is_still(foot):
+        if onset or (contact and foot.contact_s <= cfg.settle_s and not self._is_still(foot)):
             # Landing: the pins follow the foot as shown until it has settled. The contact edge comes from the
             # insole, the foot's arrival from a smoothed prediction that lags it (One Euro at heel-strike speed:
             # a few cm); pinning at the edge would plant the foot short and the body share would pull the body

@@ -169,3 +169,57 @@ def test_settle_pins_a_late_landing_where_the_foot_comes_to_rest() -> None:
         steps = [np.linalg.norm(b.joints_m[leg[2]] - a.joints_m[leg[2]]) for a, b in itertools.pairwise(settled)
                  if a.contact[side] and b.contact[side]]  # fmt: skip
         assert max(steps) < 0.025
+
+
+@pytest.mark.parametrize("target", [[0.5, 0.0, 0.9], [0.3, 0.0, 0.9]])
+def test_two_bone_ik_keeps_lengths_when_the_pole_is_parallel_to_the_leg(target: list[float]) -> None:
+    """A straight predicted leg (no bend plane) with the target straight ahead of the hip: the forward
+    fallback pole is then parallel to the leg too, and the knee must still leave the hip-target line."""
+    hip, knee, ankle = np.array([0.0, 0.0, 0.9]), np.array([0.0, 0.0, 0.48]), np.array([0.0, 0.0, 0.07])
+    l1, l2 = np.linalg.norm(knee - hip), np.linalg.norm(ankle - knee)
+    k2, a2 = two_bone_ik(hip, knee, ankle, np.array(target))
+    np.testing.assert_allclose(a2, target, atol=1e-12)
+    assert np.linalg.norm(k2 - hip) == pytest.approx(l1) and np.linalg.norm(a2 - k2) == pytest.approx(l2)
+
+
+def _quiet_standing(times: list[float], contact_from: int = 0, left_ahead_m: float = 0.0,
+                    ahead_from: int = 0) -> list[PoseFrame]:  # fmt: skip
+    """Standing with both insoles quiet (0 deg/s); contact from frame ``contact_from``; from frame
+    ``ahead_from`` the left foot (ankle, toe) stands ``left_ahead_m`` further forward."""
+    base = ground_truth(1)[0]
+    out = []
+    for i, t in enumerate(times):
+        j = base.joints_m.copy()
+        if i >= ahead_from:
+            j[list(LEGS[0][2:]), 0] += left_ahead_m
+        out.append(PoseFrame(i, float(t), j, np.zeros(3, np.float32), np.full(2, i >= contact_from),
+                             foot_rate_dps=np.zeros(2, np.float32)))  # fmt: skip
+    return out
+
+
+@pytest.mark.parametrize(
+    ("cfg", "times"),
+    [
+        (FootLockConfig(still_settle_s=0.0), np.arange(30) / 30),  # still from the onset frame on
+        (FootLockConfig(still_settle_s=0.02), np.arange(30) / 30),  # settle shorter than a frame
+        (FootLockConfig(), [*np.arange(10) / 30, *(0.45 + np.arange(20) / 30)]),  # frames lost at the onset
+    ],
+)
+def test_a_quiet_landing_is_pinned_where_it_is_shown(cfg: FootLockConfig, times: list[float]) -> None:
+    """A foot loaded without moving (standing up from a chair) may read as still on its first contact frame:
+    it must still be pinned where it is, not held on the pins of an earlier stance (or the origin)."""
+    frames = _quiet_standing(times, contact_from=10)
+    locked = _lock(frames, cfg)
+    assert max(np.abs(q.joints_m - p.joints_m).max() for p, q in zip(frames, locked, strict=True)) < 1e-6
+
+
+@pytest.mark.parametrize("after_s", [3.0, -1.0])  # a 2 s gap in pose time; time going back (a clock reset)
+def test_foot_lock_starts_over_after_a_gap_or_time_going_back(after_s: float) -> None:
+    """Still feet are held on their pins however far the model draws them; across a gap (or a clock reset)
+    the insole has not seen what the feet did, so the pins of before must not hold the feet of after."""
+    times = [*np.arange(30) / 30, *(after_s + np.arange(30) / 30)]
+    frames = _quiet_standing(times, left_ahead_m=0.15, ahead_from=30)
+    locked = _lock(frames)
+    ankle = LEGS[0][2]
+    ahead = [q.joints_m[ankle, 0] - p.joints_m[ankle, 0] for p, q in zip(frames, locked, strict=True)]
+    assert max(abs(a) for a in ahead) < 1e-6
