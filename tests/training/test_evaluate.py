@@ -354,3 +354,13 @@ def test_exported_model_cold_start_can_be_turned_off_for_a_paired_row() -> None:
     assert on.model.cfg.cold_start_past_frames > 0 and off.model.cfg.cold_start_past_frames == 0
     assert off.label == on.label + ", no periodic cold start"
     assert ev.build_parser().parse_args(["x", "--cold-start", "both"]).cold_start == "both"
+
+
+def test_torch_reconstruction_keeps_the_root_at_the_origin_as_the_runtime_does(tmp_path: Path) -> None:
+    """The pose's root joint is the origin by definition (edge.pose_stream zeroes the model's root
+    channel): the offline reconstruction must not hand the metrics that channel, whose noise root
+    alignment would then subtract from every joint."""
+    recon = ev.TorchReconstructor(write_run(tmp_path / "r"))
+    r = recon.reconstruct([synthetic_split(1, 20, 3).insole])[0]
+    assert r.joints_m[:, 0].tolist() == [[0.0, 0.0, 0.0]] * 20
+    assert np.abs(r.joints_m[:, 1:]).max() > 0.0

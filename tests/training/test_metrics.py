@@ -177,3 +177,22 @@ def test_take_metrics_perfect_prediction_is_zero_error() -> None:
     assert math.isnan(m["skating_cm_s"])  # no force, no contact
     without = take_metrics(j, j, None, disp, np.zeros((j.shape[0], 50)), FPS)
     assert math.isnan(without["mrpe_cm"]) and without["jitter_m_s3"] == pytest.approx(m["jitter_m_s3"])
+
+
+def test_take_metrics_anchor_the_predicted_root_at_the_take_start() -> None:
+    """Row 0 of a take's displacement is 0 by convention (no frame before the take): a model's own row 0 (the
+    torch reconstructor keeps it, the stream sets it to 0) must not shift the whole predicted trajectory."""
+    j = _walking_ankles(2.0)
+    disp = np.zeros((j.shape[0], 3))
+    disp[1:, 0] = 0.04  # 1.2 m/s, 2.4 m over the take
+    pred = disp.copy()
+    pred[0] = (0.04, 0.0, 0.0)  # the model's displacement into frame 0: the same motion, one frame "earlier"
+    m = take_metrics(j, j, pred, disp, np.zeros((j.shape[0], 50)), FPS)
+    assert m["mrpe_cm"] == pytest.approx(0.0, abs=1e-9)
+    assert m["drift_pct"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_heel_strikes_of_a_clip_shorter_than_the_heading_smoothing() -> None:
+    """Under 1 s of frames (the heading's smoothing window): no strike to find, and no shape error."""
+    left, right = heel_strikes_s(_walking_ankles(seconds=0.5), FPS)
+    assert left.size == right.size == 0

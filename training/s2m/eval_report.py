@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from s2m.data import Split
-from s2m.metrics import Summary, root_aligned, root_errors_cm, summarize, take_metrics
+from s2m.metrics import Summary, anchored_disp_m, root_aligned, root_errors_cm, summarize, take_metrics
 
 POSE_COLUMNS = (
     ("mpjpe_cm", "MPJPE (cm)"),
@@ -181,7 +181,8 @@ def plot_root_error(
     for ax, g in zip(axes[0], groups):
         for r in results:
             recs = r.get("recs") or []
-            curves = [root_errors_cm(rec.root_disp_m, t["root_disp"]) for rec, t in zip(recs, takes)
+            curves = [root_errors_cm(anchored_disp_m(rec.root_disp_m, t["root_disp"]), t["root_disp"])
+                      for rec, t in zip(recs, takes)
                       if t["group"] == g and rec.root_disp_m is not None]  # fmt: skip
             m = mean_curve(curves, min_takes=max(1, len(curves) // 4))
             if m.size:

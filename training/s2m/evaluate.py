@@ -261,6 +261,7 @@ class TorchReconstructor:
         out = []
         for x, st, dp in zip(insoles, state, disp):
             joints = self.stats.denorm_joints(st[: len(x), :POSE_DIM]).numpy()
+            joints[:, 0] = 0.0  # the representation's root is the origin by definition (as edge.pose_stream)
             out.append(Reconstruction(joints, dp[: len(x)] if self.has_disp else None))
         return out
 

@@ -85,6 +85,12 @@ def root_positions_m(root_disp_m: np.ndarray) -> np.ndarray:
     return np.cumsum(root_disp_m.astype(np.float64), axis=0)
 
 
+def anchored_disp_m(pred_disp_m: np.ndarray, true_disp_m: np.ndarray) -> np.ndarray:
+    """pred_disp_m with row 0 (the step into the take's first frame, which has none before it) the
+    truth's: both trajectories start at one point, as a stream's reconstruction does (its row 0 is 0)."""
+    return np.concatenate([true_disp_m[:1], pred_disp_m[1:]]).astype(np.float64)
+
+
 def root_errors_cm(pred_disp_m: np.ndarray, true_disp_m: np.ndarray) -> np.ndarray:
     """(F,) accumulated root position error over the take, cm (the Fig. 6 curve; its mean is the MRPE)."""
     return np.linalg.norm(root_positions_m(pred_disp_m) - root_positions_m(true_disp_m), axis=-1) * 100.0
@@ -157,7 +163,7 @@ def heel_strikes_s(joints_m: np.ndarray, fps: float, min_interval_s: float = 0.3
     """
     rel = root_aligned(joints_m)
     yaw = heading_rad(rel)
-    k = max(1, round(fps))
+    k = max(1, min(round(fps), len(yaw)))  # np.convolve 'same' returns max(len, k) samples
     c = np.convolve(np.cos(yaw), np.ones(k) / k, mode="same")
     s = np.convolve(np.sin(yaw), np.ones(k) / k, mode="same")
     fwd = np.stack([c, s], axis=1) / np.maximum(np.hypot(c, s), 1e-9)[:, None]  # (F, 2) unit heading
@@ -224,7 +230,10 @@ def summarize(values: list[float] | np.ndarray) -> Summary:
 def take_metrics(pred_joints_m: np.ndarray, true_joints_m: np.ndarray, pred_disp_m: np.ndarray | None,
                  true_disp_m: np.ndarray, insole: np.ndarray, fps: float) -> dict[str, float]:  # fmt: skip
     """Every metric of one take (keys carry the unit). Without a displacement model the root-dependent
-    metrics (MRPE, drift) are NaN and skating/jitter use the ground-truth root trajectory."""
+    metrics (MRPE, drift) are NaN and skating/jitter use the ground-truth root trajectory. The predicted
+    root starts where the truth's does (:func:`anchored_disp_m`)."""
+    if pred_disp_m is not None:
+        pred_disp_m = anchored_disp_m(pred_disp_m, true_disp_m)
     disp = pred_disp_m if pred_disp_m is not None else true_disp_m
     world = global_joints_m(pred_joints_m, disp)
     nan = math.nan
