@@ -14,8 +14,9 @@ Per update: the gyro is bias-corrected (imufusion ``Bias``, fed only once a load
 imufusion's ``Ahrs`` integrates it with gravity correction over the measured dt from ``t_s`` (never the wall
 clock, STYLE R9).
 Sensor faults never raise: non-finite samples are skipped (the state is held and flagged), dt <= 0 updates
-nothing, long gaps are integrated over one nominal period and flagged (STYLE R5), and so is a time stepping
-back by more than ``edge.samples.CLOCK_RESET_S`` (a restarted device clock), which starts a new time base.
+nothing, long gaps are integrated over one nominal period from a tilt re-set by gravity (heading kept) and
+flagged (STYLE R5), and so is a time stepping back by more than ``edge.samples.CLOCK_RESET_S`` (a restarted
+device clock), which starts a new time base.
 """
 
 from __future__ import annotations
@@ -39,6 +40,10 @@ _IDENTITY_WXYZ = np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32)
 _ZERO3 = np.zeros(3, dtype=np.float32)
 # Accelerometer magnitudes (g) we accept as "gravity dominated" for the first-sample tilt initialisation.
 _INIT_ACC_RANGE_G = (0.7, 1.3)
+# imufusion's no-magnetometer update zeroes the heading while its start-up ramp runs, and a gyro beyond its
+# range restarts that ramp: once the heading is known, updates pass this "no magnetometer" to its full update
+# instead (identical outside the ramp; a zero magnetometer is skipped).
+_NO_MAGNETOMETER = [0.0, 0.0, 0.0]
 
 
 class OrientationFlag(enum.IntFlag):
@@ -191,6 +196,7 @@ class FootOrientationFilter:
         self._acc_world = _ZERO3.copy()
         self._gyro = _ZERO3.copy()
         self._flags = OrientationFlag.INITIALISING
+        self._heading_unknown = True  # the first start-up ramp runs (imufusion holds the heading at 0)
 
     @property
     def quat_wxyz(self) -> np.ndarray:
@@ -258,8 +264,9 @@ class FootOrientationFilter:
         flags = int(calibrated)
         # A gap, or a restarted device clock (a new time base from here: the foot itself turned on meanwhile)
         if dt_s > self.cfg.max_gap_s or dt_s < 0.0:
-            dt_s = self._nominal_dt_s  # the gyro between samples is unknown; gravity fixes tilt afterwards
+            dt_s = self._nominal_dt_s  # the gyro between samples is unknown; gravity sets the tilt again
             flags |= OrientationFlag.TIME_GAP
+            self._restart_tilt(acc)
         b = self._bias_list
         gyro = [gyro[0] - b[0], gyro[1] - b[1], gyro[2] - b[2]]
         if stance:
@@ -268,7 +275,10 @@ class FootOrientationFilter:
         else:
             self._still_s = 0.0
         self._ahrs.set_sample_period(dt_s)
-        self._ahrs.update_no_magnetometer(gyro, acc)
+        if self._heading_unknown:
+            self._ahrs.update_no_magnetometer(gyro, acc)
+        else:
+            self._ahrs.update(gyro, acc, _NO_MAGNETOMETER)
         self._read_outputs(gyro, flags)
         return self._flags
 
@@ -335,6 +345,7 @@ class FootOrientationFilter:
             self._ahrs.set_quaternion(self._start_quat)
             self._ahrs.skip_startup()
             self._flags = OrientationFlag.NONE
+            self._heading_unknown = False
             self._quat = self._output_quat()
             return
         norm = math.sqrt(acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2])
@@ -342,10 +353,27 @@ class FootOrientationFilter:
             self._ahrs.set_quaternion(np.array(tilt_quat_from_acc(acc)))
             self._ahrs.skip_startup()
             self._flags = OrientationFlag.NONE
+            self._heading_unknown = False
         else:
             # Moving at the first sample: let imufusion's start-up ramp (high gain for 3 s) find gravity.
             self._flags = OrientationFlag.INITIALISING
         self._quat = self._output_quat()
+
+    def _restart_tilt(self, acc: list[float]) -> None:
+        """After a gap the foot may have tilted by anything: set the tilt again as :meth:`_start` does,
+        keeping the heading (without a magnetometer the best guess). Integrating on would leave the old tilt
+        for ``recovery_trigger_period_s``: acceleration rejection ignores a gravity that disagrees by more
+        than ``acceleration_rejection_deg``."""
+        q = self._ahrs.get_quaternion()
+        norm = math.sqrt(acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2])
+        if _INIT_ACC_RANGE_G[0] <= norm <= _INIT_ACC_RANGE_G[1]:
+            w, x, y, z = q.tolist()
+            half_yaw = 0.5 * math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+            heading = [math.cos(half_yaw), 0.0, 0.0, math.sin(half_yaw)]
+            self._ahrs.set_quaternion(np.array(quat_multiply(heading, tilt_quat_from_acc(acc))))
+        else:  # moving: imufusion's start-up ramp finds gravity (no rejection), from the held orientation
+            self._ahrs.restart()
+            self._ahrs.set_quaternion(q)
 
     def _hold_heading(self, gyro: list[float]) -> int:
         """Remove the world-vertical component of a still, loaded foot's gyro in place (heading hold).
@@ -369,6 +397,8 @@ class FootOrientationFilter:
         ahrs_flags = self._ahrs.get_flags()
         if ahrs_flags.startup:
             flags |= OrientationFlag.INITIALISING
+        else:
+            self._heading_unknown = False
         if ahrs_flags.acceleration_recovery:
             flags |= OrientationFlag.ACCELERATION_RECOVERY
         if ahrs_flags.overrange_recovery:
@@ -485,17 +515,18 @@ class OrientationFilter:
         b = foot.bias_dps
         rate_sq = (gyro[0] - b[0]) ** 2 + (gyro[1] - b[1]) ** 2 + (gyro[2] - b[2]) ** 2
         stance = contact and rate_sq < self.cfg.stance_gyro_dps**2
-        foot.update(sample.t_s, acc, gyro, stance)
-        self._track_quiet(sample, contact and rate_sq < self.cfg.calibration_gyro_dps**2, gyro)
+        gap = foot.update(sample.t_s, acc, gyro, stance) & OrientationFlag.TIME_GAP  # no data is not quiet
+        self._track_quiet(sample, contact and rate_sq < self.cfg.calibration_gyro_dps**2, gyro, bool(gap))
         return self._state(sample, foot, contact, stance, valid=True)
 
-    def _track_quiet(self, sample: InsoleSample, quiet: bool, gyro_dps: list[float]) -> None:
+    def _track_quiet(self, sample: InsoleSample, quiet: bool, gyro_dps: list[float], gap: bool) -> None:
         i = sample.side.index
         self._last_t_s[i] = sample.t_s
         if not quiet:
             self._quiet_since_s[i] = None
             return
-        if self._quiet_since_s[i] is None or sample.t_s < self._quiet_since_s[i]:  # (or a restarted clock)
+        since = self._quiet_since_s[i]
+        if since is None or sample.t_s < since or gap:  # (or a restarted clock; a gap is not quiet standing)
             self._quiet_since_s[i] = sample.t_s
             self._quiet_gyro_sum[i], self._quiet_n[i] = [0.0, 0.0, 0.0], 0
         acc = self._quiet_gyro_sum[i]

@@ -240,7 +240,8 @@ class Bno055:
             The reading stamped ``t_s``, or None when the quaternion is not unit (fusion not running: CONFIG
             mode, a mode switch, or a reset in progress read all zeros).
         Raises:
-            OSError: bus error.
+            OSError: bus error. SourceError: after :meth:`init`, the chip is no longer in its fusion mode (it
+                reset itself, or lost its mode): the poller re-initialises it after 3 in a row.
         """
         raw = bytes(self.bus.read_i2c_block_data(self.address, GYR_DATA, QUA_DATA + 8 - GYR_DATA))
         calib = self.bus.read_byte_data(self.address, CALIB_STAT)
@@ -248,6 +249,9 @@ class Bno055:
         w, x, y, z = (v / QUAT_LSB_PER_UNIT for v in struct.unpack_from("<4h", raw, QUA_DATA - GYR_DATA))
         q_norm = math.sqrt(w * w + x * x + y * y + z * z)
         if abs(q_norm - 1.0) > _QUAT_NORM_TOLERANCE:
+            mode = self.bus.read_byte_data(self.address, OPR_MODE) & 0x0F if self.epoch > 0 else self.mode
+            if mode != self.mode:
+                raise SourceError(f"{self._where()}: OPR_MODE reads 0x{mode:02x}, not {self.mode.name} (reset?)")
             return None
         quat = np.array([w, x, y, z]) / q_norm
         rad_s_per_lsb = math.pi / 180.0 / GYRO_LSB_PER_DPS

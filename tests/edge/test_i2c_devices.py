@@ -318,6 +318,34 @@ def test_unplugged_imu_is_retried_with_backoff(chip: FakeBno055, clock: FakeCloc
     assert stats.healthy and stats.inits == 2 and poller.drain_pelvis()[-1].epoch == 2
 
 
+@pytest.mark.parametrize("poll_hz", [2.0, 50.0])
+def test_imu_that_fell_back_to_config_mode_is_reinitialised(chip: FakeBno055, clock: FakeClock,
+                                                            poll_hz: float) -> None:  # fmt: skip
+    """The chip reset itself (brown-out, watchdog) and answers again in CONFIG mode, reading all zeros. At a
+    slow poll its 650 ms of NACKs are fewer than the 3 errors that trigger a re-init; a chip that lost only
+    its mode never NACKs. Either way the poller must bring it back, not count "invalid" reads as healthy."""
+    bus = FakeI2cBus({0x28: chip})
+    poller = _poller(chip, clock, bus=bus, pelvis_poll_hz=poll_hz, retry_s=1.0)
+    poller.poll(clock.now())
+    assert len(poller.drain_pelvis()) == 1
+    if poll_hz < 5.0:
+        chip.write(bno.SYS_TRIGGER, [bno.SYS_TRIGGER_RST_SYS])  # a reset: NACKs 650 ms, back in CONFIG mode
+    else:
+        chip.write(bno.OPR_MODE, [bno.Bno055Mode.CONFIG])  # only the mode lost
+    for _ in range(200):  # 10 s
+        clock.advance(0.05)
+        poller.poll(clock.now())
+    (stats,) = poller.stats()
+    readings = poller.drain_pelvis()
+    assert stats.inits == 2 and stats.healthy and chip.mode is bno.Bno055Mode.NDOF
+    assert readings and readings[-1].epoch == 2 and readings[-1].t_s > clock.now() - 1.0
+
+
+def test_bno055_read_before_init_is_no_reading_not_an_error(chip: FakeBno055, clock: FakeClock) -> None:
+    bus = FakeI2cBus({0x28: chip})
+    assert _driver(bus, clock).read(clock.now()) is None  # CONFIG mode before init: not "lost its mode"
+
+
 def test_poller_thread_delivers_and_stops(chip: FakeBno055) -> None:
     chip._clock = time.perf_counter
     bus = FakeI2cBus({0x28: chip})

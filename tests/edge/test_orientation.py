@@ -206,6 +206,51 @@ def test_a_restarted_device_clock_starts_a_new_time_base_instead_of_freezing() -
     assert filt.update(0.5, [0, 0, 1], [50, 0, 0], False) & OrientationFlag.STALE_TIME  # 0.49 s back: reordered
 
 
+def test_a_gyro_beyond_its_range_does_not_reset_the_heading() -> None:
+    """A kick past the gyro's range (2000 dps) restarts imufusion's start-up ramp to re-find the tilt; its
+    no-magnetometer update zeroes the heading all through that ramp. The foot faced 90 deg: it must stay."""
+    filt = FootOrientationFilter(OrientationConfig())
+    for i in range(100):
+        filt.update(i / RATE_HZ, [0, 0, 1], [0, 0, 90.0], False)  # 1 s turning at 90 deg/s
+    for i in range(100, 200):
+        filt.update(i / RATE_HZ, [0, 0, 1], [0, 0, 0], True)
+    yaw_before = filt.euler_deg[2]
+    assert yaw_before == pytest.approx(90.0, abs=2.0)
+    kick = [2100.0, -2100.0]  # out and back about the toe axis: net roll ~0
+    flags = [filt.update(2.0 + k / RATE_HZ, [0, 0, 1], [rate, 0, 0], False) for k, rate in enumerate(kick)]
+    assert all(f & OrientationFlag.OVERRANGE_RECOVERY for f in flags)
+    for k in range(2, 400):  # 4 s standing: through imufusion's 3 s ramp
+        filt.update(2.0 + k / RATE_HZ, [0, 0, 1], [0, 0, 0], True)
+        assert filt.euler_deg[2] == pytest.approx(yaw_before, abs=1.0), k
+    roll_deg, pitch_deg, _ = filt.euler_deg
+    assert abs(roll_deg) < 0.5 and abs(pitch_deg) < 0.5
+
+
+@pytest.mark.parametrize("resume_s", [12.0, 0.0], ids=["10 s gap", "clock restart"])
+@pytest.mark.parametrize("moving_at_resume", [False, True], ids=["still", "moving"])
+def test_a_foot_tilted_during_a_gap_is_reinitialised_from_gravity_keeping_its_heading(
+    resume_s: float, moving_at_resume: bool
+) -> None:
+    """The foot stood level facing 40 deg; after the gap (or a bridge reboot) it rests rolled by 30 deg. The
+    tilt must follow gravity at once, not stay at the old tilt while acceleration rejection ignores the
+    30 deg disagreement (5 s, ``recovery_trigger_period_s``), then creep; the heading is kept."""
+    filt = FootOrientationFilter(OrientationConfig())
+    for i in range(100):
+        filt.update(i / RATE_HZ, [0, 0, 1], [0, 0, 40.0], False)  # 1 s turning at 40 deg/s
+    for i in range(100, 200):
+        filt.update(i / RATE_HZ, [0, 0, 1], [0, 0, 0], True)
+    assert filt.euler_deg[2] == pytest.approx(40.0, abs=1.0)
+    roll = math.radians(30.0)
+    tilted = [0.0, math.sin(roll), math.cos(roll)]
+    first = [0.0, 1.5, 1.5] if moving_at_resume else tilted  # a foot still swinging at the first sample back
+    assert filt.update(resume_s, first, [0, 0, 0], False) & OrientationFlag.TIME_GAP
+    for k in range(1, 51):  # 0.5 s resting tilted
+        filt.update(resume_s + k / RATE_HZ, tilted, [0, 0, 0], True)
+    roll_deg, pitch_deg, yaw_deg = filt.euler_deg
+    assert roll_deg == pytest.approx(30.0, abs=2.0) and abs(pitch_deg) < 2.0
+    assert yaw_deg == pytest.approx(40.0, abs=1.5)
+
+
 _ANY_FLOAT32 = st.floats(allow_nan=True, allow_infinity=True, width=32)
 
 
@@ -413,3 +458,21 @@ def test_standing_calibration_takes_the_quiet_mean_gyro_as_the_bias_and_walking_
         t += 1.0 / RATE_HZ
     for side in Side:
         assert abs(filt.foot(side).euler_deg[2]) < 0.5  # 7 deg of yaw without the offset removed
+
+
+def test_a_data_gap_is_not_quiet_standing_for_the_auto_calibration() -> None:
+    """0.5 s of standing, a 10 s dropout (the wearer may walk off in it), then standing again: calibration
+    needs calibration_s of quiet data after the gap, not two samples either side of it."""
+    filt = OrientationFilter(OrientationConfig())
+    level = np.array([0.0, 0.0, 1.0])
+
+    def stand(t0: float, seconds: float) -> None:
+        for k in range(int(seconds * RATE_HZ)):
+            for side in Side:
+                filt.update(_sample(side, t0 + k / RATE_HZ, level, np.zeros(3), 400.0))
+
+    stand(0.0, 0.5)
+    stand(10.5, 0.5)
+    assert not filt.calibrated
+    stand(11.0, 0.6)
+    assert filt.calibrated
