@@ -381,6 +381,8 @@ class BridgeDriver:
             if now >= self._resend_at:
                 self._resend()
             wait = min(wait, self._resend_at - now, self._deadline - now)
+        if self.state is State.DISCONNECTED:  # that write, or the one that began the handshake, lost the port
+            return []
         try:
             chunk = self._read(wait)
         except DeviceDisconnectedError as e:
@@ -437,9 +439,12 @@ class BridgeDriver:
             )
         elif isinstance(packet, p.HelloPacket) and (
             self.state is State.AWAIT_HELLO
-            or (self.state is State.STREAMING and self._is_new_session(packet))
-        ):  # a reboot on a UART link
+            or (self.state in (State.STREAMING, State.AWAIT_ACK) and self._is_new_session(packet))
+        ):  # a reboot on a UART link, also one before the ack (which then comes from the new session)
+            was_awaiting_ack, deadline = self.state is State.AWAIT_ACK, self._deadline
             self._on_hello(packet)
+            if was_awaiting_ack:
+                self._deadline = deadline  # a bridge in a boot loop still fails the handshake in time
             for held in self._pending:  # samples that raced ahead of HELLO, now that the session is known
                 self._accept(held, out)
             self._pending.clear()

@@ -19,7 +19,7 @@ from edge.errors import DeviceDisconnectedError, PortNotOpenError, SourceError
 from edge.samples import InsoleSample, Side
 from firmware_bridge import device_encoder as dev
 from firmware_bridge import protocol as p
-from firmware_bridge.host_driver import BridgeDriver, DeviceClock, SequenceTracker, Verdict
+from firmware_bridge.host_driver import BridgeDriver, DeviceClock, SequenceTracker, State, Verdict
 from firmware_bridge.sim import BridgeIdentity, BridgeSimulator, FaultPlan, TimeWindow, synthetic_samples
 from tests.bridge_helpers import read_until_finished
 
@@ -158,6 +158,27 @@ def test_driver_read_with_the_device_node_gone_is_a_disconnect_at_once(tmp_path:
             driver._read(0.1)
     finally:
         fake.close()
+
+
+class _UnwritablePort(_WakingPort):
+    """A port that opens but whose first write fails (the device left right after open; a write timeout)."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__([0])
+
+    def reset_input_buffer(self) -> None:
+        pass
+
+    def write(self, data: bytes) -> int:
+        raise serial.SerialTimeoutException("Write timeout")
+
+
+def test_open_whose_first_write_fails_raises_source_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(serial, "Serial", _UnwritablePort)
+    driver = BridgeDriver("/dev/ttyACM7", FAST)
+    with pytest.raises(SourceError, match="ttyACM7: write failed: Write timeout"):
+        driver.open()  # (an AssertionError escaped here: the handshake read from the port it had just closed)
+    assert driver.state is State.CLOSED and driver._serial is None
 
 
 # -- against the simulator -------------------------------------------------------------------------------------
@@ -461,6 +482,63 @@ def test_driver_reboot_whose_hello_was_lost_is_found_by_the_heartbeat() -> None:
     ].restarts == 0  # tracking restarted with the session
     times = [s.t_s for s in first + second]
     assert times == sorted(times)  # the new session's clock continues after the newest time
+
+
+def test_driver_unplugged_while_repeating_the_handshake_reconnects_instead_of_crashing() -> None:
+    device = ScriptedDevice()
+    driver = _streaming_driver(device)
+    try:
+        os.write(device.master, dev.encode_heartbeat(10_000, False))  # not streaming: the handshake again
+        assert driver.poll(0.05) == [] and driver.state is State.AWAIT_HELLO
+        time.sleep(FAST.reconnect_period_s * 1.5)  # the next HELLO_REQUEST is due ...
+        os.close(device.master)  # ... and the bridge is unplugged: that write fails before any read does
+        assert driver.poll(0.05) == []  # (an AssertionError escaped: it read the port it had just closed)
+        assert driver.state is State.DISCONNECTED and "write failed" in driver.last_error
+    finally:
+        driver.close()
+        os.close(device.slave)
+
+
+def _answer_rebooting_at_the_config(device: ScriptedDevice, session: int) -> None:
+    """Answer HELLO_REQUEST; reboot at the first CONFIG (a boot HELLO of ``session``, no ack); ack the others
+    until one with a new command id was acked (bounded)."""
+    first_id: object = None
+    deadline = time.monotonic() + 2.0
+    done = False
+    while time.monotonic() < deadline and not done:
+        ready, _, _ = select.select([device.master], [], [], 0.05)
+        for cmd in device.reader.feed(os.read(device.master, 4096)) if ready else []:
+            if cmd[0] == "hello_request":
+                device.hello()
+            elif first_id is None:
+                first_id, device.session = cmd[1], session
+                device.hello()
+            else:
+                os.write(device.master, dev.encode_config_ack(cmd[1], dev.ACK_OK, cmd[2], cmd[3]))
+                done = cmd[1] != first_id
+
+
+def test_driver_reboot_while_awaiting_the_ack_restarts_tracking() -> None:
+    device = ScriptedDevice()
+    driver = _streaming_driver(device)
+    try:
+        device.samples(0, range(5), t0_us=50_000_000)
+        first = _poll_samples(driver, 5)
+        os.write(device.master, dev.encode_heartbeat(50_100_000, False))  # stopped: the host asks who is on
+        answering = threading.Thread(target=_answer_rebooting_at_the_config, args=(device, 0x5555))
+        answering.start()
+        while answering.is_alive():
+            assert driver.poll(0.05) == []
+        device.samples(0, range(3), t0_us=20_000)
+        second = _poll_samples(driver, 3)
+    finally:
+        driver.close()
+        device.close()
+    c = driver.counters
+    assert [s.seq for s in second] == [0, 1, 2]  # (were dropped as duplicates of the old session's 0..2)
+    assert (c.sessions, c.reboots, c.feet[0].duplicates) == (2, 1, 0)
+    times = [s.t_s for s in first + second]
+    assert times == sorted(times)  # (went back 50 s: the old session's clock)
 
 
 def test_driver_silent_link_repeats_the_handshake_instead_of_waiting_forever() -> None:
