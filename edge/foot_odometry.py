@@ -52,8 +52,8 @@ from edge.samples import CLOCK_RESET_S
 STANDARD_GRAVITY_M_S2 = 9.80665
 # A longer gap between a foot's samples leaves its velocity unknown: the track is not trusted across it.
 MAX_GAP_S = 0.25
-# A contact is searched for its quietest sample within its first this many samples (3 s at 100 Hz: a contact
-# that long without standing still is not running; the bound keeps memory fixed).
+# A contact of more than this many samples (3 s at 100 Hz) without standing still is not running: it gets no
+# late zero-velocity update (its samples are not all kept: the bound keeps memory fixed).
 MAX_CONTACT_SAMPLES = 300
 
 
@@ -136,7 +136,7 @@ class FootIntegrator:
         quiet = a[0] ** 2 + a[1] ** 2 + a[2] ** 2 < (self.cfg.stance_acc_g * STANDARD_GRAVITY_M_S2) ** 2
         self.stance_s = self.stance_s + dt if stance and quiet else 0.0
         settled = 0.0 < self.stance_s >= self.cfg.stance_settle_s
-        zero_velocity = settled or self.still_s >= self.cfg.still_settle_s
+        zero_velocity = settled or 0.0 < self.still_s >= self.cfg.still_settle_s
         if dt > MAX_GAP_S:
             self._break()
             self.a = a
@@ -159,7 +159,8 @@ class FootIntegrator:
                 self.swing_ok = False  # the double integral drifts without bound: stop and hold
             if self.swing_ok:
                 _trapezoid(self.p, self.v, self.a, a, dt)
-            if in_contact and not self.contact_zv and len(self.contact) < MAX_CONTACT_SAMPLES:
+            # one more than kept for the search: a contact with more than MAX_CONTACT_SAMPLES is not running
+            if in_contact and not self.contact_zv and len(self.contact) <= MAX_CONTACT_SAMPLES:
                 self.contact.append((float(quietness), t_s, self.swing_s, self.swing_ok, self.p[:], self.v[:], a))
         self.a = a
         return self._track(zero_velocity)
@@ -179,6 +180,8 @@ class FootIntegrator:
         samples, self.contact = self.contact, []
         if samples[-1][1] - samples[0][1] < self.cfg.contact_min_s:
             return  # a touch, not a step
+        if len(samples) > MAX_CONTACT_SAMPLES:
+            return  # not running, and the samples after the kept ones could not be integrated again
         k = min(range(len(samples)), key=lambda j: samples[j][0])
         _, t_prev, swing_s, swing_ok, p, v, a_prev = samples[k]
         p = p[:]

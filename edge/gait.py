@@ -104,6 +104,8 @@ class GaitTracker:
         if last is not None and t_s - last <= 2.0 * self.cfg.max_step_s:
             self._stride_s[side] = t_s - last
         self._last_onset[side] = t_s
+        if self._onsets and t_s - self._onsets[-1] > self.cfg.max_step_s:
+            self._onsets.clear()  # the steps before a pause (cadence 0 there) are not this walk's
         self._onsets.append(t_s)
 
     def _foot_phase(self, side: int, t_s: float) -> float:

@@ -124,6 +124,11 @@ def gait_period_frames(force_n: np.ndarray, rate_hz: float, min_corr: float, min
     return best_lag
 
 
+def _hold_frames(hold_s: float, rate_hz: float) -> int:
+    """A root hold's duration in frames: 0 only when off (hold_s = 0); one under a frame still holds."""
+    return max(1, round(hold_s * rate_hz)) if hold_s > 0.0 else 0
+
+
 def periodic_past_index(n: int, period: int) -> np.ndarray:
     """(n,) int: for window frames t = -n..-1, the frame t + k * period (the least k >= 1 that reaches 0..)."""
     t = np.arange(-n, 0)
@@ -160,8 +165,8 @@ class StreamingPoseEstimator:
         self.fusion = RootFusion(odometry, model.manifest.rate_hz) if odometry and odometry.fusion else None
         # Root hold (module doc), frames; 0 = off (also without an odometry config)
         rate = model.manifest.rate_hz
-        self.hold_still_frames = round(odometry.hold_still_s * rate) if odometry else 0
-        self.hold_airborne_frames = round(odometry.hold_airborne_s * rate) if odometry else 0
+        self.hold_still_frames = _hold_frames(odometry.hold_still_s, rate) if odometry else 0
+        self.hold_airborne_frames = _hold_frames(odometry.hold_airborne_s, rate) if odometry else 0
         self.window_frames = model.window_frames
         self.hop_frames = model.cfg.hop_frames
         self.lookahead_frames = model.cfg.lookahead_frames
@@ -265,6 +270,8 @@ class StreamingPoseEstimator:
         elif self._prev_x0 is not None and abs(t_s[-1] - self._prev_t_s[-1]) < 0.5 / self.rate_hz:
             return []
         H, known_x0 = self._history(t_s)
+        if H == 0 and self.windows_run and self.fusion is not None:
+            self.fusion.restart()  # the frames since the last emitted are skipped (or the clock went back)
         self.last_start_up, self._periodic_pending = H == 0 or self._periodic_pending, False
         channels = window.model_channels()  # (W, 50)
         quat = window.feet[:, :, SL_QUAT]  # (W, 2, 4)

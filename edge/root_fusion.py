@@ -40,8 +40,8 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
 
 The correction only moves the root trajectory (every joint with it); the root-relative pose is the model's.
 Fusion-shaped (STYLE R9): ``RootFusion(cfg, rate_hz)``, ``update(root_m, joints_rel_m, feet) -> root_m``,
-``reset()``; :attr:`correction_m` (all that is added to the regressor's root: the scaling's part and c) and
-:attr:`speed_scale` are readable.
+``reset()``, ``restart()`` (frames were skipped); :attr:`correction_m` (all that is added to the regressor's
+root: the scaling's part and c) and :attr:`speed_scale` are readable.
 """
 
 from __future__ import annotations
@@ -81,6 +81,11 @@ class RootFusion:
         # per foot: (m_f, regressor root, epoch) at its last stance's first fixed frame; was the previous frame fixed
         self._last_fixed: list[tuple[np.ndarray, np.ndarray, int] | None] = [None, None]
         self._was_fixed = [False, False]
+
+    def restart(self) -> None:
+        """The next frame does not follow the last one (frames in between were never emitted: the regressor's
+        root missed their steps while the feet moved on): no stride of the speed scale spans the gap."""
+        self._last_fixed = [None, None]
 
     @property
     def correction_m(self) -> np.ndarray:

@@ -125,6 +125,16 @@ def test_mid_swing_stillness_instant_is_not_a_zero_velocity_update() -> None:
     assert tr.zero_velocity  # lasting stillness (sitting, a foot held up) is
 
 
+def test_zero_settle_times_still_need_a_still_or_stance_sample() -> None:
+    """still_settle_s = 0 (allowed: one still sample is enough) must not make every sample zero velocity."""
+    cfg = dataclasses.replace(CFG, still_settle_s=0.0, stance_settle_s=0.0)
+    tracks, _ = _walk(FootIntegrator(cfg), [(1.4, 0.45)])
+    assert tracks[-1].trusted and tracks[-1].position_m[0] == pytest.approx(1.4, abs=0.01)
+    integ = FootIntegrator(cfg)
+    integ.update(0.0, np.zeros(3), False, False, True)
+    assert integ.update(0.01, np.zeros(3), False, True, True).zero_velocity  # one still sample: zero velocity
+
+
 def test_loaded_heel_still_moving_does_not_land() -> None:
     """A heel loaded at 1 m/s decelerates hard: stance with > stance_acc_g is not zero velocity yet."""
     integ = FootIntegrator(CFG)
@@ -199,6 +209,21 @@ def test_a_contact_that_reaches_stance_keeps_its_stance_landing() -> None:
     assert tracks[-1].zero_velocity and tracks[-1].fixed
     lift = integ.update(t + 0.3, np.array([0.5, 0.0, 0.0]), False, False, True, None)
     assert not lift.fixed and lift.position_m[0] == pytest.approx(tracks[-1].position_m[0], abs=1e-3)
+
+
+def test_a_contact_longer_than_the_kept_samples_gets_no_late_update_and_no_trust() -> None:
+    """A loaded foot sliding for 4 s without stance (quietest at 2.9 s, then 0.49 m on): the samples after the
+    kept 3 s were never integrated again, so the landing after it must not be trusted at a wrong place."""
+    integ = FootIntegrator(CFG)
+    tracks, t = _walk(integ, [(1.4, 0.45)])
+    assert tracks[-1].trusted
+    for i in range(400):
+        acc = np.array([0.2 if 290 <= i < 340 else -0.2 if 340 <= i < 390 else 0.0, 0.0, 0.0])
+        integ.update(t, acc, False, False, True, 0.0 if i == 290 else 5.0)
+        t += 1 / RATE_HZ
+    for i in range(31):  # the foot lifts, then stands
+        tr = integ.update(t + i / RATE_HZ, np.zeros(3), i > 0, False, True, None)
+    assert tr.zero_velocity and not tr.trusted and tr.epoch == tracks[-1].epoch + 1
 
 
 def test_is_still_needs_both_quiet_gyro_and_acceleration() -> None:
@@ -335,6 +360,26 @@ def test_speed_scale_learns_a_regressor_that_reads_slow() -> None:
     plain, _ = _run_scaled(dataclasses.replace(CFG, fusion_speed_scale=False), 0.9)
     assert np.ptp(errors[300:]) < 0.002 < 0.2 * np.ptp(plain[300:])  # 0.7 mm vs 19 mm of sawtooth
     assert errors[300:].max() < 0.06 < 0.6 * plain[300:].max()
+
+
+def test_speed_scale_measures_no_stride_across_frames_that_were_never_emitted() -> None:
+    """2 s of frames skipped (the worker dropped windows past the history): the regressor's root missed their
+    steps while the feet walked on. The root catches up through c; a stride spanning the skip is no speed bias
+    (it pinned the scale at its 1.25 limit and put the root 14 cm off for seconds after)."""
+    frames = _gait(450, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
+    skip = range(200, 260)
+    lost = frames[skip.stop][0][:2] - frames[skip.start][0][:2]
+    fusion, errors, scales = RootFusion(CFG, 30.0), [], []
+    for k, (root, joints, feet) in enumerate(frames):
+        if k in skip:
+            continue
+        if k == skip.stop:
+            fusion.restart()
+        regressor = root - [*(lost if k >= skip.stop else (0.0, 0.0)), 0.0]
+        errors.append(float(np.linalg.norm(fusion.update(regressor, joints, feet)[:2] - root[:2])))
+        scales.append(fusion.speed_scale)
+    assert max(scales) == pytest.approx(1.0, abs=0.01)
+    assert max(errors[-120:]) < 0.01
 
 
 def test_speed_scale_is_not_fooled_by_a_pose_that_under_reaches() -> None:
