@@ -199,6 +199,7 @@ class StreamingPoseEstimator:
         self._prev_rows = 0  # the leading rows of _prev_x0 that are estimates (the rest were never computed)
         self._last_emit_t_s = -np.inf  # device time of the newest emitted pose, s
         self._last_index = -1  # index of the newest emitted pose
+        self.nonfinite_steps = 0  # regressor steps that were not finite, taken as no motion
         self._root_m: np.ndarray | None = None  # regressor root of the newest emitted pose, m, world frame
         self._still_run = 0  # emitted frames in a row with both feet at zero velocity (fixed)
         self._air_run = 0  # ... with neither foot in contact
@@ -408,6 +409,10 @@ class StreamingPoseEstimator:
         contact = window.feet[:, :, IX_CONTACT] > 0.5  # (W, 2)
         steps = disp_m[start:stop].copy()  # (n, 3) m/frame
         steps[self._holding(window, contact, start, stop)] = 0.0
+        bad = ~np.isfinite(steps).all(axis=1)  # the root is a running sum: one NaN step would end the output
+        if bad.any():
+            self.nonfinite_steps += int(bad.sum())
+            steps[bad] = 0.0
         roots = self._root_m + np.cumsum(steps, axis=0)  # (n, 3) m
         foot_rate_dps = np.linalg.norm(window.feet[:, :, SL_GYRO], axis=-1).astype(np.float32)  # (W, 2)
         foot_track = window.feet[:, :, SL_ODOMETRY]  # (W, 2, 7)

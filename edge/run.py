@@ -468,6 +468,8 @@ def _summary(cfg: EdgeConfig, stats: RunStats, source: InsoleSource, outputs: Ou
         summary["poses"] = w.poses_out
         summary["pose_windows"] = {"in": w.windows_in, "dropped": w.windows_dropped, "errors": w.errors}
         summary["poses_backlog"] = w.poses_backlog  # of "poses": the start-up frames recorded only, not sent live
+        est = outputs.worker.estimator
+        summary["root"] = {"held_frames": est.held_frames, "nonfinite_steps": est.nonfinite_steps}
     if outputs.status is not None:
         summary["status_datagrams"] = outputs.status.datagrams_sent
     if outputs.i2c is not None:

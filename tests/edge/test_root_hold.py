@@ -28,3 +28,19 @@ def test_a_hold_shorter_than_a_frame_holds_instead_of_turning_off() -> None:
     assert est._holding(window, contact, 0, 20).all()
     off = _estimator(OdometryConfig(hold_still_s=0.0, hold_airborne_s=0.0))
     assert not off._holding(window, contact, 0, 20).any()
+
+
+def test_a_non_finite_regressor_step_does_not_poison_the_root() -> None:
+    """The root is a running sum of the regressor's steps: one NaN step would make every later root NaN (and
+    the sinks skip non-finite poses: the output would stop for good). Such a step counts as no motion."""
+    feet = np.zeros((20, 2, FOOT_VECTOR_SIZE), np.float32)
+    window = InsoleWindow(t_s=np.arange(20) / 30.0, feet=feet, stale=np.zeros((20, 2), bool))
+    est = _estimator(OdometryConfig(fusion=False))
+    est._root_m = np.zeros(3)
+    disp = np.full((20, 3), 0.01)
+    disp[3] = np.nan
+    frames = est._emit(window, np.zeros((20, 22, 3), np.float32), disp, 0, 20)
+    roots = np.array([f.joints_m[0] for f in frames])
+    assert np.all(np.isfinite(roots)) and np.all(np.isfinite(est._root_m))
+    assert np.allclose(roots[-1, :2], 0.19)  # 19 finite steps of 1 cm
+    assert est.nonfinite_steps == 1

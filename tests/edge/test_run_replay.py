@@ -76,6 +76,8 @@ def test_edge_run_duration_and_bad_source_errors(moticon_exports: list[Path], tm
     # --speed 0 is offline work: reads of 512 samples complete several hops each, every hop's window is run
     # (none dropped), and the end of the data emits the lookahead's frames: a pose for every frame
     assert summary["poses"] == summary["frames"] and summary["pose_windows"]["dropped"] == 0
+    # the recording starts standing still: the root hold keeps those frames' root steps out
+    assert summary["root"]["held_frames"] > 30 and summary["root"]["nonfinite_steps"] == 0
     bad = run_edge(["--source", f"replay:{tmp_path / 'missing.txt'}"])
     assert bad.returncode == 1 and "missing.txt" in bad.stderr
     bad = run_edge(["--source", "tcp:1234"])
