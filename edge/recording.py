@@ -41,9 +41,14 @@ class RecordingControl:
         take never overwrites an earlier one (two starts in one second, or a reused name)."""
         base = name or time.strftime("take-%Y%m%d-%H%M%S")
         candidate, n = base, 1
-        while (Path(self.cfg.dir) / f"{candidate}.bvh").exists():
-            n += 1
-            candidate = f"{base}-{n}"
+        try:
+            while (Path(self.cfg.dir) / f"{candidate}.bvh").exists():
+                n += 1
+                candidate = f"{base}-{n}"
+        except OSError as e:  # EIO from a card that stopped answering, EACCES: a failed start, not a crash
+            raise ConfigError(
+                f"config record.dir = {self.cfg.dir!r}: cannot check {candidate}.bvh: {e.strerror}"
+            ) from e
         return candidate
 
     def _open(self, name: str | None, raise_errors: bool) -> BvhSink | None:
@@ -62,8 +67,9 @@ class RecordingControl:
 
     @property
     def active(self) -> BvhSink | None:
-        """The take being written, or None."""
-        return self._take
+        """The take being written, or None (also once a write error stopped it: it is not being written)."""
+        take = self._take
+        return take if take is not None and not take.error else None
 
     @property
     def write_errors(self) -> int:

@@ -120,6 +120,8 @@ class OscSender:
     def __init__(self, host: str, port: int) -> None:
         self.host, self.port = host, port
         self._sock: socket.socket | None = None
+        self._addr: object = None  # the resolved address, kept to connect again while ``_connected`` is False
+        self._connected = False
         self._closed = threading.Event()
         self.datagrams_sent = 0
         self.send_errors = 0
@@ -139,9 +141,11 @@ class OscSender:
         sock.setblocking(False)
         if family == socket.AF_INET:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)  # x.x.x.255 destinations are allowed
+        self._addr = addr
         try:
             sock.connect(addr)
-        except OSError as e:  # e.g. no route right now: sends are counted as errors until it works
+            self._connected = True
+        except OSError as e:  # e.g. no route right now: sends connect again, counted as errors until it works
             log.warning("OSC destination %s:%d: %s", self.host, self.port, e)
         if self._closed.is_set():
             sock.close()
@@ -159,6 +163,9 @@ class OscSender:
         try:
             if sock is None:
                 raise OSError(f"{self.host} is not resolved (yet)")
+            if not self._connected:  # connect failed (no route at boot): an unconnected send never works
+                sock.connect(self._addr)
+                self._connected = True
             sock.send(datagram)
         except OSError as e:  # unresolved, unreachable, refused port (ICMP), full buffer: never fatal
             self.send_errors += 1

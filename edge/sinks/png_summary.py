@@ -168,9 +168,11 @@ def render_summary(
     half = max(half, 0.5)
     top = Panel(*box, (mid[0] - half * aspect, mid[1] - half), (mid[0] + half * aspect, mid[1] + half))
     _frame(c, top, f"TOP VIEW: ROOT, FOOTFALLS (X FWD, Y LEFT), GRID 1 M, {span[0]:.1f} X {span[1]:.1f} M")
-    for g in np.arange(np.ceil(top.lo[0]), top.hi[0]):
+    # Lines closer than 2 px would fill the panel (and a runaway root spanning 1e5+ m took minutes): none then
+    grid = top.hi[0] - top.lo[0] <= (box[2] - box[0]) / 2
+    for g in np.arange(np.ceil(top.lo[0]), top.hi[0]) if grid else ():
         c.polyline(*top.map(np.array([g, g]), np.array(top.lo[1:] + top.hi[1:])), LIGHT)
-    for g in np.arange(np.ceil(top.lo[1]), top.hi[1]):
+    for g in np.arange(np.ceil(top.lo[1]), top.hi[1]) if grid else ():
         c.polyline(*top.map(np.array([top.lo[0], top.hi[0]]), np.array([g, g])), LIGHT)
     c.polyline(*top.map(root_xy[:, 0], root_xy[:, 1]), BLACK)
     for side, color in ((0, RED), (1, BLUE)):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import struct
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pythonosc.osc_bundle import OscBundle
@@ -91,3 +92,35 @@ def test_sender_resolves_a_name_once_off_the_sending_thread_and_counts_refused_p
         _time.sleep(0.005)
     assert _time.perf_counter() - t0 < 1.0 and refused.send_errors > 0
     refused.close()
+
+
+def test_sender_whose_connect_failed_at_boot_sends_once_the_network_is_up(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """At boot the route may not exist yet (ENETUNREACH from connect): once it does, datagrams must go out
+    (an unconnected UDP socket's send() fails with EDESTADDRREQ forever)."""
+    import errno
+    import socket as _socket
+
+    from edge.sinks import osc_transport
+    from edge.sinks.osc_transport import OscSender
+
+    rx = _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(2.0)
+    network_up = [False]
+
+    class BootSocket(_socket.socket):
+        def connect(self, address: object) -> None:  # type: ignore[override]
+            if not network_up[0]:
+                raise OSError(errno.ENETUNREACH, "Network is unreachable")
+            super().connect(address)
+
+    monkeypatch.setattr(osc_transport.socket, "socket", BootSocket)
+    sender = OscSender("127.0.0.1", rx.getsockname()[1])
+    assert not sender.send(b"/x\x00\x00,\x00\x00\x00") and sender.send_errors == 1  # no route yet: counted
+    network_up[0] = True
+    assert sender.send(b"/y\x00\x00,\x00\x00\x00")
+    assert rx.recv(64) == b"/y\x00\x00,\x00\x00\x00"
+    sender.close()
+    rx.close()
