@@ -48,8 +48,9 @@ class RuntimeStatus:
 
     @property
     def degraded(self) -> bool:
-        """Something is wrong now: a silent insole, a stale pelvis IMU, or a recording that failed."""
-        return any(self.stale) or self.pelvis == 2 or self.record_errors > 0
+        """Something is wrong now: a silent insole, a stale pelvis IMU, or a recording that failed and has not
+        been replaced by a take that writes (a new take started after a full disk clears it)."""
+        return any(self.stale) or self.pelvis == 2 or (self.record_errors > 0 and not self.recording)
 
     def line(self) -> str:
         """The one-line form (stderr, systemd STATUS=)."""

@@ -116,6 +116,7 @@ def test_a_full_receiver_never_blocks_the_sender(path_socket: tuple[str, socket.
         ({"WATCHDOG_USEC": "0"}, None),
         ({"WATCHDOG_USEC": "ten"}, None),
         ({"WATCHDOG_USEC": "-5"}, None),
+        ({"WATCHDOG_USEC": "\u00b2"}, None),  # a digit to str.isdigit, not to int()
         ({}, None),
     ],
 )

@@ -31,7 +31,8 @@ def test_degraded_means_a_silent_insole_a_stale_pelvis_imu_or_a_failed_recording
     assert not snapshot().degraded
     assert snapshot(stale=(False, True)).degraded
     assert snapshot(pelvis=2).degraded
-    assert snapshot(record_errors=1).degraded
+    assert snapshot(record_errors=1, recording=False).degraded
+    assert not snapshot(record_errors=1, recording=True).degraded  # a new take writes again
     line = snapshot(stale=(True, False)).line()
     assert "stale L/R 1/0" in line and "DEGRADED" in line and "batt 71% 3.90 V" in line and "REC" in line
 
