@@ -17,6 +17,7 @@ import enum
 import logging
 import os
 import select
+import termios
 import time
 from dataclasses import dataclass, field
 from typing import Self
@@ -256,6 +257,7 @@ class BridgeDriver:
             self._early += self._pump(self._deadline)  # samples right behind the ack: poll() returns them
             if self.state is State.DISCONNECTED:  # handshake failed; _fail stored why
                 self.state = State.CLOSED
+                self._early.clear()  # samples accepted while awaiting the ack: not for the next open()
                 raise SourceError(self.last_error)
         assert self.device_info is not None
         return self.device_info
@@ -284,7 +286,8 @@ class BridgeDriver:
     def close(self) -> None:
         """Stop streaming (best effort) and release the port; safe to call twice."""
         if self._serial is not None and self.state is State.STREAMING:
-            self._send(p.ConfigPacket(self._next_command_id(), self.cfg.sample_rate_hz, False), quiet=True)
+            self._command_id = self._next_command_id()  # the next open()'s CONFIG gets a fresh id again
+            self._send(p.ConfigPacket(self._command_id, self.cfg.sample_rate_hz, False), quiet=True)
         self._close_port()
         self._early.clear()
         self.state = State.CLOSED
@@ -303,8 +306,8 @@ class BridgeDriver:
         try:
             self._serial = serial.Serial(self.port, self.cfg.baud, timeout=0, write_timeout=WRITE_TIMEOUT_S)
             self._serial.reset_input_buffer()
-        except (serial.SerialException, OSError, ValueError) as e:
-            self._serial = None
+        except (serial.SerialException, OSError, ValueError, termios.error) as e:  # tcflush: unwrapped
+            self._close_port()  # opened, then hung up before the flush: release the descriptor
             raise SourceError(f"serial port {self.port}: cannot open at {self.cfg.baud} baud: {e}") from e
         self._decoder.reset_buffer()
         self._empty_ready_since = None

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from edge.errors import FrameError
-from edge.samples import NUM_CELLS, Side
+from edge.samples import NUM_CELLS, STEP_EVENT_CODES, Side
 
 PROTOCOL_VERSION = 1
 DELIMITER = 0x00
@@ -57,6 +57,7 @@ class ConfigResult(enum.IntEnum):
 
 
 _CONFIG_RESULTS = frozenset(r.value for r in ConfigResult)
+_STEP_EVENTS = frozenset((0, *STEP_EVENT_CODES))  # SAMPLE.step_event: a Moticon step code or 0 (none)
 
 
 class StatusFlag(enum.IntFlag):
@@ -219,7 +220,7 @@ class SamplePacket:
 
     @classmethod
     def from_wire(cls, v: tuple[int, ...]) -> SamplePacket | None:
-        if v[0] > 1:
+        if v[0] > 1 or v[1] not in _STEP_EVENTS:
             return None
         n = 4 + NUM_CELLS
         return cls(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import select
+import termios
 import threading
 import time
 import tty
@@ -577,3 +578,102 @@ def test_driver_counts_saturated_imu_samples_and_keeps_them() -> None:
     assert (
         len(got) == 3 and driver.counters.feet[0].saturated == 2 and driver.counters.feet[0].implausible == 0
     )
+
+
+class _HangingUpPort(_WakingPort):
+    """A port that opens, but hangs up before its input is flushed: tcflush raises termios.error (pyserial
+    does not wrap it)."""
+
+    opened: list[_HangingUpPort] = []
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__([0])
+        self.closed = False
+        _HangingUpPort.opened.append(self)
+
+    def reset_input_buffer(self) -> None:
+        raise termios.error(5, "Input/output error")
+
+    def close(self) -> None:
+        if not self.closed:
+            super().close()
+        self.closed = True
+
+
+def test_port_hanging_up_before_the_flush_is_a_failed_connect_and_closes_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(serial, "Serial", _HangingUpPort)
+    monkeypatch.setattr(_HangingUpPort, "opened", [])
+    driver = BridgeDriver("/dev/ttyACM7", FAST)
+    with pytest.raises(SourceError, match="ttyACM7: cannot open .*Input/output error"):
+        driver.open()  # (termios.error escaped here)
+    driver.state, driver._retry_at = State.DISCONNECTED, 0.0  # as after a lost port: poll() reconnects
+    assert driver.poll(0.05) == []  # (termios.error escaped poll(): the runtime crashed on a device event)
+    assert driver.state is State.DISCONNECTED and "Input/output error" in driver.last_error
+    assert len(_HangingUpPort.opened) >= 2 and all(port.closed for port in _HangingUpPort.opened)  # (leaked)
+    assert driver._serial is None
+
+
+def test_open_failing_after_samples_arrived_leaves_none_for_the_next_open() -> None:
+    device = ScriptedDevice()
+    driver = BridgeDriver(device.path, FAST)
+
+    def answer_config_with_samples_then_reject() -> None:
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            ready, _, _ = select.select([device.master], [], [], 0.05)
+            for cmd in device.reader.feed(os.read(device.master, 4096)) if ready else []:
+                if cmd[0] == "hello_request":
+                    device.hello()
+                else:  # still streaming from before: samples come right ahead of the rejection
+                    device.samples(0, range(3), t0_us=1_000)
+                    os.write(device.master, dev.encode_config_ack(cmd[1], dev.ACK_REJECTED, cmd[2], True))
+                    return
+
+    try:
+        answering = threading.Thread(target=answer_config_with_samples_then_reject)
+        answering.start()
+        with pytest.raises(SourceError, match="rejected config"):
+            driver.open()
+        answering.join(5.0)
+        answering = threading.Thread(target=device.answer)
+        answering.start()
+        driver.open()
+        answering.join(5.0)
+        got = driver.poll(0.1)
+    finally:
+        driver.close()
+        device.close()
+    assert got == []  # (the 3 samples of the failed open came back here)
+
+
+def test_open_after_close_uses_a_new_command_id_so_a_late_stop_ack_is_ignored() -> None:
+    device = ScriptedDevice()
+    driver = _streaming_driver(device)
+    driver.close()  # sends CONFIG stop; its ack comes late, after the next open's CONFIG start
+    ready, _, _ = select.select([device.master], [], [], 1.0)
+    stop = device.reader.feed(os.read(device.master, 4096)) if ready else []
+    assert len(stop) == 1 and stop[0][3] is False
+
+    def answer_with_the_late_stop_ack_first() -> None:
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            ready, _, _ = select.select([device.master], [], [], 0.05)
+            for cmd in device.reader.feed(os.read(device.master, 4096)) if ready else []:
+                if cmd[0] == "hello_request":
+                    device.hello()
+                else:
+                    os.write(device.master, dev.encode_config_ack(stop[0][1], dev.ACK_OK, cmd[2], False))
+                    os.write(device.master, dev.encode_config_ack(cmd[1], dev.ACK_OK, cmd[2], cmd[3]))
+                    return
+
+    try:
+        answering = threading.Thread(target=answer_with_the_late_stop_ack_first)
+        answering.start()
+        driver.open()  # (the stop ack had the start CONFIG's id: "bridge rejected config")
+        answering.join(5.0)
+        assert driver.connected
+    finally:
+        driver.close()
+        device.close()

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from edge.errors import FrameError
-from edge.samples import Side
+from edge.samples import STEP_EVENT_CODES, Side
 from firmware_bridge import protocol as p
 
 GOLDEN_PACKETS = {
@@ -134,6 +134,15 @@ def test_decode_frame_bad_input_returns_reject(encoded: bytes, reason: p.RejectR
     assert isinstance(result, p.Reject) and result.reason is reason and result.offset == 77
 
 
+@pytest.mark.parametrize("step_event", [0, *STEP_EVENT_CODES, 1, 7, 12, 20, 255])
+def test_decode_frame_sample_step_event_other_than_a_moticon_code_is_a_field_reject(step_event: int) -> None:
+    result = p.decode_frame(_raw_frame(b"\x02\x01" + bytes([step_event]) + bytes(58)))
+    if step_event == 0 or step_event in STEP_EVENT_CODES:
+        assert isinstance(result, p.SamplePacket) and result.step_event == step_event
+    else:  # (reached InsoleSample, which allows only 0/11/15/21/25)
+        assert isinstance(result, p.Reject) and result.reason is p.RejectReason.FIELD
+
+
 def test_decode_frame_other_protocol_version_returns_incompatible_hello() -> None:
     result = p.decode_frame(_raw_frame(b"\x01\x02" + bytes(30)))
     assert result == p.IncompatibleHello(2, b"\x02" + bytes(30))
@@ -193,7 +202,7 @@ packets = st.one_of(
         tuples(i16, 3),
         u16,
         tuples(i16, 2),
-        u8,
+        st.sampled_from((0, *STEP_EVENT_CODES)),
     ),
     st.builds(p.HeartbeatPacket, u32, st.booleans()),
     st.builds(p.StatusPacket, u32, tuples(u8, 2), tuples(u8, 2), u16.map(p.StatusFlag), tuples(u16, 2)),
@@ -251,7 +260,7 @@ def _random_packet(rng: random.Random, index: int) -> p.WirePacket:
         tuple(rng.randint(-32768, 32767) for _ in range(3)),
         r16(),
         tuple(rng.randint(-32768, 32767) for _ in range(2)),
-        rng.randrange(256),
+        rng.choice((0, *STEP_EVENT_CODES)),
     )
 
 

@@ -46,7 +46,7 @@ import numpy as np
 
 from edge.errors import FormatError
 from edge.moticon_export import parse_moticon_bytes, parse_moticon_lines, read_moticon_export
-from edge.samples import InsoleSample
+from edge.samples import STEP_EVENT_CODES, InsoleSample
 from edge.sources import bundled_recording
 from firmware_bridge import protocol as p
 from firmware_bridge.host_driver import DeviceClock, SequenceTracker, packet_is_plausible, sample_from_packet
@@ -108,6 +108,7 @@ def _valid_body(rng: random.Random, ptype: int) -> bytes:
     body = bytearray(rng.randbytes(_BODY_SIZES[ptype]))
     if ptype == p.PacketType.SAMPLE:
         body[0] &= 1  # side
+        body[1] = (0, *STEP_EVENT_CODES)[body[1] % 5]  # step_event: a Moticon step code or 0
         if rng.random() < 0.5:  # realistic pressures/force too, so both plausibility outcomes are common
             for k in range(10, 42, 2):
                 body[k + 1] = 0
