@@ -174,14 +174,20 @@ def quantize_cop(cop):
     return _quantize(cop, 0.5 / 32767.0, -32767, 32767)
 
 
+_STEP_EVENTS = (0, 11, 15, 21, 25)  # none, or a Moticon step code (edge.samples.STEP_EVENT_CODES)
+
+
 def encode_sample(side, seq, t_us, pressure_raw, acc_raw, gyro_raw, force_raw, cop_raw, step_event=0):
     """SAMPLE frame from wire units. side: 0 left, 1 right; seq and t_us wrap at 2**32.
 
     Raises:
-        ValueError: a side other than 0/1, a field out of its wire range, or not 16 / 3 / 3 / 2 values.
+        ValueError: a side other than 0/1, a step_event other than 0/11/15/21/25, a field out of its wire
+            range, or not 16 / 3 / 3 / 2 values.
     """
     if side not in (0, 1):
         raise ValueError("SAMPLE side = " + str(side) + ": expected 0 (left) or 1 (right)")
+    if step_event not in _STEP_EVENTS:  # the host rejects the whole sample for any other code
+        raise ValueError("SAMPLE step_event = " + str(step_event) + ": expected 0 or 11/15/21/25 (Moticon codes)")
     return frame(
         _pack(
             _SAMPLE_FORMAT,

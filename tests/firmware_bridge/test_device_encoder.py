@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from edge.samples import Side
+from edge.samples import STEP_EVENT_CODES, Side
 from firmware_bridge import device_encoder as dev
 from firmware_bridge import protocol as p
 
@@ -43,7 +43,7 @@ def test_device_encoder_imports_only_micropython_modules() -> None:
     st.tuples(i16, i16, i16),
     u16,
     st.tuples(i16, i16),
-    u8,
+    st.sampled_from((0, *STEP_EVENT_CODES)),
 )
 def test_encode_sample_equals_host_encoder(
     side: Side,
@@ -125,6 +125,7 @@ def test_command_reader_parses_host_commands_and_counts_garbage() -> None:
     ({"pressure_raw": [0] * 15}, r"29 values, expected 30"),  # shifted acc[0] into cell 16 on MicroPython
     ({"pressure_raw": [0] * 17}, r"31 values, expected 30"),
     ({"side": 2}, r"SAMPLE side = 2: expected 0 \(left\) or 1 \(right\)"),
+    ({"step_event": 7}, r"SAMPLE step_event = 7: expected 0 or 11/15/21/25"),  # the host rejects the sample
 ])  # fmt: skip
 def test_encode_sample_refuses_what_micropython_struct_would_wrap_or_shift(change: dict, match: str) -> None:
     fields = {"side": 0, "seq": 1, "t_us": 2, "pressure_raw": [0] * 16, "acc_raw": [0, 0, 2048],
