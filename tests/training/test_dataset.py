@@ -208,3 +208,33 @@ def test_runtime_frames_start_with_the_learned_gyro_bias(shared_dir: Path, tmp_p
 
     with_bias, without = heading_drift_deg(True), heading_drift_deg(False)
     assert with_bias < 0.6 * without, (with_bias, without)
+
+
+def test_align_take_first_frame_gets_the_step_the_mocap_has_before_it() -> None:
+    """A take starts where both insoles are on (one starts up to 0.6 s late, and the export's first ticks are
+    trimmed), so the mocap holds the frame before its first tick: root_disp[0] is that real step, not 0 (a 0
+    there is a target the displacement loss scores: 90 % of the short run windows start at a take's frame 0).
+    """
+    from s2m.dataset import align_take
+    from s2m.motion import MotionClip
+
+    from edge.window import FOOT_VECTOR_SIZE, SL_QUAT
+
+    fps, speed = 30.0, 1.5  # m/s along mocap +Z (runtime +X)
+    pos = np.zeros((60, 22, 3), np.float32)
+    pos[:, :, 1] = 0.9
+    pos[:, :, 2] = (speed * np.arange(60) / fps)[:, None]
+    clip = MotionClip("c", "s", "run", fps, pos)
+    t_s = np.arange(50) / fps
+    feet = np.zeros((50, 2, FOOT_VECTOR_SIZE), np.float32)
+    feet[:, :, SL_QUAT.start] = 1.0
+    stale = np.zeros((50, 2), bool)
+    stale[:6, 0] = True  # the left insole starts late: the take begins at tick 6
+    for truth in (True, False):
+        take = align_take(clip, t_s, feet, stale, ahrs_from_truth=truth)
+        assert take is not None and len(take.root_disp) == 44
+        np.testing.assert_allclose(take.root_disp[:, 0], speed / fps, atol=1e-6)  # row 0 too
+    stale[:6, 0] = False  # from the clip's very first frame: no step before it
+    take = align_take(clip, t_s, feet, stale, ahrs_from_truth=True)
+    assert take is not None and take.root_disp[0].tolist() == [0.0, 0.0, 0.0]
+    np.testing.assert_allclose(take.root_disp[1:, 0], speed / fps, atol=1e-6)

@@ -3,7 +3,8 @@
 One npz per split (``train.npz``, ``val.npz``, ``test.npz``), 30 Hz, all takes concatenated:
     insole (F, 50) float32      per foot 25 channels (edge.window layout), left then right
     joints (F, 22, 3) float32   root-relative joint positions, m, runtime world frame (Z up, X forward, Y left)
-    root_disp (F, 3) float32    root displacement from the previous frame, m, same frame (0 at each take start)
+    root_disp (F, 3) float32    root displacement from the previous frame, m, same frame (at a take start: the
+                                mocap's step into it, or 0; always 0 up to synth_v10, s2m.dataset.align_take)
     take_start (K,) int64       first frame of each take; take_subject / take_category / take_name (K,) str
     foot_heading (F, 2) float32 each foot's AHRS heading, rad (optional: datasets before synth_v4h lack it;
                                 data.canonical_heading needs it)

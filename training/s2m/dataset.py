@@ -7,7 +7,8 @@ read back with :func:`edge.moticon_export.read_moticon_export` and pushed throug
 Output (one npz per split, arrays at ``rate_hz``, takes concatenated; the format `s2m.data` reads):
     insole (F, 50) float32   per foot 25 channels (window.py layout), left then right
     joints (F, 22, 3) float32 root-relative joint positions, m, runtime world frame (Z up, X fwd, Y left)
-    root_disp (F, 3) float32 root displacement since the previous frame, m, same frame (0 on a take's 1st)
+    root_disp (F, 3) float32 root displacement since the previous frame, m, same frame (a take's 1st: the
+        mocap's step into it, 0 where the clip has no frame before it; datasets up to synth_v10: always 0)
     foot_heading (F, 2) float32 each foot's AHRS heading, rad, same frame (edge.model_frame.foot_heading_rad)
     foot_track (F, 2, 7) float32 each foot's odometry (edge.window SL_ODOMETRY: IMU position m, same frame,
         from the foot's first sample; zero velocity 0/1; trusted 0/1; epoch; fixed 0/1), what the root fusion reads
@@ -198,15 +199,20 @@ def align_take(clip: MotionClip, t_s: np.ndarray, feet: np.ndarray, stale: np.nd
     first, last = np.argmax(both), len(both) - np.argmax(both[::-1])  # trim one-insole start/end
     t_s, feet = t_s[first:last], feet[first:last]
     src_t = np.arange(clip.num_frames) / clip.fps
-    t_clip = np.clip(t_s, 0.0, src_t[-1])
+    # One tick before the first as well: the take's first step is the mocap's where the clip has that frame
+    # (the trim above starts most takes after the clip's start); 0 only where it does not.
+    t_prev = t_s[0] - (t_s[1] - t_s[0])
+    t_clip = np.clip(np.append(t_prev, t_s), 0.0, src_t[-1])
     flat = clip.positions_m.reshape(clip.num_frames, -1)
     pos = np.stack([np.interp(t_clip, src_t, flat[:, k]) for k in range(flat.shape[1])], axis=1)
     pos = pos.reshape(-1, 22, 3)[:, :, _MOCAP_TO_WORLD].astype(np.float64)
     if not ahrs_from_truth:
-        pos = _rotate_z(pos, heading_offset_rad(pos, feet))
+        pos = _rotate_z(pos, heading_offset_rad(pos[1:], feet))
+    disp = np.diff(pos[:, 0, :], axis=0)
+    if t_prev < -1e-9:
+        disp[0] = 0.0
+    pos = pos[1:]
     root = pos[:, 0, :]
-    disp = np.zeros_like(root)
-    disp[1:] = np.diff(root, axis=0)
     return TakeArrays(
         name=clip.name, subject=clip.subject, category=clip.category, mass_kg=0.0,
         insole=feet[:, :, :25].reshape(len(t_s), 50).astype(np.float32),
