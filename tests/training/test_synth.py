@@ -7,7 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from s2m.motion import MotionClip
-from s2m.synth import LAYOUT_RELPATH, MAX_OVERRANGE_SAMPLES, SynthConfig, overrange_samples, synthesize
+from s2m.synth import (
+    LAYOUT_RELPATH,
+    MAX_OVERRANGE_SAMPLES,
+    SynthConfig,
+    overrange_samples,
+    step_events,
+    synthesize,
+)
 from s2m.synth_force import load_layout
 from s2m.synth_imu import ImuParams, mounting_rotation
 from s2m.synth_kinematics import GRAVITY_M_S2, angular_rate_body, foot_track
@@ -378,3 +385,20 @@ def test_overrange_samples_counts_turns_beyond_the_gyro_range() -> None:
                                  0 * t[100:]], axis=-1)  # fmt: skip
     assert overrange_samples(flipped, 100.0) == 1
     assert MAX_OVERRANGE_SAMPLES >= 1
+
+
+def test_step_events_alternate_strike_and_toe_off_through_short_blips() -> None:
+    """Real exports alternate 11/15 (21/25) strictly. A heel bounce in stance (force drops below the off
+    threshold for 40 ms, as 12_02's first left touchdown does: 115 N, 14 N, 190 N) is one contact, and a 50 ms
+    toe scuff in swing is no contact: neither may give a second strike or a second toe off."""
+    force = np.zeros(200)
+    force[20:25] = 120.0  # touchdown ...
+    force[25:29] = 10.0  # ... bounce below the off threshold (18 N) for 4 samples ...
+    force[29:80] = 500.0  # ... and the stance
+    force[100:105] = 60.0  # a 50 ms scuff in swing, 20 samples after toe off
+    force[130:180] = 500.0  # the next contact
+    codes = step_events(np.stack([force, force]), 30.0, 100.0)
+    for k, strike in enumerate((11, 21)):
+        at = np.flatnonzero(codes[k])
+        assert list(codes[k, at]) == [strike, strike + 4, strike, strike + 4], (at, codes[k, at])
+        assert list(at) == [20, 80, 130, 180]

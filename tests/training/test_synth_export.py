@@ -96,6 +96,20 @@ def test_export_header_duration_format() -> None:
     assert lines[2] == "# Sensor insoles: Left SN1, Right SN2"
 
 
+@pytest.mark.parametrize("rate_hz", [200.0, 30.0])
+def test_write_export_refuses_times_two_decimals_cannot_hold(tmp_path: Path, rate_hz: float) -> None:
+    """The time column has 2 decimals: 200 Hz rows would collide (the reader drops every second one as not
+    after the previous) and 30 Hz rows would jitter by up to 5 ms (read back as 50 Hz)."""
+    from s2m.moticon_writer import write_export
+
+    n = 12
+    header = ExportHeader(dt.datetime(2024, 1, 1), "SN1", "SN2", 7)
+    args = (np.arange(n) / rate_hz, np.zeros((2, n, 25)), np.ones((2, n), bool), np.zeros((2, n), int))
+    with pytest.raises(ValueError, match=r"x\.txt: row 1 time .*10 ms grid"):
+        write_export(tmp_path / "x.txt", header, *args)
+    assert not (tmp_path / "x.txt").exists()
+
+
 
 def test_synth_cli_refuses_two_clips_of_one_name(shared_dir: Path, tmp_path: Path,
                                                  capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip

@@ -192,6 +192,14 @@ def test_build_underpressure_end_to_end_shapes_and_subject_split(walk: MotionCli
     assert any("lonely.txt" in m for m in summary["incomplete"])  # type: ignore[union-attr]
 
 
+def test_every_subject_of_the_layout_gets_its_body_mass(walk: MotionClip, tmp_path: Path) -> None:
+    """UnderPressure has S1 ... S10 (its dataset/subjects.csv: S10 weighs 68 kg); none is stored as 0 kg."""
+    root = tmp_path / "up"
+    write_take(root, "S10", "walk_1", walk, "bvh")
+    build_underpressure(root, tmp_path / "out", test_subjects=())
+    assert np.load(tmp_path / "out" / "train.npz")["take_mass_kg"].tolist() == [68.0]
+
+
 def test_sync_offset_shifts_mocap_and_mvnx_matches_bvh(walk: MotionClip, tmp_path: Path) -> None:
     cfg = EdgeConfig()
     plain = build_take(write_take(tmp_path / "a", "S1", "w", walk, "bvh"), cfg)

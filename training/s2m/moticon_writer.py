@@ -101,13 +101,20 @@ def write_export(
     """Write a complete export (UTF-8, LF line ends). Arguments as :func:`format_rows`.
 
     Raises:
-        ValueError: shapes disagree.
+        ValueError: shapes disagree, or times that 2 decimals cannot write (not increasing on a 10 ms grid).
     """
     n = t_s.shape[0]
     if channels.shape != (2, n, 25) or present.shape != (2, n) or step_codes.shape != (2, n):
         raise ValueError(
             f"{path}: shapes disagree: t {t_s.shape}, channels {channels.shape} (expected (2, {n}, 25)), "
             f"present {present.shape}, steps {step_codes.shape}"
+        )
+    off_grid = np.flatnonzero(np.abs(np.round(t_s, 2) - t_s) > 1e-6)
+    if off_grid.size or np.any(np.diff(t_s) <= 0):
+        at = int(off_grid[0]) if off_grid.size else int(np.flatnonzero(np.diff(t_s) <= 0)[0]) + 1
+        raise ValueError(
+            f"{path}: row {at} time {float(t_s[at])!r} s: the time column has 2 decimals, so row times must "
+            "increase on a 10 ms grid (insole rates 10, 20, 25, 50 or 100 Hz)"
         )
     duration = float(t_s[-1] - t_s[0]) if n else 0.0
     lines = [*header.lines(duration), column_line(), *format_rows(t_s, channels, present, step_codes)]

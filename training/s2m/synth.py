@@ -183,14 +183,23 @@ def _rising_edges(force: np.ndarray, on: float, off: float, min_run: int) -> tup
     for i, f in enumerate(force):  # a short loop per foot; hysteresis is inherently sequential
         cur = f > off if cur else f > on
         state[i] = cur
-    edges = np.flatnonzero(np.diff(state.astype(np.int8)))
-    starts, ends = [], []
-    for e in edges + 1:
-        if state[e] and (not ends or e - ends[-1] >= min_run):
-            starts.append(e)
-        elif not state[e] and starts and e - starts[-1] >= min_run:
-            ends.append(e)
-    return np.array(starts, dtype=int), np.array(ends, dtype=int)
+    # Debounce, so that starts and ends alternate: a gap shorter than min_run inside a contact is part of it,
+    # then a contact shorter than min_run is none (runs cut by the series' ends are kept as they are).
+    state = _fill_short_runs(_fill_short_runs(state, False, min_run), True, min_run)
+    edges = np.flatnonzero(np.diff(state.astype(np.int8))) + 1
+    starts, ends = edges[state[edges]], edges[~state[edges]]
+    ends = ends[ends > starts[0]] if starts.size else ends[:0]  # no toe off before the first strike
+    return starts.astype(int), ends.astype(int)
+
+
+def _fill_short_runs(state: np.ndarray, value: bool, min_run: int) -> np.ndarray:
+    """``state`` with every inner run of ``value`` shorter than ``min_run`` samples set to ``not value``."""
+    out = state.copy()
+    edges = np.concatenate([[0], np.flatnonzero(np.diff(state.astype(np.int8))) + 1, [state.size]])
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if a > 0 and b < state.size and bool(state[a]) is value and b - a < min_run:
+            out[a:b] = not value
+    return out
 
 
 def step_events(force_n: np.ndarray, threshold_n: float, rate_hz: float) -> np.ndarray:

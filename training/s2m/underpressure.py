@@ -53,9 +53,10 @@ from s2m.mvnx import mvnx_clip, read_mvnx
 log = logging.getLogger(__name__)
 
 TEST_SUBJECTS: tuple[str, ...] = ("S4",)  # the paper's held-out subject (§4.1)
-# Body masses, kg (Step2Motion's process_underpressure.py, MIT; S1/S4/S7 also in the paper's §4.1).
+# Body masses, kg (Step2Motion's process_underpressure.py, MIT; S1/S4/S7 also in the paper's §4.1). S10, which
+# Step2Motion's table lacks: the Weight column of UnderPressure's dataset/subjects.csv (all ten subjects).
 SUBJECT_MASS_KG: dict[str, float] = {"S1": 91.0, "S2": 77.0, "S3": 79.0, "S4": 65.0, "S5": 84.0,
-                                     "S6": 70.0, "S7": 88.0, "S8": 88.0, "S9": 77.0}  # fmt: skip
+                                     "S6": 70.0, "S7": 88.0, "S8": 88.0, "S9": 77.0, "S10": 68.0}  # fmt: skip
 SYNC_OBJECTS: tuple[str, str, str] = ("mocap", "left_insole", "right_insole")
 _MAX_CLOCK_RATIO_ERROR = 0.05  # |mocap span / insole span - 1| above this is a broken sync file
 
