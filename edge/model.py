@@ -86,6 +86,22 @@ def _require(raw: dict[str, Any], key: str, path: Path) -> Any:
     return raw[key]
 
 
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _expect(ok: bool, path: Path, field: str, value: Any, expected: str) -> None:
+    """ModelArtifactError naming the manifest, the field, its value and what was expected, unless ok."""
+    if not ok:
+        shown = repr(value)
+        shown = shown if len(shown) <= 80 else shown[:77] + "..."
+        raise ModelArtifactError(f"{path}: {field} is {shown}, expected {expected}")
+
+
 def load_manifest(model_dir: Path, rate_hz: float | None = None, verify_files: bool = True) -> ModelManifest:
     """Read and verify ``model_dir/manifest.json``.
 
@@ -100,16 +116,28 @@ def load_manifest(model_dir: Path, rate_hz: float | None = None, verify_files: b
         raise ModelArtifactError(f"cannot read model manifest {path}: {e.strerror or e}") from e
     except json.JSONDecodeError as e:
         raise ModelArtifactError(f"{path}: not valid JSON (line {e.lineno}: {e.msg})") from e
+    if not isinstance(raw, dict):
+        raise ModelArtifactError(f"{path}: expected a JSON object, got {type(raw).__name__}")
     version = _require(raw, "format_version", path)
-    if version != MANIFEST_FORMAT_VERSION:
+    if not _is_int(version) or version != MANIFEST_FORMAT_VERSION:
         raise ModelArtifactError(
-            f"{path}: format_version {version}, this runtime reads {MANIFEST_FORMAT_VERSION}"
+            f"{path}: format_version {version!r}, this runtime reads {MANIFEST_FORMAT_VERSION}"
         )
-    joints = tuple(_require(raw, "joint_names", path))
-    if joints != JOINT_NAMES:
+    joints = _require(raw, "joint_names", path)
+    if not isinstance(joints, list) or tuple(joints) != JOINT_NAMES:
         raise ModelArtifactError(f"{path}: joint_names differ from the runtime skeleton (edge/skeleton.py)")
     for key in ("rate_hz", "window_frames", "files", "normalization"):
         _require(raw, key, path)
+    rate = raw["rate_hz"]
+    _expect(_is_number(rate) and rate > 0, path, "rate_hz", rate, "a number > 0")
+    w = raw["window_frames"]
+    _expect(_is_int(w) and w > 0, path, "window_frames", w, "an integer > 0")
+    _expect(isinstance(raw["files"], dict), path, "files", raw["files"], "an object {role: {path, sha256}}")
+    for role, info in raw["files"].items():
+        ok = isinstance(info, dict) and all(isinstance(info.get(k), str) for k in ("path", "sha256"))
+        _expect(ok, path, f"files.{role}", info, "an object with string path and sha256")
+    norm = raw["normalization"]
+    _expect(isinstance(norm, dict), path, "normalization", norm, "an object of per-channel lists")
     if rate_hz is not None and abs(float(raw["rate_hz"]) - rate_hz) > 1e-6:
         raise ModelArtifactError(f"{path}: model rate_hz {raw['rate_hz']} but window.rate_hz is {rate_hz}")
     manifest = ModelManifest(path, raw)
@@ -189,10 +217,14 @@ class Normalization:
     @classmethod
     def from_manifest(cls, manifest: ModelManifest) -> Normalization:
         """Raises ModelArtifactError when a statistic is missing, mis-sized, non-finite or a std is <= 0."""
-        stats = manifest.normalization
+        raw = manifest.raw["normalization"]
+        stats: dict[str, np.ndarray] = {}
         for key in NORM_KEYS:
             n = NORM_SIZES[key.split("_")[0]]
-            a = stats.get(key)
+            try:
+                a = np.asarray(raw[key], dtype=np.float32) if key in raw else None
+            except (TypeError, ValueError):  # strings, ragged lists
+                a = None
             if (
                 a is None
                 or a.shape != (n,)
@@ -201,6 +233,7 @@ class Normalization:
             ):
                 raise ModelArtifactError(f"{manifest.path}: normalization.{key} must be {n} finite values"
                                          f"{' > 0' if key.endswith('std') else ''}")  # fmt: skip
+            stats[key] = a
         return cls(**{k: stats[k] for k in NORM_KEYS})
 
     def norm_insole(self, x: np.ndarray) -> np.ndarray:
@@ -239,12 +272,66 @@ def ddim_timesteps(total: int, steps: int) -> list[int]:
     return [round((total - 1) * (1.0 - i / (steps - 1))) for i in range(steps)]
 
 
+def _check_fields(m: ModelManifest) -> None:
+    """The types and ranges of the fields PoseModel reads (load_manifest checked the others)."""
+    raw, path = m.raw, m.path
+    for key in ("steps", "hop", "lookahead"):
+        _expect(_is_int(raw[key]) and raw[key] >= (1 if key == "steps" else 0), path, key, raw[key],
+                f"an integer >= {1 if key == 'steps' else 0}")  # fmt: skip
+    d = 3 * NUM_JOINTS
+    _expect(_is_int(raw["state_dim"]) and raw["state_dim"] == d, path, "state_dim", raw["state_dim"], f"{d}")
+    diffusion = raw["diffusion"]
+    _expect(isinstance(diffusion, dict), path, "diffusion", diffusion, "an object")
+    ab = diffusion.get("alpha_bar")
+    ok = isinstance(ab, list) and len(ab) > 0 and all(_is_number(a) and 0.0 <= a <= 1.0 for a in ab)
+    _expect(ok and all(x >= y for x, y in zip(ab, ab[1:])), path, "diffusion.alpha_bar",
+            ab, "a non-increasing list of numbers in [0, 1]")  # fmt: skip
+    total = diffusion.get("schedule_steps", len(ab))
+    if total != len(ab):
+        raise ModelArtifactError(
+            f"{path}: diffusion.alpha_bar has {len(ab)} values but diffusion.schedule_steps is {total}"
+        )
+    ch, n_in = raw["disp_input_channels"], NORM_SIZES["insole"]
+    ok = isinstance(ch, list) and len(ch) > 0 and all(_is_int(c) and 0 <= c < n_in for c in ch)
+    _expect(ok, path, "disp_input_channels", ch, f"a list of insole channel indices 0..{n_in - 1}")
+    io = raw["io"]
+    ok = isinstance(io, dict) and all(
+        isinstance(io.get(r), dict) and all(isinstance(io[r].get(s), dict) for s in ("inputs", "outputs"))
+        for r in GRAPH_ROLES
+    )
+    _expect(ok, path, "io", io, f"an object {{role: {{inputs, outputs}}}} for {list(GRAPH_ROLES)}")
+
+
+def _io_problems(m: ModelManifest) -> list[str]:
+    """The manifest's io shapes vs its window_frames, state_dim and disp_input_channels (the graphs are then
+    checked against io by _check_io): a disagreement found at load, not by onnxruntime at the first window."""
+    io, w, d = m.raw["io"], m.window_frames, int(m.raw["state_dim"])
+    n_disp = len(m.raw["disp_input_channels"])
+    want = {("encoder", "inputs", "insole"): [1, w, NORM_SIZES["insole"]],
+            ("denoiser", "inputs", "x_t"): [1, w, d], ("denoiser", "inputs", "t"): [1],
+            ("denoiser", "inputs", "known_mask"): [1, w],
+            ("denoiser", "outputs", "x0"): [1, w, d], ("disp", "inputs", "disp_input"): [1, w, n_disp],
+            ("disp", "outputs", "disp"): [1, w, 3]}  # fmt: skip
+    problems = []
+    for (role, side, name), shape in want.items():
+        got = io[role][side].get(name)
+        if got != shape:
+            problems.append(f"io.{role}.{side}.{name} is {got}, expected {shape} (window_frames {w}, "
+                            f"state_dim {d}, {n_disp} disp_input_channels)")  # fmt: skip
+    cond_out = io["encoder"]["outputs"]
+    cond_in = {k: v for k, v in io["denoiser"]["inputs"].items() if k not in ("x_t", "t", "known_mask")}
+    if cond_in != cond_out:
+        problems.append(f"io.encoder.outputs {cond_out} differ from io.denoiser's condition inputs {cond_in}")
+    return problems
+
+
 def _check_compatible(m: ModelManifest, cfg: ModelConfig, window: WindowConfig | None) -> None:
     """Manifest vs runtime config; ModelArtifactError naming the manifest and both values."""
-    for key in ("steps", "hop", "lookahead", "diffusion", "io", "disp_input_channels"):
+    for key in ("steps", "hop", "lookahead", "state_dim", "diffusion", "io", "disp_input_channels"):
         _require(m.raw, key, m.path)
+    _check_fields(m)
     w, total = m.window_frames, len(m.raw["diffusion"]["alpha_bar"])
-    problems = []
+    problems = _io_problems(m)
     if window is not None and window.window_frames != w:
         problems.append(f"window_frames {w} but window.window_frames is {window.window_frames}")
     if window is not None and abs(window.rate_hz - m.rate_hz) > 1e-6:

@@ -10,6 +10,7 @@ import dataclasses
 import json
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -177,3 +178,75 @@ def test_ddim_timesteps_span_schedule() -> None:
     assert ddim_timesteps(200, 1) == [199] and ddim_timesteps(200, 4) == [199, 133, 66, 0]
     with pytest.raises(ValueError, match="DDIM steps = 0"):
         ddim_timesteps(200, 0)
+
+
+def _trunc_alpha_bar(raw: dict) -> None:
+    raw["diffusion"]["alpha_bar"] = raw["diffusion"]["alpha_bar"][:100]  # T = 100: timesteps [99, 0]
+
+
+def _channels_out_of_range(raw: dict) -> None:
+    raw["disp_input_channels"] = [c + 40 for c in raw["disp_input_channels"]]  # >= 50: IndexError at a window
+
+
+@pytest.mark.parametrize(
+    ("edit", "window", "match"),
+    [
+        (lambda r: r.pop("state_dim"), TINY_WINDOW, r"manifest lacks 'state_dim'"),
+        (lambda r: r.update(state_dim=60), TINY_WINDOW, r"state_dim is 60, expected 66"),
+        (lambda r: r.update(state_dim="66"), TINY_WINDOW, r"state_dim is '66', expected 66"),
+        # the graphs (and io) are 24 frames wide: caught at load, not by onnxruntime at the first window
+        (lambda r: r.update(window_frames=30), 30,
+         r"io\.encoder\.inputs\.insole is \[1, 24, 50\], expected \[1, 30, 50\]"),
+        (lambda r: r.update(disp_input_channels=r["disp_input_channels"][:10]), TINY_WINDOW,
+         r"io\.disp\.inputs\.disp_input is \[1, 24, 12\], expected \[1, 24, 10\]"),
+        (_channels_out_of_range, TINY_WINDOW, r"disp_input_channels is .*, expected .*0\.\.49"),
+        (lambda r: r.update(disp_input_channels="imu"), TINY_WINDOW, r"disp_input_channels is 'imu'"),
+        (_trunc_alpha_bar, TINY_WINDOW,
+         r"diffusion\.alpha_bar has 100 values but diffusion\.schedule_steps is 200"),
+        (lambda r: r["diffusion"].update(alpha_bar=[1.5] * 200), TINY_WINDOW, r"diffusion\.alpha_bar"),
+        (lambda r: r["diffusion"].update(alpha_bar=["x"] * 200), TINY_WINDOW, r"diffusion\.alpha_bar"),
+        (lambda r: r["diffusion"].pop("alpha_bar"), TINY_WINDOW, r"diffusion\.alpha_bar"),
+        (lambda r: r.update(rate_hz="abc"), TINY_WINDOW, r"rate_hz is 'abc', expected a number > 0"),
+        (lambda r: r.update(rate_hz=None), TINY_WINDOW, r"rate_hz is None"),
+        (lambda r: r.update(window_frames="24"), TINY_WINDOW,
+         r"window_frames is '24', expected an integer > 0"),
+        (lambda r: r.update(window_frames=24.5), TINY_WINDOW, r"window_frames is 24\.5"),
+        (lambda r: r.update(window_frames=None), TINY_WINDOW, r"window_frames is None"),
+        (lambda r: r.update(joint_names=5), TINY_WINDOW, r"joint_names differ"),
+        (lambda r: r.update(format_version=True), TINY_WINDOW, r"format_version True, this runtime reads 1"),
+        (lambda r: r.update(format_version="1"), TINY_WINDOW, r"format_version '1', this runtime reads 1"),
+        (lambda r: r.update(steps="x"), TINY_WINDOW, r"steps is 'x', expected an integer"),
+        (lambda r: r["files"].update(encoder="encoder.onnx"), TINY_WINDOW,
+         r"files\.encoder is 'encoder\.onnx'"),
+        (lambda r: r["files"]["disp"].pop("sha256"), TINY_WINDOW, r"files\.disp is .*, expected .*sha256"),
+        (lambda r: r.update(io=[]), TINY_WINDOW, r"io is \[\], expected"),
+        (lambda r: r.update(normalization=[]), TINY_WINDOW, r"normalization is \[\], expected"),
+        (lambda r: r["normalization"].update(insole_mean="abc"), TINY_WINDOW,
+         r"normalization\.insole_mean must be 50 finite values"),
+    ],
+)
+def test_pose_model_malformed_manifest_raises_at_load_naming_the_field(
+    model_copy: Path, edit: Any, window: int, match: str
+) -> None:
+    """A missing key, a wrong type or a value the graphs disagree with: a ModelArtifactError naming the
+    manifest and the field when the model loads, never a TypeError/KeyError or onnxruntime's error at the
+    first window."""
+    p = model_copy / MANIFEST_NAME
+    raw = json.loads(p.read_text(encoding="utf-8"))
+    edit(raw)
+    p.write_text(json.dumps(raw), encoding="utf-8")
+    with pytest.raises(ModelArtifactError, match=r"manifest\.json: .*" + match):
+        PoseModel(load_manifest(model_copy), TINY_RUN, _window(window))
+
+
+@pytest.mark.parametrize("doc", ["1", "null", "[]", '"manifest"'])
+def test_load_manifest_not_an_object_names_the_manifest(model_copy: Path, doc: str) -> None:
+    (model_copy / MANIFEST_NAME).write_text(doc, encoding="utf-8")
+    with pytest.raises(ModelArtifactError, match=r"manifest\.json: expected a JSON object"):
+        load_manifest(model_copy)
+
+
+def test_pose_model_extra_manifest_key_is_ignored(model_copy: Path) -> None:
+    _edit_manifest(model_copy, some_future_field={"a": 1})
+    model = PoseModel(load_manifest(model_copy), TINY_RUN, _window())
+    assert model.timesteps == [199, 0] and model.state_dim == 66

@@ -314,3 +314,114 @@ def test_recover_refuses_another_architecture(tiny_model_dir: Path, tmp_path: Pa
     (model_copy / "manifest.json").write_text(json.dumps(raw), encoding="utf-8")
     assert recover_main([str(model_copy), "--out", str(tmp_path / "run")]) == 2
     assert "architecture" in capsys.readouterr().err
+
+
+def test_export_refuses_a_model_whose_outputs_are_not_finite(tmp_path: Path) -> None:
+    """A diverged checkpoint (a NaN weight) gives NaN parity errors; NaN > tolerance is False, so the float
+    check must not read it as a pass (it shipped a model that streams NaN poses)."""
+    from s2m.export import export
+
+    write_tiny_checkpoints(tmp_path / "ckpt")
+    ck = load_checkpoint(tmp_path / "ckpt" / "pose_best.pt")
+    name = next(k for k, v in ck["model"].items() if v.is_floating_point() and v.dim() == 2)
+    ck["model"][name] = ck["model"][name] * float("nan")
+    save_checkpoint(tmp_path / "ckpt" / "pose_best.pt", ck)
+    with pytest.raises(ModelArtifactError, match=r"not finite"):
+        export(tmp_path / "ckpt", tmp_path / "m", TINY_RUN, int8=False, parity_windows=1)
+    assert not (tmp_path / "m").exists()
+
+
+@pytest.mark.parametrize("windows", ["0", "-1"])
+def test_export_parity_windows_below_one_is_refused_up_front(
+    tmp_path: Path, windows: str, caplog: pytest.LogCaptureFixture
+) -> None:
+    """--parity-windows 0 would leave the float parity check nothing to check (it crashed in np.stack)."""
+    write_tiny_checkpoints(tmp_path / "ckpt")
+    assert main([str(tmp_path / "ckpt"), "--out", str(tmp_path / "m"), "--parity-windows", windows]) == 2
+    assert "--parity-windows" in caplog.text and not (tmp_path / "m").exists()
+    assert not (tmp_path / "m.tmp").exists()
+
+
+@pytest.mark.parametrize("damage", ["truncate_graph", "truncate_graph_sha_updated", "bad_json"])
+def test_recover_damaged_model_dir_names_the_file(tiny_model_dir: Path, tmp_path: Path, damage: str,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+    """A corrupt graph or manifest: exit 2 and a message naming the file, not protobuf's/json's traceback."""
+    import shutil
+
+    from s2m.recover import main as recover_main
+
+    model_copy = tmp_path / "model"
+    shutil.copytree(tiny_model_dir, model_copy)
+    manifest = model_copy / "manifest.json"
+    if damage == "bad_json":
+        manifest.write_text(manifest.read_text(encoding="utf-8")[:50], encoding="utf-8")
+        name = "manifest.json"
+    else:
+        name = "encoder.onnx"
+        (model_copy / name).write_bytes((model_copy / name).read_bytes()[:500])
+        if damage.endswith("sha_updated"):
+            raw = json.loads(manifest.read_text(encoding="utf-8"))
+            raw["files"]["encoder"]["sha256"] = sha256_of(model_copy / name)
+            manifest.write_text(json.dumps(raw), encoding="utf-8")
+    assert recover_main([str(model_copy), "--out", str(tmp_path / "run")]) == 2
+    assert name in capsys.readouterr().err
+
+
+def test_recover_needs_only_the_float_graphs(tmp_path: Path) -> None:
+    """s2m-recover reads the float graphs alone: a model dir without its int8 copies recovers."""
+    from s2m.export import export
+    from s2m.recover import main as recover_main
+
+    write_tiny_checkpoints(tmp_path / "ckpt")
+    g = torch.Generator().manual_seed(0)
+    for stage in ("pose", "disp"):  # trained-like weights (module doc of s2m.recover)
+        path = tmp_path / "ckpt" / f"{stage}_best.pt"
+        ck = load_checkpoint(path)
+        ck["model"] = {k: v + 0.01 * torch.randn(v.shape, generator=g) if v.is_floating_point() else v
+                       for k, v in ck["model"].items()}  # fmt: skip
+        save_checkpoint(path, ck)
+    export(tmp_path / "ckpt", tmp_path / "model", TINY_RUN, int8=True, parity_windows=1)
+    for role in ("encoder", "denoiser", "disp"):
+        (tmp_path / "model" / f"{role}_int8.onnx").unlink()
+    assert recover_main([str(tmp_path / "model"), "--out", str(tmp_path / "run")]) == 0
+
+
+def test_shipped_model_samples_on_the_training_schedule() -> None:
+    """models/default: the manifest's alpha_bar is training's schedule (zero terminal SNR, T = 200), bit
+    for bit, and the runtime's K = 2 DDIM timesteps are training's ([199, 0])."""
+    from edge.config import ModelConfig, WindowConfig
+
+    m = load_manifest(edge_model.default_model_dir())
+    d, pc = m.raw["diffusion"], m.raw["pose_model"]
+    assert (d["schedule_steps"], d["zero_terminal_snr"]) == (pc["diffusion_steps"], pc["zero_terminal_snr"])
+    assert (d["schedule_steps"], d["zero_terminal_snr"], m.raw["steps"]) == (200, True, 2)
+    sched = s2m_model.Schedule(200, d["beta_start"], d["beta_end"], zero_terminal_snr=True)
+    np.testing.assert_array_equal(np.asarray(d["alpha_bar"], np.float32), sched.alpha_bar.numpy())
+    rt = PoseModel(m, ModelConfig(), WindowConfig(rate_hz=m.rate_hz, window_frames=m.window_frames))
+    assert rt.timesteps == s2m_model.ddim_timesteps(sched.steps, 2) == [199, 0]
+    np.testing.assert_array_equal(rt.alpha_bar.astype(np.float32), sched.alpha_bar.numpy())
+
+
+def test_recover_gives_each_displacement_checkpoint_its_own_training_config(tmp_path: Path) -> None:
+    """The manifest keeps each displacement model's training config (training.disp_configs); the recovered
+    disp.pt must carry that one, not the pose model's (a re-export would record the pose's as the
+    member's)."""
+    from s2m.export import export
+    from s2m.recover import main as recover_main
+
+    write_tiny_checkpoints(tmp_path / "ckpt")
+    g = torch.Generator().manual_seed(0)
+    for stage in ("pose", "disp"):
+        path = tmp_path / "ckpt" / f"{stage}_best.pt"
+        ck = load_checkpoint(path)
+        ck["model"] = {k: v + 0.01 * torch.randn(v.shape, generator=g) if v.is_floating_point() else v
+                       for k, v in ck["model"].items()}  # fmt: skip
+        if stage == "disp":
+            ck["config"]["train"] = {**ck["config"]["train"], "seed": 7, "stages": ["disp"]}
+        save_checkpoint(path, ck)
+    m = export(tmp_path / "ckpt", tmp_path / "model", TINY_RUN, int8=False, parity_windows=1)
+    assert m["training"]["disp_configs"][0]["train"]["seed"] == 7 != m["training"]["config"]["train"]["seed"]
+    assert recover_main([str(tmp_path / "model"), "--out", str(tmp_path / "run")]) == 0
+    written = json.loads((tmp_path / "model" / "manifest.json").read_text(encoding="utf-8"))["training"]
+    assert load_checkpoint(tmp_path / "run" / "disp.pt")["config"] == written["disp_configs"][0]
+    assert load_checkpoint(tmp_path / "run" / "pose.pt")["config"] == written["config"]

@@ -413,6 +413,8 @@ def export(ckpt_dir: Path, out: Path, run: ModelConfig, int8: bool = True, lates
            disp_ckpt: Sequence[Path] = (), parity_windows: int = 8) -> dict[str, Any]:  # fmt: skip
     """The whole export: graphs, optional int8 copies, manifest, parity (raises ModelArtifactError if float fails)."""
     out = check_out_dir(out, ckpt_dir, disp_ckpt)
+    if parity_windows < 1:
+        raise ConfigError(f"--parity-windows {parity_windows}: the float parity check needs >= 1 window")
     ck = find_checkpoints(ckpt_dir, latest, disp_ckpt)
     pose, disp, stats = load_models(ck)
     W = pose.cfg.window
@@ -430,7 +432,11 @@ def export(ckpt_dir: Path, out: Path, run: ModelConfig, int8: bool = True, lates
     result = parity(tmp, ck, pose, disp, stats, run, parity_windows)
     manifest["evaluation"]["export_parity"] = result
     (tmp / MANIFEST_NAME).write_text(json.dumps(manifest, indent=1), encoding="utf-8")
-    worst = max(result["float"]["x0_max_rel_err"], result["float"]["disp_max_rel_err"])
+    errors = (result["float"]["x0_max_rel_err"], result["float"]["disp_max_rel_err"])
+    if not np.isfinite(errors).all():  # NaN > tolerance is False: say it here
+        raise ModelArtifactError(f"{tmp}: outputs are not finite (x0, disp max rel err {errors}; a NaN/inf "
+                                 "weight?); the export is left there for inspection")  # fmt: skip
+    worst = max(errors)
     if worst > FLOAT_TOLERANCE:
         raise ModelArtifactError(f"{tmp}: float ONNX differs from torch by {worst:.2e} relative "
                                  f"(> {FLOAT_TOLERANCE:g}); the export is left there for inspection")  # fmt: skip

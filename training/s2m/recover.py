@@ -32,10 +32,12 @@ import numpy as np
 import onnx
 import onnxruntime as ort
 import torch
+from google.protobuf.message import DecodeError
 from onnx import numpy_helper
 from torch import nn
 
 from edge.errors import ModelArtifactError
+from edge.model import load_manifest, sha256_of
 from s2m.export import FLOAT_TOLERANCE, DenoiserGraph, EncoderGraph, condition_names, export_graphs
 from s2m.model import INSOLE_CHANNELS, DispConfig, DispEnsemble, PoseConfig, S2MDenoiser, build_disp_model
 from s2m.train import save_checkpoint
@@ -68,6 +70,13 @@ def _shipped_values(probe: onnx.ModelProto, shipped: onnx.ModelProto, path: Path
     return out
 
 
+def _load_graph(path: Path) -> onnx.ModelProto:
+    try:
+        return onnx.load(str(path))
+    except DecodeError as e:  # a damaged file whose sha256 the manifest was given anyway
+        raise ModelArtifactError(f"{path}: not a readable ONNX graph ({e})") from e
+
+
 def _parameters(graph: str, pose: nn.Module, disp: nn.Module) -> dict[str, nn.Parameter]:
     return dict((disp if graph == "disp" else pose).named_parameters())
 
@@ -83,7 +92,8 @@ def recover_weights(model_dir: Path, pose: S2MDenoiser, disp: nn.Module, disp_ch
         export_graphs(pose, disp, disp_channels, Path(tmp))
         for graph in GRAPHS:
             probe = onnx.load(str(Path(tmp) / f"{graph}.onnx"))
-            values = _shipped_values(probe, onnx.load(str(model_dir / f"{graph}.onnx")), model_dir / f"{graph}.onnx")
+            shipped = model_dir / f"{graph}.onnx"
+            values = _shipped_values(probe, _load_graph(shipped), shipped)
             params = {k: p.detach().numpy() for k, p in _parameters(graph, pose, disp).items()}
             for i in probe.graph.initializer:
                 v = numpy_helper.to_array(i)
@@ -131,7 +141,11 @@ def verify(model_dir: Path, pose: S2MDenoiser, disp: nn.Module, disp_channels: i
 
 def recover(model_dir: Path, out: Path) -> dict[str, Any]:
     """Write ``out/pose.pt`` and ``out/disp.pt`` recovered from ``model_dir`` (module doc); returns a summary."""
-    manifest = json.loads((model_dir / "manifest.json").read_text(encoding="utf-8"))
+    m = load_manifest(model_dir, verify_files=False)  # names the file: unreadable JSON, ...
+    for graph in GRAPHS:  # the float graphs only: the help asks for no more
+        if (f := model_dir / f"{graph}.onnx").is_file() and sha256_of(f) != m.files[graph]["sha256"]:
+            raise ModelArtifactError(f"{f}: sha256 differs from {m.path}'s (corrupt or replaced file)")
+    manifest = m.raw
     training = manifest.get("training", {})
     if "config" not in training:
         raise ModelArtifactError(f"{model_dir / 'manifest.json'}: no training.config to resume from")
@@ -155,15 +169,19 @@ def recover(model_dir: Path, out: Path) -> dict[str, Any]:
     # manifests before the ensembles name one "disp_checkpoint"
     disp_steps = [int(c.get("step", 0)) for c in training.get("disp_checkpoints", [training.get("disp_checkpoint", {})])]
     disp_steps += [0] * (len(members) - len(disp_steps))
-    saves = [("pose", "pose", pose, manifest["pose_model"], int(training.get("pose_checkpoint", {}).get("step", 0)))]
-    saves += [("disp", f"disp_{i}" if ensemble else "disp", m, args, step)
-              for i, (m, args, step) in enumerate(zip(members, member_args, disp_steps))]  # fmt: skip
-    for stage, name, model, args, step in saves:
-        opt = torch.optim.Adam(model.parameters(), lr=float(training["config"]["train"]["lr"]))
+    # each displacement model's own training config (manifests before them hold the pose model's alone)
+    disp_configs = list(training.get("disp_configs", []))
+    disp_configs += [training["config"]] * (len(members) - len(disp_configs))
+    pose_step = int(training.get("pose_checkpoint", {}).get("step", 0))
+    saves = [("pose", "pose", pose, manifest["pose_model"], pose_step, training["config"])]
+    saves += [("disp", f"disp_{i}" if ensemble else "disp", m, args, step, cfg)
+              for i, (m, args, step, cfg) in enumerate(zip(members, member_args, disp_steps, disp_configs))]
+    for stage, name, model, args, step, cfg in saves:
+        opt = torch.optim.Adam(model.parameters(), lr=float(cfg["train"]["lr"]))
         path = out / f"{name}.pt"
         save_checkpoint(path, {
             "stage": stage, "step": step, "total_steps": step, "best_val": float("inf"), "model_args": args,
-            "config": training["config"], "model": model.state_dict(), "optimizer": opt.state_dict(),
+            "config": cfg, "model": model.state_dict(), "optimizer": opt.state_dict(),
             "norm_stats": stats, "recovered_from": f"{model_dir} (s2m-recover)",
         })  # fmt: skip
         summary[name] = {"path": str(path), "step": step}
