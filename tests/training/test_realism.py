@@ -57,12 +57,36 @@ def test_contact_runs_merges_flicker() -> None:
     assert strikes.size == 3 and lifts.size == 3
 
 
+def test_contact_runs_flicker_early_in_a_contact_keeps_its_heel_strike() -> None:
+    # A 20 ms dropout 0.05-0.3 s after the heel strike (e.g. a heel-impact bounce) is flicker inside one
+    # contact: the strikes and lifts stay those of the clean force, wherever in the contact the dropout falls.
+    clean = gc.contact_runs(_gait_force(1.0, 0.6, 3), 49.0, RATE)
+    assert clean[0].tolist() == [31, 131, 231]
+    for dip in (36, 40, 45, 60):
+        force = _gait_force(1.0, 0.6, 3)
+        force[dip : dip + 2] = 0.0
+        strikes, lifts = gc.contact_runs(force, 49.0, RATE)
+        assert strikes.tolist() == clean[0].tolist(), dip
+        assert lifts.tolist() == clean[1].tolist(), dip
+
+
 def test_cycle_set_cadence_and_peak() -> None:
     series = [_series(_gait_force(1.25, 0.6, 5))]
     cs = gc.cycle_set(series, 700.0, 49.0)
     assert cs.count == 4
     assert cs.cadence_spm == pytest.approx(96.0)
     assert cs.peak_force_bw.mean() == pytest.approx(1.05, abs=0.02)
+
+
+def test_cycle_set_stance_cop_is_stance_samples_only() -> None:
+    # The insole writes CoP (0, 0) below ~50 N; the toe-off sample is the first one at or below the threshold
+    # (swing), so a stance waveform that ends on it ends on that 0, not on where the load left the foot.
+    force = _gait_force(1.25, 0.6, 5)
+    series = _series(force)
+    series.channels[:, gc.COP_X] = np.where(force > 50.0, 0.3, 0.0)
+    cs = gc.cycle_set([series], 700.0, 49.0)
+    assert cs.count == 4
+    np.testing.assert_allclose(cs.stance_cop_x, 0.3)
 
 
 def test_correlation_and_rms() -> None:
@@ -175,3 +199,35 @@ def test_playback_speeds_refuses_bad_factors(bad: str, capsys: pytest.CaptureFix
     with pytest.raises(SystemExit):
         main(["--playback-speeds", bad])
     assert "playback-speeds" in capsys.readouterr().err
+
+
+def test_synthetic_heel_strikes_load_without_a_pulse(shared_dir: Path) -> None:
+    """A foot's force rising through 7 % of body weight stays above it for 0.1 s: the load moves to the landing
+    foot over the double support. With the ZMP unfiltered (the COM's second derivative rings at the mocap's
+    14 Hz) a third of these walks' strikes were a 30-60 ms pulse that fell back below the threshold."""
+    import dataclasses
+
+    from s2m import mocap
+    from s2m.synth import synthesize
+
+    root = shared_dir / "data/mocap"
+    manifest = mocap.read_manifest(root)
+    files = ["cmu_asfamc_imusim/16_15.bvh", "cmu_bvh_fvc/35_02.bvh", "cmu_asfamc_visdoom/07_04.bvh"]
+    clips = [mocap.load_clip(root / f, manifest[f]) for f in files]
+    cfg = SynthConfig(layout_path=shared_dir / LAYOUT_RELPATH, realistic=False)
+
+    def pulses(c: SynthConfig) -> tuple[int, int]:
+        n = rises = 0
+        for clip in clips:
+            rec = synthesize(clip, c)
+            for f in rec.ideal_force_n:
+                above = f > 0.07 * c.mass_kg * 9.80665
+                for s in np.flatnonzero(np.diff(above.astype(np.int8)) == 1) + 1:
+                    rises += 1
+                    n += int(not above[s : s + 10].all())
+        return n, rises
+
+    n, rises = pulses(cfg)
+    assert rises >= 12 and n <= 0.1 * rises, (n, rises)
+    raw, raw_rises = pulses(dataclasses.replace(cfg, contact=dataclasses.replace(cfg.contact, zmp_cutoff_hz=0.0)))
+    assert raw >= 0.2 * raw_rises  # what the filter is for (the test would not see a regression otherwise)

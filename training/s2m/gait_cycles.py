@@ -72,26 +72,26 @@ class Cycles:
 def contact_runs(force_n: np.ndarray, threshold_n: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """Heel-strike and toe-off indices: upward / downward crossings of ``threshold_n``, debounced.
 
-    Contacts shorter than 0.15 s and swings shorter than 0.1 s are merged away (sensor flicker).
+    Swings shorter than 0.1 s are merged away first (a dropout inside one contact, e.g. a heel-impact bounce,
+    keeps the contact's first crossing as its heel strike), then contacts shorter than 0.15 s are dropped
+    (sensor flicker).
     """
     above = force_n > threshold_n
     edges = np.flatnonzero(np.diff(above.astype(np.int8))) + 1
     on = [e for e in edges if above[e]]
     off = [e for e in edges if not above[e]]
-    strikes, lifts = [], []
+    runs: list[list[int]] = []
     for s in on:
         later = [o for o in off if o > s]
         if not later:
             break
         o = later[0]
-        if (o - s) < 0.15 * rate_hz:
-            continue
-        if lifts and s - lifts[-1] < 0.1 * rate_hz:
-            lifts[-1] = o  # merge with the previous contact
-            continue
-        strikes.append(s)
-        lifts.append(o)
-    return np.array(strikes, dtype=int), np.array(lifts, dtype=int)
+        if runs and s - runs[-1][1] < 0.1 * rate_hz:
+            runs[-1][1] = o  # merge with the previous contact
+        else:
+            runs.append([s, o])
+    runs = [r for r in runs if r[1] - r[0] >= 0.15 * rate_hz]
+    return np.array([r[0] for r in runs], dtype=int), np.array([r[1] for r in runs], dtype=int)
 
 
 def find_cycles(force_n: np.ndarray, threshold_n: float, rate_hz: float, tolerance: float = 0.25) -> Cycles:
@@ -129,7 +129,7 @@ class CycleSet:
 
     Attributes:
         cycle: (K, 101, 25) channels over the gait cycle (force divided by body weight).
-        stance_cop_x: (K, 51) CoP X over the stance phase only.
+        stance_cop_x: (K, 51) CoP X over stance only (heel strike to the last sample above the threshold).
         stance_fraction: (K,); duration_s: (K,); peak_force_bw: (K,).
         mean_pressure: (K, 16) mean cell pressure over each cycle, N/cm^2.
     """
@@ -160,7 +160,7 @@ def cycle_set(series: list[FootSeries], body_weight_n: float, threshold_n: float
         ch[:, FORCE] /= body_weight_n
         for a, b, t in zip(found.starts, found.ends, found.toe_offs, strict=True):
             cyc.append(normalise(ch, a, b, CYCLE_POINTS))
-            cop.append(normalise(ch[:, COP_X], a, t, STANCE_POINTS))
+            cop.append(normalise(ch[:, COP_X], a, t - 1, STANCE_POINTS))  # t: first swing sample, CoP 0
             sf.append((t - a) / (b - a))
             dur.append((b - a) / s.rate_hz)
             peak.append(ch[a:b, FORCE].max())

@@ -20,6 +20,21 @@ _CHANNEL_NAMES = [*(f"pressure_{i}" for i in range(1, 17)), "acc_x", "acc_y", "a
 _LIMITS = """\
 ## What limits realism
 
+- **The heel strike is now where the force first crosses 7 % BW, and the synthetic strikes no longer pulse.**
+  The cycle detection used to drop contacts shorter than 0.15 s before merging swings shorter than 0.1 s, so a
+  dip early in a contact moved that contact's heel strike to after the dip (and the stance CoP ended on the
+  first swing sample, often CoP 0). That hid an artefact: at about a third of the synthetic strikes the load
+  swung to the landing foot and back within 30-60 ms (a 100-450 N pulse), because the point-mass ZMP that
+  shares the load between the feet is the COM's second derivative and rings at the mocap low-pass. Measured
+  right, the old synthesis missed 12 figures, not 7 (slow stance 0.75, slow gyro pitch 0.57, normal and fast
+  acc Z 0.55 / 0.64). The ZMP is now low-passed at 5 Hz (`ContactParams.zmp_cutoff_hz`, chosen on the
+  synthetic pulses alone: 6 of 176 strikes keep one, 113 of 293 did), which gives the table above.
+  What is left is timing: every synthetic IMU feature sits 2-4 % of the cycle (25-45 ms) late against the
+  force threshold. Shifted by its best lag, normal acc X / Y / Z would read 0.94 / 0.59 / 0.80, fast
+  0.94 / 0.77 / 0.81 and gyro pitch 0.99 / 0.87 / 0.98: the waveforms' shapes agree; the synthetic force reaches
+  7 % BW too early in the landing (it rises more slowly: 0.5 BW comes 60 / 50 ms after the threshold in the
+  normal / fast walks, in the real ones 50 / 20 ms). A sharper cell contact (3 mm, 1.5 mm wide) or a faster COM (20 Hz) does not move the lag.
+  The figures quoted in the items below were measured with the earlier detection.
 - **One real subject, many synthetic ones.** The real walks are one person in shoes (size 7 insoles); the
   synthetic side pools 10+ CMU subjects, so its mean waveform is smoother and its per-cell loading is a
   population guess. The per-cell weights were scaled once on the real *normal* walk: its 12/12 cell hit is

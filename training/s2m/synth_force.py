@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from edge.samples import NUM_CELLS, Side
-from s2m.synth_kinematics import GRAVITY_M_S2, BodyTrack, FootTrack
+from s2m.synth_kinematics import GRAVITY_M_S2, BodyTrack, FootTrack, lowpass
 
 log = logging.getLogger(__name__)
 
@@ -157,6 +157,12 @@ class ContactParams:
     axis to the zero-moment point (:func:`zmp_tilted_weights`); 0 leaves the contact geometry alone.
     ``zmp_tilt_max_per_m`` caps that tilt (1/m): soft tissue spreads the load, so a point-mass ZMP beyond the
     toes at push-off loads the forefoot cells, not the hallux alone.
+    ``zmp_cutoff_hz``: the ZMP (which shares the load between the feet) is low-passed there (0 = off). It is the
+    COM's second derivative, and at the mocap low-pass (14 Hz) it rings: at about a third of the synthetic heel
+    strikes the load swung to the landing foot and back within 30-60 ms (a 100-450 N pulse, then below 7 % of
+    body weight), which real insoles do not show (1 of 46 real strikes). Over every third shared walk, 113 of
+    293 force rises were such pulses; at 5 Hz 6 of 176 (8 Hz: 28 of 198): the load moves between the feet over
+    the double support, as on force plates.
     """
 
     height_m: float = 0.005
@@ -167,6 +173,7 @@ class ContactParams:
     support_width_m: float = 0.003
     zmp_cop: float = 1.0
     zmp_tilt_max_per_m: float = 10.0
+    zmp_cutoff_hz: float = 5.0
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:
@@ -275,6 +282,8 @@ def foot_loads(body: BodyTrack, layout: InsoleLayout, mass_kg: float, params: Co
     support_full = float(contact_weights(np.zeros(1), lenient, np.zeros(1))[0])
     total = np.maximum(total, 0.0) * np.minimum(np.max(support, axis=0) / support_full, 1.0)
     zmp = zero_moment_point(body)
+    if params.zmp_cutoff_hz > 0.0:
+        zmp = lowpass(zmp, body.rate_hz, params.zmp_cutoff_hz)
     span = centres[0] - centres[1]
     span[:, 1] = 0.0
     lam = np.sum((zmp - centres[1]) * span, axis=1) / np.maximum(np.sum(span * span, axis=1), 1e-6)
