@@ -17,6 +17,7 @@ Graphs (batch 1, W = window_frames, D = 66, d = model width, L = layers):
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import logging
 from dataclasses import dataclass
@@ -284,7 +285,7 @@ def _check_fields(m: ModelManifest) -> None:
     _expect(isinstance(diffusion, dict), path, "diffusion", diffusion, "an object")
     ab = diffusion.get("alpha_bar")
     ok = isinstance(ab, list) and len(ab) > 0 and all(_is_number(a) and 0.0 <= a <= 1.0 for a in ab)
-    _expect(ok and all(x >= y for x, y in zip(ab, ab[1:])), path, "diffusion.alpha_bar",
+    _expect(ok and all(x >= y for x, y in itertools.pairwise(ab)), path, "diffusion.alpha_bar",
             ab, "a non-increasing list of numbers in [0, 1]")  # fmt: skip
     total = diffusion.get("schedule_steps", len(ab))
     if total != len(ab):

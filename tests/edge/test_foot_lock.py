@@ -130,7 +130,7 @@ def test_body_share_moves_the_body_with_the_planted_foot_and_keeps_the_pose(shar
     shared = _lock(pred, FootLockConfig(body_share=share))
     assert contact_sliding_m_s(shared) <= 0.5 * contact_sliding_m_s(pred)
     assert contact_sliding_m_s(shared) <= contact_sliding_m_s(rigid)
-    pose_change = lambda frames: float(np.abs(_root_relative(frames) - _root_relative(pred)).mean())  # noqa: E731
+    pose_change = lambda frames: float(np.abs(_root_relative(frames) - _root_relative(pred)).mean())
     assert pose_change(shared) < pose_change(rigid)
     steps = [np.linalg.norm(b.joints_m[0, :2] - a.joints_m[0, :2]) for a, b in itertools.pairwise(shared)]
     assert max(steps) < 0.1  # the root moves continuously: no jumps at contact changes (3 m/s at 30 Hz)

@@ -10,9 +10,9 @@ from edge.sinks.png_summary import render_summary
 
 
 def _take(n: int, root_xy: np.ndarray | None = None) -> dict[str, np.ndarray | str]:
-    return dict(t_s=np.arange(n) / 30.0, root_xy=np.zeros((n, 2)) if root_xy is None else root_xy,
-                contact=np.ones((n, 2), bool), heights=np.full((n, 3), 0.1), ankle_xy=np.zeros((n, 2, 2)),
-                title="TAKE")  # fmt: skip
+    return {"t_s": np.arange(n) / 30.0, "root_xy": np.zeros((n, 2)) if root_xy is None else root_xy,
+            "contact": np.ones((n, 2), bool), "heights": np.full((n, 3), 0.1), "ankle_xy": np.zeros((n, 2, 2)),
+            "title": "TAKE"}  # fmt: skip
 
 
 def test_summary_of_an_empty_and_a_one_frame_take_renders() -> None:

@@ -10,6 +10,7 @@ import time
 import tty
 from collections.abc import Callable
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -584,7 +585,7 @@ class _HangingUpPort(_WakingPort):
     """A port that opens, but hangs up before its input is flushed: tcflush raises termios.error (pyserial
     does not wrap it)."""
 
-    opened: list[_HangingUpPort] = []
+    opened: ClassVar[list[_HangingUpPort]] = []
 
     def __init__(self, *args: object, **kwargs: object) -> None:
         super().__init__([0])

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import itertools
 import json
 import logging
 import sys
@@ -196,7 +197,7 @@ def _fill_short_runs(state: np.ndarray, value: bool, min_run: int) -> np.ndarray
     """``state`` with every inner run of ``value`` shorter than ``min_run`` samples set to ``not value``."""
     out = state.copy()
     edges = np.concatenate([[0], np.flatnonzero(np.diff(state.astype(np.int8))) + 1, [state.size]])
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
+    for a, b in itertools.pairwise(edges):
         if a > 0 and b < state.size and bool(state[a]) is value and b - a < min_run:
             out[a:b] = not value
     return out
