@@ -616,24 +616,29 @@ def test_port_hanging_up_before_the_flush_is_a_failed_connect_and_closes_it(
     assert driver._serial is None
 
 
+def _answer_config(device: ScriptedDevice, on_config: Callable[[tuple], None], timeout_s: float = 2.0) -> None:
+    """Device side of one handshake: HELLO to every HELLO_REQUEST, ``on_config(cmd)`` to the first CONFIG."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([device.master], [], [], 0.05)
+        for cmd in device.reader.feed(os.read(device.master, 4096)) if ready else []:
+            if cmd[0] == "hello_request":
+                device.hello()
+            else:
+                on_config(cmd)
+                return
+
+
 def test_open_failing_after_samples_arrived_leaves_none_for_the_next_open() -> None:
     device = ScriptedDevice()
     driver = BridgeDriver(device.path, FAST)
 
-    def answer_config_with_samples_then_reject() -> None:
-        deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline:
-            ready, _, _ = select.select([device.master], [], [], 0.05)
-            for cmd in device.reader.feed(os.read(device.master, 4096)) if ready else []:
-                if cmd[0] == "hello_request":
-                    device.hello()
-                else:  # still streaming from before: samples come right ahead of the rejection
-                    device.samples(0, range(3), t0_us=1_000)
-                    os.write(device.master, dev.encode_config_ack(cmd[1], dev.ACK_REJECTED, cmd[2], True))
-                    return
+    def samples_then_reject(cmd: tuple) -> None:  # still streaming from before: samples ahead of the rejection
+        device.samples(0, range(3), t0_us=1_000)
+        os.write(device.master, dev.encode_config_ack(cmd[1], dev.ACK_REJECTED, cmd[2], True))
 
     try:
-        answering = threading.Thread(target=answer_config_with_samples_then_reject)
+        answering = threading.Thread(target=_answer_config, args=(device, samples_then_reject))
         answering.start()
         with pytest.raises(SourceError, match="rejected config"):
             driver.open()
@@ -657,20 +662,12 @@ def test_open_after_close_uses_a_new_command_id_so_a_late_stop_ack_is_ignored() 
     stop = device.reader.feed(os.read(device.master, 4096)) if ready else []
     assert len(stop) == 1 and stop[0][3] is False
 
-    def answer_with_the_late_stop_ack_first() -> None:
-        deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline:
-            ready, _, _ = select.select([device.master], [], [], 0.05)
-            for cmd in device.reader.feed(os.read(device.master, 4096)) if ready else []:
-                if cmd[0] == "hello_request":
-                    device.hello()
-                else:
-                    os.write(device.master, dev.encode_config_ack(stop[0][1], dev.ACK_OK, cmd[2], False))
-                    os.write(device.master, dev.encode_config_ack(cmd[1], dev.ACK_OK, cmd[2], cmd[3]))
-                    return
+    def late_stop_ack_first(cmd: tuple) -> None:
+        os.write(device.master, dev.encode_config_ack(stop[0][1], dev.ACK_OK, cmd[2], False))
+        os.write(device.master, dev.encode_config_ack(cmd[1], dev.ACK_OK, cmd[2], cmd[3]))
 
     try:
-        answering = threading.Thread(target=answer_with_the_late_stop_ack_first)
+        answering = threading.Thread(target=_answer_config, args=(device, late_stop_ack_first))
         answering.start()
         driver.open()  # (the stop ack had the start CONFIG's id: "bridge rejected config")
         answering.join(5.0)

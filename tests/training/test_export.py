@@ -271,6 +271,21 @@ def test_ddim_timesteps_runtime_equals_training(steps: int) -> None:
     assert edge_model.ddim_timesteps(200, steps) == s2m_model.ddim_timesteps(200, steps)
 
 
+def _perturbed_checkpoints(folder: Path, disp_train: dict | None = None) -> None:
+    """Tiny pose + disp checkpoints with every weight perturbed, as training leaves them (an untrained model's
+    equal tensors, zero biases, export to a different graph); ``disp_train`` overrides the disp's [train]."""
+    write_tiny_checkpoints(folder)
+    g = torch.Generator().manual_seed(0)
+    for stage in ("pose", "disp"):
+        path = folder / f"{stage}_best.pt"
+        ck = load_checkpoint(path)
+        ck["model"] = {k: v + 0.01 * torch.randn(v.shape, generator=g) if v.is_floating_point() else v
+                       for k, v in ck["model"].items()}  # fmt: skip
+        if stage == "disp" and disp_train:
+            ck["config"]["train"] = {**ck["config"]["train"], **disp_train}
+        save_checkpoint(path, ck)
+
+
 def test_recover_returns_the_exported_weights_and_resumes(tmp_path: Path) -> None:
     """s2m-recover: the float graphs give back every trained weight exactly; the checkpoints load for
     --resume (model_args, step, normalisation from the manifest). The weights are perturbed first, as training
@@ -278,14 +293,7 @@ def test_recover_returns_the_exported_weights_and_resumes(tmp_path: Path) -> Non
     from s2m.export import export
     from s2m.recover import main as recover_main
 
-    write_tiny_checkpoints(tmp_path / "ckpt")
-    g = torch.Generator().manual_seed(0)
-    for stage in ("pose", "disp"):
-        path = tmp_path / "ckpt" / f"{stage}_best.pt"
-        ck = load_checkpoint(path)
-        ck["model"] = {k: v + 0.01 * torch.randn(v.shape, generator=g) if v.is_floating_point() else v
-                       for k, v in ck["model"].items()}  # fmt: skip
-        save_checkpoint(path, ck)
+    _perturbed_checkpoints(tmp_path / "ckpt")
     export(tmp_path / "ckpt", tmp_path / "model", TINY_RUN, int8=False, parity_windows=1)
     assert recover_main([str(tmp_path / "model"), "--out", str(tmp_path / "run")]) == 0
     ck = find_checkpoints(tmp_path / "ckpt")
@@ -409,16 +417,7 @@ def test_recover_gives_each_displacement_checkpoint_its_own_training_config(tmp_
     from s2m.export import export
     from s2m.recover import main as recover_main
 
-    write_tiny_checkpoints(tmp_path / "ckpt")
-    g = torch.Generator().manual_seed(0)
-    for stage in ("pose", "disp"):
-        path = tmp_path / "ckpt" / f"{stage}_best.pt"
-        ck = load_checkpoint(path)
-        ck["model"] = {k: v + 0.01 * torch.randn(v.shape, generator=g) if v.is_floating_point() else v
-                       for k, v in ck["model"].items()}  # fmt: skip
-        if stage == "disp":
-            ck["config"]["train"] = {**ck["config"]["train"], "seed": 7, "stages": ["disp"]}
-        save_checkpoint(path, ck)
+    _perturbed_checkpoints(tmp_path / "ckpt", disp_train={"seed": 7, "stages": ["disp"]})
     m = export(tmp_path / "ckpt", tmp_path / "model", TINY_RUN, int8=False, parity_windows=1)
     assert m["training"]["disp_configs"][0]["train"]["seed"] == 7 != m["training"]["config"]["train"]["seed"]
     assert recover_main([str(tmp_path / "model"), "--out", str(tmp_path / "run")]) == 0

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -21,12 +22,14 @@ from s2m.data import WindowDataset, epoch_batches, load_split, window_starts
 from s2m.train import (
     Config,
     TrainConfig,
+    _out_of_time,
     learning_rate,
     load_checkpoint,
     load_config,
     main,
     run,
     stage_loss,
+    step_seed,
     training_timesteps,
 )
 
@@ -339,6 +342,62 @@ def test_time_limit_stops_stage_early_with_checkpoint(data_dir: Path, tmp_path: 
     summary = run(tiny_config(data_dir, tmp_path, pose_steps=50, stages=["pose"], pose_time_limit_s=1e-9))
     assert summary[0]["steps"] == 1 and load_checkpoint(tmp_path / "pose.pt")["step"] == 1
     assert '"time_limit"' in (tmp_path / "log.jsonl").read_text()
+
+
+def test_time_limit_flag_is_broadcast_on_the_training_device(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Under torchrun on GPUs the group is nccl, which has no CPU backend: the rank-0 flag must be a tensor on
+    the training device, or the first step of a capped stage raises 'No backend type associated with device
+    type cpu'."""
+    import s2m.train as train_mod
+
+    seen: list[torch.device] = []
+    monkeypatch.setattr(train_mod.dist, "broadcast", lambda t, src: seen.append(t.device))
+    assert _out_of_time(1e-9, time.perf_counter() - 1.0, 2, torch.device("cpu"))
+    assert seen == [torch.device("cpu")]
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA (nccl)")
+def test_time_limit_flag_broadcasts_in_an_nccl_group(tmp_path: Path) -> None:
+    import torch.distributed as dist
+
+    dist.init_process_group("nccl", init_method=f"file://{tmp_path / 'store'}", rank=0, world_size=1)
+    try:
+        assert _out_of_time(1e-9, time.perf_counter() - 1.0, 2, torch.device("cuda:0"))
+    finally:
+        dist.destroy_process_group()
+
+
+def test_step_seeds_of_two_ranks_never_meet_within_a_long_run() -> None:
+    """Rank 1 must not replay rank 0's noise, timesteps, yaw and history draws of a later step (they were
+    7919 steps apart); rank 0 keeps the single-process seeds."""
+    steps = range(50_000)
+    assert not {step_seed(1337, 0, s) for s in steps} & {step_seed(1337, 1, s) for s in steps}
+    assert step_seed(1337, 0, 12) == 1337 * 1_000_003 + 12
+
+
+@pytest.mark.parametrize("override", ["train.lr=nan", "train.lr=inf", "train.pose_time_limit_s=nan",
+                                      "disp.cumsum_weight=nan", "pose.velocity_weight=nan", "data.fps=nan"])
+def test_load_config_rejects_non_finite_numbers(override: str) -> None:
+    """nan passes every range check (all comparisons are false): disp.cumsum_weight = nan trained to loss NaN
+    without a word, a nan time cap never fires, lr = nan reached Adam's ValueError traceback."""
+    with pytest.raises(ConfigError, match="finite"):
+        load_config(None, [override])
+
+
+@pytest.mark.parametrize(
+    ("text", "line", "match"),
+    [("[data]\nwindow = 30\n\n[train]\nbatch_size = \"x\"\n", 5, r"train\.batch_size = 'x': expected a int"),
+     ("[train]\nseed = 3\nbatchsize = 4\n", 3, r"unknown key train\.batchsize$"),
+     ("[pose]\nd_model = 32\nwindow = 30\n", 3, r"window lives in data\.window"),
+     ("[data]\nwindow = 30\n[trian]\nseed = 3\n", 3, r"unknown section \[trian\]"),
+     ("[train]\nlr = nan\n", 2, "finite")],
+)  # fmt: skip
+def test_load_config_file_errors_name_file_and_line(text: str, line: int, match: str, tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match) as e:
+        load_config(path)
+    assert str(e.value).startswith(f"{path}:{line}: ")
 
 
 def test_foot_heading_is_optional_validated_and_windowed(tmp_path: Path) -> None:

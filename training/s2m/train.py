@@ -17,6 +17,7 @@ import json
 import logging
 import math
 import os
+import re
 import time
 import tomllib
 import types
@@ -155,6 +156,8 @@ def _coerce(key: str, value: Any, hint: Any) -> Any:
         return float(value)
     if not isinstance(value, hint) or (hint is int and isinstance(value, bool)):
         raise ConfigError(f"{key} = {value!r}: expected a {hint.__name__}")
+    if hint is float and not math.isfinite(value):  # TOML has nan and inf; no range check would catch nan
+        raise ConfigError(f"{key} = {value!r}: expected a finite number")
     return value
 
 
@@ -168,7 +171,8 @@ def merge(cfg: Config, overrides: dict[str, Any], origin: str) -> Config:
         hints, known = typing.get_type_hints(type(obj)), {f.name for f in dataclasses.fields(obj)}
         for key, value in values.items():
             if key not in known or (section in ("pose", "disp") and key == "window"):
-                raise ConfigError(f"{origin}: unknown key {section}.{key} (window lives in data.window)")
+                hint = " (window lives in data.window)" if key == "window" else ""
+                raise ConfigError(f"{origin}: unknown key {section}.{key}{hint}")
         try:
             typed = {k: _coerce(f"{section}.{k}", v, hints[k]) for k, v in values.items()}
             changes[section] = dataclasses.replace(obj, **typed)
@@ -177,14 +181,43 @@ def merge(cfg: Config, overrides: dict[str, Any], origin: str) -> Config:
     return dataclasses.replace(cfg, **changes)
 
 
+def _line_of(text: str, message: str) -> int | None:
+    """The line of `text` (a TOML file) holding the ``section.key`` that a merge error names first, else the
+    line of its ``[section]`` header; None when neither is found."""
+    ref = re.search(r"unknown section \[([\w.]+)\]|(\w+)\.(\w+)", message)
+    if ref is None:
+        return None
+    section, key = (ref[1], None) if ref[1] else (ref[2], ref[3])
+    current, header = None, None
+    for no, line in enumerate(text.splitlines(), 1):
+        if m := re.match(r"\s*\[\s*([\w.]+)\s*\]", line):
+            current = m[1]
+            if current in (section, f"{section}.{key}"):
+                header = header or no
+                if current != section:  # [train.foo]: an unknown key that is a table
+                    return no
+        elif current == section and key is not None and re.match(rf"\s*\"?{re.escape(key)}\"?\s*=", line):
+            return no
+        elif current is None and key is None and re.match(rf"\s*\"?{re.escape(section)}\"?\s*=", line):
+            return no  # a top-level key, reported as an unknown section
+    return header
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
     """Defaults (the paper's values) <- TOML override file <- ``section.key=value`` overrides."""
     cfg = Config()
     if path is not None:
         try:
-            cfg = merge(cfg, tomllib.loads(Path(path).read_text(encoding="utf-8")), str(path))
+            text = Path(path).read_text(encoding="utf-8")
+            table = tomllib.loads(text)
         except (OSError, tomllib.TOMLDecodeError) as e:
             raise ConfigError(f"config file {path}: {e}") from e
+        try:
+            cfg = merge(cfg, table, str(path))
+        except ConfigError as e:  # name the line: "path:LINE: section.key = ...: expected ..."
+            msg = str(e).removeprefix(f"{path}: ")
+            line = _line_of(text, msg)
+            raise ConfigError(f"{path}:{line}: {msg}" if line is not None else str(e)) from e
     for item in overrides or []:
         section, name, value = parse_override(item)
         cfg = merge(cfg, {section: {name: value}}, f"override {item!r}")
@@ -248,8 +281,9 @@ def learning_rate(tc: TrainConfig, step: int, total: int) -> float:
 
 
 def step_seed(seed: int, rank: int, step: int) -> int:
-    """The seed of one training step on one rank."""
-    return (seed * 1_000_003 + rank * 7_919 + step) % (2**63)
+    """The seed of one training step on one rank. Ranks are 2**40 steps apart, so that no rank replays another
+    rank's draws of a later step (rank 0's seeds are those of a single-process run)."""
+    return (seed * 1_000_003 + rank * 2**40 + step) % (2**63)
 
 
 def training_timesteps(batch: int, total: int, tc: TrainConfig, g: torch.Generator, device: torch.device) -> Tensor:
@@ -361,11 +395,12 @@ def _payload(stage: Stage, model: nn.Module | None, opt: torch.optim.Optimizer |
     }  # fmt: skip
 
 
-def _out_of_time(limit: float | None, t_start: float, world: int) -> bool:
-    """Whether the stage's wall-clock cap is reached (rank 0 decides for every rank)."""
+def _out_of_time(limit: float | None, t_start: float, world: int, device: torch.device | None = None) -> bool:
+    """Whether the stage's wall-clock cap is reached (rank 0 decides for every rank). The flag lives on the
+    training device: an nccl process group has no CPU backend, so it cannot broadcast a CPU tensor."""
     if limit is None:
         return False
-    flag = torch.tensor([float(time.perf_counter() - t_start >= limit)])
+    flag = torch.tensor([float(time.perf_counter() - t_start >= limit)], device=device)
     if world > 1:
         dist.broadcast(flag, src=0)
     return bool(flag.item())
@@ -427,7 +462,7 @@ def train_stage(stage: Stage, ctx: Context, resume: bool) -> dict[str, Any]:
         step += 1
         acc, n_acc = acc + loss.item(), n_acc + 1
         bar.update(1)
-        done = step == total or _out_of_time(limit, t_start, ctx.world)
+        done = step == total or _out_of_time(limit, t_start, ctx.world, ctx.device)
         if step % tc.log_interval == 0 or done:
             rate, cpu_rate = (time.perf_counter() - t0) / n_acc, (time.process_time() - c0) / n_acc
             losses.append((step, acc / n_acc))
