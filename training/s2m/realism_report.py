@@ -27,13 +27,15 @@ _LIMITS = """\
   swung to the landing foot and back within 30-60 ms (a 100-450 N pulse), because the point-mass ZMP that
   shares the load between the feet is the COM's second derivative and rings at the mocap low-pass. Measured
   right, the old synthesis missed 12 figures, not 7 (slow stance 0.75, slow gyro pitch 0.57, normal and fast
-  acc Z 0.55 / 0.64). The ZMP is now low-passed at 5 Hz (`ContactParams.zmp_cutoff_hz`, chosen on the
-  synthetic pulses alone: 6 of 176 strikes keep one, 113 of 293 did), which gives the table above.
-  What is left is timing: every synthetic IMU feature sits 2-4 % of the cycle (25-45 ms) late against the
-  force threshold. Shifted by its best lag, normal acc X / Y / Z would read 0.94 / 0.59 / 0.80, fast
-  0.94 / 0.77 / 0.81 and gyro pitch 0.99 / 0.87 / 0.98: the waveforms' shapes agree; the synthetic force reaches
-  7 % BW too early in the landing (it rises more slowly: 0.5 BW comes 60 / 50 ms after the threshold in the
-  normal / fast walks, in the real ones 50 / 20 ms). A sharper cell contact (3 mm, 1.5 mm wide) or a faster COM (20 Hz) does not move the lag.
+  acc Z 0.55 / 0.64), and every synthetic IMU feature sat 2-4 % of the cycle late against the force threshold:
+  the load moved between the feet too slowly, so the force passed 7 % BW early in the landing and let go late
+  at toe-off (stance +3 pp). Two changes: the ZMP is low-passed at 5 Hz (`ContactParams.zmp_cutoff_hz`,
+  chosen on the synthetic pulses alone: 6 of 176 strikes keep one, 113 of 293 did), and each foot's share
+  goes as (contact x lever-rule share)^1.5 (`ContactParams.share_exponent`, an empirical sharpening chosen on
+  the PhysioNet force waveforms of 8 other subjects, corr 0.981 at 1 -> 0.987 at 1.5, not on these walks).
+  Stance now reads 0.62 / 0.63 / 0.61 (real 0.62 / 0.65 / 0.60) and the IMU lag is 0-1 % in the normal walk
+  (2-3 % in the fast one); the ZMP filter alone left 11 misses, the sharper share alone (raw ZMP) brings the
+  pulses back (121 of 303 rises).
   The figures quoted in the items below were measured with the earlier detection.
 - **One real subject, many synthetic ones.** The real walks are one person in shoes (size 7 insoles); the
   synthetic side pools 10+ CMU subjects, so its mean waveform is smoother and its per-cell loading is a

@@ -163,6 +163,12 @@ class ContactParams:
     body weight), which real insoles do not show (1 of 46 real strikes). Over every third shared walk, 113 of
     293 force rises were such pulses; at 5 Hz 6 of 176 (8 Hz: 28 of 198): the load moves between the feet over
     the double support, as on force plates.
+    ``share_exponent``: each foot's share of the body's load goes as (contact x lever-rule share)^p. With p = 1
+    (the lever rule between the feet's contact centroids) the load moved between the feet too slowly: the
+    synthetic force passed 7 % of body weight 25-45 ms early in the landing and let go late at toe-off (stance
+    fraction +3 pp; every IMU feature 2-4 % of the cycle late against the force). p = 1.5 is an empirical
+    sharpening, chosen on the PhysioNet force waveforms (8 other subjects: correlation with the synthetic mean
+    0.981 / 0.986 / 0.987 / 0.986 / 0.984 at p = 1 / 1.25 / 1.5 / 1.75 / 2), not on the Moticon walks.
     """
 
     height_m: float = 0.005
@@ -174,6 +180,7 @@ class ContactParams:
     zmp_cop: float = 1.0
     zmp_tilt_max_per_m: float = 10.0
     zmp_cutoff_hz: float = 5.0
+    share_exponent: float = 1.5
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:
@@ -288,8 +295,8 @@ def foot_loads(body: BodyTrack, layout: InsoleLayout, mass_kg: float, params: Co
     span[:, 1] = 0.0
     lam = np.sum((zmp - centres[1]) * span, axis=1) / np.maximum(np.sum(span * span, axis=1), 1e-6)
     lam = np.clip(lam, 0.02, 0.98)
-    left = contact[0] * lam
-    right = contact[1] * (1.0 - lam)
+    left = (contact[0] * lam) ** params.share_exponent
+    right = (contact[1] * (1.0 - lam)) ** params.share_exponent
     share = np.stack([left, right]) / np.maximum(left + right, 1e-9)
     force = share * total
     if params.zmp_cop > 0.0:
