@@ -94,6 +94,7 @@ def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
             StreamingPoseEstimator(model, cfg.odometry),
             PoseFinish(cfg),
         )
+        estimator.warm_up()  # as edge-run does before its source opens: no cold first pass in the figures
         start, first_t, last_t, since_hop, reads = time.perf_counter(), None, None, 0, []
         while not source.exhausted:
             a = time.perf_counter()

@@ -51,6 +51,9 @@ log = logging.getLogger("edge.soak")
 
 RSS_GROWTH_LIMIT_MB = 5.0
 P99_RATIO_LIMIT = 1.2
+# The soak's data never pause: a link silent this long (wall s) ends the run, e.g. a dead simulator, whose
+# error then fails the soak instead of leaving the run waiting for data forever.
+IDLE_EXIT_S = 10.0
 
 
 def rss_mb(field_name: str = "VmRSS") -> float:
@@ -237,7 +240,7 @@ def soak_config(port: int, record_dir: str, total_s: float) -> EdgeConfig:
         cfg,
         osc=replace(cfg.osc, host="127.0.0.1", port=port, telemetry=True, pose=True),
         record=replace(cfg.record, dir=record_dir),
-        run=replace(cfg.run, duration_s=total_s),
+        run=replace(cfg.run, duration_s=total_s, idle_exit_s=IDLE_EXIT_S),
     )
 
 
@@ -326,6 +329,8 @@ def soak(
         "rss_growth": growth_max <= RSS_GROWTH_LIMIT_MB,
         "p99_ratio": ratio is not None and ratio <= P99_RATIO_LIMIT,
         "zero_crashes": n_errors == 0,
+        # a run that idled out early measured less than asked (the duration stops it 1 frame after total_s)
+        "all_data": data_s >= total_s - 1.0,
     }
     return {
         "minutes_of_data": round(data_s / 60.0, 3),
