@@ -133,3 +133,30 @@ def test_clip_to_bvh_reloads_same_positions_every_variant(shared_dir: Path, tmp_
         assert back.num_frames == clip.num_frames and back.fps == pytest.approx(clip.fps, rel=1e-6)
         worst = max(worst, float(np.linalg.norm(back.positions_m - clip.positions_m, axis=-1).max()))
     assert worst < 1e-3, f"roundtrip error {worst * 1e3:.3f} mm"
+
+
+@pytest.mark.parametrize(
+    "frame_time,fps",
+    [("0.008333", 120.0), ("0.0083333", 120.0), ("0.00833330", 120.0), ("0.01666667", 60.0), ("0.0333", 30.0),
+     ("8.333e-3", 120.0), ("0.0101010", 99.0), ("0.04", 25.0), ("0.03", 100 / 3)],
+)  # fmt: skip
+def test_frame_time_rounded_in_the_file_reads_as_the_integer_rate(frame_time: str, fps: float) -> None:
+    """'Frame Time: 0.008333' is 1/120 s printed to 6 decimals: 120 Hz, not 120.0048 (which, floored, lost the
+    last frame of a resampled clip). A time that no integer rate rounds to is kept (29.97 Hz)."""
+    assert parse_bvh(_two_joint_text().replace("0.0083333", frame_time)).fps == fps
+    ntsc = parse_bvh(_two_joint_text().replace("0.0083333", "0.03336670"))
+    assert ntsc.fps == pytest.approx(29.97, abs=1e-3)
+
+
+def test_canonical_bvh_reloads_at_the_clip_rate_and_resamples_to_its_last_frame(tmp_path: Path) -> None:
+    """A BVH written back from the canonical skeleton reloads at exactly the clip's fps; resampled to 30 Hz, a
+    1 s take at 120 Hz (121 frames) keeps its last frame (it read 120.00005 Hz and gave 30 frames)."""
+    from tests.training.synth_clips import accelerating_clip
+
+    clip = accelerating_clip(0.5, seconds=121 / 120.0)
+    assert clip.num_frames == 121
+    write_bvh(clip_to_bvh(clip), tmp_path / "canon.bvh")
+    assert load_clip(tmp_path / "canon.bvh", level=False).fps == 120.0
+    back = load_clip(tmp_path / "canon.bvh", level=False, target_fps=30.0)
+    assert back.num_frames == 31
+    np.testing.assert_allclose(back.positions_m[-1], clip.positions_m[-1], atol=1e-5)

@@ -12,6 +12,7 @@ import logging
 import math
 import re
 from dataclasses import dataclass, field
+from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
@@ -93,7 +94,8 @@ class BvhMotion:
 
     @property
     def fps(self) -> float:
-        return 1.0 / self.frame_time_s
+        fps = 1.0 / self.frame_time_s
+        return float(round(fps)) if abs(fps - round(fps)) < 1e-9 * fps else fps  # 1/(1/99): 99.00000000000001
 
     @property
     def num_frames(self) -> int:
@@ -187,6 +189,17 @@ def _numbers(line: str) -> bool:
     return True
 
 
+def _snap_frame_time(text: str, frame_time: float) -> float:
+    """1/n s where ``text`` is 1/n s rounded to its last non-zero decimal (n an integer rate, within 0.2 %):
+    '0.008333' and '0.00833330' -> 1/120 s, so that 120 Hz reads as 120.0, not 120.0048. Any other frame time
+    is kept ('0.0333667': 29.97 Hz; '0.03': 33.33 Hz)."""
+    n = round(1.0 / frame_time)
+    exponent = Decimal(text).normalize().as_tuple().exponent  # '0.00833330': trailing zero padding, -7
+    half_unit = 0.5 * 10.0**exponent if isinstance(exponent, int) else 0.0
+    err = abs(frame_time - 1.0 / n) if n >= 1 else math.inf
+    return 1.0 / n if err <= half_unit * (1 + 1e-9) and err <= 2e-3 * frame_time else frame_time
+
+
 def _parse_motion(lines: list[str], first: int, n_chan: int, source: str) -> tuple[float, np.ndarray]:
     """Parse ``Frames:``/``Frame Time:`` at ``lines[first:]`` (blank lines before them skipped) and the (T, C)
     value block after them. Every row must hold exactly C finite numbers: a row one value short and a later
@@ -207,6 +220,7 @@ def _parse_motion(lines: list[str], first: int, n_chan: int, source: str) -> tup
         raise BvhError(
             source, first + 2, f"expected Frames >= 0 and Frame Time > 0, got {n_frames}, {frame_time}"
         )
+    frame_time = _snap_frame_time(time_txt, frame_time)
     rows = [(i, ln) for i, ln in enumerate(lines[first + 2 :], start=first + 3) if ln.strip()]
     for line_no, ln in rows:
         if len(ln.split()) != n_chan:

@@ -35,10 +35,9 @@ def reconstruct_clip(bvh: Path, recon: TakeReconstructor, seed: int = 0) -> dict
     """One mocap clip end to end, the :func:`s2m.dataset.build_take` path: synthetic OpenGo export ->
     edge.run.Pipeline (reader, AHRS, aligner) -> aligned ground truth -> model -> metrics."""
     from s2m.dataset import align_take, runtime_frames
-    from s2m.mocap import load_clip
-    from s2m.synth import SynthConfig, overrange_reason, synthesize, write_recording
+    from s2m.synth import SynthConfig, load_clips, overrange_reason, synthesize, write_recording
 
-    clip = load_clip(bvh)
+    clip = load_clips([bvh])[0]  # with its manifest row where it has one: rest frame dropped, fps, units
     with tempfile.TemporaryDirectory() as tmp:
         export = Path(tmp) / f"{clip.name}.txt"
         rec = synthesize(clip, SynthConfig(seed=seed))
