@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from s2m.bvh import BvhSkeleton, read_bvh
 from s2m.mocap import (
+    MAX_REST_BLEND_FRAMES,
     SKATE_RATIO_MAX,
     TOES,
     ManifestEntry,
@@ -188,7 +189,24 @@ def test_load_all_rest_pose_frame_dropped(mocap: tuple) -> None:
     dropped = [rel for rel, e in manifest.items() if e.leading_rest_frames]
     assert len(dropped) == 41 + 35  # Li et al. 2018 and acRNN dance
     for rel in dropped[::9]:
-        assert by_name[Path(rel).stem].num_frames == read_bvh(root / rel).num_frames - 1
+        extra = read_bvh(root / rel).num_frames - 1 - by_name[Path(rel).stem].num_frames
+        if rel.startswith("cmu_expmap_li2018/"):  # their first frames move like the rest of the take
+            assert extra == 0, rel
+        else:  # the dance conversions blend out of the T-pose over 3-4 frames: those go too
+            assert 0 <= extra <= MAX_REST_BLEND_FRAMES, rel
+
+
+def test_the_frames_blending_out_of_a_dropped_t_pose_are_dropped_too(mocap: tuple) -> None:
+    """salsa_10 moves from its T-pose into the dance over 4 frames (the fastest root-relative joint at 14.5,
+    14.0, 9.4, 3.5 m/s, then 0.4 m/s); they are dropped with it. No rest-pose take starts faster than 6 m/s now
+    (a walking foot swings at up to ~4 m/s about the root)."""
+    root, manifest, clips, _ = mocap
+    by_name = {c.name: c for c in clips}
+    assert by_name["salsa_10"].num_frames == read_bvh(root / "cmu_acrnn_dance/salsa_10.bvh").num_frames - 1 - 4
+    for rel in (rel for rel, e in manifest.items() if e.leading_rest_frames):
+        c = by_name[Path(rel).stem]
+        joints = c.positions_m[:6] - c.positions_m[:6, :1]
+        assert np.linalg.norm(np.diff(joints, axis=0), axis=-1).max() * c.fps < 6.0, rel
 
 
 def test_load_all_bone_lengths_constant_per_take(mocap: tuple) -> None:
@@ -288,3 +306,4 @@ def test_load_clip_target_fps_resamples(shared_dir: Path) -> None:
     assert clip.fps == 100.0 and clip.duration_s == pytest.approx(native.duration_s, abs=0.02)
     assert np.ptp(bone_lengths(clip.positions_m.astype(np.float64)), axis=0).max() < 1e-3
     assert clip.positions_m.shape[1:] == (len(JOINT_NAMES), 3)
+

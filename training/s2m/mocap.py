@@ -431,6 +431,25 @@ def resample_positions(positions: np.ndarray, fps_in: float, fps_out: float) -> 
     return out
 
 
+MAX_REST_BLEND_FRAMES = 10
+
+
+def _rest_blend_frames(positions_m: np.ndarray, fps: float) -> int:
+    """Leading frames after a dropped rest pose that still blend out of it (<= MAX_REST_BLEND_FRAMES).
+
+    The cgspeed dance conversions move from their T-pose into the motion over the next 3-4 frames: a joint
+    crosses 9-15 m/s relative to the root there (salsa_10: 14.5, 14.0, 9.4, 3.5 m/s, then 0.4), against a median
+    frame of 1-1.5 m/s. Frames are dropped while their fastest root-relative joint moves more than 3x the take's
+    median frame.
+    """
+    rel = positions_m - positions_m[:, :1]
+    speed = np.linalg.norm(np.diff(rel, axis=0), axis=-1).max(axis=1) * fps  # (F - 1,) m/s
+    if speed.size < 2 * MAX_REST_BLEND_FRAMES:
+        return 0
+    fast = speed[:MAX_REST_BLEND_FRAMES] > 3.0 * float(np.median(speed))
+    return int(np.argmin(fast)) if not fast.all() else MAX_REST_BLEND_FRAMES
+
+
 def load_clip(
     path: str | Path, entry: ManifestEntry | None = None, target_fps: float | None = None, level: bool = True
 ) -> MotionClip:
@@ -459,6 +478,8 @@ def load_clip(
         raise ValueError(f"{path}: {motion.num_frames} frames, need at least {skip + 2}")
     src = forward_kinematics(motion)[skip:] * scale
     positions = to_canonical(src, skel, canonical_spec(skel, str(path)))
+    if skip:
+        positions = positions[_rest_blend_frames(positions, fps) :]
     if level:  # the ridge shrinks the slope a little: a second pass removes what the first one left
         for _ in range(2):
             positions = level_floor(positions, fit_floor(positions, fps))
