@@ -15,8 +15,10 @@ import dataclasses
 import json
 import logging
 import math
+import signal
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -279,14 +281,18 @@ def run(
     outputs: Outputs,
     status: Callable[[str], None] | None = None,
     notifier: SystemdNotifier | None = None,
+    stats: RunStats | None = None,
 ) -> RunStats:
     """Open ``source`` and run the pipeline until it ends or ``cfg.run.duration_s`` of data have passed.
 
     Once per ``run.status_period_s`` a :class:`RuntimeStatus` goes to ``status`` (the stderr line), to the
     OSC heartbeat and to systemd (``notifier``: READY once the source is open, WATCHDOG pings, STATUS).
+    ``stats``: the counters to fill in (the caller still has them when the run is interrupted).
     """
     notifier = notifier if notifier is not None else SystemdNotifier({})
     pipe = Pipeline(cfg)
+    if stats is not None:
+        pipe.stats = stats
     hop = cfg.model.hop_frames
     frames_since_hop = 0
     control = ControlServer(cfg.control) if cfg.control.enabled else None
@@ -502,6 +508,34 @@ def _record_dir_problem(path: str) -> str:
     return ""
 
 
+class _StopSignals:
+    """SIGINT and SIGTERM stop the run the same way: the first raises KeyboardInterrupt (sinks closed, the
+    take finished, the summary printed, exit 130); any later one, which would cut that shutdown short (a BVH
+    take without its last chunk and PNG, a traceback), is logged and ignored. systemd's TimeoutStopSec
+    (SIGKILL) still ends a shutdown that hangs. Installed only on the main thread; :meth:`restore` puts the
+    previous handlers back, or after a stop signal ignores both: the process is exiting, and the interpreter's
+    own teardown resets Python handlers to the default (a signal then would still kill it: no exit 130)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._previous: dict[int, Any] = {}
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.received is None:
+            self.received = signum
+            raise KeyboardInterrupt
+        log.warning("%s: already stopping, ignored (the take is being finished)", signal.Signals(signum).name)
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler if self.received is None else signal.SIG_IGN)
+        self._previous = {}
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -529,6 +563,16 @@ def main(argv: list[str] | None = None) -> int:
 
         return run_bench(cfg)
     log.info("config: %s", json.dumps(cfg.as_dict(), sort_keys=True))
+    stop = _StopSignals()
+    try:
+        return _main_run(cfg, args, source)
+    except KeyboardInterrupt:  # before the run (loading the model): nothing was started yet
+        return 130
+    finally:
+        stop.restore()
+
+
+def _main_run(cfg: EdgeConfig, args: argparse.Namespace, source: InsoleSource) -> int:
     try:
         outputs = build_outputs(cfg)
     except (ConfigError, ModelArtifactError) as e:
@@ -536,21 +580,23 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     status = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     notifier = SystemdNotifier()  # a no-op unless started by systemd (deploy/step2motion-edge.service)
+    stats = RunStats()
+    code = 0
     try:
-        stats = run(cfg, source, outputs, status, notifier)
+        run(cfg, source, outputs, status, notifier, stats)
     except ConfigError as e:  # e.g. the control port is taken: restarting will not help (exit 2)
         print(f"edge-run: {e}", file=sys.stderr)
         return 2
     except EdgeError as e:
         print(f"edge-run: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        return 130
+    except KeyboardInterrupt:  # SIGINT (systemd's KillSignal, Ctrl-C) or SIGTERM: a normal stop
+        code = 130
     finally:
         outputs.close()
         notifier.close()
-    print(json.dumps(_summary(cfg, stats, source, outputs)))
-    return 0
+    print(json.dumps(_summary(cfg, stats, source, outputs)))  # after a stop too: the journal keeps the run's
+    return code
 
 
 if __name__ == "__main__":
