@@ -29,7 +29,7 @@ class RecordingControl:
         self.frame_rate_hz = frame_rate_hz
         self._lock = threading.Lock()
         self._take: BvhSink | None = None
-        self.takes: list[Path] = []  # every take started, oldest first
+        self.takes: list[Path] = []  # every take started, oldest first (not those that got no frame)
         self.start_errors = 0
         self._finished_write_errors = 0  # write errors of takes already stopped
         self.last_error: str | None = None  # the newest recording error, for the summary
@@ -91,6 +91,8 @@ class RecordingControl:
             take, self._take = self._take, None
         if take is not None:
             take.close()
+            if not take.path.exists():  # it got no frame: BvhSink removed the empty file
+                self.takes = [p for p in self.takes if p != take.path]
             self._finished_write_errors += take.write_errors
             if take.error:
                 self.last_error = take.error

@@ -270,6 +270,13 @@ class BvhSink:
         self._queue.put(("stop", None))
         self._thread.join()
         self._close_fd()
+        if self._rest is None and not self.error:  # not a frame came (no bridge, a stop at start-up): no file
+            try:
+                self.path.unlink()
+            except OSError as e:
+                log.warning("cannot remove the empty take %s: %s", self.path, e.strerror or e)
+            log.info("%s: no frames, nothing recorded", self.path)
+            return
         log.info("recorded %d frames to %s (%d skipped)", self.frames_written, self.path, self.skipped_frames)
         if self.cfg.summary_png and self._summary_n:
             self.write_png(self.path.with_suffix(".png"))

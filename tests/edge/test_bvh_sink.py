@@ -48,6 +48,15 @@ def test_bvh_sink_file_fk_reproduces_poses(tmp_path: Path) -> None:
     assert header == f"Frames: {200:<{COUNT_WIDTH}d}"
 
 
+def test_a_take_that_got_no_frame_leaves_no_file(tmp_path: Path) -> None:
+    """No bridge, a stop at start-up: the take never saw a pose. An empty .bvh per service restart helped no one."""
+    sink = _record(tmp_path, [])
+    assert sink.frames_written == 0 and not (tmp_path / "take.bvh").exists()
+    assert not list(tmp_path.iterdir())
+    _record(tmp_path, ground_truth(3))  # one frame is a take: it stays
+    assert (tmp_path / "take.bvh").exists()
+
+
 def test_bvh_sink_nan_frames_repeat_previous_row(tmp_path: Path) -> None:
     frames = ground_truth(40)
     bad = frames[20].joints_m.copy()

@@ -15,10 +15,15 @@ from tests.edge.walk_fixture import ground_truth
 
 def test_take_names_never_collide(tmp_path: Path) -> None:
     rec = RecordingControl(RecordConfig(dir=str(tmp_path), summary_png=False), 30.0, autostart=False)
-    assert all([rec.start("walk"), rec.start("walk"), rec.start("walk-2"), rec.start(None), rec.start(None)])
+    frame = ground_truth(1)[0]
+    for name in ("walk", "walk", "walk-2", None, None):
+        assert rec.start(name)
+        rec.send(frame, 0.0)
+    rec.start("nothing")  # a take that gets no frame leaves no file and is not listed
     rec.close()
     assert [p.name for p in rec.takes][:3] == ["walk.bvh", "walk-2.bvh", "walk-2-2.bvh"]
-    assert len(set(rec.takes)) == 5 and all(p.exists() for p in rec.takes)
+    assert len(set(rec.takes)) == len(rec.takes) == 5 and all(p.exists() for p in rec.takes)
+    assert not (tmp_path / "nothing.bvh").exists()
 
 
 def test_start_on_a_card_that_stopped_answering_is_counted_not_raised(
