@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from edge.errors import FormatError
 from edge.moticon_export import CORE_COLUMNS, parse_moticon_bytes, parse_moticon_lines, read_moticon_export
@@ -178,3 +180,83 @@ def test_parse_fuzz_findings_are_warnings_not_exceptions() -> None:
     data = "\n".join(_header(False, []) + [_row(0.0), _row(0.01)]).encode()
     rec = parse_moticon_bytes(b"\xef\xbb\xbf" + data.replace(b"0.01\t0.00", b"0.01\t\xff\xfe"), "bom.txt")
     assert len(rec.frames) == 2 and rec.frames[1].left is None and len(rec.warnings) == 1
+
+
+def test_one_row_with_a_step_event_of_each_foot_tags_both_samples() -> None:
+    """A right heel strike and a left toe-off on the same 10 ms row (double support): each foot's sample keeps
+    its own code (the right one was overwritten by the left one: the right heel strike was lost)."""
+    lines = _header(False, ["right steps[]", "left steps[]"]) + [_row(0.00, extra=["21", "15"]), _row(0.01)]
+    rec = parse_moticon_lines(lines, "both.txt")
+    assert [e.code for e in rec.step_events] == [21, 15] and not rec.warnings
+    assert rec.frames[0].right.step_event == 21 and rec.frames[0].left.step_event == 15
+
+
+def test_a_recording_with_few_10ms_steps_among_20ms_steps_gives_every_row_its_own_sample_number() -> None:
+    """One 10 ms step among mostly 20 ms steps (a 100 Hz recording that lost almost every other sample): the
+    10th-percentile step is 16 ms, which snapped to 50 Hz, and rows 10 ms apart shared a sample number (the
+    replay source then drops the second as a duplicate)."""
+    times = [0.01, 0.03, 0.05, 0.07, 0.09, 0.10, 0.12, 0.14]
+    rec = parse_moticon_lines(_header(False, []) + [_row(t) for t in times], "sparse.txt")
+    assert rec.rate_hz == 100.0
+    seqs = [s.seq for s in rec.samples() if s.side is Side.LEFT]
+    assert seqs == [0, 2, 4, 6, 8, 9, 11, 13]
+
+
+def test_a_header_value_with_a_tab_is_a_header_value_not_the_column_line() -> None:
+    lines = _header(False, [])
+    lines[6] = "# Notes: walked\tfast"
+    rec = parse_moticon_lines(lines + [_row(0.00)], "notes.txt")
+    assert rec.header.notes == "walked\tfast" and len(rec.frames) == 1 and not rec.warnings
+
+
+_VALUE = st.integers(-4000, 4000).map(lambda i: i / 4)  # the export's 0.25 steps, also exact as float32
+
+
+@st.composite
+def _exports(draw: st.DrawFn) -> tuple[str, list[tuple[float, dict[Side, list[float]]]]]:
+    """A valid export as text, in any header variant the docs describe, with one-sided rows, 10/20/50 ms steps,
+    LF or CRLF, trailing spaces or tabs, 2 or 6 decimals; and what it holds."""
+    variant = draw(st.sampled_from(["normal", "live", "older"]))
+    extra = draw(st.sampled_from([[], ["right steps[]", "left steps[]"], ["Left Events label[]", "Left Events[]"]]))
+    if variant == "older":
+        head = ["# Measurement Thu, 12 Mar 2020 - 10:15:23.456 (00:00.02) Left+Right Size 6, Left SN11, Right SN12",
+                "# " + "\t".join([*CORE_COLUMNS, *extra])]  # fmt: skip
+    else:
+        head = _header(variant == "live", extra)
+    centis = draw(st.integers(0, 10**6))
+    steps = draw(st.sampled_from([[1], [1, 1, 1, 2, 5], [2] * 12 + [1]]))  # 10 ms steps: all, most, few
+    rows, truth = [], []
+    for _ in range(draw(st.integers(1, 30))):
+        centis += draw(st.sampled_from(steps))
+        t_s = centis / 100
+        present = draw(st.sampled_from([(True, True), (True, False), (False, True)]))
+        cells, feet = [f"{t_s:.2f}"], {}
+        for side, there in zip(Side, present, strict=True):
+            if there:
+                feet[side] = draw(st.lists(_VALUE, min_size=25, max_size=25))
+                fmt = draw(st.sampled_from(["{:.2f}", "{:.6f}"]))
+                cells += [fmt.format(v) for v in feet[side]]
+            else:
+                cells += [""] * 25
+        rows.append("\t".join(cells + [""] * len(extra)) + draw(st.sampled_from(["", " ", "\t", "  "])))
+        truth.append((t_s, feet))
+    eol = draw(st.sampled_from(["\n", "\r\n"]))
+    return eol.join(head + rows) + draw(st.sampled_from(["", eol])), truth
+
+
+@settings(max_examples=150, deadline=None)
+@given(_exports())
+def test_any_valid_export_reads_back_exactly_with_one_sample_number_per_row(export: tuple) -> None:
+    text, truth = export
+    rec = parse_moticon_bytes(text.encode("utf-8"), "gen.txt")
+    assert not rec.warnings, rec.warnings[:2]
+    assert [f.t_s for f in rec.frames] == [t for t, _ in truth]
+    for frame, (_, feet) in zip(rec.frames, truth, strict=True):
+        for side in Side:
+            sample = frame.left if side is Side.LEFT else frame.right
+            assert (sample is None) == (side not in feet)
+            if sample is not None:
+                np.testing.assert_array_equal(sample.channels(), np.array(feet[side], np.float32))
+    for side in Side:  # the replay source drops a repeated sample number as a duplicate: no row may share one
+        seqs = [s.seq for s in rec.samples() if s.side is side]
+        assert seqs == sorted(set(seqs))
