@@ -193,6 +193,12 @@ def _uint(text: str) -> int | None:
     return int(text) if text.isascii() and text.isdigit() and len(text) <= 20 else None
 
 
+_HEADER_KEYS = frozenset((
+    "Start time", "Start timestamp", "Duration", "Sensor insoles", "Size", "Recording type",
+    "Name", "Notes", "Tag",
+))  # fmt: skip
+
+
 def _parse_header(items: dict[str, str]) -> MoticonHeader:
     left = right = None
     for part in items.get("Sensor insoles", "").split(","):
@@ -201,8 +207,7 @@ def _parse_header(items: dict[str, str]) -> MoticonHeader:
             left = serial.strip() or None
         elif side.lower() == "right":
             right = serial.strip() or None
-    known = {"Start time", "Start timestamp", "Duration", "Sensor insoles", "Size", "Recording type"}
-    known |= {"Name", "Notes", "Tag"}
+    known = _HEADER_KEYS
     ts = items.get("Start timestamp", "").strip()
     size = items.get("Size", "").strip()
     return MoticonHeader(
@@ -280,7 +285,7 @@ class _RowParser:
         self.layout = layout
         self.path = path
         self.times: list[float] = []
-        self.rows: list[tuple[int, float, dict[Side, np.ndarray], int]] = []
+        self.rows: list[tuple[int, float, dict[Side, np.ndarray], dict[Side, int]]] = []
         self.step_events: list[StepEvent] = []
         self.events: list[RecordingEvent] = []
         self.extra: dict[str, list[float]] = {name: [] for name in layout.extra}
@@ -311,7 +316,7 @@ class _RowParser:
                           f"{(cells[bad[0]] if bad[0] < len(cells) else '')[:40]!r} (expected a number)")
                 continue
             feet[side] = np.array(values, dtype=np.float32)
-        step = 0
+        steps: dict[Side, int] = {}  # per foot: a right heel strike and a left toe-off may share a row
         for i in lay.steps:
             if i >= len(cells) or not cells[i].strip():
                 continue
@@ -322,8 +327,9 @@ class _RowParser:
                 self.warn(line, f"step event ignored: column {i + 1} is {cells[i][:40]!r} (expected 0 or one of "
                           f"{', '.join(str(c) for c in STEP_EVENT_CODES)})")  # fmt: skip
                 continue
-            step = int(code)  # type: ignore[arg-type]
-            self.step_events.append(StepEvent(t_s, step))
+            event = StepEvent(t_s, int(code))  # type: ignore[arg-type]
+            steps[event.side] = event.code
+            self.step_events.append(event)
         for group, li, vi in lay.events:
             label = cells[li].strip() if li < len(cells) else ""
             value = _float(cells[vi]) if vi < len(cells) and cells[vi].strip() else None
@@ -333,7 +339,7 @@ class _RowParser:
             v = _float(cells[i]) if i < len(cells) and cells[i].strip() else None
             self.extra[name].append(math.nan if v is None else v)
         self.times.append(t_s)
-        self.rows.append((line, t_s, feet, step))
+        self.rows.append((line, t_s, feet, steps))
 
     def finish(self) -> tuple[list[InsoleFrame], float]:
         dts = np.diff(np.array(self.times)) if len(self.times) > 1 else np.array([0.01])
@@ -344,14 +350,17 @@ class _RowParser:
         rate_hz = 1.0 / dt if dt > 0 else 100.0
         # Snap to the rates OpenGo records at (UnderPressure's parser does the same), so seq stays integral.
         rate_hz = min(_KNOWN_RATES_HZ, key=lambda r: abs(r - rate_hz) / r) if rate_hz > 0 else 100.0
+        if dts.size and rate_hz * float(dts.min()) < 0.99:
+            # Rows closer than one period would share a sequence number (a few 10 ms steps among mostly 20 ms
+            # ones put the 10th percentile at 16 ms: 50 Hz): the lowest rate that keeps every row apart.
+            rate_hz = next((r for r in _KNOWN_RATES_HZ if r * float(dts.min()) >= 0.99), rate_hz)
         t0 = self.times[0] if self.times else 0.0
         frames = []
-        for _line, t_s, feet, step in self.rows:
+        for _line, t_s, feet, steps in self.rows:
             seq = int(round((t_s - t0) * rate_hz))  # sequence from the time axis: a 20 ms gap is one lost sample
             made = {}
             for side, values in feet.items():
-                code = step if step and StepEvent(t_s, step).side is side else 0
-                made[side] = make_sample(side, t_s, seq, values, code)
+                made[side] = make_sample(side, t_s, seq, values, steps.get(side, 0))
             frames.append(InsoleFrame(t_s, made.get(Side.LEFT), made.get(Side.RIGHT)))
         return frames, rate_hz
 
@@ -372,7 +381,9 @@ def parse_moticon_lines(lines: Iterable[str], path: str = "<text>") -> MoticonRe
             if text.startswith("#"):
                 body = text[1:].strip()
                 key, sep, value = body.partition(":")
-                if "\t" in body or body.startswith("time"):
+                if sep and key.strip() in _HEADER_KEYS:  # a value may hold a tab ("# Notes: a<TAB>b")
+                    header_items[key.strip()] = value.strip()
+                elif "\t" in body or body.startswith("time"):
                     columns, header_line = body.split("\t"), line_no
                 elif body.startswith("Measurement "):  # older single-line header; explicit keys win
                     header_items["Measurement"] = body[len("Measurement ") :]

@@ -130,7 +130,10 @@ class _FootTrack:
         if t1 - t0 > max_gap_s:
             return None  # inside a dropout: interpolating across it would invent data; the foot is stale
         w = (t_s - t0) / (t1 - t0)
-        out = (v0 + w * (v1.astype(np.float64) - v0)).astype(np.float32)  # exact where v0 == v1
+        step = v1.astype(np.float64) - v0
+        if float(np.dot(v0[SL_QUAT], v1[SL_QUAT])) < 0.0:  # q, -q: one rotation; lerp to the nearer sign
+            step[SL_QUAT] = -v1[SL_QUAT].astype(np.float64) - v0[SL_QUAT]
+        out = (v0 + w * step).astype(np.float32)  # exact where v0 == v1
         quat = out[SL_QUAT]
         n = float(np.linalg.norm(quat))
         # Quaternions 10 ms apart are close: normalised lerp equals slerp to well below sensor noise.
@@ -144,16 +147,20 @@ class _FootTrack:
         """Time of the first buffered sample later than ``t_s`` (inf when there is none)."""
         return next((t for t, _ in self.samples if t > t_s), math.inf)
 
-    def hold(self) -> np.ndarray | None:
-        """The stand-in while this foot is stale: its newest known pressure, force, CoP, orientation and contact,
-        but no motion (acceleration and angular rate 0) and no odometry fix (zero velocity, trusted, fixed 0).
+    def hold(self, t_s: float) -> np.ndarray | None:
+        """The stand-in while this foot is stale at ``t_s``: its last known pressure, force, CoP, orientation
+        and contact at or before ``t_s`` (its first sample where it has none before), but no motion
+        (acceleration and angular rate 0) and no odometry fix (zero velocity, trusted, fixed 0). Drops older
+        samples.
 
         Why: the newest sample may be mid-heel-strike (3.6 g, 1100 deg/s measured). Held as it was, the model
         read a foot accelerating all along: in a 10 s dropout of the demo walk's right insole the regressor's
         root ended 15.3 m from the undisturbed run's, now 2.1 m; and the root fusion anchored to a foot whose
         position nobody measures any more."""
-        if self.samples:
-            v = self.samples[-1][1].copy()
+        while len(self.samples) >= 2 and self.samples[1][0] <= t_s:  # bounded while late (no value_at)
+            self.last = self.samples.popleft()
+        if self.samples and (self.samples[0][0] <= t_s or self.last is None):
+            v = self.samples[0][1].copy()  # not samples[-1]: after a dropout that can be a sample after t_s
         elif self.last:
             v = self.last[1].copy()
         else:
@@ -242,7 +249,7 @@ class FootAligner:
         for i, track in enumerate(self._tracks):
             value = None if late[i] else track.value_at(t_k, self.cfg.stale_after_s)
             if value is None:
-                value = track.hold()
+                value = track.hold(t_k)
                 stale[i] = True
             if value is not None:
                 feet[i] = value

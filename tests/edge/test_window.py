@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -159,3 +161,124 @@ def test_aligner_crosses_a_35_minute_gap_in_one_step_and_emits_what_the_tick_wal
     small = stream(0.0, 1.0) + stream(1.5, 2.0)
     ts = np.array([f.t_s for f in _feed(FootAligner(WindowConfig()), small)])
     assert ts[(ts > 1.0) & (ts < 1.5 - 0.1)].size == 0 and ts[ts >= 1.5].min() < 1.5 + 1 / 30
+
+
+def _dropout_events(gap: tuple[float, float]) -> list[tuple[Side, float, float]]:
+    """Both feet at 100 Hz in time order (a perfect interleaving); the right one silent inside ``gap``; the
+    right force is 1000 + the sample number, so a held value says which sample it came from."""
+    events = []
+    for k in range(101):
+        t = k / 100
+        events.append((Side.LEFT, t, 100.0 + k))
+        if not gap[0] < t < gap[1]:
+            events.append((Side.RIGHT, t, 1000.0 + k))
+    return events
+
+
+def test_a_foot_stale_inside_its_dropout_holds_its_last_sample_before_the_tick_never_a_later_one() -> None:
+    """Right silent 0.31-0.59 s. Ticks the left foot had already run stale_after_s past held the right's
+    sample at 0.30 (force 1030); the last two ticks of the dropout (0.533, 0.567), completed only by the
+    right's sample at 0.60, held that one (1060): a value from after the frame's time."""
+    frames = _feed(FootAligner(WindowConfig(stale_after_s=0.1)), _dropout_events((0.30, 0.60)))
+    stale = [(f.t_s, float(f.feet[1, IX_FORCE])) for f in frames if f.stale[1]]
+    assert [round(t, 3) for t, _ in stale] == [0.333, 0.367, 0.4, 0.433, 0.467, 0.5, 0.533, 0.567]
+    assert all(force == 1030.0 for _, force in stale), stale
+
+
+def test_a_foot_whose_data_lags_more_than_stale_after_keeps_a_bounded_buffer() -> None:
+    """A foot whose clock runs 10 s behind the other's (e.g. a per-side device clock): every frame has it late
+    and stale, and its samples were never dropped from the aligner's buffer (30,000 after 5 min)."""
+    a = FootAligner(WindowConfig())
+    for k in range(3000):
+        a.push(Side.RIGHT, 10.0 + k / 100, _vec(1.0))
+        a.push(Side.LEFT, k / 100, _vec(2.0))
+    assert a.stale_frames[0] > 800 and all(len(track.samples) < 20 for track in a._tracks)
+
+
+def test_interpolating_between_q_and_minus_q_gives_that_rotation_not_a_zero_quaternion() -> None:
+    """q and -q are one rotation (an AHRS restart may hand out either sign). The component-wise lerp between
+    them passed through 0: at the midpoint the frame's quaternion was (0, 0, 0, 0)."""
+    q = np.array([0.05, 0.0, 0.0, 0.99875], np.float32)
+    q /= np.linalg.norm(q)
+    a = FootAligner(WindowConfig(rate_hz=30.0, stale_after_s=0.1))
+    frames = []
+    for t, sign in ((0.0, 1.0), (1 / 30 - 0.01, 1.0), (1 / 30 + 0.01, -1.0), (0.1, -1.0)):
+        for side in Side:
+            v = _vec(1.0)
+            v[SL_QUAT] = sign * q
+            frames += a.push(side, t, v)
+    assert [round(f.t_s * 30) for f in frames] == [0, 1, 2, 3]
+    for f in frames:
+        quat = f.feet[0, SL_QUAT]
+        assert abs(float(np.linalg.norm(quat)) - 1.0) < 1e-5 and abs(float(np.dot(quat, q))) > 0.9999, f.t_s
+
+
+class _TickWalk(FootAligner):
+    """The aligner without its gap jump: visits every tick (the reference the jump must agree with)."""
+
+    def _first_tick_after_gap(self, t_k: float, late: list[bool], newest: list[float]) -> int:
+        return self._next_index + 1
+
+
+@st.composite
+def _two_feet(draw: st.DrawFn) -> list[tuple[Side, float]]:
+    """Per-foot increasing times (100 Hz with jitter, dropouts up to 0.5 s, hours into a recording), arriving
+    in any interleaving that keeps each foot's order (each sample early or late by up to 0.2 s)."""
+    start = draw(st.sampled_from([0.0, 3.7, 36000.123, 1e8]))
+    per_foot = {}
+    for side in Side:
+        t, times = start + draw(st.floats(0, 0.05)), []
+        for _ in range(draw(st.integers(0, 80))):
+            t += draw(st.one_of(st.just(0.01), st.floats(0.005, 0.015), st.floats(0.0, 0.5)))
+            times.append(t)
+        per_foot[side] = times
+    skew = {
+        s: draw(st.lists(st.floats(0, 0.2), min_size=len(ts), max_size=len(ts))) for s, ts in per_foot.items()
+    }
+    arrivals = sorted(
+        (t + d, s.index, i)
+        for s, ts in per_foot.items()
+        for i, (t, d) in enumerate(zip(ts, skew[s], strict=True))
+    )
+    nth = {s: 0 for s in Side}
+    events = []
+    for _, side_index, _ in arrivals:
+        side = Side.LEFT if side_index == 0 else Side.RIGHT
+        events.append((side, per_foot[side][nth[side]]))
+        nth[side] += 1
+    return events
+
+
+@settings(max_examples=80, deadline=None)
+@given(_two_feet(), st.sampled_from([0.05, 0.1, 0.3]), st.sampled_from([25.0, 30.0, 60.0]))
+def test_aligner_frames_are_on_the_grid_in_order_and_between_the_right_neighbours(
+    events: list[tuple[Side, float]], stale_after_s: float, rate_hz: float
+) -> None:
+    cfg = WindowConfig(rate_hz=rate_hz, stale_after_s=stale_after_s)
+    jump, walk = FootAligner(cfg), _TickWalk(cfg)
+    frames, reference = [], []
+    for side, t in events:  # a force linear in time: interpolation between the right neighbours is exact
+        frames += jump.push(side, t, _vec(10.0 * t))
+        reference += walk.push(side, t, _vec(10.0 * t))
+    key = [(f.index, f.t_s, tuple(f.stale)) for f in frames]
+    assert key == [(f.index, f.t_s, tuple(f.stale)) for f in reference]
+    assert all(np.array_equal(f.feet, g.feet) for f, g in zip(frames, reference, strict=True))
+    assert all(a.index < b.index and a.t_s < b.t_s for a, b in itertools.pairwise(frames))  # once each, in order
+    times = {side: np.array([t for s, t in events if s is side]) for side in Side}
+    for f in frames:
+        k = (f.t_s - jump._t0) * rate_hz  # type: ignore[operator]
+        assert f.index == round(k) and abs(k - round(k)) < 1e-6  # evenly spaced: t_0 + index / rate
+        for side in Side:
+            if f.stale[side.index]:
+                continue
+            ts = times[side]
+            j = int(np.searchsorted(ts, f.t_s, side="right"))
+            lo = ts[j - 1]
+            if lo == f.t_s:
+                expected = np.float32(10.0 * lo)
+            else:  # the samples just before and after the tick, less than stale_after_s apart
+                hi = ts[j]
+                assert hi - lo <= stale_after_s
+                v0, v1 = np.float32(10.0 * lo), np.float32(10.0 * hi)
+                expected = v0 + (f.t_s - lo) / (hi - lo) * (np.float64(v1) - v0)
+            assert abs(f.feet[side.index, IX_FORCE] - expected) <= 1e-6 * abs(expected) + 1e-5
