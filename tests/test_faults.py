@@ -287,11 +287,12 @@ def test_bridge_reboot_mid_stream_new_session_time_never_goes_back(
     t = run.times()
     # Telemetry went on: >= 1 s of frames after t0 + 3 s. Of the 6 s of data the host sees ~4.5-5 s: what the sim
     # streams (at 2x) while the device boots and the host reconnects (0.5-1 s wall, more on a loaded box) is
-    # lost, so 1.5-2 s remain after t0 + 3 s (47 frames in one loaded run).
-    assert np.all(np.diff(t) > 0) and np.sum(t > t[0] + 3.0) >= 30
+    # lost, so 1.5-2 s remain after t0 + 3 s (65-71 frames on a quiet box, 47 and 26 in two loaded runs): half
+    # a second of frames after it shows the output resumed and went on.
+    assert np.all(np.diff(t) > 0) and np.sum(t > t[0] + 3.0) >= 15
     assert run.outputs.worker is not None and run.outputs.worker.stats.errors == 0
     pose_t = run.times("/loco/pose/time")
-    assert np.sum(pose_t > pose_t[0] + 3.0) >= 30  # poses went on after the reboot
+    assert np.sum(pose_t > pose_t[0] + 3.0) >= 15  # poses went on after the reboot
 
 
 # -- one insole silent -----------------------------------------------------------------------------------------
