@@ -245,6 +245,7 @@ class OscConfig:
 
     def __post_init__(self) -> None:
         _check(0 < self.port < 65536, "osc.port", self.port, "a UDP port 1..65535")
+        _check_host("osc.host", self.host)
 
 
 @dataclass(frozen=True)
@@ -276,6 +277,7 @@ class VrchatConfig:
 
     def __post_init__(self) -> None:
         _check(0 < self.port < 65536, "vrchat.port", self.port, "a UDP port 1..65535")
+        _check_host("vrchat.host", self.host)
         h = self.user_height_m
         _check(h == 0.0 or 0.5 <= h <= 2.5, "vrchat.user_height_m", h, "0 (no scaling) or 0.5..2.5 m")
 
@@ -292,6 +294,7 @@ class VmcConfig:
 
     def __post_init__(self) -> None:
         _check(0 < self.port < 65536, "vmc.port", self.port, "a UDP port 1..65535")
+        _check_host("vmc.host", self.host)
         h = self.avatar_height_m
         _check(h == 0.0 or 0.3 <= h <= 5.0, "vmc.avatar_height_m", h, "0 (no scaling) or 0.3..5 m")
 
@@ -517,6 +520,21 @@ def _check(ok: bool, key: str, value: object, expected: str) -> None:
         raise ConfigError(f"config {key} = {value!r}: expected {expected}")
 
 
+def _check_host(key: str, host: str) -> None:
+    """An output destination: "" (off), a host name or an IP address; its port is a key of its own, so
+    "HOST:PORT", "[IPv6]" or a stray space is an error here (the sender would never resolve it: no output)."""
+    if not host:
+        return
+    try:
+        ipaddress.ip_address(host)
+        return
+    except ValueError:
+        pass
+    ok = not any(c.isspace() or c in ":[]/" for c in host)
+    _check(ok, key, host, f"a host name or IP address without a port (that is {key.replace('host', 'port')}; "
+           "IPv6 without brackets)")  # fmt: skip
+
+
 def _coerce(key: str, value: Any, annotation: Any, origin: str) -> Any:
     """Check one value against a field type; ints are accepted for floats, nothing else is converted. Floats
     must be finite (nan / inf is never a setting: checks such as ``x > 0`` would let nan through), a bool is
@@ -560,7 +578,13 @@ def merge(cfg: EdgeConfig, overrides: dict[str, Any], origin: str) -> EdgeConfig
     sections = {f.name for f in dataclasses.fields(cfg)}
     changes = {}
     for section, values in overrides.items():
-        if section not in sections or not isinstance(values, dict):
+        if section in sections and not isinstance(values, dict):
+            raise ConfigError(f"{origin}: [{section}] is a section: expected a [{section}] table of keys, "
+                              f"not {section} = {values!r}")  # fmt: skip
+        if section not in sections and not isinstance(values, dict):
+            raise ConfigError(f"{origin}: key {section} = {values!r} is outside any [section] "
+                              f"(sections: {', '.join(sorted(sections))})")  # fmt: skip
+        if section not in sections:
             raise ConfigError(f"{origin}: unknown section [{section}] (known: {', '.join(sorted(sections))})")
         changes[section] = _apply(getattr(cfg, section), section, values, origin)
     return dataclasses.replace(cfg, **changes)
@@ -573,6 +597,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
         ConfigError: unreadable file, TOML syntax error (with line), unknown key, wrong type or range.
     """
     cfg = EdgeConfig()
+    autostart_origin = ""  # where record.autostart was last set (checked with control.enabled at the end)
     if path is not None:
         p = Path(path)
         try:
@@ -586,9 +611,16 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"config file {p}: {e}") from e
         cfg = merge(cfg, data, str(p))
+        autostart_origin = str(p) if "autostart" in (data.get("record") or {}) else autostart_origin
     for item in overrides or []:
         section, name, value = parse_override(item)
         cfg = merge(cfg, {section: {name: _as_field_str(cfg, section, name, value, item)}}, f"override {item!r}")
+        if (section, name) == ("record", "autostart"):
+            autostart_origin = f"override {item!r}"
+    if not cfg.record.autostart and not cfg.control.enabled:  # the take waits for a command nothing can send
+        raise ConfigError(f"{autostart_origin}: config record.autostart = False: waits for "
+                          "/loco/control/record/start, but control.enabled is false: nothing would ever be "
+                          "recorded (expected control.enabled = true, or record.autostart = true)")
     return cfg
 
 

@@ -78,12 +78,14 @@ class ControlServer:
 
     def _bind(self) -> None:
         family = socket.AF_INET6 if ipaddress.ip_address(self.cfg.bind).version == 6 else socket.AF_INET
-        sock = socket.socket(family, socket.SOCK_DGRAM)
         self.bind_attempts += 1
-        try:
+        sock: socket.socket | None = None
+        try:  # socket() too: an IPv6 bind on a machine booted without IPv6 fails there (EAFNOSUPPORT)
+            sock = socket.socket(family, socket.SOCK_DGRAM)
             sock.bind((self.cfg.bind, self.cfg.port))
         except OSError as e:
-            sock.close()
+            if sock is not None:
+                sock.close()
             if e.errno == errno.EADDRNOTAVAIL:  # not on this machine (yet): try again later
                 self._bind_retry_at = time.monotonic() + BIND_RETRY_S
                 if self.bind_attempts in (1, 12) or self.bind_attempts % 120 == 0:

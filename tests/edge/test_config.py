@@ -84,3 +84,41 @@ def test_command_line_hosts_that_are_not_host_port_are_config_errors(text: str) 
 
     with pytest.raises(ConfigError, match=r"expected HOST:PORT \(or \[IPv6\]:PORT\)"):
         _host_port(text, 9000, "--osc")
+
+
+@pytest.mark.parametrize("section", ["osc", "vrchat", "vmc"])
+@pytest.mark.parametrize("host", ["127.0.0.1:9000", "pc.local:9001", "[::1]", "[::1]:9000", " 10.0.0.2"])
+def test_an_output_host_with_a_port_brackets_or_spaces_is_a_config_error(section: str, host: str) -> None:
+    """The port is its own key: "HOST:PORT" passed validation and then never resolved (no output at all)."""
+    with pytest.raises(ConfigError, match=rf"{section}.host = .*: expected a host name or IP address"):
+        load_config(None, [f'{section}.host="{host}"'])
+
+
+@pytest.mark.parametrize("host", ["", "127.0.0.1", "pc.local", "::1", "fe80::1%wlan0", "192.168.4.255"])
+def test_output_hosts_take_names_and_ip_addresses_ipv6_included(host: str) -> None:
+    cfg = load_config(None, [f'osc.host="{host}"', f'vrchat.host="{host}"', f'vmc.host="{host}"'])
+    assert cfg.osc.host == cfg.vrchat.host == cfg.vmc.host == host
+
+
+def test_recording_that_waits_for_a_command_needs_the_control_input(tmp_path: Path) -> None:
+    """record.autostart = false waits for /loco/control/record/start: with control off, nothing records."""
+    p = tmp_path / "edge.toml"
+    p.write_text('[record]\ndir = "takes"\nautostart = false\n', encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"edge.toml: config record.autostart = False: .*control.enabled"):
+        load_config(p)
+    with pytest.raises(ConfigError, match=r"override 'record.autostart=false': .*control.enabled"):
+        load_config(None, ["record.dir=takes", "record.autostart=false"])
+    cfg = load_config(p, ["control.enabled=true"])  # order of the overrides does not matter
+    assert cfg.record.autostart is False and cfg.control.enabled is True
+    assert load_config(None, ["record.autostart=false", "control.enabled=true"]).control.enabled
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("window = 30\n", r"edge.toml: \[window\] is a section: expected a \[window\] table of keys, not window"),
+    ("rate_hz = 30\n[window]\n", r"edge.toml: key rate_hz = 30 is outside any \[section\] \(sections:"),
+])  # fmt: skip
+def test_a_value_where_a_section_belongs_is_named_as_such(tmp_path: Path, text: str, match: str) -> None:
+    p = tmp_path / "edge.toml"
+    p.write_text(text, encoding="utf-8")
+    with pytest.raises(ConfigError, match=match):
+        load_config(p)

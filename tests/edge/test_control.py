@@ -131,6 +131,24 @@ def test_an_address_not_on_this_machine_yet_is_tried_again_and_a_taken_port_is_a
         taken.close()
 
 
+def test_an_address_family_this_machine_lacks_is_a_config_error_naming_the_bind(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """control.bind = "::1" on a Pi booted with ipv6.disable=1: socket() itself fails (EAFNOSUPPORT)."""
+    import errno
+
+    real = socket.socket
+
+    def no_ipv6(family: int = socket.AF_INET, *args: object) -> socket.socket:
+        if family == socket.AF_INET6:
+            raise OSError(errno.EAFNOSUPPORT, "Address family not supported by protocol")
+        return real(family, *args)
+
+    monkeypatch.setattr(control.socket, "socket", no_ipv6)
+    with pytest.raises(ConfigError, match=r"control.bind/port = ::1:\d+: cannot listen there: Address fam"):
+        ControlServer(ControlConfig(enabled=True, bind="::1", allow=["::1"], port=free_port())).open()
+
+
 def test_control_module_cannot_run_anything() -> None:
     """Nothing received may reach a shell or an interpreter: the module imports no process/exec machinery."""
     tree = ast.parse(Path(__file__).resolve().parents[2].joinpath("edge/control.py").read_text())
