@@ -193,8 +193,9 @@ class HeadingFusion:
 
     def _measure(self, d_rad: float, epoch: int, dt_s: float) -> None:
         """One IMU-vs-pose heading difference ``d_rad`` from a frame ``dt_s`` after the previous one."""
-        if self._captured and epoch != self._epoch and self._relative_heading:
-            self._hold_rad = self.correction_rad  # chip re-initialised: new reference, same correction
+        if self._epoch is not None and epoch != self._epoch and self._relative_heading:
+            # chip re-initialised (also mid-capture): new reference, same correction, capture from scratch
+            self._hold_rad = self.correction_rad
             self._recapture()
         if not self._captured:
             self._epoch = epoch

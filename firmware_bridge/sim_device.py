@@ -215,8 +215,10 @@ class BridgeSimulator:
         linger_s: float = 0.2,
         tx_queue_bytes: int = OUT_LIMIT_BYTES,
     ) -> None:
-        if speed < 0:
+        if not (math.isfinite(speed) and speed >= 0):
             raise ValueError(f"speed = {speed}: expected >= 0 (0 = as fast as possible)")
+        if not 1 <= identity.native_rate_hz <= p.UINT16_MAX:  # 0 would divide by zero at the first CONFIG
+            raise ValueError(f"native_rate_hz = {identity.native_rate_hz}: expected 1..{p.UINT16_MAX} Hz")
         self._samples: Iterator[InsoleSample] = iter(samples)
         self.link_path = None if link_path is None else str(link_path)
         self.speed, self.faults, self.identity = speed, faults, identity
@@ -335,10 +337,14 @@ class BridgeSimulator:
     def _apply_windows(self, st: float) -> None:
         for i, window in enumerate(self.faults.disconnects):
             if self._first_time("disconnect", i, window.contains(st)):
+                end = window.at_s + window.dur_s
+                if self._disconnect_end is not None:  # overlaps an outage in progress: until both end
+                    self._disconnect_end = max(self._disconnect_end, end)
+                    continue
                 log.info("fault: disconnect at stream %.2f s for %.2f s", st, window.dur_s)
                 self._close_pty()
                 self.stats.disconnects += 1
-                self._disconnect_end = window.at_s + window.dur_s
+                self._disconnect_end = end
         for i, window in enumerate(self.faults.reboots):
             if self._first_time("reboot", i, window.contains(st)):
                 self._go_down(st, window)
@@ -364,13 +370,17 @@ class BridgeSimulator:
 
     def _go_down(self, st: float, window: TimeWindow) -> None:
         """A reboot starts: queued bytes and held frames are lost, streaming stops, the bridge goes quiet."""
+        end = window.at_s + window.dur_s
+        if self._down_until is not None:  # overlaps a reboot in progress: one outage, until both windows end
+            self._down_until = max(self._down_until, end)
+            return
         log.info("fault: bridge reboots at stream %.2f s (back after %.2f s)", st, window.dur_s)
         self.stats.reboots += 1
         self._out.clear()
         self._held.clear()
         self._reorder_held = [None, None]
         self._streaming, self._decimation = False, 1
-        self._down_until = window.at_s + window.dur_s
+        self._down_until = end
 
     def _boot(self, st: float) -> None:
         """The rebooted firmware starts: new session, sequence numbers and clock from 0, HELLO announced."""

@@ -205,6 +205,7 @@ class I2cPoller:
             link = _Link("battery (MAX17048)", cfg.battery_poll_s, cfg, battery.init, battery.read)
             self._links.append((link, self._store_battery))
         self.internal_errors = 0
+        self._internal_logged_s = -math.inf  # when an internal error was last logged
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
 
@@ -247,7 +248,8 @@ class I2cPoller:
             except Exception:  # a driver bug must not stop the runtime: count, log once per period
                 self.internal_errors += 1
                 link.needs_init, link.next_due_s = True, now_s + self.cfg.retry_s
-                if self.internal_errors == 1 or self.cfg.error_log_period_s == 0.0:
+                if now_s - self._internal_logged_s >= self.cfg.error_log_period_s:
+                    self._internal_logged_s = now_s
                     log.exception("%s: unexpected error in the I2C poller (device re-initialised)", link.name)
                 continue
             if value is not None:

@@ -270,3 +270,15 @@ def test_frame_read_times_must_match_frames() -> None:
     frames, _ = _circle_frames(5, yaw_rate_deg_s=0.0, drift_deg_s=0.0)
     with pytest.raises(ValueError, match="5 frames"):
         HeadingFusion(I2cConfig()).update(frames, [], now_s=0.0, frame_read_s=[0.0])
+
+
+def test_new_epoch_during_the_capture_in_imu_mode_restarts_the_capture() -> None:
+    """A re-init in the capture window must not average two heading references into the mount offset."""
+    frames, heading = _circle_frames(900, yaw_rate_deg_s=0.0, drift_deg_s=0.0)
+    imu = heading + 0.5
+    imu[30:] = heading[30:] - 1.0  # re-initialised 1 s into the 2 s capture: IMU mode restarts its heading
+    fusion = HeadingFusion(I2cConfig(pelvis_mode="imu", heading_tau_s=5.0))
+    results = _run(fusion, frames, imu, epoch_from=30)
+    assert fusion.captures == 1 and results[-1].status.state is HeadingState.TRACKING
+    corr = np.degrees([abs(r.status.correction_rad) for r in results])
+    assert corr.max() < 0.1  # no drift was simulated: nothing to correct

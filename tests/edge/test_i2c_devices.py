@@ -361,3 +361,21 @@ def test_poller_thread_delivers_and_stops(chip: FakeBno055) -> None:
             got += poller.drain_pelvis()
     assert len(got) >= 5 and got[-1].heading_rad == pytest.approx(-0.7, abs=1e-3)
     assert bus.closed and poller._thread is None
+
+
+def test_a_driver_bug_is_logged_again_after_the_log_period(
+    chip: FakeBno055, clock: FakeClock, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Rate limited like bus errors (once per error_log_period_s), not logged only the first time ever."""
+    poller = _poller(chip, clock, error_log_period_s=30.0, retry_s=1.0)
+
+    def broken(t_s: float) -> None:
+        raise ZeroDivisionError("driver bug")
+
+    poller._links[0][0]._read = broken
+    with caplog.at_level(logging.ERROR, logger="edge.i2c.devices"):
+        for _ in range(40):  # 60 s of a driver that always raises
+            poller.poll(clock.now())
+            clock.advance(1.5)
+    assert poller.internal_errors >= 20
+    assert len([r for r in caplog.records if "unexpected error" in r.getMessage()]) == 2  # at 0 s and ~30 s

@@ -16,6 +16,7 @@ from edge.config import SerialConfig
 from edge.samples import IngestHealth, InsoleSample, Side
 from firmware_bridge.host_driver import BridgeDriver
 from firmware_bridge.sim import (
+    BridgeIdentity,
     BridgeSimulator,
     ClockJump,
     FaultPlan,
@@ -159,3 +160,44 @@ def test_bridge_sim_cli_bad_input_exits_nonzero_with_message(
     cmd = SIM_CMD + ["--link", str(tmp_path / "link"), "--no-wait"] + args
     result = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=30)
     assert result.returncode == code and fragment in result.stderr
+
+
+def test_overlapping_fault_windows_keep_the_longest_outage(tmp_path: Path) -> None:
+    """A second window that starts inside the first one must not end the outage early."""
+    faults = FaultPlan(disconnects=(TimeWindow(2.0, 3.0), TimeWindow(3.0, 1.0)),
+                       reboots=(TimeWindow(2.0, 3.0), TimeWindow(3.0, 1.0)))  # fmt: skip
+    sim = BridgeSimulator([], link_path=tmp_path / "link", faults=faults)
+    sim._open_pty()
+    try:
+        for st in (1.0, 2.0, 3.0, 4.0, 4.5):
+            sim._apply_windows(st)
+        assert sim._master is None and not os.path.lexists(tmp_path / "link")  # still unplugged at 4.5 s
+        assert len(sim.stats.session_ids) == 1  # still rebooting at 4.5 s
+        sim._apply_windows(5.0)
+        assert sim._master is not None and os.path.lexists(tmp_path / "link")
+        assert len(sim.stats.session_ids) == 2
+        assert sim.stats.disconnects == 1 and sim.stats.reboots == 1  # one outage of each, as the host sees
+    finally:
+        sim._close_pty()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        ({"speed": float("nan")}, "speed = nan"),
+        ({"speed": float("inf")}, "speed = inf"),
+        ({"identity": BridgeIdentity(native_rate_hz=0)}, "native_rate_hz = 0"),
+        ({"identity": BridgeIdentity(native_rate_hz=70000)}, "native_rate_hz = 70000"),
+    ],
+)
+def test_sim_rejects_unusable_speed_and_rate_up_front(kwargs: dict[str, object], fragment: str) -> None:
+    """Not a ZeroDivisionError at the host's first CONFIG (rate 0) or a NaN stream clock (speed nan)."""
+    with pytest.raises(ValueError, match=fragment):
+        BridgeSimulator([], **kwargs)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("args", [["--rate-hz", "0"], ["--speed", "nan"]])
+def test_bridge_sim_cli_bad_rate_or_speed_exits_1_before_serving(tmp_path: Path, args: list[str]) -> None:
+    cmd = SIM_CMD + ["--link", str(tmp_path / "link"), "--no-wait", "--source", "synthetic:1"] + args
+    result = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=30)
+    assert result.returncode == 1 and "bridge-sim: " in result.stderr and result.stdout == ""
