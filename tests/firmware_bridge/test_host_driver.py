@@ -452,38 +452,52 @@ def _streaming_driver(device: ScriptedDevice, cfg: SerialConfig = FAST) -> Bridg
     return driver
 
 
-def _poll_while_answering(driver: BridgeDriver, device: ScriptedDevice) -> list[tuple[object, ...]]:
-    """Let the device answer the host's handshake (HELLO_REQUEST -> HELLO, CONFIG -> ack) while it polls."""
+def _poll_while_answering(
+    driver: BridgeDriver, device: ScriptedDevice, answer: Callable[[], object] | None = None
+) -> list[tuple[object, ...]]:
+    """Let the device answer the host's handshake while it polls: ``answer`` (default HELLO_REQUEST -> HELLO,
+    CONFIG -> ack, whose commands are returned)."""
     commands: list[tuple[object, ...]] = []
-    answering = threading.Thread(target=lambda: commands.extend(device.answer()))
+    answering = threading.Thread(target=answer or (lambda: commands.extend(device.answer())))
     answering.start()
     while answering.is_alive():
         assert driver.poll(0.05) == []
     return commands
 
 
-def test_driver_reboot_whose_hello_was_lost_is_found_by_the_heartbeat() -> None:
+def _samples_across_a_reboot(
+    reboot: Callable[[ScriptedDevice, BridgeDriver], None],
+) -> tuple[BridgeDriver, list[InsoleSample], list[InsoleSample]]:
+    """A streaming driver's samples before and after ``reboot(device, driver)``, the new session's from seq 0
+    and device time 0.02 s; the driver is closed on return (its counters stay readable)."""
     device = ScriptedDevice()
     driver = _streaming_driver(device)
     try:
         device.samples(0, range(5), t0_us=50_000_000)
         first = _poll_samples(driver, 5)  # one poll may return before all 5 are read
-        device.session = 0x3333  # rebooted, but its boot HELLO never arrived: only "not streaming" heartbeats
-        os.write(device.master, dev.encode_heartbeat(10_000, False))
-        commands = _poll_while_answering(driver, device)  # the host asks who is there, then configures
-        assert [c[0] for c in commands][:1] == ["hello_request"] and commands[-1][0] == "config"
+        reboot(device, driver)
         device.samples(0, range(3), t0_us=20_000)
         second = _poll_samples(driver, 3)
     finally:
         driver.close()
         device.close()
-    c = driver.counters
-    assert (c.sessions, c.reboots, c.handshake_restarts, c.reconnects) == (2, 1, 1, 0)
-    assert [s.seq for s in second] == [0, 1, 2] and c.feet[
-        0
-    ].restarts == 0  # tracking restarted with the session
+    assert [s.seq for s in second] == [0, 1, 2]  # tracking restarted with the session
     times = [s.t_s for s in first + second]
     assert times == sorted(times)  # the new session's clock continues after the newest time
+    return driver, first, second
+
+
+def test_driver_reboot_whose_hello_was_lost_is_found_by_the_heartbeat() -> None:
+    def reboot(device: ScriptedDevice, driver: BridgeDriver) -> None:
+        device.session = 0x3333  # rebooted, but its boot HELLO never arrived: only "not streaming" heartbeats
+        os.write(device.master, dev.encode_heartbeat(10_000, False))
+        commands = _poll_while_answering(driver, device)  # the host asks who is there, then configures
+        assert [c[0] for c in commands][:1] == ["hello_request"] and commands[-1][0] == "config"
+
+    driver, _, _ = _samples_across_a_reboot(reboot)
+    c = driver.counters
+    assert (c.sessions, c.reboots, c.handshake_restarts, c.reconnects) == (2, 1, 1, 0)
+    assert c.feet[0].restarts == 0  # tracking restarted with the session, not as a sequence restart
 
 
 def test_driver_unplugged_while_repeating_the_handshake_reconnects_instead_of_crashing() -> None:
@@ -521,26 +535,15 @@ def _answer_rebooting_at_the_config(device: ScriptedDevice, session: int) -> Non
 
 
 def test_driver_reboot_while_awaiting_the_ack_restarts_tracking() -> None:
-    device = ScriptedDevice()
-    driver = _streaming_driver(device)
-    try:
-        device.samples(0, range(5), t0_us=50_000_000)
-        first = _poll_samples(driver, 5)
+    """(The new session's 0..2 were dropped as duplicates of the old one's, its time went back 50 s.)"""
+
+    def reboot(device: ScriptedDevice, driver: BridgeDriver) -> None:
         os.write(device.master, dev.encode_heartbeat(50_100_000, False))  # stopped: the host asks who is on
-        answering = threading.Thread(target=_answer_rebooting_at_the_config, args=(device, 0x5555))
-        answering.start()
-        while answering.is_alive():
-            assert driver.poll(0.05) == []
-        device.samples(0, range(3), t0_us=20_000)
-        second = _poll_samples(driver, 3)
-    finally:
-        driver.close()
-        device.close()
+        _poll_while_answering(driver, device, lambda: _answer_rebooting_at_the_config(device, 0x5555))
+
+    driver, _, _ = _samples_across_a_reboot(reboot)
     c = driver.counters
-    assert [s.seq for s in second] == [0, 1, 2]  # (were dropped as duplicates of the old session's 0..2)
     assert (c.sessions, c.reboots, c.feet[0].duplicates) == (2, 1, 0)
-    times = [s.t_s for s in first + second]
-    assert times == sorted(times)  # (went back 50 s: the old session's clock)
 
 
 def test_driver_silent_link_repeats_the_handshake_instead_of_waiting_forever() -> None:
