@@ -195,9 +195,7 @@ def _realtime_pass(cfg: EdgeConfig, duration_s: float) -> dict[str, Any]:
         "poses_late": w.poses_late if w else 0,
         "poses_backlog": w.poses_backlog if w else 0,  # start-up frames recorded only, not sent live
         "worker_errors": w.errors if w else 0,
-        "data_delay_ms": round(
-            1e3 * (cfg.model.hop_frames - 1 + cfg.model.lookahead_frames) / cfg.window.rate_hz, 1
-        ),
+        "data_delay_ms": round(1e3 * cfg.model.data_delay_frames / cfg.window.rate_hz, 1),
     }
 
 

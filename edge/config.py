@@ -224,6 +224,12 @@ class ModelConfig:
     # frame's leg velocity error 24 -> 19 cm/s (the others 18); docs/results/ablation.md, session 24.
     crossfade_hops: bool = True
 
+    @property
+    def data_delay_frames(self) -> int:
+        """Frames a pose waits for data after its own frame's insole samples: the hop's newer frames (a window
+        runs once its last arrives) plus the lookahead; at 30 Hz the default 5 + 5 is 9 frames, 300 ms."""
+        return self.hop_frames - 1 + self.lookahead_frames
+
     def __post_init__(self) -> None:
         _check(1 <= self.steps <= 1000, "model.steps", self.steps, "1..1000")
         _check(self.cold_start_past_frames >= 0, "model.cold_start_past_frames", self.cold_start_past_frames, ">= 0")

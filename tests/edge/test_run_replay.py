@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from edge.config import ModelConfig
 from edge.moticon_export import read_moticon_export
 from edge.samples import Side
 from edge.skeleton import JOINT_INDEX, JOINT_NAMES
@@ -116,6 +117,30 @@ def test_edge_run_records_the_start_up_backlog_and_streams_live_poses_from_the_f
     assert recorded == summary["poses"] > backlog + 60  # every pose made is recorded, from the stream's first frame
     assert live[0] == backlog and live == sorted(live) and len(live) == recorded - backlog
     assert summary["poses_backlog"] == backlog
+
+
+def test_the_low_latency_schedule_streams_every_frame_at_under_half_the_default_delay(tmp_path: Path) -> None:
+    """README's low-latency schedule for a Pi (hop 3, lookahead 2: 4 frames = 133 ms of data delay instead of
+    9): the model runs every third frame, every frame still gets one pose, in order, the live stream from the
+    first paced one; edge-run --bench's data delay is the schedule's (edge.config.ModelConfig.data_delay_frames)."""
+    rx = OscReceiver()
+    schedule = ["--set", "model.hop_frames=3", "--set", "model.lookahead_frames=2"]
+    try:
+        proc = run_edge(["--osc", f"127.0.0.1:{rx.port}", "--record", str(tmp_path), "--speed", "2",
+                         "--duration", "6", "--quiet", *schedule])  # fmt: skip
+        time.sleep(0.3)
+    finally:
+        rx.close()
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    live = [int(v[0]) for v in rx.values("/loco/pose/frame")]
+    backlog = 60 - 2 - 3  # window - lookahead - hop
+    assert summary["poses_backlog"] == backlog and summary["poses"] > backlog + 90
+    assert live[0] == backlog and live == list(range(backlog, backlog + len(live)))  # none lost, none repeated
+    assert len(live) == summary["poses"] - backlog
+    assert summary["pose_windows"]["in"] >= (summary["frames"] - 60) // 3  # a window every third frame
+    assert ModelConfig(hop_frames=3, lookahead_frames=2).data_delay_frames == 4  # what --bench reports, 133 ms
+    assert ModelConfig().data_delay_frames == 9
 
 
 def _recorded_joints(summary: dict, s2m_bvh: Any) -> np.ndarray:

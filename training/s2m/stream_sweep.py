@@ -41,6 +41,11 @@ def _row(label: str, res: dict[str, Any], **cfg: Any) -> dict[str, Any]:
     return row
 
 
+def _data_delay_ms(cfg: ModelConfig, fps: float) -> float:
+    """The latency a schedule adds on top of processing (edge-run --bench's ``data_delay_ms``)."""
+    return 1e3 * cfg.data_delay_frames / fps
+
+
 def sweep(model_dir: Path, run_dir: Path | None, data: Path, split: str, limit: int | None,
           steps: list[int], hops: list[int], lookaheads: list[int], precisions: list[str],
           foot_lock: bool = False, variants: Sequence[tuple[str, EdgeConfig]] = ()) -> list[dict[str, Any]]:  # fmt: skip
@@ -58,7 +63,8 @@ def sweep(model_dir: Path, run_dir: Path | None, data: Path, split: str, limit: 
             model_dir, k, hop_frames=hop, lookahead_frames=look, precision=prec, odometry=OdometryConfig()
         )
         res = evaluate_takes(recon, takes)
-        rows.append(_row(recon.label, res, steps=k, hop=hop, lookahead=look, precision=prec))
+        delay = _data_delay_ms(ModelConfig(hop_frames=hop, lookahead_frames=look), recon.fps)
+        rows.append(_row(recon.label, res, steps=k, hop=hop, lookahead=look, precision=prec, data_delay_ms=delay))
         log.info("%s", rows[-1])
     if foot_lock:  # the shipped configuration (edge-run defaults): raw, smoothing alone, smoothing + foot lock
         cfg, base = ModelConfig(), EdgeConfig()
@@ -71,13 +77,14 @@ def sweep(model_dir: Path, run_dir: Path | None, data: Path, split: str, limit: 
                                                     odometry=OdometryConfig())  # fmt: skip
             label = recon.label + suffix
             lock_on = finish is not None and finish.foot_lock.enabled
-            rows.append(_row(label, evaluate_takes(recon, takes), steps=cfg.steps, foot_lock=lock_on))
+            rows.append(_row(label, evaluate_takes(recon, takes), steps=cfg.steps, foot_lock=lock_on,
+                             data_delay_ms=_data_delay_ms(cfg, recon.fps)))  # fmt: skip
             log.info("%s", rows[-1])
     return rows
 
 
 def write_table(rows: list[dict[str, Any]], path: Path, header: str) -> None:
-    cols = ["config", *METRICS, "ms_per_window"]
+    cols = ["config", "data_delay_ms", *METRICS, "ms_per_window"]
     lines = [header, "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
         cells = [r["config"]] + [("" if r.get(c) is None else f"{r[c]:.2f}") for c in cols[1:]]
