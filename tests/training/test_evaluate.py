@@ -229,6 +229,9 @@ def test_cli_split_writes_tables_figures_and_json_last_line(tmp_path: Path, caps
     assert "| b: MLP / Ours (only IMU) |" in text and "Table 3" in text
     assert text.count("| ground truth (mocap) |") == 1  # only as the skating/jitter reference
     assert "**Paired against a: Ours / Ours (only IMU) (same takes)" in text
+    assert "**Pooled over frames**" in text
+    (pooled,) = m["pooled"].values()  # one category: one row, every frame of the 3 takes
+    assert pooled["frames"] == 3 * 40 and pooled["mpjpe_legs_cm"] > 0
     paired = result["models"]["b: MLP / Ours (only IMU)"]["paired_vs_first"]["mpjpe_legs_cm"]
     assert paired["n"] == 3 and 0 <= paired["ref_wins"] <= 3 and "paired_vs_first" not in m
     assert (out / "root_error.png").stat().st_size > 0 and (out / "leg_trajectories.png").stat().st_size > 0

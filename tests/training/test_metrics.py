@@ -16,6 +16,7 @@ from s2m.metrics import (
     joint_errors_cm,
     joint_velocity_errors_cm_s,
     match_offsets_s,
+    pooled_over_frames,
     root_drift_percent,
     root_errors_cm,
     step_times_s,
@@ -239,3 +240,21 @@ def test_take_metrics_report_each_error_of_a_prediction_wrong_in_one_known_way()
     assert m["jitter_m_s3"] == pytest.approx(0.0, abs=1e-6)
     without = take_metrics(true, true, None, walk, insole, FPS)  # no displacement model: the true root
     assert without["skating_cm_s"] == pytest.approx(120.0) and math.isnan(without["drift_pct"])
+
+
+def test_pooled_over_frames_weighs_every_frame_and_the_drift_by_path() -> None:
+    """A 10-frame run clip at 40 cm/s and a 31-frame walk at 10 cm/s: the mean over takes says 25, the frames
+    say (9 * 40 + 30 * 10) / 39; a 1 m take 10 % off and a 3 m take on target drift 2.5 % of the 4 m."""
+    per = [{"frames": 10, "mpjpe_legs_cm": 6.0, "mpjve_legs_cm_s": 40.0, "drift_pct": 10.0, "path_m": 1.0},
+           {"frames": 31, "mpjpe_legs_cm": 2.0, "mpjve_legs_cm_s": 10.0, "drift_pct": 0.0, "path_m": 3.0},
+           {"frames": 5, "mpjpe_legs_cm": 1.0, "mpjve_legs_cm_s": math.nan, "drift_pct": math.nan, "path_m": 0.2}]  # fmt: skip
+    p = pooled_over_frames(per)
+    assert p["frames"] == 46 and p["mpjpe_legs_cm"] == pytest.approx((60.0 + 62.0 + 5.0) / 46.0)
+    assert p["mpjve_legs_cm_s"] == pytest.approx((9 * 40.0 + 30 * 10.0) / 39.0)  # a NaN take adds no frames
+    assert p["drift_pct"] == pytest.approx(2.5) and p["path_m"] == pytest.approx(4.0)  # drift undefined: left out
+    assert math.isnan(pooled_over_frames([per[2]])["drift_pct"])
+    n = 31
+    walk = np.zeros((n, 3))
+    walk[1:, 0] = 0.04  # 1.2 m/s for 30 frames: 1.2 m
+    true = np.zeros((n, 22, 3))
+    assert take_metrics(true, true, walk, walk, np.zeros((n, 50)), 30.0)["path_m"] == pytest.approx(1.2)

@@ -13,7 +13,15 @@ from typing import Any
 import numpy as np
 
 from s2m.data import Split
-from s2m.metrics import Summary, anchored_disp_m, root_aligned, root_errors_cm, summarize, take_metrics
+from s2m.metrics import (
+    Summary,
+    anchored_disp_m,
+    pooled_over_frames,
+    root_aligned,
+    root_errors_cm,
+    summarize,
+    take_metrics,
+)
 
 POSE_COLUMNS = (
     ("mpjpe_cm", "MPJPE (cm)"),
@@ -144,6 +152,35 @@ def category_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def pooled_summaries(result: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """Category group, and each category of a group of several (``"locomotion: run"``), ->
+    :func:`s2m.metrics.pooled_over_frames` of its takes."""
+    takes: dict[str, list[dict[str, Any]]] = {}
+    for p in result["per_take"]:
+        takes.setdefault(p["group"], []).append(p)
+    cats: dict[str, list[dict[str, Any]]] = {}
+    for g, ps in takes.items():
+        by_cat: dict[str, list[dict[str, Any]]] = {}
+        for p in ps:
+            by_cat.setdefault(f"{g}: {p.get('category', g)}", []).append(p)
+        if len(by_cat) > 1:
+            cats.update(by_cat)
+    return {g: pooled_over_frames(ps) for g, ps in sorted({**takes, **cats}.items())}
+
+
+def pooled_table(results: list[dict[str, Any]]) -> str:
+    """Per category group (and category) and model, the legs' errors and the drift pooled over frames."""
+    lines = ["**Pooled over frames** (the takes as one recording: every frame weighs alike; drift = summed end "
+             "errors / summed path)", "",
+             "| category | model | frames | MPJPE_legs (cm) | MPJVE_legs (cm/s) | drift (%) | path (m) |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in results:
+        for g, s in pooled_summaries(r).items():
+            lines.append(f"| {g} | {r['label']} | {s['frames']} | {s['mpjpe_legs_cm']:.2f} | "
+                         f"{s['mpjve_legs_cm_s']:.2f} | {s['drift_pct']:.2f} | {s['path_m']:.1f} |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def cost_table(results: list[dict[str, Any]]) -> str:
     """Reconstruction cost per model (CPU wall time of this run)."""
     lines = ["**Cost** (wall time of this run, torch CPU)", "",
@@ -238,6 +275,7 @@ def json_summary(results: list[dict[str, Any]]) -> dict[str, Any]:
                          "groups": {g: {k: s.as_dict() for k, s in gs.items()} for g, gs in group_summaries(r).items()},
                          "categories": {g: {k: s.as_dict() for k, s in gs.items()}
                                         for g, gs in group_summaries(r, by="category").items()},
+                         "pooled": pooled_summaries(r),
                          "cost": r["cost"], **r.get("meta", {}),
                          **({"paired_vs_first": paired_differences(preds[0], r)} if any(r is q for q in preds[1:]) else {})}
             for r in results}  # fmt: skip
@@ -253,7 +291,8 @@ def write_report(results: list[dict[str, Any]], takes: list[dict[str, Any]], fps
     preds = [r for r in results if not r.get("reference_only")]  # the mocap row only in the root/motion table
     text = [header, "", markdown_table(preds, POSE_COLUMNS, "Pose accuracy (Table 1 style), mean(std) over takes"),
             "", markdown_table(results, ROOT_COLUMNS, "Root and motion quality (Table 2 style), mean(std) over takes"),
-            "", category_table(preds), "", *([paired_table(preds), ""] if len(preds) > 1 else []),
+            "", category_table(preds), "", pooled_table(preds), "",
+            *([paired_table(preds), ""] if len(preds) > 1 else []),
             cost_table(preds), "",
             "![accumulated root error](root_error.png)", "", "![leg trajectories](leg_trajectories.png)", ""]  # fmt: skip
     md.write_text("\n".join(text), encoding="utf-8")

@@ -18,6 +18,8 @@ before comparison, so the root itself never counts and MPJPE averages the J - 1 
 - foot skating (cm/s): mean over in-contact frame pairs (insole total force > 30 N on both frames, the runtime's
   ``orientation.contact_force_n``) of the horizontal speed of that foot's pivot, min(ankle, toe) speed.
 - jitter (m/s^3): mean over frames and all 22 joints of the jerk magnitude |third difference| * fps^3.
+- pooled over frames (:func:`pooled_over_frames`): the same pose errors and drift with the takes read as one
+  recording (every frame weighs alike), besides the mean over takes.
 - heel strikes: per foot, the peaks of the ankle's forward offset from the root along the body heading (Zeni
   et al. 2008, the foot is furthest ahead of the pelvis at heel strike); cadence and step times follow.
 """
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.signal import find_peaks
@@ -96,11 +99,16 @@ def root_errors_cm(pred_disp_m: np.ndarray, true_disp_m: np.ndarray) -> np.ndarr
     return np.linalg.norm(root_positions_m(pred_disp_m) - root_positions_m(true_disp_m), axis=-1) * 100.0
 
 
+def horizontal_path_m(disp_m: np.ndarray) -> float:
+    """Horizontal distance travelled (m) by a root whose per-frame displacements are ``disp_m`` (F, 3) m."""
+    return float(np.linalg.norm(disp_m[:, :2].astype(np.float64), axis=-1).sum())
+
+
 def root_drift_percent(
     pred_disp_m: np.ndarray, true_disp_m: np.ndarray, min_distance_m: float = 1.0
 ) -> float:
     """Horizontal end-of-take root error as % of the horizontal distance travelled; NaN below min_distance_m."""
-    path_m = float(np.linalg.norm(true_disp_m[:, :2].astype(np.float64), axis=-1).sum())
+    path_m = horizontal_path_m(true_disp_m)
     if path_m < min_distance_m:
         return math.nan
     end_err = root_positions_m(pred_disp_m)[-1, :2] - root_positions_m(true_disp_m)[-1, :2]
@@ -247,4 +255,25 @@ def take_metrics(pred_joints_m: np.ndarray, true_joints_m: np.ndarray, pred_disp
         "drift_pct": root_drift_percent(pred_disp_m, true_disp_m) if pred_disp_m is not None else nan,
         "skating_cm_s": foot_skating_cm_s(world, foot_contact(insole), fps),
         "jitter_m_s3": jitter_m_s3(world, fps),
+        "path_m": horizontal_path_m(true_disp_m),  # what the drift is a share of (and pooled_over_frames weighs)
+    }
+
+
+def pooled_over_frames(per_take: list[dict[str, Any]]) -> dict[str, float]:
+    """The takes read as one recording: MPJPE_legs with every frame weighing alike, MPJVE_legs every velocity
+    frame (F - 1 per take), and the drift as the summed end-of-take errors over the summed path (takes whose
+    drift is defined). The per-take mean (:func:`summarize`) weighs a 1 s clip as much as a 10 s walk; the
+    paper's metrics are means over a test set's frames. ``per_take``: take_metrics dicts with ``frames``."""
+    frames = np.array([p["frames"] for p in per_take], np.float64)
+    legs = np.array([p["mpjpe_legs_cm"] for p in per_take], np.float64)
+    vel = np.array([p["mpjve_legs_cm_s"] for p in per_take], np.float64)
+    drift = np.array([p["drift_pct"] for p in per_take], np.float64)
+    path = np.array([p["path_m"] for p in per_take], np.float64)
+    vf, ok = np.maximum(frames - 1, 0) * np.isfinite(vel), np.isfinite(drift)
+    return {
+        "frames": int(frames.sum()),
+        "mpjpe_legs_cm": float((legs * frames).sum() / frames.sum()) if frames.sum() else math.nan,
+        "mpjve_legs_cm_s": float((np.nan_to_num(vel) * vf).sum() / vf.sum()) if vf.sum() else math.nan,
+        "drift_pct": float((drift[ok] * path[ok]).sum() / path[ok].sum()) if ok.any() else math.nan,
+        "path_m": float(path[ok].sum()),
     }
