@@ -170,8 +170,9 @@ def pooled_summaries(result: dict[str, Any]) -> dict[str, dict[str, float]]:
 
 def pooled_table(results: list[dict[str, Any]]) -> str:
     """Per category group (and category) and model, the legs' errors and the drift pooled over frames."""
-    lines = ["**Pooled over frames** (the takes as one recording: every frame weighs alike; drift = summed end "
-             "errors / summed path)", "",
+    title = ("**Pooled over frames** (the takes as one recording: every frame weighs alike; drift = summed end "
+             "errors / summed path)")  # fmt: skip
+    lines = [title, "",
              "| category | model | frames | MPJPE_legs (cm) | MPJVE_legs (cm/s) | drift (%) | path (m) |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in results:
