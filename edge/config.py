@@ -264,16 +264,29 @@ class OscConfig:
 
 @dataclass(frozen=True)
 class GaitConfig:
-    """Cadence / phase / speed tracking from contacts and root velocity (edge/gait.py)."""
+    """Cadence / phase / speed tracking from contacts and root velocity (edge/gait.py), and the run's gait
+    report from the insoles' samples (edge/gait_report.py)."""
 
     window_steps: int = 4  # cadence = mean over the last N contact onsets (both feet)
     max_step_s: float = 2.0  # no onset for this long: cadence 0 and phases held (standing)
     speed_tau_s: float = 0.5  # low-pass time constant of the horizontal root speed
+    # The gait report's contact: on above contact_on_n, off below contact_off_n (once loaded past it), a change
+    # confirmed after min_phase_s (stamped at its start). Chosen on the three real OpenGo walks against the
+    # Moticon gait report's own step events (README "Gait report").
+    contact_on_n: float = 50.0
+    contact_off_n: float = 120.0
+    min_phase_s: float = 0.06
+    min_stride_s: float = 0.4  # a shorter heel strike to heel strike is no stride (a stumble, a double tap)
 
     def __post_init__(self) -> None:
         _check(1 <= self.window_steps <= 64, "gait.window_steps", self.window_steps, "1..64")
         _check(self.max_step_s > 0.0, "gait.max_step_s", self.max_step_s, "> 0")
         _check(self.speed_tau_s >= 0.0, "gait.speed_tau_s", self.speed_tau_s, ">= 0 (0 = unfiltered)")
+        _check(0.0 < self.contact_on_n <= 5000.0, "gait.contact_on_n", self.contact_on_n, "0..5000 N")
+        _check(0.0 < self.contact_off_n <= 5000.0, "gait.contact_off_n", self.contact_off_n, "0..5000 N")
+        _check(0.0 <= self.min_phase_s <= 0.5, "gait.min_phase_s", self.min_phase_s, "0..0.5 s")
+        _check(0.0 < self.min_stride_s < 2.0 * self.max_step_s, "gait.min_stride_s", self.min_stride_s,
+               "0..2 * gait.max_step_s s")  # fmt: skip
 
 
 @dataclass(frozen=True)

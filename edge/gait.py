@@ -42,6 +42,17 @@ class GaitState:
     stride_m: tuple[float, float] = (0.0, 0.0)
 
 
+def landing_stride_m(prev_xy_m: np.ndarray, prev_epoch: int, xy_m: np.ndarray, trusted: bool,
+                     epoch: int) -> float | None:  # fmt: skip
+    """The stride a foot's landing at ``xy_m`` (horizontal odometry position, m) measures from its previous
+    landing at ``prev_xy_m``: their distance, m, if this landing is trusted (the track between them integrated
+    whole) and of the previous one's epoch (one frame offset); else None (no measurement)."""
+    xy, prev = np.asarray(xy_m, np.float64)[:2], np.asarray(prev_xy_m, np.float64)[:2]
+    if not trusted or epoch != prev_epoch or not (np.all(np.isfinite(xy)) and np.all(np.isfinite(prev))):
+        return None
+    return float(np.hypot(*(xy - prev)))
+
+
 class GaitTracker:
     """Tracks cadence, gait phase and speed (see the module docstring)."""
 
@@ -94,8 +105,9 @@ class GaitTracker:
             last = self._landing_xy[side]
             trusted = bool(track[IX_TRACK_TRUSTED - SL_ODOMETRY.start] >= 0.5)
             epoch = math.floor(float(track[IX_TRACK_EPOCH - SL_ODOMETRY.start]))
-            if trusted and last is not None and epoch == self._landing_epoch[side] and np.all(np.isfinite(xy)):
-                self._stride_m[side] = float(np.hypot(*(xy - last)))
+            if last is not None:
+                stride = landing_stride_m(last, self._landing_epoch[side], xy, trusted, epoch)
+                self._stride_m[side] = stride if stride is not None else self._stride_m[side]
             self._landing_xy[side], self._landing_epoch[side] = xy, epoch
         self._was_still[side] = still
 

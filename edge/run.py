@@ -38,6 +38,7 @@ from edge.config import EdgeConfig, load_config
 from edge.control import ControlCommand, ControlServer
 from edge.errors import ConfigError, EdgeError, ModelArtifactError, SourceError
 from edge.foot_odometry import FootOdometry
+from edge.gait_report import GaitReportBuilder
 from edge.i2c.bus import I2cBus, open_bus
 from edge.i2c.devices import I2cPoller
 from edge.kinematics import PoseSolver
@@ -81,6 +82,7 @@ class RunStats:
     implausible: list[int] = field(default_factory=lambda: [0, 0])  # samples dropped by is_plausible, per foot
     data_start_s: float | None = None
     data_end_s: float = 0.0
+    gait: GaitReportBuilder | None = None  # the run's strides (the pipeline's, edge/gait_report.py)
 
     @property
     def data_duration_s(self) -> float:
@@ -96,7 +98,8 @@ class Pipeline:
         self.odometry = FootOdometry(cfg.odometry)
         self.aligner = FootAligner(cfg.window)
         self.windows = WindowBuffer(cfg.window)
-        self.stats = RunStats()
+        self.gait = GaitReportBuilder(cfg.gait)
+        self.stats = RunStats(gait=self.gait)
         self.last_stale = [False, False]  # per foot: the newest frame held that foot's values (no data)
 
     def process(self, samples: list[InsoleSample]) -> list[AlignedFrame]:
@@ -110,7 +113,9 @@ class Pipeline:
             if self.stats.data_start_s is None:
                 self.stats.data_start_s = sample.t_s
             self.stats.data_end_s = max(self.stats.data_end_s, sample.t_s)
-            frames.extend(self.aligner.push(sample.side, sample.t_s, foot_vector(state, self.odometry.update(state))))
+            track = self.odometry.update(state)
+            self.gait.update(state, track)
+            frames.extend(self.aligner.push(sample.side, sample.t_s, foot_vector(state, track)))
         for frame in frames:
             self.windows.append(frame)
             self.stats.frames_out += 1
@@ -405,6 +410,7 @@ def run(
     pipe = Pipeline(cfg)
     if stats is not None:
         pipe.stats = stats
+        stats.gait = pipe.gait
     hop = cfg.model.hop_frames
     frames_since_hop = 0
     control = ControlServer(cfg.control) if cfg.control.enabled else None
@@ -582,6 +588,8 @@ def _summary(cfg: EdgeConfig, stats: RunStats, source: InsoleSource, outputs: Ou
         "implausible_samples": stats.implausible,
         "health": source.health.as_dict(),
     }
+    if stats.gait is not None:
+        summary["gait"] = stats.gait.report().as_dict()
     if outputs.telemetry is not None:
         summary["osc_datagrams"] = outputs.telemetry.sender.datagrams_sent
         summary["osc_errors"] = outputs.telemetry.sender.send_errors

@@ -10,7 +10,7 @@ EDGE = Path(__file__).resolve().parents[2] / "edge"
 # Stage order: a module may import stages to its left (and the shared foundations), never to its right.
 ORDER = ["samples", "moticon_export", "sources", "i2c", "orientation", "foot_odometry", "window", "root_fusion",
          "model_frame", "pose", "model", "pose_stream", "heading_fusion", "pelvis_heading", "foot_lock", "pose_filter",
-         "pose_worker", "gait", "sinks", "recording", "control", "status", "sd_notify", "cli"]  # fmt: skip
+         "pose_worker", "gait", "gait_report", "sinks", "recording", "control", "status", "sd_notify", "cli"]  # fmt: skip
 # Shared foundations any stage may use (types, config, errors, skeleton and rotation/kinematics math).
 FOUNDATION = {"edge", "edge.config", "edge.errors", "edge.skeleton", "edge.samples", "edge.rotations",
               "edge.kinematics"}  # fmt: skip

@@ -1,0 +1,297 @@
+"""The spatio-temporal gait report of a run: heel strikes and toe-offs at the insoles' sample rate, and per
+stride its time, stance, swing, double support and length, summarised per foot with left/right symmetry.
+
+Why here and not from the poses: a researcher's gait parameters are timings of the foot on the floor, which the
+insole measures directly at 100 Hz (10 ms steps); the 30 Hz pose stream would quantise them to 33 ms and add
+the model's error. The stride length is the foot odometry's (:mod:`edge.foot_odometry`), as on the OSC gait
+output (:mod:`edge.gait`).
+
+Definitions (per foot, from the total force at every sample):
+
+- *contact*: on once the force exceeds ``gait.contact_on_n``, off once it falls below ``gait.contact_off_n``
+  (below ``contact_on_n`` if the contact never loaded past ``contact_off_n``), each change confirmed only when
+  it has lasted ``gait.min_phase_s``; a shorter flicker is no event. An event is stamped at the first sample
+  of its change, so the debounce delays it, never moves it. The OpenGo's own gait report marks its toe-offs
+  later in the unloading than its heel strikes in the loading (about 120 N against 50 N on the real walks):
+  the insole's cells end short of the toe tip, so the last push-off is not all on them.
+- *heel strike* (contact on) and *toe-off* (contact off). A gap in a foot's data longer than
+  ``MAX_GAP_S`` (or its clock going back) forgets the foot's state: no event or stride spans a gap.
+- *stride*: from one heel strike of a foot to its next, with one toe-off between, lasting
+  ``gait.min_stride_s``..``2 * gait.max_step_s`` (longer is standing between steps, not a stride). *stance* =
+  heel strike to toe-off, *swing* = toe-off to the next heel strike, stance share = stance / stride.
+- *double support*: the share of a stride during which both feet are in contact: the other foot's contact
+  intervals within this foot's stance (NaN when the other foot's data does not cover it).
+- *stride length*: the horizontal distance between the foot's odometry positions at its first landing (the
+  track turning *fixed*) in each of the stride's two stances, when the second is trusted and of the first's
+  epoch (:func:`edge.gait.landing_stride_m`, the rule of the OSC gait output). It is known once the next
+  stance has landed, so a stride is complete at the heel strike after next (or at :meth:`report`).
+- *cadence*: steps per minute, 2 x 60 / the mean stride time of both feet.
+- *symmetry index* of a parameter: 100 (L - R) / ((L + R) / 2), % (0 = symmetric; Robinson et al. 1987).
+
+Fusion-shaped stateful stage (STYLE R9): ``GaitReportBuilder(cfg)``, ``update(state, track)`` once per sample
+after orientation and odometry, ``reset()``; ``report()`` at any time. Memory: the strides (a few per second of
+walking: a day's capture holds ~100k, ~10 MB; bounded); per foot its last few contacts and landings.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from edge.config import GaitConfig
+from edge.foot_odometry import FootTrack
+from edge.gait import landing_stride_m
+from edge.orientation import FootState
+from edge.samples import CLOCK_RESET_S
+
+MAX_GAP_S = 0.25  # a longer silence of one foot: its contact state and open stride are unknown, forgotten
+_MAX_STRIDES = 200_000  # bounded memory: a longer capture keeps its first strides' summary (counted as dropped)
+
+
+class GaitEventKind(Enum):
+    HEEL_STRIKE = "heel_strike"
+    TOE_OFF = "toe_off"
+
+
+@dataclass(frozen=True, slots=True)
+class GaitEvent:
+    """A foot's contact change: ``side`` 0 left / 1 right, ``t_s`` device time of its first sample, s."""
+
+    side: int
+    kind: GaitEventKind
+    t_s: float
+
+
+class ContactEvents:
+    """One foot's heel strikes and toe-offs from its total force (hysteresis + debounce; module docstring).
+    Times must increase; the caller resets it across a gap."""
+
+    def __init__(self, cfg: GaitConfig, side: int) -> None:
+        self.cfg, self.side = cfg, side
+        self.reset()
+
+    def reset(self) -> None:
+        self.contact: bool | None = None  # confirmed state; None until the first sample
+        self._pending_since: float | None = None  # first sample of an unconfirmed change
+        self._peak_n = 0.0  # the highest force since the contact began
+
+    def update(self, t_s: float, force_n: float) -> GaitEvent | None:
+        """The event this sample confirms, if any (stamped at its change's first sample)."""
+        if not math.isfinite(force_n):
+            return None
+        cfg = self.cfg
+        if self.contact:
+            self._peak_n = max(self._peak_n, force_n)
+            # off below contact_off_n once the contact has been loaded past it, else below contact_on_n
+            off_n = cfg.contact_off_n if self._peak_n >= cfg.contact_off_n else min(cfg.contact_on_n, cfg.contact_off_n)
+            raw = force_n >= off_n
+        else:
+            raw = force_n > cfg.contact_on_n
+        if self.contact is None:
+            self.contact = raw  # the first sample: a state, no event (what came before it is unknown)
+            return None
+        if raw == self.contact:
+            self._pending_since = None
+            return None
+        if self._pending_since is None:
+            self._pending_since = t_s
+        if t_s - self._pending_since + 1e-9 < cfg.min_phase_s:
+            return None
+        self.contact, since, self._pending_since, self._peak_n = raw, self._pending_since, None, force_n
+        return GaitEvent(self.side, GaitEventKind.HEEL_STRIKE if raw else GaitEventKind.TOE_OFF, since)
+
+
+@dataclass(frozen=True, slots=True)
+class Stride:
+    """One stride of one foot; times in s (device time), lengths in m (NaN: not measured)."""
+
+    side: int
+    heel_strike_s: float
+    toe_off_s: float
+    next_heel_strike_s: float
+    double_support_s: float  # NaN when the other foot's data did not cover the stride
+    length_m: float
+
+    @property
+    def time_s(self) -> float:
+        return self.next_heel_strike_s - self.heel_strike_s
+
+    @property
+    def stance_s(self) -> float:
+        return self.toe_off_s - self.heel_strike_s
+
+    @property
+    def swing_s(self) -> float:
+        return self.next_heel_strike_s - self.toe_off_s
+
+
+def _mean_sd(values: list[float]) -> dict[str, float | int | None]:
+    """Mean, sample sd and count of the finite values; None for what is not defined (JSON has no NaN)."""
+    v = np.asarray([x for x in values if math.isfinite(x)], dtype=np.float64)
+    if v.size == 0:
+        return {"mean": None, "sd": None, "n": 0}
+    return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if v.size > 1 else None, "n": int(v.size)}
+
+
+def symmetry_index_pct(left: float | None, right: float | None) -> float | None:
+    """100 (L - R) / ((L + R) / 2), %: 0 for a symmetric gait; None when either is missing or both are 0."""
+    if left is None or right is None or not (math.isfinite(left) and math.isfinite(right)) or left + right == 0:
+        return None
+    return 100.0 * (left - right) / (0.5 * (left + right))
+
+
+@dataclass(frozen=True)
+class GaitReport:
+    """The strides of a run (both feet, in order of their heel strikes) and their summary (:meth:`as_dict`)."""
+
+    strides: tuple[Stride, ...]
+    heel_strikes: tuple[int, int]  # per foot, every heel strike detected (also those in no stride)
+    dropped_strides: int = 0
+
+    def per_foot(self, side: int) -> dict[str, Any]:
+        s = [x for x in self.strides if x.side == side]
+        return {
+            "strides": len(s),
+            "heel_strikes": self.heel_strikes[side],
+            "stride_time_s": _mean_sd([x.time_s for x in s]),
+            "stance_time_s": _mean_sd([x.stance_s for x in s]),
+            "swing_time_s": _mean_sd([x.swing_s for x in s]),
+            "stance_pct": _mean_sd([100.0 * x.stance_s / x.time_s for x in s]),
+            "double_support_pct": _mean_sd([100.0 * x.double_support_s / x.time_s for x in s]),
+            "stride_length_m": _mean_sd([x.length_m for x in s]),
+            "speed_m_s": _mean_sd([x.length_m / x.time_s for x in s]),
+        }
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready (None where nothing was measured): per foot the mean, sd and n of each parameter, the
+        cadence (steps/min) and the left/right symmetry indices."""
+        feet = {"left": self.per_foot(0), "right": self.per_foot(1)}
+        mean_stride = _mean_sd([x.time_s for x in self.strides])["mean"]
+        sym = {k: symmetry_index_pct(feet["left"][k]["mean"], feet["right"][k]["mean"])
+               for k in ("stride_time_s", "stance_time_s", "swing_time_s", "stride_length_m")}  # fmt: skip
+        return {"strides": len(self.strides), "dropped_strides": self.dropped_strides,
+                "cadence_spm": 120.0 / mean_stride if mean_stride else None,
+                **feet, "symmetry_index_pct": sym}  # fmt: skip
+
+
+_KEEP = 8  # per foot: recent contacts and landings kept (a stride spans two or three of each)
+
+
+@dataclass
+class _Foot:
+    """One foot's recent history since its data last restarted (a gap or a clock reset)."""
+
+    events: ContactEvents
+    last_t_s: float = -math.inf
+    covered_from_s: float = math.inf  # its data is continuous since
+    heel_strikes: list[float] = field(default_factory=list)  # recent, s
+    toe_offs: list[float] = field(default_factory=list)  # recent, s
+    contacts: list[tuple[float, float]] = field(default_factory=list)  # recent (on, off) s; still on: off = inf
+    landings: list[tuple[float, np.ndarray, bool, int]] = field(default_factory=list)  # (t_s, xy m, trusted, epoch)
+    was_fixed: bool = False
+
+    def restart(self, t_s: float) -> None:
+        self.events.reset()
+        self.covered_from_s = t_s
+        for history in (self.heel_strikes, self.toe_offs, self.contacts, self.landings):
+            history.clear()
+        self.was_fixed = False
+
+
+class GaitReportBuilder:
+    """Accumulates both feet's strides over a run (module docstring)."""
+
+    def __init__(self, cfg: GaitConfig) -> None:
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        self._feet = [_Foot(ContactEvents(self.cfg, 0)), _Foot(ContactEvents(self.cfg, 1))]
+        self._strides: list[Stride] = []
+        self._heel_strikes = [0, 0]
+        self._dropped = 0
+
+    def update(self, state: FootState, track: FootTrack | None = None) -> GaitEvent | None:
+        """One sample of one foot after orientation (and its odometry track); the event it confirmed."""
+        foot = self._feet[state.side.index]
+        t_s = state.t_s
+        dt = t_s - foot.last_t_s
+        if -CLOCK_RESET_S < dt <= 0.0:
+            return None  # a repeated or reordered sample: nothing new
+        if not dt <= MAX_GAP_S:  # the first sample, a gap, or a restarted device clock
+            self._close_open_stride(state.side.index)
+            foot.restart(t_s)
+        foot.last_t_s = t_s
+        if track is not None:
+            if track.fixed and not foot.was_fixed:
+                foot.landings.append((t_s, np.asarray(track.position_m[:2], np.float64), track.trusted, track.epoch))
+                del foot.landings[:-_KEEP]
+            foot.was_fixed = track.fixed
+        first = foot.events.contact is None
+        event = foot.events.update(t_s, float(state.sample.force_n))
+        if first and foot.events.contact:
+            foot.contacts.append((t_s, math.inf))  # standing at its first sample: in contact since then
+        if event is not None:
+            self._event(foot, event)
+        return event
+
+    def _event(self, foot: _Foot, event: GaitEvent) -> None:
+        if event.kind is GaitEventKind.TOE_OFF:
+            if foot.contacts and math.isinf(foot.contacts[-1][1]):
+                foot.contacts[-1] = (foot.contacts[-1][0], event.t_s)
+            foot.toe_offs.append(event.t_s)
+            del foot.toe_offs[:-_KEEP]
+            return
+        self._heel_strikes[event.side] += 1
+        foot.contacts.append((event.t_s, math.inf))
+        del foot.contacts[:-_KEEP]
+        foot.heel_strikes.append(event.t_s)
+        del foot.heel_strikes[:-_KEEP]
+        if len(foot.heel_strikes) >= 3:  # the stride two strikes back now has its second stance's landing
+            self._add_stride(event.side, *foot.heel_strikes[-3:])
+
+    def _close_open_stride(self, side: int) -> None:
+        """The stride ending at the newest heel strike, with what its second stance landed so far."""
+        hs = self._feet[side].heel_strikes
+        if len(hs) >= 2:
+            self._add_stride(side, hs[-2], hs[-1], math.inf)
+
+    def _add_stride(self, side: int, start_s: float, end_s: float, next_end_s: float) -> None:
+        foot, cfg = self._feet[side], self.cfg
+        toe_offs = [t for t in foot.toe_offs if start_s < t < end_s]
+        if len(toe_offs) != 1 or not cfg.min_stride_s <= end_s - start_s <= 2.0 * cfg.max_step_s:
+            return  # a flicker between strides, or standing between two steps: no stride
+        first = next((x for x in foot.landings if start_s <= x[0] < end_s), None)
+        second = next((x for x in foot.landings if end_s <= x[0] < next_end_s), None)
+        length = math.nan
+        if first is not None and second is not None:
+            measured = landing_stride_m(first[1], first[3], second[1], second[2], second[3])
+            length = measured if measured is not None else math.nan
+        stride = Stride(side, start_s, toe_offs[0], end_s, self._double_support_s(side, start_s, toe_offs[0]),
+                        length)  # fmt: skip
+        if len(self._strides) >= _MAX_STRIDES:
+            self._dropped += 1
+        else:
+            self._strides.append(stride)
+
+    def _double_support_s(self, side: int, start_s: float, end_s: float) -> float:
+        """How long the other foot was in contact too during this foot's stance ``start_s``..``end_s`` (both
+        double-support phases of the stride lie in it: the loading response and the pre-swing)."""
+        other = self._feet[1 - side]
+        if other.covered_from_s > start_s or other.last_t_s < end_s - MAX_GAP_S:
+            return math.nan  # the other foot's data does not cover this stride
+        return sum(max(0.0, min(off, end_s) - max(on, start_s)) for on, off in other.contacts)
+
+    def report(self) -> GaitReport:
+        """Every stride so far, the open ones with what their second stance has landed by now."""
+        strides, dropped = list(self._strides), self._dropped
+        for side in (0, 1):
+            self._close_open_stride(side)
+        out = GaitReport(tuple(sorted(self._strides, key=lambda s: s.heel_strike_s)),
+                         (self._heel_strikes[0], self._heel_strikes[1]), self._dropped)  # fmt: skip
+        self._strides, self._dropped = strides, dropped  # report() changes nothing: the run goes on
+        return out
