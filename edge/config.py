@@ -277,6 +277,7 @@ class GaitConfig:
     contact_off_n: float = 120.0
     min_phase_s: float = 0.06
     min_stride_s: float = 0.4  # a shorter heel strike to heel strike is no stride (a stumble, a double tap)
+    steady_tolerance: float = 0.2  # the summary's strides: within this share of the foot's median stride time
 
     def __post_init__(self) -> None:
         _check(1 <= self.window_steps <= 64, "gait.window_steps", self.window_steps, "1..64")
@@ -287,6 +288,7 @@ class GaitConfig:
         _check(0.0 <= self.min_phase_s <= 0.5, "gait.min_phase_s", self.min_phase_s, "0..0.5 s")
         _check(0.0 < self.min_stride_s < 2.0 * self.max_step_s, "gait.min_stride_s", self.min_stride_s,
                "0..2 * gait.max_step_s s")  # fmt: skip
+        _check(0.0 < self.steady_tolerance <= 10.0, "gait.steady_tolerance", self.steady_tolerance, "0..10")
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,8 @@ Definitions (per foot, from the total force at every sample):
   epoch (:func:`edge.gait.landing_stride_m`, the rule of the OSC gait output). It is known once the next
   stance has landed, so a stride is complete at the heel strike after next (or at :meth:`report`).
 - *cadence*: steps per minute, 2 x 60 / the mean stride time of both feet.
+- *steady strides*: what the summary is over: each foot's strides within ``gait.steady_tolerance`` of its
+  median stride time (:class:`GaitReport`); all of them are kept in the report's strides.
 - *symmetry index* of a parameter: 100 (L - R) / ((L + R) / 2), % (0 = symmetric; Robinson et al. 1987).
 
 Fusion-shaped stateful stage (STYLE R9): ``GaitReportBuilder(cfg)``, ``update(state, track)`` once per sample
@@ -146,18 +148,35 @@ def symmetry_index_pct(left: float | None, right: float | None) -> float | None:
 
 @dataclass(frozen=True)
 class GaitReport:
-    """The strides of a run (both feet, in order of their heel strikes) and their summary (:meth:`as_dict`)."""
+    """The strides of a run (both feet, in order of their heel strikes) and their summary (:meth:`as_dict`).
+
+    The summary is over each foot's *steady* strides: those within ``steady_tolerance`` (a share) of the foot's
+    median stride time. Turns, starts, stops and shuffles (a 2-3 s stride at a walkway's end, a 0.5 s half-step)
+    would otherwise dominate the variability (PhysioNet's 2-min control walks: stride time CV 4-22 % over all
+    strides, 2.8-5.0 % over the steady ones); every stride stays in :attr:`strides`."""
 
     strides: tuple[Stride, ...]
     heel_strikes: tuple[int, int]  # per foot, every heel strike detected (also those in no stride)
     dropped_strides: int = 0
+    steady_tolerance: float = 0.2
+
+    def steady(self, side: int) -> list[Stride]:
+        """The foot's strides within ``steady_tolerance`` of its median stride time."""
+        s = [x for x in self.strides if x.side == side]
+        if not s:
+            return []
+        median = float(np.median([x.time_s for x in s]))
+        return [x for x in s if abs(x.time_s - median) <= self.steady_tolerance * median]
 
     def per_foot(self, side: int) -> dict[str, Any]:
-        s = [x for x in self.strides if x.side == side]
+        s = self.steady(side)
+        times = _mean_sd([x.time_s for x in s])
         return {
-            "strides": len(s),
+            "strides": sum(x.side == side for x in self.strides),
+            "steady_strides": len(s),
             "heel_strikes": self.heel_strikes[side],
-            "stride_time_s": _mean_sd([x.time_s for x in s]),
+            "stride_time_s": times,
+            "stride_time_cv_pct": 100.0 * times["sd"] / times["mean"] if times["sd"] is not None else None,
             "stance_time_s": _mean_sd([x.stance_s for x in s]),
             "swing_time_s": _mean_sd([x.swing_s for x in s]),
             "stance_pct": _mean_sd([100.0 * x.stance_s / x.time_s for x in s]),
@@ -170,7 +189,7 @@ class GaitReport:
         """JSON-ready (None where nothing was measured): per foot the mean, sd and n of each parameter, the
         cadence (steps/min) and the left/right symmetry indices."""
         feet = {"left": self.per_foot(0), "right": self.per_foot(1)}
-        mean_stride = _mean_sd([x.time_s for x in self.strides])["mean"]
+        mean_stride = _mean_sd([x.time_s for side in (0, 1) for x in self.steady(side)])["mean"]
         sym = {k: symmetry_index_pct(feet["left"][k]["mean"], feet["right"][k]["mean"])
                for k in ("stride_time_s", "stance_time_s", "swing_time_s", "stride_length_m")}  # fmt: skip
         return {"strides": len(self.strides), "dropped_strides": self.dropped_strides,
@@ -292,6 +311,7 @@ class GaitReportBuilder:
         for side in (0, 1):
             self._close_open_stride(side)
         out = GaitReport(tuple(sorted(self._strides, key=lambda s: s.heel_strike_s)),
-                         (self._heel_strikes[0], self._heel_strikes[1]), self._dropped)  # fmt: skip
+                         (self._heel_strikes[0], self._heel_strikes[1]), self._dropped,
+                         self.cfg.steady_tolerance)  # fmt: skip
         self._strides, self._dropped = strides, dropped  # report() changes nothing: the run goes on
         return out

@@ -206,6 +206,33 @@ def test_real_walks_heel_strikes_and_toe_offs_match_the_moticon_gait_reports(mot
     assert n_events == 84 and n_strides >= 30  # every event of the three files was checked
 
 
+def test_physionet_two_minute_control_walks_read_healthy_gait(shared_dir: Path) -> None:
+    """PhysioNet gaitpdb's 8 healthy-control walks (2 min of overground walking with turns, 8 force sensors per
+    foot summed, 100 Hz) through the report: healthy-gait values (stance ~60 %, double support ~20 %, Perry
+    1992; measured 60-65 % and 19-30 %), both feet's strikes counted alike, and the turns' long strides out of
+    the steady summary (all strides' CV 4-22 %, steady 2.8-5.0 %)."""
+    paths = sorted((shared_dir / "data" / "insole" / "physionet_gaitpdb").glob("GaCo*.txt"))
+    if not paths:
+        pytest.skip(f"no PhysioNet gaitpdb walks under {shared_dir}")
+    for path in paths:
+        data = np.loadtxt(path)  # time s, 8 + 8 sensors N, left total N, right total N
+        builder = GaitReportBuilder(CFG)
+        for row in data:
+            for side in (0, 1):
+                builder.update(_state(side, float(row[0]), float(row[17 + side])))
+        report = builder.report()
+        d = report.as_dict()
+        assert abs(report.heel_strikes[0] - report.heel_strikes[1]) <= 4, path.name
+        assert 90.0 < d["cadence_spm"] < 120.0, path.name
+        for foot in ("left", "right"):
+            f = d[foot]
+            assert f["strides"] >= 85 and f["steady_strides"] >= 0.9 * f["strides"], path.name
+            assert 58.0 < f["stance_pct"]["mean"] < 67.0 and 17.0 < f["double_support_pct"]["mean"] < 32.0, path.name
+            assert f["stride_time_cv_pct"] < 6.0, path.name
+        every = np.array([s.time_s for s in report.strides])
+        assert every.std() / every.mean() * 100.0 > d["left"]["stride_time_cv_pct"]  # the turns are left out
+
+
 def test_edge_run_summary_carries_the_gait_report() -> None:
     """The bundled synthetic walk through edge-run (no pose): its summary's "gait" is plain JSON and a walk."""
     import subprocess
