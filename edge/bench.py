@@ -3,7 +3,8 @@
 Two passes over the bundled (or configured) recording, with the runtime's own stages:
 
 1. **Compute** (as fast as possible, one thread, every stage timed with ``perf_counter``): ingest (text parse
-   + source delivery, per sample), orientation and alignment (per sample), telemetry OSC (per frame),
+   + source delivery, per sample), orientation, odometry, gait report and alignment (per sample), telemetry OSC
+   (per frame),
    inference (model per hop: encoder + K denoising steps + displacement), pose sinks (smoothing + foot lock + /loco pose +
    VRChat + VMC encode and UDP send, per pose). ``compute_per_frame`` adds, per output frame, a hop's
    inference divided by the hop plus one pose's sinks plus the frame's share of ingest/orientation/alignment.
@@ -30,6 +31,7 @@ import numpy as np
 
 from edge.config import EdgeConfig
 from edge.foot_odometry import FootOdometry
+from edge.gait_report import GaitReportBuilder
 from edge.kinematics import PoseSolver
 from edge.model import PoseModel
 from edge.orientation import OrientationFilter
@@ -69,8 +71,8 @@ def _bench_cfg(cfg: EdgeConfig, port: int, speed: float) -> EdgeConfig:
 
 
 def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
-    times: dict[str, list[float]] = {k: [] for k in ("ingest", "orientation", "odometry", "align", "telemetry",
-                                                     "inference", "pose_prepare", "pose_sinks")}  # fmt: skip
+    times: dict[str, list[float]] = {k: [] for k in ("ingest", "orientation", "odometry", "gait", "align",
+                                                     "telemetry", "inference", "pose_prepare", "pose_sinks")}  # fmt: skip
     model = PoseModel.from_config(cfg.model, cfg.window)
     telemetry = LocoOscSink(cfg.osc)
     solver = PoseSolver()
@@ -88,7 +90,7 @@ def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
         source.open()
         parse_s = time.perf_counter() - t0
         orientation, aligner = OrientationFilter(cfg.orientation), FootAligner(cfg.window)
-        odometry = FootOdometry(cfg.odometry)
+        odometry, gait = FootOdometry(cfg.odometry), GaitReportBuilder(cfg.gait)
         windows, estimator, lock = (
             WindowBuffer(cfg.window),
             StreamingPoseEstimator(model, cfg.odometry),
@@ -106,10 +108,13 @@ def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
                 d = time.perf_counter()
                 track = odometry.update(state)
                 e = time.perf_counter()
+                gait.update(state, track)
+                e2 = time.perf_counter()
                 done = aligner.push(sample.side, sample.t_s, foot_vector(state, track))
                 times["orientation"].append(d - c)
                 times["odometry"].append(e - d)
-                times["align"].append(time.perf_counter() - e)
+                times["gait"].append(e2 - e)
+                times["align"].append(time.perf_counter() - e2)
                 first_t = sample.t_s if first_t is None else first_t
                 last_t = sample.t_s
                 for frame in done:
@@ -149,8 +154,10 @@ def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
     for sink in [telemetry, *pose_sinks]:
         sink.close()
     # Compute per output frame: a hop's model + pose-sink work shared by the poses it emitted, plus the
-    # frame's share of ingest/orientation/odometry/alignment (~3.3 samples per frame at 100 -> 30 Hz) and telemetry.
-    fixed_s = sum(float(np.sum(times[k])) for k in ("ingest", "orientation", "odometry", "align", "telemetry")) / max(
+    # frame's share of ingest/orientation/odometry/gait report/alignment (~3.3 samples per frame at 100 -> 30 Hz)
+    # and telemetry.
+    fixed_s = sum(float(np.sum(times[k])) for k in ("ingest", "orientation", "odometry", "gait", "align",
+                                                    "telemetry")) / max(  # fmt: skip
         frames, 1
     )
     per_frame = [total / n + fixed_s for total, n in hop_totals if n > 0]
