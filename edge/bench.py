@@ -157,7 +157,7 @@ def _compute_pass(cfg: EdgeConfig, min_data_s: float) -> dict[str, Any]:
     # frame's share of ingest/orientation/odometry/gait report/alignment (~3.3 samples per frame at 100 -> 30 Hz)
     # and telemetry.
     fixed_s = sum(float(np.sum(times[k])) for k in ("ingest", "orientation", "odometry", "gait", "align",
-                                                    "telemetry")) / max(  # fmt: skip
+                                                    "telemetry")) / max(
         frames, 1
     )
     per_frame = [total / n + fixed_s for total, n in hop_totals if n > 0]
