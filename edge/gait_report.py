@@ -38,6 +38,7 @@ walking: a day's capture holds ~100k, ~10 MB; bounded); per foot its last few co
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -229,13 +230,18 @@ class GaitReportBuilder:
         self.reset()
 
     def reset(self) -> None:
+        self._lock = threading.Lock()  # update() on the I/O thread, report() also from a take's close
         self._feet = [_Foot(ContactEvents(self.cfg, 0)), _Foot(ContactEvents(self.cfg, 1))]
         self._strides: list[Stride] = []
-        self._heel_strikes = [0, 0]
+        self._heel_strikes: list[list[float]] = [[], []]  # per foot, every heel strike's time (bounded)
         self._dropped = 0
 
     def update(self, state: FootState, track: FootTrack | None = None) -> GaitEvent | None:
         """One sample of one foot after orientation (and its odometry track); the event it confirmed."""
+        with self._lock:
+            return self._update(state, track)
+
+    def _update(self, state: FootState, track: FootTrack | None) -> GaitEvent | None:
         foot = self._feet[state.side.index]
         t_s = state.t_s
         dt = t_s - foot.last_t_s
@@ -265,7 +271,8 @@ class GaitReportBuilder:
             foot.toe_offs.append(event.t_s)
             del foot.toe_offs[:-_KEEP]
             return
-        self._heel_strikes[event.side] += 1
+        if len(self._heel_strikes[event.side]) < _MAX_STRIDES:
+            self._heel_strikes[event.side].append(event.t_s)
         foot.contacts.append((event.t_s, math.inf))
         del foot.contacts[:-_KEEP]
         foot.heel_strikes.append(event.t_s)
@@ -305,13 +312,15 @@ class GaitReportBuilder:
             return math.nan  # the other foot's data does not cover this stride
         return sum(max(0.0, min(off, end_s) - max(on, start_s)) for on, off in other.contacts)
 
-    def report(self) -> GaitReport:
-        """Every stride so far, the open ones with what their second stance has landed by now."""
-        strides, dropped = list(self._strides), self._dropped
-        for side in (0, 1):
-            self._close_open_stride(side)
-        out = GaitReport(tuple(sorted(self._strides, key=lambda s: s.heel_strike_s)),
-                         (self._heel_strikes[0], self._heel_strikes[1]), self._dropped,
-                         self.cfg.steady_tolerance)  # fmt: skip
-        self._strides, self._dropped = strides, dropped  # report() changes nothing: the run goes on
-        return out
+    def report(self, start_s: float = -math.inf, end_s: float = math.inf) -> GaitReport:
+        """Every stride so far (the open ones with what their second stance has landed by now), or those from
+        ``start_s`` to ``end_s`` (device time, s: a recorded take's), and the heel strikes among them."""
+        with self._lock:
+            strides, dropped = list(self._strides), self._dropped
+            for side in (0, 1):
+                self._close_open_stride(side)
+            mine = [s for s in self._strides if start_s <= s.heel_strike_s and s.next_heel_strike_s <= end_s]
+            strikes = tuple(sum(start_s <= t <= end_s for t in hs) for hs in self._heel_strikes)
+            self._strides, self._dropped = strides, dropped  # report() changes nothing: the run goes on
+        return GaitReport(tuple(sorted(mine, key=lambda s: s.heel_strike_s)), (strikes[0], strikes[1]),
+                          dropped, self.cfg.steady_tolerance)  # fmt: skip

@@ -1,5 +1,8 @@
 """Session recording that can be switched on and off while the run goes on (OSC control, edge/control.py).
 
+Each take is a BVH with its PNG summary (edge/sinks/bvh_sink.py) and, once finished, ``<take>.gait.json``:
+the gait report (edge/gait_report.py) of the strides within the take's pose times.
+
 :class:`RecordingControl` is the pose sink the worker sees for ``--record DIR``: it forwards poses to the
 current :class:`~edge.sinks.bvh_sink.BvhSink` take, if any. ``start``/``stop`` come from the I/O thread while
 the worker thread sends, so the take is swapped under a lock; a stopped take is closed (BVH finished, PNG
@@ -17,13 +20,17 @@ raise :class:`~edge.errors.ConfigError` (edge-run exits 2 at once: running on wo
 
 from __future__ import annotations
 
+import json
 import logging
+import math
+import os
 import threading
 import time
 from pathlib import Path
 
 from edge.config import RecordConfig
 from edge.errors import ConfigError
+from edge.gait_report import GaitReportBuilder
 from edge.pose import PoseFrame
 from edge.sinks.bvh_sink import BvhSink
 
@@ -47,6 +54,10 @@ class RecordingControl:
         self.start_errors = 0
         self._finished_write_errors = 0  # write errors of takes already stopped
         self.last_error: str | None = None  # the newest recording error, for the summary
+        # The run's gait report (edge.run sets the pipeline's): each finished take also gets <take>.gait.json,
+        # the strides within the take's pose times.
+        self.gait: GaitReportBuilder | None = None
+        self._span_s = [math.inf, -math.inf]  # the current take's first and last pose time, s
         if autostart:
             self._take = self._open(None, raise_errors=required)
 
@@ -96,26 +107,45 @@ class RecordingControl:
         self.stop()
         take = self._open(name, raise_errors=False)
         with self._lock:
-            self._take = take
+            self._take, self._span_s = take, [math.inf, -math.inf]
         return take is not None
 
     def stop(self) -> None:
         """Finish the current take (no-op without one)."""
         with self._lock:
             take, self._take = self._take, None
+            span, self._span_s = self._span_s, [math.inf, -math.inf]
         if take is not None:
             take.close()
             if not take.path.exists():  # it got no frame: BvhSink removed the empty file
                 self.takes = [p for p in self.takes if p != take.path]
+            elif self.gait is not None:
+                self._write_gait(take.path.with_suffix(".gait.json"), span)
             self._finished_write_errors += take.write_errors
             if take.error:
                 self.last_error = take.error
+
+    def _write_gait(self, path: Path, span_s: list[float]) -> None:
+        """The take's gait report as JSON, written whole or not at all (a failure is logged and counted)."""
+        assert self.gait is not None
+        report = {"take": path.name.removesuffix(".gait.json"), "start_s": span_s[0], "end_s": span_s[1],
+                  **self.gait.report(span_s[0], span_s[1]).as_dict()}  # fmt: skip
+        tmp = path.with_name(path.name + ".tmp")
+        try:
+            tmp.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
+            os.replace(tmp, path)
+        except OSError as e:
+            self.start_errors += 1  # a recording error like a failed start: counted, the run goes on
+            self.last_error = f"cannot write {path}: {e.strerror}"
+            log.error("gait report not written: %s", self.last_error)
+            tmp.unlink(missing_ok=True)
 
     def send(self, pose: PoseFrame, timetag_s: float) -> None:
         with self._lock:
             take = self._take
             if take is not None:
                 take.send(pose, timetag_s)
+                self._span_s = [min(self._span_s[0], pose.t_s), max(self._span_s[1], pose.t_s)]
 
     def close(self) -> None:
         self.stop()

@@ -411,6 +411,8 @@ def run(
     if stats is not None:
         pipe.stats = stats
         stats.gait = pipe.gait
+    if outputs.recording is not None:
+        outputs.recording.gait = pipe.gait  # each take's <take>.gait.json
     hop = cfg.model.hop_frames
     frames_since_hop = 0
     control = ControlServer(cfg.control) if cfg.control.enabled else None

@@ -153,3 +153,40 @@ def test_edge_run_on_a_read_only_card_streams_without_recording_unless_the_recor
     assert code == 2 and summary is None
     assert f"edge-run: config record.dir = {str(folder)!r}" in err and erofs in err
     assert not folder.exists()
+
+
+def test_each_take_gets_the_gait_report_of_the_strides_within_its_pose_times(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Square-wave walking for 8 s (stride 1 s); a take recorded over poses of 2.0-6.0 s holds the strides from
+    its heel strikes at 2.2, 3.2, 4.2 (to 5.2) s and the left's 2.7 ... ; a report that cannot be written is a
+    counted recording error, the run goes on."""
+    import numpy as np
+
+    from edge.config import GaitConfig
+    from edge.gait_report import GaitReportBuilder
+    from tests.edge.test_gait_report import _force, _state
+
+    t = np.arange(0, 8.0, 0.01)
+    gait = GaitReportBuilder(GaitConfig())
+    for k, (left, right) in enumerate(zip(_force(t, 1.0, 0.6, 0.205), _force(t, 1.0, 0.6, 0.705))):
+        gait.update(_state(0, float(t[k]), float(left)))
+        gait.update(_state(1, float(t[k]), float(right)))
+    rec = RecordingControl(RecordConfig(dir=str(tmp_path), summary_png=False), 30.0, autostart=False)
+    rec.gait = gait
+    frames = ground_truth(240)
+    rec.start("walk")
+    for f in frames[60:181]:  # poses at 2.0 .. 6.0 s
+        rec.send(f, 0.0)
+    rec.stop()
+    report = json.loads((tmp_path / "walk.gait.json").read_text(encoding="utf-8"))
+    assert report["take"] == "walk" and report["start_s"] == pytest.approx(2.0) and report["end_s"] == pytest.approx(6.0)
+    assert report["left"]["strides"] == 3 and report["right"]["strides"] == 3  # 2.21-5.21 / 2.71-5.71
+    assert report["left"]["heel_strikes"] == 4 and report["left"]["stance_pct"]["mean"] == pytest.approx(60.0)
+    assert rec.write_errors == 0
+    monkeypatch.setattr(Path, "write_text", lambda *a, **k: (_ for _ in ()).throw(OSError(errno.ENOSPC, "No space left on device")))
+    rec.start("full")
+    rec.send(frames[0], 0.0)
+    rec.stop()
+    assert rec.write_errors == 1 and "No space left" in (rec.last_error or "")
+    assert not list(tmp_path.glob("*.tmp")) and not (tmp_path / "full.gait.json").exists()
