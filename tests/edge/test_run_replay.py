@@ -117,6 +117,8 @@ def test_edge_run_records_the_start_up_backlog_and_streams_live_poses_from_the_f
     assert recorded == summary["poses"] > backlog + 60  # every pose made is recorded, from the stream's first frame
     assert live[0] == backlog and live == sorted(live) and len(live) == recorded - backlog
     assert summary["poses_backlog"] == backlog
+    gait = json.loads(Path(bvh).with_suffix(".gait.json").read_text(encoding="utf-8"))  # the take's gait report
+    assert 0 < gait["strides"] <= summary["gait"]["strides"] and gait["take"] == Path(bvh).stem
 
 
 def test_the_low_latency_schedule_streams_every_frame_at_under_half_the_default_delay(tmp_path: Path) -> None:
