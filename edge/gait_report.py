@@ -186,6 +186,21 @@ class GaitReport:
             "speed_m_s": _mean_sd([x.length_m / x.time_s for x in s]),
         }
 
+    STRIDE_COLUMNS = ("foot", "heel_strike_s", "toe_off_s", "next_heel_strike_s", "stride_s", "stance_s",
+                      "swing_s", "double_support_s", "length_m", "steady")  # fmt: skip
+
+    def stride_rows(self) -> list[tuple[Any, ...]]:
+        """One row per stride (:attr:`STRIDE_COLUMNS`: times s, length m, "" where not measured, steady 0/1),
+        in order of the heel strikes: the per-stride table a gait study runs its statistics on."""
+        steady = {id(x) for side in (0, 1) for x in self.steady(side)}
+
+        def num(v: float) -> str:
+            return f"{v:.4f}" if math.isfinite(v) else ""
+
+        return [("left" if x.side == 0 else "right", num(x.heel_strike_s), num(x.toe_off_s), num(x.next_heel_strike_s),
+                 num(x.time_s), num(x.stance_s), num(x.swing_s), num(x.double_support_s), num(x.length_m),
+                 int(id(x) in steady)) for x in self.strides]  # fmt: skip
+
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready (None where nothing was measured): per foot the mean, sd and n of each parameter, the
         cadence (steps/min) and the left/right symmetry indices."""

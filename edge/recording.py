@@ -1,7 +1,8 @@
 """Session recording that can be switched on and off while the run goes on (OSC control, edge/control.py).
 
-Each take is a BVH with its PNG summary (edge/sinks/bvh_sink.py) and, once finished, ``<take>.gait.json``:
-the gait report (edge/gait_report.py) of the strides within the take's pose times.
+Each take is a BVH with its PNG summary (edge/sinks/bvh_sink.py) and, once finished, ``<take>.gait.json`` and
+``<take>.strides.csv``: the gait report (edge/gait_report.py) of the strides within the take's pose times, and
+those strides one per row.
 
 :class:`RecordingControl` is the pose sink the worker sees for ``--record DIR``: it forwards poses to the
 current :class:`~edge.sinks.bvh_sink.BvhSink` take, if any. ``start``/``stop`` come from the I/O thread while
@@ -20,6 +21,8 @@ raise :class:`~edge.errors.ConfigError` (edge-run exits 2 at once: running on wo
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import logging
 import math
@@ -126,19 +129,28 @@ class RecordingControl:
                 self.last_error = take.error
 
     def _write_gait(self, path: Path, span_s: list[float]) -> None:
-        """The take's gait report as JSON, written whole or not at all (a failure is logged and counted)."""
+        """The take's gait report as JSON and its strides as CSV (``<take>.strides.csv``), each written whole
+        or not at all (a failure is logged and counted)."""
         assert self.gait is not None
-        report = {"take": path.name.removesuffix(".gait.json"), "start_s": span_s[0], "end_s": span_s[1],
-                  **self.gait.report(span_s[0], span_s[1]).as_dict()}  # fmt: skip
-        tmp = path.with_name(path.name + ".tmp")
-        try:
-            tmp.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
-            os.replace(tmp, path)
-        except OSError as e:
-            self.start_errors += 1  # a recording error like a failed start: counted, the run goes on
-            self.last_error = f"cannot write {path}: {e.strerror}"
-            log.error("gait report not written: %s", self.last_error)
-            tmp.unlink(missing_ok=True)
+        report = self.gait.report(span_s[0], span_s[1])
+        summary = {"take": path.name.removesuffix(".gait.json"), "start_s": span_s[0], "end_s": span_s[1],
+                   **report.as_dict()}  # fmt: skip
+        table = io.StringIO()
+        writer = csv.writer(table, lineterminator="\n")
+        writer.writerow(report.STRIDE_COLUMNS)
+        writer.writerows(report.stride_rows())
+        for out, text in ((path, json.dumps(summary, indent=1) + "\n"),
+                          (path.with_name(path.name.replace(".gait.json", ".strides.csv")), table.getvalue())):  # fmt: skip
+            tmp = out.with_name(out.name + ".tmp")
+            try:
+                tmp.write_text(text, encoding="utf-8")
+                os.replace(tmp, out)
+            except OSError as e:
+                self.start_errors += 1  # a recording error like a failed start: counted, the run goes on
+                self.last_error = f"cannot write {out}: {e.strerror}"
+                log.error("gait report not written: %s", self.last_error)
+                tmp.unlink(missing_ok=True)
+                return
 
     def send(self, pose: PoseFrame, timetag_s: float) -> None:
         with self._lock:

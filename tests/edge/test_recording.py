@@ -184,9 +184,15 @@ def test_each_take_gets_the_gait_report_of_the_strides_within_its_pose_times(
     assert report["left"]["strides"] == 3 and report["right"]["strides"] == 3  # 2.21-5.21 / 2.71-5.71
     assert report["left"]["heel_strikes"] == 4 and report["left"]["stance_pct"]["mean"] == pytest.approx(60.0)
     assert rec.write_errors == 0
+    rows = (tmp_path / "walk.strides.csv").read_text(encoding="utf-8").splitlines()
+    assert rows[0].startswith("foot,heel_strike_s,toe_off_s") and len(rows) == 1 + 6
+    left = rows[1].split(",")
+    assert left[0] == "left" and float(left[1]) == pytest.approx(2.21) and float(left[5]) == pytest.approx(0.6)
+    assert left[8] == "" and left[9] == "1"  # no odometry given: no length; a steady stride
     monkeypatch.setattr(Path, "write_text", lambda *a, **k: (_ for _ in ()).throw(OSError(errno.ENOSPC, "No space left on device")))
     rec.start("full")
     rec.send(frames[0], 0.0)
     rec.stop()
     assert rec.write_errors == 1 and "No space left" in (rec.last_error or "")
     assert not list(tmp_path.glob("*.tmp")) and not (tmp_path / "full.gait.json").exists()
+    assert not (tmp_path / "full.strides.csv").exists()
