@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 
 from edge.config import EdgeConfig, GaitConfig
 from edge.foot_odometry import FootOdometry, FootTrack
@@ -244,3 +246,40 @@ def test_edge_run_summary_carries_the_gait_report() -> None:
     gait = json.loads(proc.stdout.strip().splitlines()[-1], parse_constant=lambda c: pytest.fail(c))["gait"]
     assert gait["strides"] >= 10 and 70.0 < gait["cadence_spm"] < 130.0
     assert not math.isnan(gait["left"]["stance_pct"]["mean"])
+
+
+_BLOCKS = st.lists(st.tuples(st.integers(1, 80), st.floats(-100.0, 2000.0) | st.just(math.nan),
+                             st.sampled_from([0.01] * 8 + [0.0, -0.02, 0.3, -2.0])), min_size=1, max_size=30)  # fmt: skip
+
+
+_WALK = [(40, 0.0, 0.01), (60, 700.0, 0.01)] * 5  # 5 heel strikes ~1 s apart: 4 strides per foot
+
+
+@settings(max_examples=80, deadline=None)
+@given(_BLOCKS, _BLOCKS)
+@example(_WALK, _WALK)
+def test_any_sample_sequence_gives_consistent_strides_and_never_raises(left: list, right: list) -> None:
+    """Per foot, blocks of n samples at one force (NaN too), each block starting after a time step that may go
+    back, repeat, skip or reset the clock: no exception, JSON-ready, and every stride ordered: heel strike <
+    toe-off < next heel strike, within the stride bounds, double support within the stance."""
+    builder = GaitReportBuilder(CFG)
+    feet: list[list[tuple[float, float]]] = [[], []]
+    for side, blocks in ((0, left), (1, right)):
+        t = 0.0
+        for n, force, jump in blocks:
+            t += jump
+            for _ in range(n):
+                t += 0.01
+                feet[side].append((t, force))
+    for k in range(max(len(feet[0]), len(feet[1]))):  # interleaved as a source reads, each foot in its order
+        for side in (0, 1):
+            if k < len(feet[side]):
+                builder.update(_state(side, *feet[side][k]))
+    report = builder.report()
+    if left == right == _WALK:
+        assert len(report.strides) == 2 * 4
+    json.dumps(report.as_dict(), allow_nan=False)
+    for s in report.strides:
+        assert s.heel_strike_s < s.toe_off_s < s.next_heel_strike_s
+        assert CFG.min_stride_s <= s.time_s <= 2 * CFG.max_step_s
+        assert math.isnan(s.double_support_s) or 0.0 <= s.double_support_s <= s.stance_s + 1e-9
