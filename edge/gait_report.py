@@ -13,7 +13,10 @@ Definitions (per foot, from the total force at every sample):
   it has lasted ``gait.min_phase_s``; a shorter flicker is no event. An event is stamped at the first sample
   of its change, so the debounce delays it, never moves it. The OpenGo's own gait report marks its toe-offs
   later in the unloading than its heel strikes in the loading (about 120 N against 50 N on the real walks):
-  the insole's cells end short of the toe tip, so the last push-off is not all on them.
+  the insole's cells end short of the toe tip, so the last push-off is not all on them. The orientation
+  stage's contact (``FootState.contact``: > 30 N, no debounce) serves the AHRS and the odometry, which want a
+  light touch early; as gait events it flickers and reads toe-offs 50 ms late (docs/results/ablation.md,
+  session 28).
 - *heel strike* (contact on) and *toe-off* (contact off). A gap in a foot's data longer than
   ``MAX_GAP_S`` (or its clock going back) forgets the foot's state: no event or stride spans a gap.
 - *stride*: from one heel strike of a foot to its next, with one toe-off between, lasting
