@@ -34,8 +34,8 @@ Definitions (per foot, from the total force at every sample):
 - *symmetry index* of a parameter: 100 (L - R) / ((L + R) / 2), % (0 = symmetric; Robinson et al. 1987).
 
 Fusion-shaped stateful stage (STYLE R9): ``GaitReportBuilder(cfg)``, ``update(state, track)`` once per sample
-after orientation and odometry, ``reset()``; ``report()`` at any time. Memory: the strides (a few per second of
-walking: a day's capture holds ~100k, ~10 MB; bounded); per foot its last few contacts and landings.
+after orientation and odometry, ``reset()``; ``report()`` at any time. Memory: the strides in one array (48 bytes
+each, 0.3 MB per hour of walking, bounded), per foot its last few contacts and landings.
 """
 
 from __future__ import annotations
@@ -55,7 +55,25 @@ from edge.orientation import FootState
 from edge.samples import CLOCK_RESET_S
 
 MAX_GAP_S = 0.25  # a longer silence of one foot: its contact state and open stride are unknown, forgotten
-_MAX_STRIDES = 200_000  # bounded memory: a longer capture keeps its first strides' summary (counted as dropped)
+_MAX_STRIDES = 500_000  # bounded memory (27 MB): a longer capture keeps its first strides (the rest counted as dropped)
+
+
+class _Rows:
+    """A growing float64 table, n x ``width``, in one array (48 bytes a stride instead of ~300 as objects: a
+    backpack day of walking, ~7000 strides an hour, adds 0.3 MB an hour)."""
+
+    def __init__(self, width: int) -> None:
+        self._a = np.empty((64, width), np.float64)
+        self.n = 0
+
+    def append(self, row: tuple[float, ...]) -> None:
+        if self.n == len(self._a):
+            self._a = np.concatenate([self._a, np.empty_like(self._a)])
+        self._a[self.n] = row
+        self.n += 1
+
+    def rows(self) -> np.ndarray:
+        return self._a[: self.n]
 
 
 class GaitEventKind(Enum):
@@ -250,8 +268,8 @@ class GaitReportBuilder:
     def reset(self) -> None:
         self._lock = threading.Lock()  # update() on the I/O thread, report() also from a take's close
         self._feet = [_Foot(ContactEvents(self.cfg, 0)), _Foot(ContactEvents(self.cfg, 1))]
-        self._strides: list[Stride] = []
-        self._heel_strikes: list[list[float]] = [[], []]  # per foot, every heel strike's time (bounded)
+        self._strides = _Rows(6)  # side, heel strike, toe-off, next heel strike, double support s, length m
+        self._heel_strikes = [_Rows(1), _Rows(1)]  # per foot, every heel strike's time, s
         self._dropped = 0
 
     def update(self, state: FootState, track: FootTrack | None = None) -> GaitEvent | None:
@@ -289,8 +307,8 @@ class GaitReportBuilder:
             foot.toe_offs.append(event.t_s)
             del foot.toe_offs[:-_KEEP]
             return
-        if len(self._heel_strikes[event.side]) < _MAX_STRIDES:
-            self._heel_strikes[event.side].append(event.t_s)
+        if self._heel_strikes[event.side].n < _MAX_STRIDES:
+            self._heel_strikes[event.side].append((event.t_s,))
         foot.contacts.append((event.t_s, math.inf))
         del foot.contacts[:-_KEEP]
         foot.heel_strikes.append(event.t_s)
@@ -315,12 +333,11 @@ class GaitReportBuilder:
         if first is not None and second is not None:
             measured = landing_stride_m(first[1], first[3], second[1], second[2], second[3])
             length = measured if measured is not None else math.nan
-        stride = Stride(side, start_s, toe_offs[0], end_s, self._double_support_s(side, start_s, toe_offs[0]),
-                        length)  # fmt: skip
-        if len(self._strides) >= _MAX_STRIDES:
+        if self._strides.n >= _MAX_STRIDES:
             self._dropped += 1
         else:
-            self._strides.append(stride)
+            self._strides.append((side, start_s, toe_offs[0], end_s,
+                                  self._double_support_s(side, start_s, toe_offs[0]), length))  # fmt: skip
 
     def _double_support_s(self, side: int, start_s: float, end_s: float) -> float:
         """How long the other foot was in contact too during this foot's stance ``start_s``..``end_s`` (both
@@ -334,11 +351,14 @@ class GaitReportBuilder:
         """Every stride so far (the open ones with what their second stance has landed by now), or those from
         ``start_s`` to ``end_s`` (device time, s: a recorded take's), and the heel strikes among them."""
         with self._lock:
-            strides, dropped = list(self._strides), self._dropped
+            n, dropped = self._strides.n, self._dropped
             for side in (0, 1):
                 self._close_open_stride(side)
-            mine = [s for s in self._strides if start_s <= s.heel_strike_s and s.next_heel_strike_s <= end_s]
-            strikes = tuple(sum(start_s <= t <= end_s for t in hs) for hs in self._heel_strikes)
-            self._strides, self._dropped = strides, dropped  # report() changes nothing: the run goes on
-        return GaitReport(tuple(sorted(mine, key=lambda s: s.heel_strike_s)), (strikes[0], strikes[1]),
-                          dropped, self.cfg.steady_tolerance)  # fmt: skip
+            rows = self._strides.rows()
+            rows = rows[(rows[:, 1] >= start_s) & (rows[:, 3] <= end_s)]
+            rows = rows[np.argsort(rows[:, 1], kind="stable")]
+            strikes = [int(np.count_nonzero((h.rows()[:, 0] >= start_s) & (h.rows()[:, 0] <= end_s)))
+                       for h in self._heel_strikes]  # fmt: skip
+            self._strides.n, self._dropped = n, dropped  # report() changes nothing: the run goes on
+        strides = tuple(Stride(int(r[0]), *(float(v) for v in r[1:])) for r in rows)
+        return GaitReport(strides, (strikes[0], strikes[1]), dropped, self.cfg.steady_tolerance)
