@@ -51,6 +51,12 @@ inside the whole take's stream): n = 59: 3.1 cm (2.9), 30: 4.1 (3.3), 16: 5.3 (3
 (3.7), 1: 10.4 (4.5); the error grows fastest below ~10 frames, and under 16 the padding is more than training
 ever showed the model.
 
+Device clock reset (a bridge reboot: the aligner starts a new time base and the window buffer empties): edge.run
+ends the old base as it ends a stream, with :meth:`StreamingPoseEstimator.finish` on its newest frames (up to W),
+so its last L frames (and the part hop after its last window) get poses too; the next window is then always a new
+base's: its history restarts (a clock restart, also where its times do not go back below the old base's, a reset
+by little more than edge.samples.CLOCK_RESET_S), while the root and the pose indices go on.
+
 Mirror average (``model.mirror_pose``, ``model.mirror_root``): every window is also read as its left/right
 mirror image (:func:`edge.model_frame.mirror_model_channels`, the history mirrored with it), and the answers,
 mirrored back, are averaged with the first: the stream is then exactly mirror-equivariant, and the part of
@@ -167,7 +173,8 @@ class StreamingPoseEstimator:
 
     Counters: ``windows_run`` (model passes), ``restarts`` (passes after the first that had no history: a
     gap longer than the window's history, or a device clock reset), ``clock_restarts`` (the restarts where
-    window time went back: a clock reset, never a gap or windows the worker dropped while it caught up),
+    window time went back, or that followed :meth:`finish`: a clock reset, never a gap or windows the worker dropped
+    while it caught up),
     ``periodic_starts`` (the passes without history that found a gait period and ran with a periodic past).
     """
 
@@ -227,22 +234,24 @@ class StreamingPoseEstimator:
         # poses are old data: the start-up backlog, which edge.pose_worker keeps from the live sinks.
         self.last_start_up = False
         self._periodic_pending = False  # the last pass was a periodic cold start
+        self._base_ended = False  # finish() ended the last time base: the next window starts a new one
 
     def _history(self, t_s: np.ndarray) -> tuple[int, np.ndarray]:
         """(H, known_x0 (W, D)): the window's leading frames already emitted, matched by device time.
 
         A window after a gap shorter than its history keeps what it shares with the last one; after a longer
-        gap or a device clock reset (times went back: the aligner re-anchored) H = 0 and the history restarts.
+        gap or a device clock reset (times went back: the aligner re-anchored; or :meth:`finish` ended the last
+        time base) H = 0 and the history restarts.
         """
         W, tol = self.window_frames, 0.5 / self.rate_hz
         known_x0 = np.zeros((W, self.model.state_dim), dtype=np.float32)
+        ended, self._base_ended = self._base_ended, False
         if self._prev_x0 is None:
             return 0, known_x0
-        went_back = bool(t_s[-1] < self._prev_t_s[-1] - tol)
+        went_back = ended or bool(t_s[-1] < self._prev_t_s[-1] - tol)
         if went_back:
-            log.info(
-                "window time went back %.3f s: restarting the pose history", self._prev_t_s[-1] - t_s[-1]
-            )
+            log.info("%s: restarting the pose history", "a new time base after finish()" if ended else
+                     f"window time went back {self._prev_t_s[-1] - t_s[-1]:.3f} s")  # fmt: skip
             self._last_emit_t_s = -np.inf
         H = int(np.searchsorted(t_s, self._last_emit_t_s + tol))  # t_s[:H] <= newest emitted time
         pos = np.clip(np.searchsorted(self._prev_t_s, t_s[:H] - tol), 0, W - 1)
@@ -278,6 +287,10 @@ class StreamingPoseEstimator:
         t_s = window.t_s.astype(np.float64)
         if final:
             L = 0
+        if self._base_ended:  # after finish(): a new time base's window, unless it is the one that ended the last
+            if self._ended_with(t_s):
+                return []
+        elif final:
             if abs(t_s[-1] - self._last_emit_t_s) < 0.5 / self.rate_hz:
                 return []  # its last frame is out already
         elif self._prev_x0 is not None and abs(t_s[-1] - self._prev_t_s[-1]) < 0.5 / self.rate_hz:
@@ -334,7 +347,12 @@ class StreamingPoseEstimator:
         not emitted yet, up to its last frame (``update(window, final=True)``). The last L of them are read with
         less future than the stream's (the newest with none), which the model knows from every window's edge;
         held-out test walks, against holding the last frame for their future: MPJVE_legs -0.3 cm/s, drift
-        -0.09 % of distance (docs/results/ablation.md, session 25). Call :meth:`reset` to start a new stream.
+        -0.09 % of distance (docs/results/ablation.md, session 25).
+
+        The stream may go on: the next window is then a new time base's (edge.run ends the old one this way at a
+        device clock reset; module doc). Its history restarts, counted as a clock restart, while the root and the
+        pose indices go on from this base's last pose; ``window`` passed again emits nothing. Call :meth:`reset`
+        to start a new stream from scratch instead.
 
         A stream that ends before its first full window (``window`` holds the n < W frames since the stream's
         start, or since a device clock reset emptied the window buffer): its frames are read once, as the model
@@ -342,15 +360,24 @@ class StreamingPoseEstimator:
         (:func:`edge.window.pad_frames`), no history, no periodic past, and all n are emitted. Under
         ``model.min_stream_frames`` frames nothing is (logged; module doc, Short stream).
         """
-        if len(window.t_s) >= self.window_frames:
-            return self.update(window, final=True)
-        return self._finish_short(window)
+        full = len(window.t_s) >= self.window_frames
+        frames = self.update(window, final=True) if full else self._finish_short(window)
+        self._base_ended = True  # whatever window comes next starts a new time base
+        return frames
+
+    def _ended_with(self, t_s: np.ndarray) -> bool:
+        """``t_s`` are the times of the window :meth:`finish` ended the last time base with (passed again)."""
+        n = len(t_s)
+        return 0 < n <= len(self._prev_t_s) and bool(np.array_equal(t_s, self._prev_t_s[:n]))
 
     def _finish_short(self, window: InsoleWindow) -> list[PoseFrame]:
         """:meth:`finish` on a window of n < W frames (a start: no history)."""
         W, n, tol = self.window_frames, len(window.t_s), 0.5 / self.rate_hz
-        if n == 0 or abs(float(window.t_s[-1]) - self._last_emit_t_s) < tol:
-            return []  # nothing, or its last frame is out already
+        t_s = window.t_s.astype(np.float64)
+        if n == 0:
+            return []
+        if self._ended_with(t_s) if self._base_ended else abs(float(t_s[-1]) - self._last_emit_t_s) < tol:
+            return []  # its last frame is out already
         least = self.model.cfg.min_stream_frames
         if n < least:
             log.warning("the stream ended after %d frames (%.2f s), before its first full window: no poses, "
@@ -361,8 +388,9 @@ class StreamingPoseEstimator:
                  "once, padded with the last", n, W)  # fmt: skip
         if self._prev_x0 is not None:  # a window buffer holds fewer than W frames only after a clock reset
             self.restarts += 1
-            self.clock_restarts += bool(window.t_s[-1] < self._prev_t_s[-1] - tol)
+            self.clock_restarts += self._base_ended or bool(t_s[-1] < self._prev_t_s[-1] - tol)
             self._last_emit_t_s = -np.inf  # a new time base: none of its frames was emitted
+        self._base_ended = False
         padded = window.padded(W, self.rate_hz)
         known_x0 = np.zeros((W, self.model.state_dim), dtype=np.float32)
         frames = self._run(padded, padded.t_s.astype(np.float64), 0, known_x0, n, cold_start=False)

@@ -20,6 +20,17 @@ poses in 60 ms, and sending them cost that hop 60 ms of OSC encoding (plus 15 ms
 to push its first window past the hop on a busy core (edge-run --bench: 4 poses late at every start). Any
 other window that finishes more than a hop (after dropped windows) sends its older poses to every sink at once.
 
+A time base's end (a device clock reset, :meth:`PoseWorker.end_time_base`): the old base's last window runs as a
+final one in place of its windows still waiting (it holds their frames too), and its last poses are paced out by
+the ticks of the new base's first frames while the new base's window refills (W frames, 2 s). Those still waiting
+when the new base's first window runs (the worker was behind) are over 2 s old: they go to the ``record_sinks``
+only, as a start-up backlog does. Sent live in one burst (8-40 ms a pose where the worker waits for the GIL after
+each send), they lengthened the new base's first pass, a history restart, until the next window the worker could
+take lay beyond its 55 frames of history: that one restarted too, and each restart sends all but a hop to the
+recording only (the bridge-sim clock-jump test, worker behind at speed 2, lost its new base's live poses so). The
+final window is dropped as any other, oldest first, when newer ones fill the queue: kept, it held the new base's
+first windows back.
+
 Latency, per pose (seconds, ``perf_counter``):
 
 - ``processing_s``: read of the sample that released the pose (its hop's window, or its tick) -> last sink sent.
@@ -76,7 +87,7 @@ class PoseWorkerStats:
     windows_dropped: int = 0
     poses_out: int = 0
     poses_late: int = 0  # released by a newer window instead of their tick (inference or ticks fell behind)
-    poses_backlog: int = 0  # start-up backlog: released to the record sinks only (module doc)
+    poses_backlog: int = 0  # to the record sinks only: a (re)start's backlog, a time base's stale end (module doc)
     errors: int = 0
     paced_first_s: float = 0.0  # perf_counter of the first paced (measured) pose sent
     paced_last_s: float = 0.0  # ... and of the newest
@@ -139,6 +150,7 @@ class PoseWorker:
         )  # read times of frame ticks
         self._frame_read_s: deque[tuple[float, float]] = deque(maxlen=_FRAME_TIMES_KEPT)  # (frame t_s, read)
         self._pending: deque[PoseFrame] = deque()  # poses finished by the model, waiting for their tick
+        self._pending_ended = False  # _pending holds a final window's poses: a time base's end, if windows follow
         self._cv = threading.Condition()
         self._closing = False
         self._clock = clock  # seconds, monotonic: what health() measures pending work with
@@ -152,9 +164,12 @@ class PoseWorker:
 
     def submit(self, window: InsoleWindow, sample_read_s: float, final: bool = False) -> None:
         """Hand over one hop's window (``sample_read_s``: perf_counter when its newest sample was read).
-        ``final``: the stream's last window (the source ended): its poses up to its last frame are made
-        (``StreamingPoseEstimator.finish``) and sent by :meth:`close`, unpaced, to every sink. A stream that
-        ended before its first full window hands over the frames it has: all its poses leave that way."""
+        ``final``: the stream's last window (the source ended), or a time base's (a device clock reset: edge.run
+        hands it over before the new base's first frame): its poses up to its last frame are made
+        (``StreamingPoseEstimator.finish``) and wait for the following frames' ticks, one per frame as any pose
+        (those left when the next window runs go to the record sinks only; module doc); at the stream's end
+        :meth:`close` sends them, unpaced, to every sink. A stream or time base that ended before its first full
+        window hands over the frames it has: all its poses leave that way."""
         self.stats.windows_in += 1
         self._note_frame(float(window.t_s[-1]), sample_read_s)
         if not self._threaded:
@@ -172,6 +187,17 @@ class PoseWorker:
                 self.stats.windows_dropped += 1
             self._work_waits()
             self._cv.notify()
+
+    def end_time_base(self, window: InsoleWindow, sample_read_s: float) -> None:
+        """A device clock reset: ``window`` is the old time base's last (edge.run hands it over before the new
+        base's first frame). It is submitted as ``final`` in place of the old base's windows still waiting: it
+        holds their frames too (at most ``queue_size`` hops back, within its W), so the reset costs one model
+        pass, never one for each waiting window, when the new base's windows are about to come (module doc)."""
+        if self._threaded:
+            with self._cv:
+                self.stats.windows_dropped += len(self._windows)
+                self._windows.clear()
+        self.submit(window, sample_read_s, final=True)
 
     def tick(self, frame_t_s: float, sample_read_s: float) -> None:
         """One aligned frame (device time ``frame_t_s``) that completed no hop: release the next waiting pose."""
@@ -249,9 +275,14 @@ class PoseWorker:
 
     def _process_window(self, window: InsoleWindow, sample_read_s: float, final: bool = False) -> None:
         try:
-            if self._pending and not final:  # the previous hop's poses are late: send them now, in order
+            if self._pending and not final and self._pending_ended:  # a time base's last, left: stale (module doc)
+                self.stats.poses_backlog += len(self._pending)
+                self._send(list(self._pending), self.record_sinks)
+                self._pending.clear()
+            elif self._pending and not final:  # the previous hop's poses are late: send them now, in order
                 self.stats.poses_late += len(self._pending)
                 self._release(sample_read_s, len(self._pending))
+            self._pending_ended = final  # a final followed by a window ended a time base, not the stream
             a = time.perf_counter()
             poses = self.estimator.finish(window) if final else self.estimator.update(window)
             self.stats.inference_s.append(time.perf_counter() - a)
@@ -261,7 +292,7 @@ class PoseWorker:
             # More than a hop of poses at once have no earlier output to pace against: all but the last hop go
             # now, kept out of the latency figures, and the output settles into one pose per frame. After a
             # (re)start they are the backlog: recorded only (module doc).
-            if final:  # the stream's end: no frames follow to pace these; close() sends them
+            if final:  # the stream's end (close() sends these) or a time base's (the next frames' ticks do)
                 if self.prepare is not None and locked:
                     self.prepare(locked)
                 self._pending.extend(locked)

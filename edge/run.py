@@ -58,7 +58,7 @@ from edge.sinks.osc_vmc_sink import VmcSink
 from edge.sinks.osc_vrchat_sink import VrchatSink
 from edge.sources import InsoleSource, bundled_recording, check_source, open_source
 from edge.status import RuntimeStatus, status_messages
-from edge.window import AlignedFrame, FootAligner, WindowBuffer, foot_vector
+from edge.window import AlignedFrame, FootAligner, InsoleWindow, WindowBuffer, foot_vector
 
 log = logging.getLogger("edge.run")
 
@@ -101,9 +101,14 @@ class Pipeline:
         self.gait = GaitReportBuilder(cfg.gait)
         self.stats = RunStats(gait=self.gait)
         self.last_stale = [False, False]  # per foot: the newest frame held that foot's values (no data)
+        # Of the last process() call, per device clock reset: frames[k] is the new time base's first frame ->
+        # the old base's last window (WindowBuffer.append), for its last poses (run()).
+        self.ended_bases: dict[int, InsoleWindow] = {}
 
     def process(self, samples: list[InsoleSample]) -> list[AlignedFrame]:
+        """The frames ``samples`` completed, oldest first, added to :attr:`windows` (and :attr:`ended_bases`)."""
         frames: list[AlignedFrame] = []
+        self.ended_bases = {}
         for sample in samples:
             if not sample.is_plausible():
                 self.stats.implausible[sample.side.index] += 1
@@ -116,8 +121,10 @@ class Pipeline:
             track = self.odometry.update(state)
             self.gait.update(state, track)
             frames.extend(self.aligner.push(sample.side, sample.t_s, foot_vector(state, track)))
-        for frame in frames:
-            self.windows.append(frame)
+        for k, frame in enumerate(frames):
+            ended = self.windows.append(frame)
+            if ended is not None:
+                self.ended_bases[k] = ended
             self.stats.frames_out += 1
             self.stats.degraded_frames += int(frame.degraded)
             for i in (0, 1):
@@ -451,8 +458,12 @@ def run(
                 # One pose leaves per aligned frame: the last frame of a hop submits its window (which releases
                 # that hop's first pose), every other frame ticks the next one out. A read that completed several
                 # hops (a fast replay, a stalled link catching up) submits each hop's own window, not only the
-                # newest: otherwise the frames between them were never reconstructed.
+                # newest: otherwise the frames between them were never reconstructed. A device clock reset ends
+                # the old time base as the stream's end does (below): its last window goes as final before the new
+                # base's first frame, so its last frames get poses too, paced out by the next frames' ticks.
                 for k, frame in enumerate(frames):
+                    if k in pipe.ended_bases:
+                        outputs.worker.end_time_base(pipe.ended_bases[k], read_s)
                     frames_since_hop += 1
                     window = pipe.windows.latest(back=len(frames) - 1 - k) if frames_since_hop >= hop else None
                     if window is not None:
@@ -599,7 +610,7 @@ def _summary(cfg: EdgeConfig, stats: RunStats, source: InsoleSource, outputs: Ou
         w = outputs.worker.stats
         summary["poses"] = w.poses_out
         summary["pose_windows"] = {"in": w.windows_in, "dropped": w.windows_dropped, "errors": w.errors}
-        summary["poses_backlog"] = w.poses_backlog  # of "poses": the start-up frames recorded only, not sent live
+        summary["poses_backlog"] = w.poses_backlog  # of "poses": recorded only, not sent live (edge.pose_worker)
         est = outputs.worker.estimator
         summary["root"] = {"held_frames": est.held_frames, "nonfinite_steps": est.nonfinite_steps}
     if outputs.status is not None:

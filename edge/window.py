@@ -310,6 +310,7 @@ class WindowBuffer:
     clock reset) empties the buffer first (counted in ``restarts``), so the next window is the new base's own,
     once it has refilled. A window across both would have times going back mid-window, which the pose history
     (edge.pose_stream) reads as frames already emitted: the poses stopped until the new clock passed the old.
+    :meth:`append` hands back the old base's last window as it empties, so its last poses can still be made.
     """
 
     def __init__(self, cfg: WindowConfig) -> None:
@@ -324,13 +325,19 @@ class WindowBuffer:
     def __len__(self) -> int:
         return min(self._count, self.cfg.capacity_frames)
 
-    def append(self, frame: AlignedFrame) -> None:
+    def append(self, frame: AlignedFrame) -> InsoleWindow | None:
+        """Add the newest frame. Returns None, or when it starts a new time base (class doc), the old base's newest
+        frames (up to ``cfg.window_frames``): the window that base ended with, for its last poses (edge.run
+        finishes it as it finishes a stream's last window)."""
+        ended = None
         if self._count and frame.t_s < self._t[(self._count - 1) % self.cfg.capacity_frames] - 0.5 / self.cfg.rate_hz:
+            ended = self.latest(min(len(self), self.cfg.window_frames))
             self._count = 0  # a new time base (class doc)
             self.restarts += 1
         i = self._count % self.cfg.capacity_frames
         self._t[i], self._feet[i], self._stale[i] = frame.t_s, frame.feet, frame.stale
         self._count += 1
+        return ended
 
     def latest(self, frames: int | None = None, back: int = 0) -> InsoleWindow | None:
         """The newest ``frames`` (default ``cfg.window_frames``) frames, or None until that many arrived; with

@@ -60,10 +60,13 @@ def _frames(model: PoseModel, n: int, seed: int = 0, skip: range = range(0)) -> 
 
 
 def _feed(est: StreamingPoseEstimator, frames: list[AlignedFrame]) -> tuple[list[PoseFrame], WindowBuffer]:
-    """Feed frames through a WindowBuffer; update once the window is full, then every hop_frames frames."""
+    """Feed frames through a WindowBuffer as edge.run does: update once the window is full, then every hop_frames
+    frames; a device clock reset (a frame's time going back) first finishes the old time base's last window."""
     buf, poses, since = WindowBuffer(WINDOW), [], 0
     for f in frames:
-        buf.append(f)
+        ended = buf.append(f)
+        if ended is not None:
+            poses += est.finish(ended)
         since += 1
         window = buf.latest()
         if window is not None and (est.windows_run == 0 or since >= est.hop_frames):
@@ -173,22 +176,40 @@ def test_a_stream_under_min_stream_frames_gets_no_poses_and_says_how_many_it_nee
 def test_a_stream_that_ends_shortly_after_a_clock_reset_or_a_long_gap_gets_its_last_frames(
     tiny_model_dir: Path,  # noqa: F811
 ) -> None:
-    L = TINY_RUN.lookahead_frames
     # A device clock reset empties the window buffer: the stream ends 18 frames into the new clock, < W.
     est = _estimator(tiny_model_dir)
     before = _frames(est.model, 40)
     after = [dataclasses.replace(f, index=40 + f.index) for f in _frames(est.model, 18, seed=1)]  # times from 0
     poses = _to_the_end(est, before + after)
-    old, new = poses[: 40 - L], poses[40 - L :]
-    assert [p.index for p in old] == list(range(40 - L))  # (the old clock's lookahead frames are lost)
+    old, new = poses[:40], poses[40:]
+    assert [p.t_s for p in old] == [f.t_s for f in before]  # the old clock's lookahead frames too (were lost)
     assert [p.t_s for p in new] == [f.t_s for f in after] and len(new) == 18
-    assert [p.index for p in new] == list(range(40 - L, 40 - L + 18))  # output frames count on
+    assert [p.index for p in poses] == list(range(58))  # output frames count on
     assert est.restarts == 1 and est.clock_restarts == 1 and all(np.isfinite(p.joints_m).all() for p in new)
     # A gap longer than the window (2 s, no frame): the last window holds frames from before it; every frame
     # after it still gets its pose.
     est = _estimator(tiny_model_dir)
     poses = _to_the_end(est, _frames(est.model, 106, skip=range(40, 100)))
     assert [p.index for p in poses] == list(range(40)) + list(range(100, 106))
+
+
+def test_after_finish_the_next_window_is_a_new_time_base_even_where_its_times_overlap_the_old(
+    tiny_model_dir: Path,  # noqa: F811
+) -> None:
+    """edge.run ends a time base with finish() at a device clock reset. A reset by little more than
+    edge.samples.CLOCK_RESET_S (1 s) leaves the new base's first window (2 s with the shipped model) ending after
+    the old base's last frame; read against the old base's times, its first frames looked emitted already (their
+    times matched the old base's on the 30 Hz grid) and got no poses. The tiny model's window is 0.8 s: a reset by
+    0.5 s here."""
+    est = _estimator(tiny_model_dir)
+    old = _frames(est.model, 40)
+    back = 15  # frames (0.5 s): the new base's clock starts at the old base's frame 25
+    new = [dataclasses.replace(f, index=40 + f.index, t_s=f.t_s + (40 - back) / RATE_HZ)
+           for f in _frames(est.model, 40, seed=1)]  # fmt: skip
+    poses = _to_the_end(est, old + new)
+    assert [p.t_s for p in poses] == [f.t_s for f in old + new]  # every frame of both bases, once, in order
+    assert [p.index for p in poses] == list(range(80))
+    assert est.restarts == 1 and est.clock_restarts == 1 and all(np.isfinite(p.joints_m).all() for p in poses)
 
 
 @pytest.mark.parametrize("posture", ["standing", "sitting"])

@@ -281,3 +281,97 @@ def test_a_thread_killed_by_a_sink_is_reported_dead_once_and_submit_stops_waitin
     assert worker.stats.windows_dropped == 3 and worker.stats.windows_in == 4
     worker.tick(W / RATE_HZ, time.perf_counter())  # no error either
     worker.close()
+
+
+class BaseEndingEstimator(FakeEstimator):
+    """finish() ends a time base, as StreamingPoseEstimator's does: the next window is a new base's, any time."""
+
+    def finish(self, window: InsoleWindow) -> list[PoseFrame]:
+        poses = super().finish(window)
+        self.last_t_s = -np.inf
+        return poses
+
+
+def test_a_time_base_that_ends_mid_stream_gets_its_last_poses_paced_and_what_is_left_recorded_only() -> None:
+    """A device clock reset: edge.run hands over the old time base's last window as final before the new base's
+    first frame. Its last poses wait like any pose and leave one per following frame (the new base's ticks), in
+    order. Those still waiting when the new base's first window runs (here after 3 ticks: the worker was behind)
+    are 2 s old: they go to the recording only, as a start-up backlog does, not in a burst to the live sinks (that
+    burst lengthened the new base's first pass, a history restart, enough to restart the next one too)."""
+    live, record = Recorder(), Recorder()
+    worker = PoseWorker(BaseEndingEstimator(), FootLock(FootLockConfig(enabled=False)), [live], threaded=False,
+                        record_sinks=[record])  # fmt: skip
+    last = W - 1 + HOP + 2  # the old base's newest frame, 2 frames into a hop
+    drive(worker, range(last + 1))
+    sent = len(record.sent)
+    worker.end_time_base(window_ending_at(last), time.perf_counter())  # edge.run, at the new base's first frame
+    assert len(record.sent) == sent  # nothing at once: the lookahead and the part hop wait, with 2 of the hop's
+    for k in range(3):
+        worker.tick(k / RATE_HZ, time.perf_counter())  # the new base's frames (its times from 0)
+        assert len(record.sent) == sent + k + 1
+    worker.submit(window_ending_at(W - 1), time.perf_counter())  # the new base's first window
+    backlog = W - LOOKAHEAD - HOP
+    assert [i for i, _ in record.sent] == list(range(last + 1)) + list(range(backlog + 1))  # every frame, in order
+    assert [i for i, _ in live.sent] == list(range(backlog, last + 1 - 4)) + [backlog]  # 4 left: recorded only
+    assert worker.stats.poses_backlog == backlog + 4 + backlog and worker.stats.poses_late == 0
+    assert worker.stats.errors == 0
+
+
+class GatedEstimator(BaseEndingEstimator):
+    """Keeps the newest time of each window it runs; each run waits for ``gate``: the model is busy until then."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.ran: list[float] = []
+        self.gate = threading.Event()
+
+    def update(self, window: InsoleWindow, lookahead: int = LOOKAHEAD) -> list[PoseFrame]:
+        self.ran.append(float(window.t_s[-1]))
+        self.gate.wait(5.0)
+        return super().update(window, lookahead)
+
+
+def busy_worker(est: GatedEstimator, record: Recorder) -> PoseWorker:
+    """A threaded worker whose model runs (and holds) the old base's window ending at frame W - 1."""
+    worker = PoseWorker(est, FootLock(FootLockConfig(enabled=False)), [Recorder()], queue_size=2,
+                        record_sinks=[record])  # fmt: skip
+    worker.submit(window_ending_at(W - 1), time.perf_counter())
+    deadline = time.monotonic() + 2.0
+    while not est.ran and time.monotonic() < deadline:
+        time.sleep(0.001)
+    return worker
+
+
+def test_an_old_time_base_s_last_window_runs_in_place_of_its_waiting_windows() -> None:
+    """The worker behind at a device clock reset, two of the old base's windows waiting: its last window
+    (end_time_base) runs in their place, one model pass before the new base's first window instead of three, and
+    still gives every frame of the old base its pose, in order."""
+    est, record = GatedEstimator(), Recorder()
+    worker = busy_worker(est, record)
+    for k in (1, 2):
+        worker.submit(window_ending_at(W - 1 + k * HOP), time.perf_counter())  # waiting
+    last = W - 1 + 2 * HOP + 3  # the old base's newest frame
+    worker.end_time_base(window_ending_at(last), time.perf_counter())
+    worker.submit(window_ending_at(1000 + W - 1), time.perf_counter())  # the new base's first window
+    est.gate.set()
+    worker.close()
+    assert est.ran == [pytest.approx(f / RATE_HZ) for f in (W - 1, last, 1000 + W - 1)]
+    assert worker.stats.windows_dropped == 2 and worker.stats.errors == 0
+    assert [i for i, _ in record.sent if i <= last] == list(range(last + 1))
+
+
+def test_an_old_time_base_s_last_window_never_holds_back_the_new_base_s_windows() -> None:
+    """The worker still on the old base's last hop when the new base's windows come: the old base's final window
+    waits in the queue as any window does, and the new base's windows that arrive before the worker is free push
+    it out, oldest first; the worker goes on with the new base's first window. (Kept instead, it dropped the new
+    base's first windows and delayed the others by a model pass: the bridge-sim clock-jump test lost the new
+    base's live poses to repeated history restarts.)"""
+    est = GatedEstimator()
+    worker = busy_worker(est, Recorder())
+    worker.end_time_base(window_ending_at(W + 1), time.perf_counter())  # the old base ends 2 frames later
+    new = [1000 + W - 1 + k * HOP for k in range(2)]  # the new base's first windows' newest frames
+    for f in new:
+        worker.submit(window_ending_at(f), time.perf_counter())
+    est.gate.set()
+    worker.close()
+    assert est.ran == [pytest.approx(f / RATE_HZ) for f in (W - 1, *new)] and worker.stats.windows_dropped == 1

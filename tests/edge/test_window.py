@@ -28,6 +28,7 @@ from edge.window import (
     SL_GYRO,
     SL_PRESSURE,
     SL_QUAT,
+    AlignedFrame,
     FootAligner,
     InsoleWindow,
     WindowBuffer,
@@ -151,6 +152,26 @@ def test_window_buffer_never_mixes_two_time_bases() -> None:
         buf.append(f)
     w = buf.latest()
     assert w is not None and np.all(np.diff(w.t_s) > 0) and np.all(w.feet[:, :, IX_FORCE] == 2.0)
+
+
+def test_a_new_time_base_hands_back_the_window_the_old_one_ended_with() -> None:
+    """At a device clock reset edge.run needs the old base's last window (for its last poses: the estimator's
+    finish(), as at a stream's end) before the buffer empties; a base shorter than a window gives what it has."""
+    cfg = WindowConfig(window_frames=20, capacity_frames=60)
+    buf = WindowBuffer(cfg)
+
+    def frame(k: int, t: float) -> AlignedFrame:
+        feet = np.full((2, FOOT_VECTOR_SIZE), k, np.float32)  # which frame it is
+        return AlignedFrame(index=k, t_s=t, feet=feet, stale=np.zeros(2, bool))
+
+    assert all(buf.append(frame(k, 10.0 + k / 30)) is None for k in range(30))
+    ended = buf.append(frame(30, 0.0))  # the clock restarted at 0
+    assert ended is not None and np.allclose(ended.t_s, 10.0 + np.arange(10, 30) / 30)  # the old base's newest W
+    assert np.all(ended.feet[:, 0, 0] == np.arange(10, 30))
+    assert buf.restarts == 1 and len(buf) == 1 and buf.latest() is None  # the buffer holds the new base only
+    assert all(buf.append(frame(30 + k, k / 30)) is None for k in range(1, 7))
+    ended = buf.append(frame(37, -5.0))  # another reset, 7 frames into the new base
+    assert ended is not None and np.allclose(ended.t_s, np.arange(7) / 30) and buf.restarts == 2
 
 
 def test_aligner_crosses_a_35_minute_gap_in_one_step_and_emits_what_the_tick_walk_would() -> None:
