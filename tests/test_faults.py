@@ -621,6 +621,9 @@ def test_read_only_card_at_start_up_streams_poses_without_recording(
     assert any(str(folder) in e and os.strerror(errno.EROFS) in e for e in errors), errors
     worker = run.outputs.worker
     assert worker is not None and worker.stats.errors == 0 and worker.stats.poses_out >= 100
-    assert len(run.rx.values("/loco/pose/frame")) >= 60  # the live poses reached the receiver
+    # The live poses reached the receiver (the old code exited 2 at start-up: none). How many depends on the
+    # box's load, not on the card: a busy CI core once made the worker restart its history at the start
+    # (frames 25-29 live, then 70 on: 55 live of 180, where a quiet run sends ~125).
+    assert len(run.rx.values("/loco/pose/frame")) >= 30
     assert edge.run._summary(live(9000), run.stats, run.source, run.outputs)["recording"]["errors"] == 1
     assert not folder.exists()
