@@ -28,6 +28,8 @@ Definitions (per foot, from the total force at every sample):
   track turning *fixed*) in each of the stride's two stances, when the second is trusted and of the first's
   epoch (:func:`edge.gait.landing_stride_m`, the rule of the OSC gait output). It is known once the next
   stance has landed, so a stride is complete at the heel strike after next (or at :meth:`report`).
+- *step time*: from a foot's heel strike to the other foot's next (the left and right step times differ in an
+  asymmetric gait even where the stride times, each the sum of two steps, agree).
 - *cadence*: steps per minute, 2 x 60 / the mean stride time of both feet.
 - *steady strides*: what the summary is over: each foot's strides within ``gait.steady_tolerance`` of its
   median stride time (:class:`GaitReport`); all of them are kept in the report's strides.
@@ -139,6 +141,7 @@ class Stride:
     next_heel_strike_s: float
     double_support_s: float  # NaN when the other foot's data did not cover the stride
     length_m: float
+    step_s: float = math.nan  # this heel strike to the other foot's next one (NaN: none seen within the stride)
 
     @property
     def time_s(self) -> float:
@@ -203,12 +206,13 @@ class GaitReport:
             "swing_time_s": _mean_sd([x.swing_s for x in s]),
             "stance_pct": _mean_sd([100.0 * x.stance_s / x.time_s for x in s]),
             "double_support_pct": _mean_sd([100.0 * x.double_support_s / x.time_s for x in s]),
+            "step_time_s": _mean_sd([x.step_s for x in s]),
             "stride_length_m": _mean_sd([x.length_m for x in s]),
             "speed_m_s": _mean_sd([x.length_m / x.time_s for x in s]),
         }
 
     STRIDE_COLUMNS = ("foot", "heel_strike_s", "toe_off_s", "next_heel_strike_s", "stride_s", "stance_s",
-                      "swing_s", "double_support_s", "length_m", "steady")  # fmt: skip
+                      "swing_s", "double_support_s", "step_s", "length_m", "steady")  # fmt: skip
 
     def stride_rows(self) -> list[tuple[Any, ...]]:
         """One row per stride (:attr:`STRIDE_COLUMNS`: times s, length m, "" where not measured, steady 0/1),
@@ -219,7 +223,8 @@ class GaitReport:
             return f"{v:.4f}" if math.isfinite(v) else ""
 
         return [("left" if x.side == 0 else "right", num(x.heel_strike_s), num(x.toe_off_s), num(x.next_heel_strike_s),
-                 num(x.time_s), num(x.stance_s), num(x.swing_s), num(x.double_support_s), num(x.length_m),
+                 num(x.time_s), num(x.stance_s), num(x.swing_s), num(x.double_support_s), num(x.step_s),
+                 num(x.length_m),
                  int(id(x) in steady)) for x in self.strides]  # fmt: skip
 
     def as_dict(self) -> dict[str, Any]:
@@ -228,7 +233,7 @@ class GaitReport:
         feet = {"left": self.per_foot(0), "right": self.per_foot(1)}
         mean_stride = _mean_sd([x.time_s for side in (0, 1) for x in self.steady(side)])["mean"]
         sym = {k: symmetry_index_pct(feet["left"][k]["mean"], feet["right"][k]["mean"])
-               for k in ("stride_time_s", "stance_time_s", "swing_time_s", "stride_length_m")}  # fmt: skip
+               for k in ("stride_time_s", "step_time_s", "stance_time_s", "swing_time_s", "stride_length_m")}  # fmt: skip
         return {"strides": len(self.strides), "dropped_strides": self.dropped_strides,
                 "cadence_spm": 120.0 / mean_stride if mean_stride else None,
                 **feet, "symmetry_index_pct": sym}  # fmt: skip
@@ -268,7 +273,7 @@ class GaitReportBuilder:
     def reset(self) -> None:
         self._lock = threading.Lock()  # update() on the I/O thread, report() also from a take's close
         self._feet = [_Foot(ContactEvents(self.cfg, 0)), _Foot(ContactEvents(self.cfg, 1))]
-        self._strides = _Rows(6)  # side, heel strike, toe-off, next heel strike, double support s, length m
+        self._strides = _Rows(7)  # side, heel strike, toe-off, next heel strike, double support s, length m, step s
         self._heel_strikes = [_Rows(1), _Rows(1)]  # per foot, every heel strike's time, s
         self._dropped = 0
 
@@ -337,7 +342,13 @@ class GaitReportBuilder:
             self._dropped += 1
         else:
             self._strides.append((side, start_s, toe_offs[0], end_s,
-                                  self._double_support_s(side, start_s, toe_offs[0]), length))  # fmt: skip
+                                  self._double_support_s(side, start_s, toe_offs[0]), length,
+                                  self._step_s(side, start_s, end_s)))  # fmt: skip
+
+    def _step_s(self, side: int, start_s: float, end_s: float) -> float:
+        """From this foot's heel strike at ``start_s`` to the other foot's first within the stride; NaN if none."""
+        other = [t for t in self._feet[1 - side].heel_strikes if start_s < t < end_s]
+        return other[0] - start_s if other else math.nan
 
     def _double_support_s(self, side: int, start_s: float, end_s: float) -> float:
         """How long the other foot was in contact too during this foot's stance ``start_s``..``end_s`` (both

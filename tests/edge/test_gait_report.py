@@ -75,7 +75,20 @@ def test_a_square_wave_walk_reads_its_stride_stance_and_double_support_by_hand()
     assert report["right"]["double_support_pct"]["n"] == 5
     assert report["cadence_spm"] == pytest.approx(120.0)
     assert report["symmetry_index_pct"]["stance_time_s"] == pytest.approx(0.0, abs=1e-9)
+    assert report["left"]["step_time_s"]["mean"] == pytest.approx(0.5) == report["right"]["step_time_s"]["mean"]
     json.dumps(report, allow_nan=False)  # JSON-ready: no NaN
+
+
+def test_an_uneven_step_shows_in_the_step_times_not_the_strides() -> None:
+    """The right foot strikes 0.6 s after the left, the left 0.4 s after the right: strides alike (1 s), steps
+    0.6 / 0.4 s, step-time symmetry index 100 * 0.2 / 0.5 = 40 %."""
+    t = np.arange(0, 6.0, 1 / RATE_HZ)
+    builder = GaitReportBuilder(CFG)
+    _feed(builder, [_force(t, 1.0, 0.6, 0.205), _force(t, 1.0, 0.6, 0.805)], t)
+    d = builder.report().as_dict()
+    assert d["left"]["step_time_s"]["mean"] == pytest.approx(0.6) and d["right"]["step_time_s"]["mean"] == pytest.approx(0.4)
+    assert d["symmetry_index_pct"]["step_time_s"] == pytest.approx(40.0)
+    assert d["symmetry_index_pct"]["stride_time_s"] == pytest.approx(0.0, abs=1e-9)
 
 
 def test_flickers_shorter_than_the_debounce_are_no_events_and_a_limp_shows_in_the_symmetry() -> None:

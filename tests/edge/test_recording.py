@@ -188,7 +188,7 @@ def test_each_take_gets_the_gait_report_of_the_strides_within_its_pose_times(
     assert rows[0].startswith("foot,heel_strike_s,toe_off_s") and len(rows) == 1 + 6
     left = rows[1].split(",")
     assert left[0] == "left" and float(left[1]) == pytest.approx(2.21) and float(left[5]) == pytest.approx(0.6)
-    assert left[8] == "" and left[9] == "1"  # no odometry given: no length; a steady stride
+    assert left[8] == "0.5000" and left[9] == "" and left[10] == "1"  # a 0.5 s step; no odometry: no length; steady
     monkeypatch.setattr(Path, "write_text", lambda *a, **k: (_ for _ in ()).throw(OSError(errno.ENOSPC, "No space left on device")))
     rec.start("full")
     rec.send(frames[0], 0.0)
