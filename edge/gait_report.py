@@ -254,6 +254,7 @@ class _Foot:
     contacts: list[tuple[float, float]] = field(default_factory=list)  # recent (on, off) s; still on: off = inf
     landings: list[tuple[float, np.ndarray, bool, int]] = field(default_factory=list)  # (t_s, xy m, trusted, epoch)
     was_fixed: bool = False
+    base: int = 0  # its device clock's restarts so far (the time base its times are in; never cleared)
 
     def restart(self, t_s: float) -> None:
         self.events.reset()
@@ -273,8 +274,9 @@ class GaitReportBuilder:
     def reset(self) -> None:
         self._lock = threading.Lock()  # update() on the I/O thread, report() also from a take's close
         self._feet = [_Foot(ContactEvents(self.cfg, 0)), _Foot(ContactEvents(self.cfg, 1))]
-        self._strides = _Rows(7)  # side, heel strike, toe-off, next heel strike, double support s, length m, step s
-        self._heel_strikes = [_Rows(1), _Rows(1)]  # per foot, every heel strike's time, s
+        self._strides = _Rows(8)  # side, heel strike, toe-off, next heel strike, double support s, length m, step s,
+        # time base
+        self._heel_strikes = [_Rows(2), _Rows(2)]  # per foot, every heel strike's time, s, and time base
         self._dropped = 0
 
     def update(self, state: FootState, track: FootTrack | None = None) -> GaitEvent | None:
@@ -288,9 +290,10 @@ class GaitReportBuilder:
         dt = t_s - foot.last_t_s
         if -CLOCK_RESET_S < dt <= 0.0:
             return None  # a repeated or reordered sample: nothing new
-        if not dt <= MAX_GAP_S:  # the first sample, a gap, or a restarted device clock
+        if not 0.0 < dt <= MAX_GAP_S:  # the first sample, a gap, or a restarted clock (dt <= -CLOCK_RESET_S)
             self._close_open_stride(state.side.index)
             foot.restart(t_s)
+            foot.base += int(dt <= -CLOCK_RESET_S)
         foot.last_t_s = t_s
         if track is not None:
             if track.fixed and not foot.was_fixed:
@@ -313,7 +316,7 @@ class GaitReportBuilder:
             del foot.toe_offs[:-_KEEP]
             return
         if self._heel_strikes[event.side].n < _MAX_STRIDES:
-            self._heel_strikes[event.side].append((event.t_s,))
+            self._heel_strikes[event.side].append((event.t_s, foot.base))
         foot.contacts.append((event.t_s, math.inf))
         del foot.contacts[:-_KEEP]
         foot.heel_strikes.append(event.t_s)
@@ -343,7 +346,7 @@ class GaitReportBuilder:
         else:
             self._strides.append((side, start_s, toe_offs[0], end_s,
                                   self._double_support_s(side, start_s, toe_offs[0]), length,
-                                  self._step_s(side, start_s, end_s)))  # fmt: skip
+                                  self._step_s(side, start_s, end_s), foot.base))  # fmt: skip
 
     def _step_s(self, side: int, start_s: float, end_s: float) -> float:
         """From this foot's heel strike at ``start_s`` to the other foot's first within the stride; NaN if none."""
@@ -358,18 +361,30 @@ class GaitReportBuilder:
             return math.nan  # the other foot's data does not cover this stride
         return sum(max(0.0, min(off, end_s) - max(on, start_s)) for on, off in other.contacts)
 
-    def report(self, start_s: float = -math.inf, end_s: float = math.inf) -> GaitReport:
+    def time_base(self) -> int:
+        """The device clock restarts seen so far (either foot's): the time base new samples are in."""
+        with self._lock:
+            return max(f.base for f in self._feet)
+
+    def report(self, start_s: float = -math.inf, end_s: float = math.inf,
+               spans: list[tuple[int, float, float]] | None = None) -> GaitReport:  # fmt: skip
         """Every stride so far (the open ones with what their second stance has landed by now), or those from
-        ``start_s`` to ``end_s`` (device time, s: a recorded take's), and the heel strikes among them."""
+        ``start_s`` to ``end_s`` (device time, s: a recorded take's), and the heel strikes among them. ``spans``
+        (time base, start s, end s), if given, instead: a take that a device clock restart split (the same
+        device times of another base are not the take's)."""
+        spans = [(-1, start_s, end_s)] if spans is None else spans  # base -1: any
         with self._lock:
             n, dropped = self._strides.n, self._dropped
             for side in (0, 1):
                 self._close_open_stride(side)
-            rows = self._strides.rows()
-            rows = rows[(rows[:, 1] >= start_s) & (rows[:, 3] <= end_s)]
-            rows = rows[np.argsort(rows[:, 1], kind="stable")]
-            strikes = [int(np.count_nonzero((h.rows()[:, 0] >= start_s) & (h.rows()[:, 0] <= end_s)))
-                       for h in self._heel_strikes]  # fmt: skip
+            every, parts, strikes = self._strides.rows(), [], [0, 0]
+            for base, a, b in spans:
+                rows = every[(every[:, 1] >= a) & (every[:, 3] <= b) & ((every[:, 7] == base) | (base == -1))]
+                parts.append(rows[np.argsort(rows[:, 1], kind="stable")])
+                for side, h in enumerate(self._heel_strikes):
+                    t, hb = h.rows()[:, 0], h.rows()[:, 1]
+                    strikes[side] += int(np.count_nonzero((t >= a) & (t <= b) & ((hb == base) | (base == -1))))
+            rows = np.concatenate(parts) if parts else every[:0]
             self._strides.n, self._dropped = n, dropped  # report() changes nothing: the run goes on
-        strides = tuple(Stride(int(r[0]), *(float(v) for v in r[1:])) for r in rows)
+        strides = tuple(Stride(int(r[0]), *(float(v) for v in r[1:7])) for r in rows)
         return GaitReport(strides, (strikes[0], strikes[1]), dropped, self.cfg.steady_tolerance)

@@ -25,7 +25,6 @@ import csv
 import io
 import json
 import logging
-import math
 import os
 import threading
 import time
@@ -35,6 +34,7 @@ from edge.config import RecordConfig
 from edge.errors import ConfigError
 from edge.gait_report import GaitReportBuilder
 from edge.pose import PoseFrame
+from edge.samples import CLOCK_RESET_S
 from edge.sinks.bvh_sink import BvhSink
 
 log = logging.getLogger(__name__)
@@ -60,7 +60,10 @@ class RecordingControl:
         # The run's gait report (edge.run sets the pipeline's): each finished take also gets <take>.gait.json,
         # the strides within the take's pose times.
         self.gait: GaitReportBuilder | None = None
-        self._span_s = [math.inf, -math.inf]  # the current take's first and last pose time, s
+        # The current take's first and last pose time, s, per device time base (a clock restart mid-take begins
+        # another), and the gait report's time base at its start.
+        self._spans: list[list[float]] = []
+        self._base = 0
         if autostart:
             self._take = self._open(None, raise_errors=required)
 
@@ -109,31 +112,34 @@ class RecordingControl:
         """Begin a new take (finishing the current one first); False when it could not be created."""
         self.stop()
         take = self._open(name, raise_errors=False)
+        base = self.gait.time_base() if self.gait is not None else 0
         with self._lock:
-            self._take, self._span_s = take, [math.inf, -math.inf]
+            self._take, self._spans, self._base = take, [], base
         return take is not None
 
     def stop(self) -> None:
         """Finish the current take (no-op without one)."""
         with self._lock:
             take, self._take = self._take, None
-            span, self._span_s = self._span_s, [math.inf, -math.inf]
+            spans, self._spans, base = self._spans, [], self._base
         if take is not None:
             take.close()
             if not take.path.exists():  # it got no frame: BvhSink removed the empty file
                 self.takes = [p for p in self.takes if p != take.path]
             elif self.gait is not None:
-                self._write_gait(take.path.with_suffix(".gait.json"), span)
+                self._write_gait(take.path.with_suffix(".gait.json"), spans, base)
             self._finished_write_errors += take.write_errors
             if take.error:
                 self.last_error = take.error
 
-    def _write_gait(self, path: Path, span_s: list[float]) -> None:
+    def _write_gait(self, path: Path, spans: list[list[float]], base: int) -> None:
         """The take's gait report as JSON and its strides as CSV (``<take>.strides.csv``), each written whole
         or not at all (a failure is logged and counted)."""
         assert self.gait is not None
-        report = self.gait.report(span_s[0], span_s[1])
-        summary = {"take": path.name.removesuffix(".gait.json"), "start_s": span_s[0], "end_s": span_s[1],
+        if not spans:
+            return
+        report = self.gait.report(spans=[(base + k, a, b) for k, (a, b) in enumerate(spans)])
+        summary = {"take": path.name.removesuffix(".gait.json"), "start_s": spans[0][0], "end_s": spans[-1][1],
                    **report.as_dict()}  # fmt: skip
         table = io.StringIO()
         writer = csv.writer(table, lineterminator="\n")
@@ -157,7 +163,11 @@ class RecordingControl:
             take = self._take
             if take is not None:
                 take.send(pose, timetag_s)
-                self._span_s = [min(self._span_s[0], pose.t_s), max(self._span_s[1], pose.t_s)]
+                spans, t = self._spans, float(pose.t_s)
+                if not spans or t < spans[-1][1] - CLOCK_RESET_S:  # the first pose, or the device clock restarted
+                    spans.append([t, t])
+                else:
+                    spans[-1] = [min(spans[-1][0], t), max(spans[-1][1], t)]
 
     def close(self) -> None:
         self.stop()

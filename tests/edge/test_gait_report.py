@@ -296,3 +296,20 @@ def test_any_sample_sequence_gives_consistent_strides_and_never_raises(left: lis
         assert s.heel_strike_s < s.toe_off_s < s.next_heel_strike_s
         assert CFG.min_stride_s <= s.time_s <= 2 * CFG.max_step_s
         assert math.isnan(s.double_support_s) or 0.0 <= s.double_support_s <= s.stance_s + 1e-9
+
+
+def test_a_clock_reset_forgets_the_old_time_base_so_no_old_contact_or_toe_off_counts_in_the_new_one() -> None:
+    """Walking 0-3 s, then the device clock restarts at 0 (a bridge reboot) on both feet: the new base's strides
+    read as the first base's did (double support 20 %, every stride kept), not with the old base's contacts
+    and toe-offs at the same device times counted again (40 % double support) or splitting strides."""
+    t = np.arange(0, 3.0, 1 / RATE_HZ)
+    left, right = _force(t, 1.0, 0.6, 0.205), _force(t, 1.0, 0.6, 0.705)
+    builder = GaitReportBuilder(CFG)
+    _feed(builder, [left, right], t)
+    shifted = np.arange(0, 3.0, 1 / RATE_HZ)  # the new base: heel strikes 0.5 s later than the old ones' times
+    _feed(builder, [_force(shifted, 1.0, 0.6, 0.705), _force(shifted, 1.0, 0.6, 0.205)], shifted)
+    strides = builder.report().strides
+    assert len(strides) == 2 * 2 + 2 * 2  # per base and foot: strikes 3 (and 2 / 3 in view), strides 2
+    for s in strides:
+        assert s.time_s == pytest.approx(1.0) and s.stance_s == pytest.approx(0.6)
+        assert math.isnan(s.double_support_s) or s.double_support_s == pytest.approx(0.2)

@@ -196,3 +196,42 @@ def test_each_take_gets_the_gait_report_of_the_strides_within_its_pose_times(
     assert rec.write_errors == 1 and "No space left" in (rec.last_error or "")
     assert not list(tmp_path.glob("*.tmp")) and not (tmp_path / "full.gait.json").exists()
     assert not (tmp_path / "full.strides.csv").exists()
+
+
+def test_a_take_across_a_device_clock_restart_reports_only_its_own_strides(tmp_path: Path) -> None:
+    """Walking 0-8 s, a take from the poses at 4 s, the bridge reboots (device time back to 0), walking 0-8 s
+    again, the take stopped after the poses to 6 s: its strides are the first base's from 4 s and the second's
+    to 6 s (left 4.21-7.21 and 0.21-5.21: 3 + 5), not everything between 0 and 8 s of either base."""
+    import numpy as np
+
+    from edge.config import GaitConfig
+    from edge.gait_report import GaitReportBuilder
+    from tests.edge.test_gait_report import _force, _state
+
+    t = np.arange(0, 8.0, 0.01)
+    forces = (_force(t, 1.0, 0.6, 0.205), _force(t, 1.0, 0.6, 0.705))
+    gait = GaitReportBuilder(GaitConfig())
+
+    def walk(k0: int, k1: int) -> None:
+        for k in range(k0, k1):
+            for side in (0, 1):
+                gait.update(_state(side, float(t[k]), float(forces[side][k])))
+
+    rec = RecordingControl(RecordConfig(dir=str(tmp_path), summary_png=False), 30.0, autostart=False)
+    rec.gait = gait
+    frames = ground_truth(240)
+    walk(0, 430)
+    rec.start("reboot")
+    walk(430, 800)
+    for f in frames[120:240]:  # poses at 4.0 .. 7.97 s of the first base
+        rec.send(f, 0.0)
+    walk(0, 800)  # the second base
+    for f in frames[:181]:  # poses at 0 .. 6.0 s of the second base
+        rec.send(f, 0.0)
+    rec.stop()
+    report = json.loads((tmp_path / "reboot.gait.json").read_text(encoding="utf-8"))
+    assert report["left"]["strides"] == 3 + 5 and report["right"]["strides"] == 3 + 5
+    assert report["left"]["heel_strikes"] == 4 + 6  # 4.21 ... 7.21 and 0.21 ... 5.21
+    rows = (tmp_path / "reboot.strides.csv").read_text(encoding="utf-8").splitlines()[1:]
+    left = [float(r.split(",")[1]) for r in rows if r.startswith("left")]
+    assert left == pytest.approx([4.21, 5.21, 6.21, 0.21, 1.21, 2.21, 3.21, 4.21])  # in order of the take
