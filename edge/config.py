@@ -210,6 +210,13 @@ class ModelConfig:
     # shortest training take; held-out takes' first 16 frames read that way: locomotion MPJPE_legs 5.3 cm (3.4
     # inside the whole stream), 6.2 at 10 frames, 7.5 at 5, 10.4 at 1.
     min_stream_frames: int = 16
+    # ... and where that short stream's feet keep a gait (a stride period from its force's autocorrelation, as
+    # above, or from its heel strikes), its padding is that gait instead of its frozen last frame: the
+    # denoiser reads the n frames with a periodic past and future around them, as inside a walk
+    # (edge/pose_stream.py, periodic_extension_index; the root regressor keeps the plain padding). Held-out
+    # test runs (all 20 shorter than the window): MPJPE_legs 4.74 -> 4.18 cm, MPJVE_legs 52.0 -> 43.0 cm/s
+    # (docs/results/ablation.md, session 29).
+    short_stream_periodic: bool = True
     # Mirror average (edge/model_frame.py, edge/pose_stream.py): each window is also read as its left/right
     # mirror image and the two answers, the second mirrored back, averaged. The root's (mirror_root) costs one
     # more displacement pass (~0.6 ms). The pose's (mirror_pose) costs a second encoder + denoiser pass: on a

@@ -41,15 +41,25 @@ avatar sinking through the floor while sitting).
 
 Short stream: a stream that ends before its first full window (fewer than W frames since its start, or since
 a device clock reset emptied the window buffer) gets its poses at its end (:meth:`StreamingPoseEstimator.finish`),
-all from one pass: its n frames padded to W with the last one (:func:`edge.window.pad_frames`), no history, no
-periodic past, every frame emitted. That is the window the model was trained on for a take shorter than the
-window (``s2m.data`` short_takes: the same padding, out of the loss) and the one s2m-eval reads such a take
-from. Under ``model.min_stream_frames`` (16, 0.53 s: the shortest take the model was trained on, in the
-synth_v9/v10 train splits) it gives none and says so. The shipped model (int8, K = 2, mirror average) on the
-first n frames of the held-out synth_v10 locomotion takes read that way, MPJPE_legs (in brackets: the same frames
-inside the whole take's stream): n = 59: 3.1 cm (2.9), 30: 4.1 (3.3), 16: 5.3 (3.4), 10: 6.2 (3.6), 5: 7.5
-(3.7), 1: 10.4 (4.5); the error grows fastest below ~10 frames, and under 16 the padding is more than training
-ever showed the model.
+all from one pass: its n frames padded to W with the last one (:func:`edge.window.pad_frames`), no history, every
+frame emitted. That is the window the model was trained on for a take shorter than the window (``s2m.data``
+short_takes: the same padding, out of the loss) and the one s2m-eval reads such a take from. Under
+``model.min_stream_frames`` (16, 0.53 s: the shortest take the model was trained on, in the synth_v9/v10 train
+splits) it gives none and says so. The shipped model (int8, K = 2, mirror average) on the first n frames of the
+held-out synth_v10 locomotion takes read with that padding, MPJPE_legs (in brackets: the same frames inside the
+whole take's stream): n = 59: 3.1 cm (2.9), 30: 4.1 (3.3), 16: 5.3 (3.4), 10: 6.2 (3.6), 5: 7.5 (3.7), 1: 10.4
+(4.5); the error grows fastest below ~10 frames, and under 16 the padding is more than training ever showed the
+model.
+
+Short stream in a gait (``model.short_stream_periodic``): a held last frame is a foot frozen mid-stride, and the
+denoiser reads the frames next to it as a walk that stops. Where the n frames keep a gait, a stride period P
+shorter than n (:func:`short_stream_period_frames`: the autocorrelation of a cold start, else the heel strikes,
+for a 1 s run clip that holds only one and a half strides), the denoiser reads them inside it instead: a
+periodic past before them and their periodic continuation after (:func:`periodic_extension_index`,
+SHORT_STREAM_PAST_SHARE of the padding before), as inside a walk; the regressor keeps the plain padding. Held-out
+synth_v10 runs (all 20 shorter than the window): MPJPE_legs 4.74 -> 4.18 cm, MPJVE_legs 52.0 -> 43.0 cm/s;
+the first 45 frames of the test walks 3.48 -> 3.04 cm, 22.5 -> 18.3 cm/s; validation's 6 short takes 4.16 ->
+4.04 cm, 27.5 -> 26.0 cm/s, and its walks' first 45 frames 5.02 -> 4.76 cm (docs/results/ablation.md, session 29).
 
 Device clock reset (a bridge reboot: the aligner starts a new time base and the window buffer empties): edge.run
 ends the old base as it ends a stream, with :meth:`StreamingPoseEstimator.finish` on its newest frames (up to W),
@@ -69,6 +79,7 @@ gives bit-identical poses. Time comes from the windows' device times (STYLE R9);
 
 from __future__ import annotations
 
+import itertools
 import logging
 import os
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -107,7 +118,7 @@ _FORCE = [IX_FORCE, MODEL_CHANNELS_PER_FOOT + IX_FORCE]  # each foot's total for
 
 
 def gait_period_frames(force_n: np.ndarray, rate_hz: float, min_corr: float, min_s: float = 0.4,
-                       max_s: float = 1.5) -> int | None:
+                       max_s: float = 1.5, min_overlap: int = 10) -> int | None:
     """The stride period of a window's foot forces, frames, or None when they do not repeat.
 
     Args:
@@ -115,11 +126,11 @@ def gait_period_frames(force_n: np.ndarray, rate_hz: float, min_corr: float, min
         min_corr: the least mean (over the feet) Pearson correlation of the force with itself one period
             later; a foot whose force does not vary (standing, lifted) counts as 0.
         min_s, max_s: the stride periods considered, s (a run's ~0.6 s to a slow walk's ~1.4 s), and only lags
-            that leave at least 10 frames of overlap.
+            that leave at least ``min_overlap`` frames of overlap.
     """
     W = len(force_n)
     best, best_lag = -np.inf, None
-    for lag in range(max(2, round(min_s * rate_hz)), min(round(max_s * rate_hz), W - 10) + 1):
+    for lag in range(max(2, round(min_s * rate_hz)), min(round(max_s * rate_hz), W - min_overlap) + 1):
         a, b = force_n[:-lag], force_n[lag:]
         corr = 0.0
         for k in range(force_n.shape[1]):
@@ -140,6 +151,68 @@ def gait_period_frames(force_n: np.ndarray, rate_hz: float, min_corr: float, min
         if np.any(np.ptp(force_n[s : s + best_lag], axis=0) < 0.5 * span) or np.any(span < 1e-6):
             return None
     return best_lag
+
+
+# A short stream's gait (short_stream_period_frames): a foot strikes when its total force rises above
+# STRIKE_ON_N after STRIKE_FRAMES frames below it and stays above for as many (67 ms at 30 Hz: a contact's
+# flicker around the threshold is no strike; edge.gait_report debounces its 100 Hz events by 60 ms the same way).
+STRIKE_ON_N = 50.0
+STRIKE_FRAMES = 2
+STRIKE_REGULARITY = 0.25  # a gait's strike intervals (strides, or twice its steps) agree to this share
+# Where a short stream's frames sit in the window of their own gait (_run): this share of the padding before
+# them, the rest after. Held-out runs, MPJVE_legs at 0 / 0.3 / 0.5: 45.4 / 43.0 / 44.2 cm/s; MPJPE_legs 4.11 /
+# 4.18 / 4.35 cm; walks cut to 1.5 s: 19.9 / 18.3 / 18.1 cm/s (docs/results/ablation.md, session 29).
+SHORT_STREAM_PAST_SHARE = 0.3
+
+
+def strike_period_frames(force_n: np.ndarray, rate_hz: float, min_s: float = 0.4,
+                         max_s: float = 1.5) -> int | None:
+    """The stride period from a window's heel strikes (STRIKE_ON_N, STRIKE_FRAMES), frames, or None.
+
+    The median interval between one foot's strikes; where no foot strikes twice, twice the median interval
+    between strikes of alternate feet (steps, taken as symmetric); None without either, where one of those
+    intervals is more than STRIKE_REGULARITY off their median, or outside min_s..max_s.
+    For a window too short for :func:`gait_period_frames`, which wants 10 frames of overlap past its lag: a 1 s
+    run clip holds one and a half strides.
+
+    Args:
+        force_n: (F, 2) each foot's total force, N, at rate_hz.
+    """
+    D = STRIKE_FRAMES
+    if len(force_n) < 2 * D + 1 or not np.isfinite(force_n).all():
+        return None  # too short, or a lost sample, which would read as a lift-off and a strike after it
+    loaded = np.asarray(force_n) > STRIKE_ON_N  # (F, 2)
+    runs = np.lib.stride_tricks.sliding_window_view(loaded, D, axis=0)  # (F-D+1, 2, D): frames f..f+D-1
+    held, free = runs.all(axis=-1), ~runs.any(axis=-1)
+    strike = free[:-D] & held[D:]  # row i: unloaded over i..i+D-1, loaded over the D frames after: a strike at i+D
+    events = sorted((int(i) + D, int(k)) for i, k in zip(*np.nonzero(strike), strict=True))
+    same = [b[0] - a[0] for k in (0, 1) for a, b in itertools.pairwise([e for e in events if e[1] == k])]
+    alternate = [b[0] - a[0] for a, b in itertools.pairwise(events) if a[1] != b[1]]
+    intervals = np.asarray(same if same else [2 * a for a in alternate], dtype=np.float64)
+    if len(intervals) == 0:
+        return None
+    period = float(np.median(intervals))
+    if np.any(np.abs(intervals - period) > STRIKE_REGULARITY * period):
+        return None  # strikes at no steady rhythm (shuffling, turning on the spot): no gait to copy
+    frames = round(period)
+    return frames if round(min_s * rate_hz) <= frames <= round(max_s * rate_hz) else None
+
+
+def short_stream_period_frames(force_n: np.ndarray, rate_hz: float, min_corr: float) -> int | None:
+    """A short stream's stride period, frames (its n frames' forces, (n, 2) N): the autocorrelation's
+    (:func:`gait_period_frames`, as a cold start's), else the heel strikes' (:func:`strike_period_frames`); None
+    when neither finds one, or the period is not shorter than the stream (no whole stride to copy)."""
+    period = gait_period_frames(force_n, rate_hz, min_corr) or strike_period_frames(force_n, rate_hz)
+    return period if period is not None and period < len(force_n) else None
+
+
+def periodic_extension_index(n: int, frames: int, period: int, past: int) -> np.ndarray:
+    """(frames,) int indices into n frames of a gait with this stride period (0 < period <= n): ``past`` frames
+    of it before them (:func:`periodic_past_index`), the n frames, then its continuation (frame t >= n reads
+    t - k * period, the least k >= 1 that comes back below n) up to ``frames``."""
+    t = np.arange(n, frames - past)
+    future = t - period * np.ceil((t - n + 1) / period).astype(np.int64)
+    return np.concatenate([periodic_past_index(past, period), np.arange(n), future]).astype(np.int64)
 
 
 def _hold_frames(hold_s: float, rate_hz: float) -> int:
@@ -175,7 +248,8 @@ class StreamingPoseEstimator:
     gap longer than the window's history, or a device clock reset), ``clock_restarts`` (the restarts where
     window time went back, or that followed :meth:`finish`: a clock reset, never a gap or windows the worker dropped
     while it caught up),
-    ``periodic_starts`` (the passes without history that found a gait period and ran with a periodic past).
+    ``periodic_starts`` (the passes without history that found a gait period and ran with a periodic past: cold
+    starts, and short streams read inside their gait).
     """
 
     def __init__(self, model: PoseModel, odometry: OdometryConfig | None = None) -> None:
@@ -300,9 +374,11 @@ class StreamingPoseEstimator:
         return self._run(window, t_s, H, known_x0, W - L, cold_start=H == 0 and self.windows_run == 0 and not final)
 
     def _run(self, window: InsoleWindow, t_s: np.ndarray, H: int, known_x0: np.ndarray, stop: int,
-             cold_start: bool) -> list[PoseFrame]:  # fmt: skip
+             cold_start: bool, short_period: int | None = None) -> list[PoseFrame]:  # fmt: skip
         """One pass over ``window`` (W frames) with its first H frames known (known_x0); emits its frames from
-        the first not emitted yet up to ``stop`` (exclusive). ``cold_start``: may run a periodic cold start."""
+        the first not emitted yet up to ``stop`` (exclusive). ``cold_start``: may run a periodic cold start.
+        ``short_period``: ``window`` is a short stream's ``stop`` frames padded (:meth:`_finish_short`), whose
+        denoiser pass reads them inside their own gait of this stride period, frames, instead."""
         W = self.window_frames
         L = W - stop  # the frames after stop are only future
         if H == 0 and self.windows_run and self.fusion is not None:
@@ -314,7 +390,15 @@ class StreamingPoseEstimator:
         period = None
         if cold_start and H == 0 and n > 0:
             period = gait_period_frames(channels[:, _FORCE], self.rate_hz, self.model.cfg.cold_start_min_corr)
-        if period is not None:
+        if short_period is not None:
+            # [periodic past, the stop frames, periodic future] for the pose; the regressor keeps the plain
+            # padding (with the gait's: held-out runs' drift 4.4 -> 5.0 %, walks cut to 1.5 s 3.4 -> 3.0 %)
+            past = round(SHORT_STREAM_PAST_SHARE * (W - stop))
+            ext = periodic_extension_index(stop, W, short_period, past)
+            self.periodic_starts += 1
+            x0_ext, disp_m = self._pass(channels[ext], quat[ext], 0, known_x0, disp_channels=channels)
+            x0 = np.roll(x0_ext, -past, axis=0)  # the stop frames back at rows 0..; the rest are never emitted
+        elif period is not None:
             # one pass over [periodic past, the window's first W - n frames]; it emits their first W - n - L
             # frames, and the next window continues from them as its history (one model pass per call, as always)
             self.periodic_starts += 1
@@ -355,10 +439,11 @@ class StreamingPoseEstimator:
         to start a new stream from scratch instead.
 
         A stream that ends before its first full window (``window`` holds the n < W frames since the stream's
-        start, or since a device clock reset emptied the window buffer): its frames are read once, as the model
-        was trained on (and s2m-eval scores) a take shorter than the window: padded to W with its last frame
-        (:func:`edge.window.pad_frames`), no history, no periodic past, and all n are emitted. Under
-        ``model.min_stream_frames`` frames nothing is (logged; module doc, Short stream).
+        start, or since a device clock reset emptied the window buffer): its frames are read once, with no
+        history, and all n are emitted. Padded to W with its last frame (:func:`edge.window.pad_frames`), as the
+        model was trained on a take shorter than the window; where they keep a gait (``model.short_stream_periodic``),
+        the denoiser reads them inside it instead. Under ``model.min_stream_frames`` frames nothing is emitted
+        (logged; module doc, Short stream and Short stream in a gait).
         """
         full = len(window.t_s) >= self.window_frames
         frames = self.update(window, final=True) if full else self._finish_short(window)
@@ -384,8 +469,6 @@ class StreamingPoseEstimator:
                         "a stream needs at least %d frames (%.2f s, model.min_stream_frames)",
                         n, n / self.rate_hz, least, least / self.rate_hz)  # fmt: skip
             return []
-        log.info("the stream ended after %d frames, before its first full window (%d): its frames are read "
-                 "once, padded with the last", n, W)  # fmt: skip
         if self._prev_x0 is not None:  # a window buffer holds fewer than W frames only after a clock reset
             self.restarts += 1
             self.clock_restarts += self._base_ended or bool(t_s[-1] < self._prev_t_s[-1] - tol)
@@ -393,7 +476,14 @@ class StreamingPoseEstimator:
         self._base_ended = False
         padded = window.padded(W, self.rate_hz)
         known_x0 = np.zeros((W, self.model.state_dim), dtype=np.float32)
-        frames = self._run(padded, padded.t_s.astype(np.float64), 0, known_x0, n, cold_start=False)
+        period = None
+        if self.model.cfg.short_stream_periodic:
+            period = short_stream_period_frames(window.model_channels()[:, _FORCE], self.rate_hz,
+                                                self.model.cfg.cold_start_min_corr)  # fmt: skip
+        log.info("the stream ended after %d frames, before its first full window (%d): its frames are read once, "
+                 "%s", n, W, f"inside their gait (stride {period} frames)" if period else "padded with the last")  # fmt: skip
+        frames = self._run(padded, padded.t_s.astype(np.float64), 0, known_x0, n, cold_start=False,
+                           short_period=period)  # fmt: skip
         self._prev_rows = n  # the padding's rows estimate no frame
         return frames
 
@@ -420,17 +510,20 @@ class StreamingPoseEstimator:
         w = (np.arange(1, m + 1, dtype=np.float32) / m)[:, None]  # (m, 1): this window's weight
         x0[H : H + m] = w * x0[H : H + m] + (1.0 - w) * self._prev_x0[pos[:m]]
 
-    def _pass(self, channels: np.ndarray, quat: np.ndarray, known: int,
-              known_x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    def _pass(self, channels: np.ndarray, quat: np.ndarray, known: int, known_x0: np.ndarray,
+              disp_channels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """One model pass over a window: channels (W, 50) model units, quat (W, 2, 4) the feet's orientations,
         the first ``known`` frames of known_x0 (W, D; normalised, world frame) given as history. Returns (x0 (W, D)
-        normalised, world frame; displacement (W, 3) m/frame, world frame)."""
+        normalised, world frame; displacement (W, 3) m/frame, world frame). ``disp_channels`` (W, 50): what the
+        displacement regressor reads instead of ``channels`` (None: the same)."""
         heading = 0.0
         if self.model.canonical_heading:
             heading = float(window_heading_rad(foot_heading_rad(quat),
                                                channels if self.model.heading_from_contact else None))  # fmt: skip
             channels = rotate_model_channels(channels, -heading)
             known_x0 = self._turn(known_x0, -heading)
+            if disp_channels is not None:
+                disp_channels = rotate_model_channels(disp_channels, -heading)
         norm, mirror_root = self.model.norm, self.model.cfg.mirror_root
         ins = norm.norm_insole(channels)
         known_mask = np.arange(len(channels)) < known
@@ -447,6 +540,9 @@ class StreamingPoseEstimator:
         if self.mirror_pose:
             x0_m = mirrored.result() if mirrored is not None else self.model.sample(*mirror_args)
             x0 = (0.5 * (x0 + self._mirror(x0_m))).astype(np.float32)
+        if disp_channels is not None:
+            ins = norm.norm_insole(disp_channels)
+            ins_m = norm.norm_insole(mirror_model_channels(disp_channels)) if mirror_root else None
         disp_m = norm.denorm_disp(self.model.displacement(ins)).astype(np.float64)  # (W, 3) m/frame
         if mirror_root:
             disp_mirror = mirror_vectors(norm.denorm_disp(self.model.displacement(ins_m)).astype(np.float64))

@@ -517,6 +517,89 @@ def test_periodic_past_reads_the_window_one_period_later() -> None:
         assert np.all((idx - t) % period == 0) and np.all(idx - t > 0)
 
 
+def test_strike_period_is_the_stride_between_one_foots_heel_strikes_or_two_steps() -> None:
+    from edge.pose_stream import strike_period_frames
+
+    for frames, period in ((30, 21), (40, 33)):  # a 1 s run clip (1.5 strides), a walk: each foot strikes once or twice
+        assert strike_period_frames(_gait_forces(frames, period), RATE_HZ) in (period - 1, period, period + 1)
+    # 36 frames of a 33-frame walk: the right foot strikes at 17, the left at 33, neither twice: twice the step
+    assert strike_period_frames(_gait_forces(36, 33), RATE_HZ) in (32, 33, 34)
+    assert strike_period_frames(np.full((40, 2), 400.0), RATE_HZ) is None  # standing: no strike
+    assert strike_period_frames(_gait_forces(14, 33), RATE_HZ) is None  # no whole step yet
+    flicker = _gait_forces(40, 21)
+    flicker[[5, 27], 0] = 0.0  # one frame's dropout mid-stance: no strike (67 ms debounce)
+    assert strike_period_frames(flicker, RATE_HZ) in (20, 21, 22)
+    rng = np.random.default_rng(0)
+    assert strike_period_frames(rng.choice([0.0, 800.0], (40, 2)), RATE_HZ) is None  # loads at random
+    shuffle = np.zeros((45, 2))
+    for a, b in ((3, 8), (15, 20), (40, 45)):  # one foot's strikes 12 and 25 frames apart: no steady rhythm
+        shuffle[a:b, 0] = 600.0
+    assert strike_period_frames(shuffle, RATE_HZ) is None
+    fast = np.zeros((40, 2))
+    for a in (3, 9, 15, 21, 27, 33):  # a strike every 6 frames (0.2 s): quicker than any stride
+        fast[a : a + 3, 0] = 600.0
+    assert strike_period_frames(fast, RATE_HZ) is None
+    broken = _gait_forces(40, 21)
+    broken[10:14] = np.nan  # lost samples mid-stance: not a lift-off and a strike, no period
+    assert strike_period_frames(broken, RATE_HZ) is None
+
+
+def test_periodic_extension_puts_a_streams_frames_inside_their_own_gait() -> None:
+    from edge.pose_stream import periodic_extension_index, short_stream_period_frames
+
+    for n, frames, period, past in ((30, 60, 21, 9), (26, 60, 26, 0), (20, 24, 13, 1), (40, 60, 33, 20)):
+        idx = periodic_extension_index(n, frames, period, past)
+        t = np.arange(-past, frames - past)  # each row's time, frames, relative to the stream's first frame
+        assert idx.shape == (frames,) and idx.min() >= 0 and idx.max() < n
+        np.testing.assert_array_equal(idx[past : past + n], np.arange(n))
+        assert np.all((idx - t) % period == 0)  # every row a whole number of strides from its own time
+        assert np.all(np.abs(idx - t)[t >= n] <= period + (frames - past - n))
+    # a stream shorter than its stride has none to copy
+    assert short_stream_period_frames(_gait_forces(30, 40), RATE_HZ, 0.7) is None
+    assert short_stream_period_frames(_gait_forces(30, 21), RATE_HZ, 0.7) in (20, 21, 22)
+
+
+def test_a_short_stream_that_keeps_a_gait_is_read_inside_it(tiny_model_dir: Path) -> None:  # noqa: F811
+    """A stream that ends before its first full window with a gait in its forces: the denoiser reads its n
+    frames with a periodic past and future around them (SHORT_STREAM_PAST_SHARE of the padding before), each
+    pose the pass's row for its frame; the displacement regressor reads the plain padding (last frame held)."""
+    from edge.pose_stream import SHORT_STREAM_PAST_SHARE, periodic_extension_index, short_stream_period_frames
+    from edge.window import IX_FORCE
+
+    n, W, stride = 20, TINY_WINDOW, 13
+    est = _estimator(tiny_model_dir, run=ONE_PASS)
+    frames = _frames(est.model, n)
+    for f, row in zip(frames, _gait_forces(n, stride), strict=True):
+        f.feet[:, IX_FORCE] = row
+    samples: list[tuple[np.ndarray, np.ndarray]] = []
+    disp_inputs: list[np.ndarray] = []
+    sample, displacement = est.model.sample, est.model.displacement
+    est.model.sample = lambda ins, known, x0: samples.append((ins, sample(ins, known, x0))) or samples[-1][1]  # type: ignore[method-assign]
+    est.model.displacement = lambda ins: disp_inputs.append(ins) or displacement(ins)  # type: ignore[method-assign]
+    poses = _to_the_end(est, frames)
+    channels = np.stack([f.feet[:, :25].reshape(-1) for f in frames])
+    period = short_stream_period_frames(channels[:, [IX_FORCE, 25 + IX_FORCE]], RATE_HZ,
+                                        est.model.cfg.cold_start_min_corr)  # fmt: skip
+    assert period in (12, 13, 14)  # strikes at 7 (right) and 14 (left): twice the step
+    past = round(SHORT_STREAM_PAST_SHARE * (W - n))
+    assert [p.index for p in poses] == list(range(n)) and est.windows_run == 1 and est.periodic_starts == 1
+    ((ins, x0),) = samples
+    norm = est.model.norm
+    np.testing.assert_allclose(ins, norm.norm_insole(channels[periodic_extension_index(n, W, period, past)]), atol=1e-6)
+    (disp_in,) = disp_inputs
+    np.testing.assert_allclose(disp_in, norm.norm_insole(pad_frames(channels, W)), atol=1e-6)
+    rel = norm.denorm_joints(x0)[past : past + n]  # (n, 22, 3): the pass's rows for the stream's frames
+    for p, r in zip(poses, rel, strict=True):
+        np.testing.assert_allclose(p.joints_m[1:] - p.joints_m[0], r[1:], atol=1e-5)
+    # off: the plain padding for both models, as a stream without a gait
+    off = _estimator(tiny_model_dir, run=dataclasses.replace(ONE_PASS, short_stream_periodic=False))
+    seen: list[np.ndarray] = []
+    plain_sample = off.model.sample
+    off.model.sample = lambda ins, known, x0: seen.append(ins) or plain_sample(ins, known, x0)  # type: ignore[method-assign]
+    assert len(_to_the_end(off, frames)) == n and off.periodic_starts == 0
+    np.testing.assert_allclose(seen[0], norm.norm_insole(pad_frames(channels, W)), atol=1e-6)
+
+
 def test_cold_start_on_a_gait_runs_a_periodic_past_first(tiny_model_dir: Path) -> None:  # noqa: F811
     """The first window of a periodic gait runs once, over [periodic past, its first W - n frames], and emits
     their first W - n - L frames; the next window takes them as its history and emits the rest."""
