@@ -43,7 +43,7 @@ Short stream: a stream that ends before its first full window (fewer than W fram
 a device clock reset emptied the window buffer) gets its poses at its end (:meth:`StreamingPoseEstimator.finish`),
 all from one pass: its n frames padded to W with the last one (:func:`edge.window.pad_frames`), no history, every
 frame emitted. That is the window the model was trained on for a take shorter than the window (``s2m.data``
-short_takes: the same padding, out of the loss) and the one s2m-eval reads such a take from. Under
+short_takes: the same padding, out of the loss) and the one s2m-eval's torch reconstruction reads. Under
 ``model.min_stream_frames`` (16, 0.53 s: the shortest take the model was trained on, in the synth_v9/v10 train
 splits) it gives none and says so. The shipped model (int8, K = 2, mirror average) on the first n frames of the
 held-out synth_v10 locomotion takes read with that padding, MPJPE_legs (in brackets: the same frames inside the
@@ -53,8 +53,9 @@ model.
 
 Short stream in a gait (``model.short_stream_periodic``): a held last frame is a foot frozen mid-stride, and the
 denoiser reads the frames next to it as a walk that stops. Where the n frames keep a gait, a stride period P
-shorter than n (:func:`short_stream_period_frames`: the autocorrelation of a cold start, else the heel strikes,
-for a 1 s run clip that holds only one and a half strides), the denoiser reads them inside it instead: a
+shorter than n (:func:`short_stream_period_frames`: the autocorrelation of a cold start, else the heel strikes
+of both feet at one rhythm, for a 1 s run clip that holds only one and a half strides, where that gait fills the
+stream: two steps and a stop are no gait), the denoiser reads them inside it instead: a
 periodic past before them and their periodic continuation after (:func:`periodic_extension_index`,
 SHORT_STREAM_PAST_SHARE of the padding before), as inside a walk; the regressor keeps the plain padding. Held-out
 synth_v10 runs (all 20 shorter than the window): MPJPE_legs 4.74 -> 4.18 cm, MPJVE_legs 52.0 -> 43.0 cm/s;
@@ -118,7 +119,7 @@ _FORCE = [IX_FORCE, MODEL_CHANNELS_PER_FOOT + IX_FORCE]  # each foot's total for
 
 
 def gait_period_frames(force_n: np.ndarray, rate_hz: float, min_corr: float, min_s: float = 0.4,
-                       max_s: float = 1.5, min_overlap: int = 10) -> int | None:
+                       max_s: float = 1.5) -> int | None:
     """The stride period of a window's foot forces, frames, or None when they do not repeat.
 
     Args:
@@ -126,11 +127,11 @@ def gait_period_frames(force_n: np.ndarray, rate_hz: float, min_corr: float, min
         min_corr: the least mean (over the feet) Pearson correlation of the force with itself one period
             later; a foot whose force does not vary (standing, lifted) counts as 0.
         min_s, max_s: the stride periods considered, s (a run's ~0.6 s to a slow walk's ~1.4 s), and only lags
-            that leave at least ``min_overlap`` frames of overlap.
+            that leave at least 10 frames of overlap.
     """
     W = len(force_n)
     best, best_lag = -np.inf, None
-    for lag in range(max(2, round(min_s * rate_hz)), min(round(max_s * rate_hz), W - min_overlap) + 1):
+    for lag in range(max(2, round(min_s * rate_hz)), min(round(max_s * rate_hz), W - 10) + 1):
         a, b = force_n[:-lag], force_n[lag:]
         corr = 0.0
         for k in range(force_n.shape[1]):
@@ -142,15 +143,19 @@ def gait_period_frames(force_n: np.ndarray, rate_hz: float, min_corr: float, min
             best, best_lag = corr, lag
     if best_lag is None or best < min_corr:
         return None
-    # The gait must fill the window: every whole period from its end back, and its first one (the frames the
-    # periodic past copies), spans at least half the window's force range on each foot. A walk that stops
-    # (a still tail) or a lifted foot is not a periodic gait, however well its other part correlates.
+    return best_lag if gait_fills(force_n, best_lag) else None
+
+
+def gait_fills(force_n: np.ndarray, period: int) -> bool:
+    """A gait of this stride period (frames) fills the window: every whole period from its end back, and its
+    first one (the frames a periodic past copies), spans at least half the window's force range on each foot
+    (force_n (F, 2) N). A walk that stops (a still tail) or a lifted foot is not a periodic gait, however well
+    its other part correlates or however regularly it struck before."""
     span = np.ptp(force_n, axis=0)  # (2,) N
-    starts = list(range(W - best_lag, -1, -best_lag)) + [0]
-    for s in starts:
-        if np.any(np.ptp(force_n[s : s + best_lag], axis=0) < 0.5 * span) or np.any(span < 1e-6):
-            return None
-    return best_lag
+    if np.any(span < 1e-6):
+        return False
+    starts = list(range(len(force_n) - period, -1, -period)) + [0]
+    return all(np.all(np.ptp(force_n[s : s + period], axis=0) >= 0.5 * span) for s in starts)
 
 
 # A short stream's gait (short_stream_period_frames): a foot strikes when its total force rises above
@@ -169,11 +174,13 @@ def strike_period_frames(force_n: np.ndarray, rate_hz: float, min_s: float = 0.4
                          max_s: float = 1.5) -> int | None:
     """The stride period from a window's heel strikes (STRIKE_ON_N, STRIKE_FRAMES), frames, or None.
 
-    The median interval between one foot's strikes; where no foot strikes twice, twice the median interval
-    between strikes of alternate feet (steps, taken as symmetric); None without either, where one of those
-    intervals is more than STRIKE_REGULARITY off their median, or outside min_s..max_s.
-    For a window too short for :func:`gait_period_frames`, which wants 10 frames of overlap past its lag: a 1 s
-    run clip holds one and a half strides.
+    Each interval between one foot's strikes measures a stride, each between strikes of alternate feet half
+    of one (a step, taken as symmetric). The period is their median. None where both feet do not strike (one
+    foot tapping, a hop), where none measures it, where one of them is more than STRIKE_REGULARITY off the
+    median, or outside min_s..max_s. For a window too short for :func:`gait_period_frames`, which wants 10
+    frames of overlap past its lag: a 1 s run clip holds one and a half strides, 12 of the 20 held-out runs
+    only two strikes (one step). That one step is a gait only where it fills the window (:func:`gait_fills`,
+    checked by :func:`short_stream_period_frames`): two steps and a stop are not.
 
     Args:
         force_n: (F, 2) each foot's total force, N, at rate_hz.
@@ -186,9 +193,11 @@ def strike_period_frames(force_n: np.ndarray, rate_hz: float, min_s: float = 0.4
     held, free = runs.all(axis=-1), ~runs.any(axis=-1)
     strike = free[:-D] & held[D:]  # row i: unloaded over i..i+D-1, loaded over the D frames after: a strike at i+D
     events = sorted((int(i) + D, int(k)) for i, k in zip(*np.nonzero(strike), strict=True))
+    if {k for _, k in events} != {0, 1}:
+        return None  # one foot only: tapping, hopping, a foot off the ground
     same = [b[0] - a[0] for k in (0, 1) for a, b in itertools.pairwise([e for e in events if e[1] == k])]
-    alternate = [b[0] - a[0] for a, b in itertools.pairwise(events) if a[1] != b[1]]
-    intervals = np.asarray(same if same else [2 * a for a in alternate], dtype=np.float64)
+    alternate = [2 * (b[0] - a[0]) for a, b in itertools.pairwise(events) if a[1] != b[1]]
+    intervals = np.asarray(same + alternate, dtype=np.float64)  # each an estimate of the stride, frames
     if len(intervals) == 0:
         return None
     period = float(np.median(intervals))
@@ -200,9 +209,14 @@ def strike_period_frames(force_n: np.ndarray, rate_hz: float, min_s: float = 0.4
 
 def short_stream_period_frames(force_n: np.ndarray, rate_hz: float, min_corr: float) -> int | None:
     """A short stream's stride period, frames (its n frames' forces, (n, 2) N): the autocorrelation's
-    (:func:`gait_period_frames`, as a cold start's), else the heel strikes' (:func:`strike_period_frames`); None
-    when neither finds one, or the period is not shorter than the stream (no whole stride to copy)."""
-    period = gait_period_frames(force_n, rate_hz, min_corr) or strike_period_frames(force_n, rate_hz)
+    (:func:`gait_period_frames`, as a cold start's), else the heel strikes' (:func:`strike_period_frames`) where
+    that gait fills the stream (:func:`gait_fills`); None when neither finds one, or the period is not shorter
+    than the stream (no whole stride to copy)."""
+    period = gait_period_frames(force_n, rate_hz, min_corr)
+    if period is None:
+        period = strike_period_frames(force_n, rate_hz)
+        if period is not None and not (period < len(force_n) and gait_fills(force_n, period)):
+            period = None
     return period if period is not None and period < len(force_n) else None
 
 
@@ -309,6 +323,7 @@ class StreamingPoseEstimator:
         self.last_start_up = False
         self._periodic_pending = False  # the last pass was a periodic cold start
         self._base_ended = False  # finish() ended the last time base: the next window starts a new one
+        self._ended_window: tuple[np.ndarray, np.ndarray] | None = None  # (t_s, feet) of the window it ended with
 
     def _history(self, t_s: np.ndarray) -> tuple[int, np.ndarray]:
         """(H, known_x0 (W, D)): the window's leading frames already emitted, matched by device time.
@@ -362,7 +377,7 @@ class StreamingPoseEstimator:
         if final:
             L = 0
         if self._base_ended:  # after finish(): a new time base's window, unless it is the one that ended the last
-            if self._ended_with(t_s):
+            if self._ended_with(window):
                 return []
         elif final:
             if abs(t_s[-1] - self._last_emit_t_s) < 0.5 / self.rate_hz:
@@ -396,7 +411,7 @@ class StreamingPoseEstimator:
             past = round(SHORT_STREAM_PAST_SHARE * (W - stop))
             ext = periodic_extension_index(stop, W, short_period, past)
             self.periodic_starts += 1
-            x0_ext, disp_m = self._pass(channels[ext], quat[ext], 0, known_x0, disp_channels=channels)
+            x0_ext, disp_m = self._pass(channels[ext], quat[ext], 0, known_x0, disp_window=(channels, quat))
             x0 = np.roll(x0_ext, -past, axis=0)  # the stop frames back at rows 0..; the rest are never emitted
         elif period is not None:
             # one pass over [periodic past, the window's first W - n frames]; it emits their first W - n - L
@@ -448,12 +463,18 @@ class StreamingPoseEstimator:
         full = len(window.t_s) >= self.window_frames
         frames = self.update(window, final=True) if full else self._finish_short(window)
         self._base_ended = True  # whatever window comes next starts a new time base
+        self._ended_window = (window.t_s.copy(), window.feet.copy())  # a WindowBuffer's windows share its memory
         return frames
 
-    def _ended_with(self, t_s: np.ndarray) -> bool:
-        """``t_s`` are the times of the window :meth:`finish` ended the last time base with (passed again)."""
-        n = len(t_s)
-        return 0 < n <= len(self._prev_t_s) and bool(np.array_equal(t_s, self._prev_t_s[:n]))
+    def _ended_with(self, window: InsoleWindow) -> bool:
+        """``window`` is the one :meth:`finish` ended the last time base with, passed again: the same frames, times
+        and data. Times alone do not tell: a new base that starts on the same frame grid (a device rebooted twice
+        within a window) has the same times as a short old one's padding had."""
+        if self._ended_window is None:
+            return False
+        t_s, feet = self._ended_window
+        return (window.t_s.shape == t_s.shape and bool(np.array_equal(window.t_s, t_s))
+                and bool(np.array_equal(window.feet, feet, equal_nan=True)))  # fmt: skip
 
     def _finish_short(self, window: InsoleWindow) -> list[PoseFrame]:
         """:meth:`finish` on a window of n < W frames (a start: no history)."""
@@ -461,7 +482,7 @@ class StreamingPoseEstimator:
         t_s = window.t_s.astype(np.float64)
         if n == 0:
             return []
-        if self._ended_with(t_s) if self._base_ended else abs(float(t_s[-1]) - self._last_emit_t_s) < tol:
+        if self._ended_with(window) if self._base_ended else abs(float(t_s[-1]) - self._last_emit_t_s) < tol:
             return []  # its last frame is out already
         least = self.model.cfg.min_stream_frames
         if n < least:
@@ -511,19 +532,15 @@ class StreamingPoseEstimator:
         x0[H : H + m] = w * x0[H : H + m] + (1.0 - w) * self._prev_x0[pos[:m]]
 
     def _pass(self, channels: np.ndarray, quat: np.ndarray, known: int, known_x0: np.ndarray,
-              disp_channels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+              disp_window: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """One model pass over a window: channels (W, 50) model units, quat (W, 2, 4) the feet's orientations,
         the first ``known`` frames of known_x0 (W, D; normalised, world frame) given as history. Returns (x0 (W, D)
-        normalised, world frame; displacement (W, 3) m/frame, world frame). ``disp_channels`` (W, 50): what the
-        displacement regressor reads instead of ``channels`` (None: the same)."""
-        heading = 0.0
-        if self.model.canonical_heading:
-            heading = float(window_heading_rad(foot_heading_rad(quat),
-                                               channels if self.model.heading_from_contact else None))  # fmt: skip
+        normalised, world frame; displacement (W, 3) m/frame, world frame). ``disp_window`` (channels, quat) of
+        another window: the one the displacement regressor reads, in its own heading frame (None: the same)."""
+        heading = self._heading_rad(channels, quat)
+        if heading:
             channels = rotate_model_channels(channels, -heading)
             known_x0 = self._turn(known_x0, -heading)
-            if disp_channels is not None:
-                disp_channels = rotate_model_channels(disp_channels, -heading)
         norm, mirror_root = self.model.norm, self.model.cfg.mirror_root
         ins = norm.norm_insole(channels)
         known_mask = np.arange(len(channels)) < known
@@ -540,16 +557,30 @@ class StreamingPoseEstimator:
         if self.mirror_pose:
             x0_m = mirrored.result() if mirrored is not None else self.model.sample(*mirror_args)
             x0 = (0.5 * (x0 + self._mirror(x0_m))).astype(np.float32)
-        if disp_channels is not None:
-            ins = norm.norm_insole(disp_channels)
-            ins_m = norm.norm_insole(mirror_model_channels(disp_channels)) if mirror_root else None
+        if heading:
+            x0 = self._turn(x0, heading)
+        if disp_window is None:
+            disp_heading = heading
+        else:
+            disp_heading = self._heading_rad(*disp_window)
+            d_channels = rotate_model_channels(disp_window[0], -disp_heading) if disp_heading else disp_window[0]
+            ins = norm.norm_insole(d_channels)
+            ins_m = norm.norm_insole(mirror_model_channels(d_channels)) if mirror_root else None
         disp_m = norm.denorm_disp(self.model.displacement(ins)).astype(np.float64)  # (W, 3) m/frame
         if mirror_root:
             disp_mirror = mirror_vectors(norm.denorm_disp(self.model.displacement(ins_m)).astype(np.float64))
             disp_m = 0.5 * (disp_m + disp_mirror)
-        if heading:
-            x0, disp_m = self._turn(x0, heading), rotate_z(disp_m, heading)
+        if disp_heading:
+            disp_m = rotate_z(disp_m, disp_heading)
         return x0, disp_m
+
+    def _heading_rad(self, channels: np.ndarray, quat: np.ndarray) -> float:
+        """The heading frame a window is read in (rad; 0.0 for a world-frame model): its feet's mean AHRS heading
+        (edge.model_frame), over their loaded frames with manifest ``heading_from_contact``."""
+        if not self.model.canonical_heading:
+            return 0.0
+        return float(window_heading_rad(foot_heading_rad(quat),
+                                        channels if self.model.heading_from_contact else None))  # fmt: skip
 
     def _mirror(self, x_norm: np.ndarray) -> np.ndarray:
         """(W, D) normalised joints -> their mirror image's (in metres: exact for any normalisation)."""

@@ -268,7 +268,8 @@ def pad_frames(x: np.ndarray, frames: int) -> np.ndarray:
     The one padding of a take shorter than the model window: s2m training's short takes (``s2m.data``
     WindowDataset, ``short_takes``: the same frames, the padding kept out of the loss), s2m-eval's
     (TorchReconstructor), and the runtime's stream that ends before its first full window
-    (``edge.pose_stream.StreamingPoseEstimator.finish``).
+    (``edge.pose_stream.StreamingPoseEstimator.finish``; its denoiser reads one that keeps a gait inside that gait
+    instead, ``model.short_stream_periodic``).
     """
     if len(x) == 0:
         raise ValueError("pad_frames: nothing to pad (0 frames)")

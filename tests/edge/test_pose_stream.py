@@ -161,6 +161,19 @@ def _to_window(frames: list[AlignedFrame]) -> InsoleWindow:
     return window
 
 
+def test_a_short_stream_then_another_on_the_same_time_grid_both_get_their_poses(tiny_model_dir: Path) -> None:  # noqa: F811
+    """A device that reboots twice within a window: a 20-frame time base, then a 22-frame one whose times start at
+    0 again. The second's times equal the first's padding; it is a new base all the same (other data), and
+    gets its poses. Only the very window finish() ended with, passed again, gives none."""
+    est = _estimator(tiny_model_dir, run=ONE_PASS)
+    first, second = _to_window(_frames(est.model, 20)), _to_window(_frames(est.model, 22, seed=1))
+    assert np.array_equal(second.t_s, first.padded(TINY_WINDOW, RATE_HZ).t_s[:22])
+    assert len(est.finish(first)) == 20 and est.finish(first) == []
+    poses = est.finish(second)
+    assert len(poses) == 22 and est.clock_restarts == 1 and est.windows_run == 2
+    assert est.finish(second) == []
+
+
 def test_a_stream_under_min_stream_frames_gets_no_poses_and_says_how_many_it_needs(tiny_model_dir: Path,  # noqa: F811
                                                                                     caplog) -> None:  # fmt: skip
     est = _estimator(tiny_model_dir)
@@ -554,6 +567,12 @@ def test_periodic_extension_puts_a_streams_frames_inside_their_own_gait() -> Non
         np.testing.assert_array_equal(idx[past : past + n], np.arange(n))
         assert np.all((idx - t) % period == 0)  # every row a whole number of strides from its own time
         assert np.all(np.abs(idx - t)[t >= n] <= period + (frames - past - n))
+    # no gait: two steps and a stop (a still tail), one foot tapping while the other stands
+    assert short_stream_period_frames(_gait_forces(40, 22, stop_at=24), RATE_HZ, 0.7) is None
+    tapping = np.full((40, 2), 600.0)
+    tapping[:, 0] = 0.0
+    tapping[[3, 4, 5, 6, 23, 24, 25, 26], 0] = 500.0
+    assert short_stream_period_frames(tapping, RATE_HZ, 0.7) is None
     # a stream shorter than its stride has none to copy
     assert short_stream_period_frames(_gait_forces(30, 40), RATE_HZ, 0.7) is None
     assert short_stream_period_frames(_gait_forces(30, 21), RATE_HZ, 0.7) in (20, 21, 22)
@@ -591,6 +610,19 @@ def test_a_short_stream_that_keeps_a_gait_is_read_inside_it(tiny_model_dir: Path
     rel = norm.denorm_joints(x0)[past : past + n]  # (n, 22, 3): the pass's rows for the stream's frames
     for p, r in zip(poses, rel, strict=True):
         np.testing.assert_allclose(p.joints_m[1:] - p.joints_m[0], r[1:], atol=1e-5)
+    # with both mirror averages (the shipped setting): the regressor's two reads are the padding and its mirror
+    from edge.model_frame import mirror_model_channels
+
+    mirrored = _estimator(tiny_model_dir, run=dataclasses.replace(TINY_RUN, mirror_pose="on"))
+    reads: list[np.ndarray] = []
+    m_disp = mirrored.model.displacement
+    mirrored.model.displacement = lambda ins: reads.append(ins) or m_disp(ins)  # type: ignore[method-assign]
+    both = _to_the_end(mirrored, frames)
+    assert [p.index for p in both] == list(range(n)) and mirrored.periodic_starts == 1
+    assert all(np.isfinite(p.joints_m).all() and np.isfinite(p.root_m).all() for p in both)
+    padded = pad_frames(channels, W)
+    np.testing.assert_allclose(reads[0], norm.norm_insole(padded), atol=1e-6)
+    np.testing.assert_allclose(reads[1], norm.norm_insole(mirror_model_channels(padded)), atol=1e-6)
     # off: the plain padding for both models, as a stream without a gait
     off = _estimator(tiny_model_dir, run=dataclasses.replace(ONE_PASS, short_stream_periodic=False))
     seen: list[np.ndarray] = []

@@ -179,7 +179,9 @@ def test_streaming_adapter_runs_the_runtime_estimator_over_whole_takes(tmp_path:
 def test_a_take_shorter_than_the_window_is_read_from_the_window_training_gives_it(tmp_path: Path,
                                                                                   monkeypatch) -> None:  # fmt: skip
     """One padding (edge.window.pad_frames) for a short take: s2m.data's training window, s2m-eval's torch
-    reconstruction and the runtime's stream end (which the streaming eval runs) read the same frames."""
+    reconstruction and the runtime's stream end (which the streaming eval runs) read the same frames. (A take
+    that keeps a gait, a stride shorter than itself, the runtime's denoiser reads inside that gait instead:
+    edge.pose_stream, model.short_stream_periodic; 7 frames hold no stride.)"""
     from s2m.data import WindowDataset
 
     from edge.window import pad_frames

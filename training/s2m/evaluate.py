@@ -234,7 +234,7 @@ class TorchReconstructor:
             raise EvaluationError(f"{self.label}: a heading-frame model needs the takes' foot headings")
         plans = [window_plan(len(x), W, self.history) for x in insoles]
 
-        def pad(x: np.ndarray) -> np.ndarray:  # a take shorter than the window: the runtime's padding
+        def pad(x: np.ndarray) -> np.ndarray:  # a take shorter than the window: training's padding
             return pad_frames(x, W).astype(np.float32)
 
         padded = [pad(x) for x in insoles]
@@ -273,8 +273,9 @@ class StreamingReconstructor:
     by ``edge.pose_stream.StreamingPoseEstimator`` exactly as edge-run streams (K, hop, lookahead from
     ``edge.config.ModelConfig``). A take ends as a stream does: its last window emits its last frames too
     (``StreamingPoseEstimator.finish``); a take shorter than the window as a stream that ends before its first
-    full window: one pass over it padded with its last frame, as training and :class:`TorchReconstructor` pad it
-    (no poses under ``model.min_stream_frames``).
+    full window: one pass over it padded with its last frame, as training and :class:`TorchReconstructor` pad it,
+    or where it keeps a gait, its denoiser pass inside that gait (``model.short_stream_periodic``; no poses under
+    ``model.min_stream_frames``).
 
     ``model`` is anything PoseModel-shaped (window_frames, cfg, manifest.rate_hz, canonical_heading, norm, sample,
     displacement).
@@ -311,6 +312,7 @@ class StreamingReconstructor:
                  f"{' + root fusion' if odometry is not None and odometry.fusion else ''}"
                  f"{', no periodic cold start' if cfg.cold_start_past_frames == 0 else ''}"
                  f"{', no hop cross-fade' if not cfg.crossfade_hops else ''}"
+                 f"{', short streams padded' if not cfg.short_stream_periodic else ''}"
                  f"{mirror_label(cfg)}")  # fmt: skip
         return cls(PoseModel.from_config(cfg, WindowConfig()), label, finish, odometry)
 
@@ -345,7 +347,7 @@ class StreamingReconstructor:
         if self.model.canonical_heading and heading is None:
             raise EvaluationError(f"{self.label}: a heading-frame model needs the take's foot headings")
         # A take ends as a stream ends (finish()); one shorter than the window as a stream that ends before its
-        # first full window: its frames read once, padded with its last (edge.pose_stream, edge.window.pad_frames).
+        # first full window: its frames read once (edge.pose_stream: padded with its last, or inside its gait).
         half = 0.5 * (heading if heading is not None else np.zeros((len(x), 2)))
         poses: list[Any] = []
         for f, row in enumerate(x):
