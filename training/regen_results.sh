@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # Every results file of the shipped model (models/default) in one command, no training: the held-out tables
 # and figures (docs/results/eval.md: test split, fused and unfused root; docs/results/mirror/{test,val}: with
-# and without the mirror average), the real Moticon walks (docs/results/moticon: cadence against the files'
-# step events, BVH of each reconstruction; also through the output chain, checked for pass, not written), the
-# real-data odometry report (docs/odometry.md) and the two streaming sweeps (docs/results/streaming.md,
-# docs/results/foot_lock.md). The baselines and ablations of the paper's Tables 1-3 are training/run_ablation.sh
-# (it trains them: ~3.5 h).
+# and without the mirror average; docs/results/short_stream: short takes read inside their gait and padded), the
+# real Moticon walks (docs/results/moticon: cadence against the files' step events, BVH of each reconstruction;
+# also through the output chain, checked for pass, not written), the real-data odometry report (docs/odometry.md)
+# and the two streaming sweeps (docs/results/streaming.md, docs/results/foot_lock.md). The baselines and
+# ablations of the paper's Tables 1-3 are training/run_ablation.sh (it trains them: ~3.5 h).
 # Needs the synthetic dataset (s2m-dataset; DATA=DIR, default datasets/synth_v10) and the shared data (SHARED=DIR,
 # default ../shared). About 25 min on a 2-core CPU; each command's log goes to LOGS (default a temporary dir).
 # Usage: [DATA=DIR] [SHARED=DIR] [MODEL=models/default] [LOGS=DIR] training/regen_results.sh
@@ -34,6 +34,7 @@ step() {  # step NAME COMMAND...: run it with its log in LOGS, say where the log
 step eval "$BIN/s2m-eval" "$MODEL" --split test --data "$DATA" --threads 1 --root-fusion both --out docs/results
 step mirror_test "$BIN/s2m-eval" "$MODEL" --split test --data "$DATA" --threads 1 --mirror both --out docs/results/mirror/test
 step mirror_val "$BIN/s2m-eval" "$MODEL" --split val --data "$DATA" --threads 1 --mirror both --out docs/results/mirror/val
+step short_stream "$BIN/s2m-eval" "$MODEL" --split test --data "$DATA" --threads 1 --short-stream both --out docs/results/short_stream
 WALKS=("$SHARED"/data/insole/moticon_opengo/*.txt)
 step moticon "$BIN/s2m-eval" --moticon "${WALKS[@]}" --model "$MODEL" --out docs/results  # -> docs/results/moticon/
 step moticon_finish "$BIN/s2m-eval" --moticon "${WALKS[@]}" --model "$MODEL" --finish --out "$LOGS"

@@ -392,6 +392,18 @@ def test_exported_model_cold_start_can_be_turned_off_for_a_paired_row() -> None:
     assert ev.build_parser().parse_args(["x", "--cold-start", "both"]).cold_start == "both"
 
 
+def test_exported_model_short_stream_gait_can_be_turned_off_for_a_paired_row() -> None:
+    """s2m-eval --short-stream off|both: a short take padded with its last frame instead of read inside its gait
+    (edge ModelConfig.short_stream_periodic), said in the label."""
+    bundled = Path(__file__).resolve().parents[2] / "models" / "default"
+    on = ev.open_reconstructor(bundled, None, None, 0, "best")
+    off = ev.open_reconstructor(bundled, None, None, 0, "best", short_stream=False)
+    assert isinstance(on, ev.StreamingReconstructor) and isinstance(off, ev.StreamingReconstructor)
+    assert on.model.cfg.short_stream_periodic and not off.model.cfg.short_stream_periodic
+    assert off.label == on.label + ", short streams padded"
+    assert ev.build_parser().parse_args(["x", "--short-stream", "both"]).short_stream == "both"
+
+
 def test_torch_reconstruction_keeps_the_root_at_the_origin_as_the_runtime_does(tmp_path: Path) -> None:
     """The pose's root joint is the origin by definition (edge.pose_stream zeroes the model's root
     channel): the offline reconstruction must not hand the metrics that channel, whose noise root

@@ -403,12 +403,13 @@ def finish_label(finish: Any) -> str:
 
 def open_reconstructor(path: str | Path, steps: int | None, history: int | None, seed: int, checkpoint: str,
                        finish: bool = False, fusion: bool = True, cold_start: bool = True,
-                       mirror: bool = True) -> TakeReconstructor:  # fmt: skip
+                       mirror: bool = True, short_stream: bool = True) -> TakeReconstructor:  # fmt: skip
     """A training run dir (torch) or an exported model dir (manifest.json: ONNX via edge.pose_stream, its root
     fused with the feet's odometry as edge-run does unless ``fusion`` is False, its cold starts with a periodic
     past (``edge.config.ModelConfig.cold_start_past_frames``) unless ``cold_start`` is False, each window also
-    read mirrored for pose and root (``mirror_pose``, ``mirror_root``) unless ``mirror`` is False; with
-    ``finish``, then through edge-run's default output chain: smoothing and foot lock)."""
+    read mirrored for pose and root (``mirror_pose``, ``mirror_root``) unless ``mirror`` is False, a take shorter
+    than the window that keeps a gait read inside it (``short_stream_periodic``) unless ``short_stream`` is False;
+    with ``finish``, then through edge-run's default output chain: smoothing and foot lock)."""
     from edge.config import EdgeConfig, OdometryConfig
 
     p = Path(path)
@@ -416,7 +417,8 @@ def open_reconstructor(path: str | Path, steps: int | None, history: int | None,
         return StreamingReconstructor.from_dir(p, steps, finish=EdgeConfig() if finish else None,
                                                odometry=OdometryConfig(fusion=fusion),
                                                **({} if cold_start else {"cold_start_past_frames": 0}),
-                                               **({} if mirror else {"mirror_pose": "off", "mirror_root": False}))  # fmt: skip
+                                               **({} if mirror else {"mirror_pose": "off", "mirror_root": False}),
+                                               **({} if short_stream else {"short_stream_periodic": False}))  # fmt: skip
     return TorchReconstructor(p, steps, history, seed, checkpoint)
 
 
@@ -443,10 +445,10 @@ def _results(paths: list[str], args: argparse.Namespace, takes: list[dict[str, A
     """Few-step results of every model, plus the K = T reference rows over the first ``--reference`` takes."""
     results = []
     ways = {"on": (True,), "off": (False,), "both": (True, False)}
-    for p, fusion, cold, mirror in itertools.product(paths, ways[args.root_fusion], ways[args.cold_start],
-                                                     ways[args.mirror]):  # fmt: skip
+    for p, fusion, cold, mirror, short in itertools.product(paths, ways[args.root_fusion], ways[args.cold_start],
+                                                            ways[args.mirror], ways[args.short_stream]):  # fmt: skip
         recon = open_reconstructor(p, args.steps, args.history, args.seed, args.checkpoint, args.finish, fusion,
-                                   cold, mirror)  # fmt: skip
+                                   cold, mirror, short)  # fmt: skip
         res = evaluate_takes(recon, takes)
         res["cost"].update(steps=getattr(recon, "steps", None), history=getattr(recon, "history", None))
         res["meta"] = {
@@ -525,6 +527,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="exported models: each window also read as its mirror image and averaged, pose and root, "
                          "as edge-run does with >= 2 CPUs (on, edge.config.ModelConfig.mirror_pose / mirror_root), "
                          "one reading (off), or each model both ways")  # fmt: skip
+    ap.add_argument("--short-stream", choices=("on", "off", "both"), default="on",
+                    help="exported models: a take shorter than the window whose feet keep a gait is read inside it "
+                         "as edge-run does (on, edge.config.ModelConfig.short_stream_periodic), padded with its "
+                         "last frame (off), or each model both ways")  # fmt: skip
     ap.add_argument("--finish", action="store_true",
                     help="exported models: also run edge-run's output chain (smoothing, foot lock) on the poses")  # fmt: skip
     return ap
@@ -544,7 +550,7 @@ def main(argv: list[str] | None = None) -> int:
                 raise EvaluationError("--clip / --moticon need --model RUN_DIR|MODEL_DIR")
             recon = open_reconstructor(args.model, args.steps, args.history, args.seed, args.checkpoint, args.finish,
                                        args.root_fusion != "off", args.cold_start != "off",
-                                       args.mirror != "off")  # fmt: skip
+                                       args.mirror != "off", args.short_stream != "off")  # fmt: skip
             if args.clip is not None:
                 result: dict[str, Any] = reconstruct_clip(args.clip, recon, args.seed)
             else:
