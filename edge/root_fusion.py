@@ -24,8 +24,21 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
   has measured it since its anchor: one that is only anchored holds the c of its anchoring, which says nothing
   of the regressor's error since, and would halve the first foot's correction until its own next stance (at a
   start, and after every re-anchoring: on the 1 s held-out runs drift 9.3 -> 8.8 %, the walks unchanged).
-  With no foot measured c holds. The regressor fills the swing phases and anything without a stance foot
-  (running flight, jumps).
+  With no foot measured c holds. The regressor fills what no foot measures (running flight before a foot's first
+  contact, jumps, a foot whose integration stopped).
+- Swing (``fusion_swing_weight`` w): a foot in the air after a fixed frame is still dead-reckoned from that
+  frame's known zero velocity, in the same epoch, so its odometry and the pose's swinging foot measure c_f too,
+  less well (the AHRS's tilt error under swing accelerations leaks gravity into the integral until the landing
+  de-drifts it; the pose's swing foot is less sure than its stance foot). Its c_f moves w of the way from the
+  value it held at lift-off to that measurement: c_f = c_lift + w (m_f - R - b_f - c_lift). Why: with one foot
+  in the air, the mean above held that foot at its last stance, half a step behind: the regressor's error
+  built up since was followed at half weight. Measured (w = 0 / 0.5 / 1): drift on the validation walks 2.55 /
+  2.45 / 2.45 % (MRPE 6.34 / 6.19 / 6.27 cm), on the held-out synthetic walks 1.32 / 1.17 / 1.11 %; the real
+  walks' fused path sways (path over start-to-end distance, mean of three) 2.4 / 2.0 / 2.7 %: 0.5 was chosen on
+  the validation walks and the real walks (docs/results/ablation.md, Session 30). Only while it
+  integrates: within ``max_swing_s`` of the foot's last fixed frame, its position moving (the odometry holds
+  a foot's position, bit for bit, wherever it stops integrating: a gap, an invalid sample, an over-long
+  swing or contact).
 - Speed scale (``fusion_speed_scale``): the regressor's horizontal steps are scaled by s before the above, so R is
   the scaled path. Why: the regressor's error is mostly a speed bias along the track (held-out walks read 1-6 %
   short, runs 4-5 % long), and c only removes what has built up by the next stance; between stances, and after
@@ -65,6 +78,7 @@ class RootFusion:
     def __init__(self, cfg: OdometryConfig, rate_hz: float) -> None:
         self.cfg = cfg
         self.gain = min(1.0, 1.0 / (rate_hz * cfg.fusion_tau_s))
+        self.max_swing_frames = cfg.max_swing_s * rate_hz  # a longer swing is no longer dead-reckoned
         self.reset()
 
     def reset(self) -> None:
@@ -81,11 +95,20 @@ class RootFusion:
         # per foot: (m_f, regressor root, epoch) at its last stance's first fixed frame; was the previous frame fixed
         self._last_fixed: list[tuple[np.ndarray, np.ndarray, int] | None] = [None, None]
         self._was_fixed = [False, False]
+        self._restart_swing()
+
+    def _restart_swing(self) -> None:
+        """No swing measurement until each foot's next fixed frame."""
+        self._swing_frames = [math.inf, math.inf]  # per foot: frames since its last fixed one
+        self._lift_c: list[np.ndarray | None] = [None, None]  # per foot: c_f at lift-off, m
+        self._last_pos: list[np.ndarray | None] = [None, None]  # per foot: odometry xy of the previous frame, m
 
     def restart(self) -> None:
         """The next frame does not follow the last one (frames in between were never emitted: the regressor's
-        root missed their steps while the feet moved on): no stride of the speed scale spans the gap."""
+        root missed their steps while the feet moved on): no stride of the speed scale spans the gap, and no swing
+        is measured before its foot's next fixed frame (how long it has swung is not known)."""
         self._last_fixed = [None, None]
+        self._restart_swing()
 
     @property
     def correction_m(self) -> np.ndarray:
@@ -112,6 +135,19 @@ class RootFusion:
                 self._scale = float(np.clip(s, self.cfg.fusion_scale_min, self.cfg.fusion_scale_max))
         self._last_fixed[f] = (m_f, root, epoch)
 
+    def _measure_swing(self, f: int, offset: np.ndarray, epoch: int, moving: bool) -> None:
+        """Foot f in the air with m_f - R = ``offset`` (m): c_f moves ``fusion_swing_weight`` of the way from its
+        lift-off value to the swing's measurement, while its odometry integrates (module doc)."""
+        self._swing_frames[f] += 1
+        anchor = self._anchor[f]
+        w = self.cfg.fusion_swing_weight
+        if w <= 0.0 or anchor is None or epoch != self._epoch[f] or not moving or self._swing_frames[f] > self.max_swing_frames:
+            return
+        if self._lift_c[f] is None:
+            self._lift_c[f] = self._foot_c[f].copy()
+        self._foot_c[f] = self._lift_c[f] + w * (offset - anchor - self._lift_c[f])
+        self._measured[f] = True
+
     def update(self, root_m: np.ndarray, joints_rel_m: np.ndarray, feet: np.ndarray) -> np.ndarray:
         """One frame.
 
@@ -130,14 +166,17 @@ class RootFusion:
             self._last_root = root
             fused[:2] += self._scaled_m  # R: the scaled regressor path
             for f, (ankle, toe) in enumerate(_FEET):
-                fixed = feet[f, IX_TRACK_FIXED] >= 0.5
-                if not fixed:
-                    self._was_fixed[f] = False
-                    continue
                 rel = joints_rel_m[ankle, :2] + self.cfg.imu_ankle_to_toe * (joints_rel_m[toe, :2] - joints_rel_m[ankle, :2])
-                m_f = feet[f, SL_FOOT_POS][:2].astype(np.float64) - rel
+                pos = feet[f, SL_FOOT_POS][:2].astype(np.float64)
+                m_f = pos - rel
                 offset = m_f - fused[:2]  # m_f - R
                 anchor, epoch = self._anchor[f], math.floor(float(feet[f, IX_TRACK_EPOCH]))
+                last_pos, self._last_pos[f] = self._last_pos[f], pos
+                if feet[f, IX_TRACK_FIXED] < 0.5:
+                    self._was_fixed[f] = False
+                    self._measure_swing(f, offset, epoch, last_pos is not None and bool(np.any(pos != last_pos)))
+                    continue
+                self._swing_frames[f], self._lift_c[f] = 0, None
                 trusted = feet[f, IX_TRACK_TRUSTED] >= 0.5
                 self._measure_stride(f, m_f, root, epoch, trusted)
                 self._was_fixed[f] = True

@@ -98,6 +98,12 @@ def test_over_long_swing_is_not_trusted_and_holds_position() -> None:
     held_m = 1.4 * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
     assert tracks[-1].position_m[0] == pytest.approx(held_m, abs=0.1)  # one sample of timing either way
     assert tracks[-1].position_m[0] < 1.4 - 0.25  # not the whole stride
+    # held bit for bit from where it stopped to the landing: what tells the root fusion that a swing is no longer
+    # dead-reckoned (edge.root_fusion measures a swing only while its position moves)
+    stance = round(0.3 * RATE_HZ)
+    stopped = [tr.position_m for tr in tracks[stance + 31 : stance + 45]]
+    assert all(np.array_equal(p, stopped[0]) for p in stopped)
+    assert not np.array_equal(tracks[stance + 25].position_m, tracks[stance + 26].position_m)  # it moved before
 
 
 def test_a_gap_breaks_trust_until_the_next_whole_swing() -> None:
@@ -370,6 +376,90 @@ def _run_scaled(cfg: OdometryConfig, speed_factor: float, reach: float = 1.0, fr
     return np.array(errors), np.array(scales)
 
 
+def _drifting_fusion(weight: float, frames: list, move=None) -> np.ndarray:
+    """(F, 2) fused root error, m, of c alone (no speed scale) at swing weight ``weight`` under a regressor drifting
+    10 cm/s forward; ``move(k, feet, joints)`` may change frame k's feet vectors and pose first."""
+    fusion = RootFusion(dataclasses.replace(CFG, fusion_speed_scale=False, fusion_swing_weight=weight), 30.0)
+    errors = []
+    for k, (root, joints, feet) in enumerate(frames):
+        feet, joints = feet.copy(), joints.copy()
+        if move is not None:
+            move(k, feet, joints)
+        errors.append(fusion.update(root + [0.1 * k / 30.0, 0.0, 0.0], joints, feet)[:2] - root[:2])
+    return np.array(errors)
+
+
+def test_a_swinging_foot_measures_the_regressors_error_at_its_weight() -> None:
+    """With one foot in the air the mean held that foot at its last stance, half a step behind, so the drift was
+    followed at half weight; its dead-reckoned swing measures it too (exact odometry and pose here)."""
+    frames = _gait(450, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
+    errors = [_drifting_fusion(w, frames)[300:, 0] for w in (0.0, 0.5, 1.0)]
+    # behind by at most 8.9 / 7.6 / 6.2 cm (what drifted before the first anchor, and the pull's lag, remain),
+    # with a sawtooth of 16 / 8 / 0 mm
+    assert [round(float(np.ptp(e)), 4) for e in errors] == pytest.approx([0.0163, 0.0081, 0.0], abs=5e-4)
+    assert errors[0].max() - 0.01 > errors[1].max() > errors[2].max() + 0.01
+
+
+def test_a_swing_is_measured_only_while_its_odometry_integrates() -> None:
+    """Positions the odometry holds (it stopped integrating: a gap, an invalid sample) or reports past
+    max_swing_s (a swing no longer dead-reckoned) must not move the root: a frozen left foot here, while the
+    pose's foot swings on, would pull the root back by the stride it has not made."""
+    frames = _gait(300, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
+    swing = [k for k in range(1, 300) if frames[k][2][0, IX_TRACK_FIXED] < 0.5 <= frames[k - 1][2][0, IX_TRACK_FIXED]]
+    lift = swing[2]  # the left foot's third lift-off: both feet measured by then
+
+    def hold(reach_m: float):
+        def move(k: int, feet: np.ndarray, joints: np.ndarray) -> None:
+            if lift <= k < lift + 20 and feet[0, IX_TRACK_FIXED] < 0.5:
+                feet[0, SL_FOOT_POS] = frames[lift - 1][2][0, SL_FOOT_POS]  # held where it lifted, bit for bit
+                joints[[JOINT_INDEX["LeftFoot"], JOINT_INDEX["LeftToeBase"]], 0] += reach_m  # the pose's swing
+
+        return move
+
+    held = _drifting_fusion(0.5, frames, hold(0.0))
+    np.testing.assert_array_equal(held, _drifting_fusion(0.5, frames, hold(0.5)))  # the pose's swing says nothing
+    measured = _drifting_fusion(0.5, frames)
+    assert np.abs(measured[lift : lift + 15] - held[lift : lift + 15]).max() > 0.005  # a moving swing counts
+
+    # the same swing stretched past max_swing_s (0.3 s here, 9 frames): its later positions, however far they
+    # run, change nothing
+    short = dataclasses.replace(CFG, fusion_speed_scale=False, max_swing_s=0.3)
+
+    def run(runaway_m_s: float) -> np.ndarray:
+        fusion, out = RootFusion(short, 30.0), []
+        for k, (root, joints, feet) in enumerate(frames[: lift + 30]):
+            feet = feet.copy()
+            if k >= lift:  # the left foot stays in the air from here
+                feet[0, IX_TRACK_FIXED] = feet[0, IX_TRACK_TRUSTED] = 0.0
+                feet[0, SL_FOOT_POS][0] = frames[lift][2][0, SL_FOOT_POS][0] + (k - lift + 1) * (
+                    0.01 if k - lift < 9 else runaway_m_s / 30.0
+                )
+            out.append(fusion.update(root, joints, feet)[:2])
+        return np.array(out)
+
+    np.testing.assert_array_equal(run(1.0), run(-3.0))
+
+
+def test_no_swing_is_measured_after_a_restart_before_its_foots_next_fixed_frame() -> None:
+    """Frames were skipped: how long the foot has swung is not known, so its positions wait for its next stance."""
+    frames = _gait(300, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
+
+    def run(shift_m: float) -> np.ndarray:
+        fusion, out = RootFusion(dataclasses.replace(CFG, fusion_speed_scale=False), 30.0), []
+        for k, (root, joints, feet) in enumerate(frames):
+            feet = feet.copy()
+            if k == 150:
+                fusion.restart()
+            after = 150 <= k and not any(f[2][0, IX_TRACK_FIXED] >= 0.5 for f in frames[150 : k + 1])
+            if after:
+                feet[0, SL_FOOT_POS][0] += shift_m * (k - 149)  # the left foot's swing after the restart
+            out.append(fusion.update(root, joints, feet)[:2])
+        return np.array(out)
+
+    assert frames[150][2][0, IX_TRACK_FIXED] < 0.5  # the restart comes while the left foot swings
+    np.testing.assert_array_equal(run(0.0), run(0.05))
+
+
 def test_speed_scale_learns_a_regressor_that_reads_slow() -> None:
     """A regressor 10 % slow: each stride measures it, the scale goes to 1 / 0.9, and the root no longer falls
     behind between stances as it does with the first-order pull alone. (What it lost before the first foot's
@@ -377,8 +467,9 @@ def test_speed_scale_learns_a_regressor_that_reads_slow() -> None:
     errors, scales = _run_scaled(CFG, 0.9)
     assert scales[-1] == pytest.approx(1 / 0.9, rel=0.01)
     plain, _ = _run_scaled(dataclasses.replace(CFG, fusion_speed_scale=False), 0.9)
-    assert np.ptp(errors[300:]) < 0.002 < 0.2 * np.ptp(plain[300:])  # 0.7 mm vs 19 mm of sawtooth
-    assert errors[300:].max() < 0.06 < 0.6 * plain[300:].max()
+    # 0.3 mm vs 9.7 mm of sawtooth (19 mm without the swing's measurement); at most 4.7 vs 9.1 cm behind
+    assert np.ptp(errors[300:]) < 0.002 < 0.25 * np.ptp(plain[300:])
+    assert errors[300:].max() < 0.05 < 0.6 * plain[300:].max()
 
 
 def test_speed_scale_measures_no_stride_across_frames_that_were_never_emitted() -> None:
