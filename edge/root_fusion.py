@@ -143,6 +143,8 @@ class RootFusion:
         w = self.cfg.fusion_swing_weight
         if w <= 0.0 or anchor is None or epoch != self._epoch[f] or not moving or self._swing_frames[f] > self.max_swing_frames:
             return
+        if not np.all(np.isfinite(offset)):  # a non-finite odometry position measures nothing
+            return
         if self._lift_c[f] is None:
             self._lift_c[f] = self._foot_c[f].copy()
         self._foot_c[f] = self._lift_c[f] + w * (offset - anchor - self._lift_c[f])

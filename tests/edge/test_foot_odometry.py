@@ -440,6 +440,18 @@ def test_a_swing_is_measured_only_while_its_odometry_integrates() -> None:
     np.testing.assert_array_equal(run(1.0), run(-3.0))
 
 
+def test_a_non_finite_swing_position_measures_nothing() -> None:
+    frames = _gait(300, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
+
+    def nan_swing(k: int, feet: np.ndarray, joints: np.ndarray) -> None:
+        if k >= 100 and feet[0, IX_TRACK_FIXED] < 0.5:
+            feet[0, SL_FOOT_POS][0] = np.nan
+
+    errors = _drifting_fusion(0.5, frames, nan_swing)
+    assert np.all(np.isfinite(errors))
+    assert np.abs(errors[250:, 0]).max() < 0.1  # the stances still pull
+
+
 def test_no_swing_is_measured_after_a_restart_before_its_foots_next_fixed_frame() -> None:
     """Frames were skipped: how long the foot has swung is not known, so its positions wait for its next stance."""
     frames = _gait(300, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
