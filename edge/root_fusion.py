@@ -15,13 +15,13 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
   between the foot's odometry frame and the world: so each foot keeps its own estimate of the regressor's error,
   c_f = m_f - R - b_f, with b_f set (re-anchored) whenever its track is not trusted (its first stance, a
   landing after an over-long swing or a gap) or its odometry epoch changed (an untrusted stance the 30 Hz
-  frames stepped over), such that c_f = c then: an untrusted foot moves nothing. Between its stances c_f is
-  held.
+  frames stepped over), such that c_f = c then: an untrusted stance moves nothing. Between its stances c_f is
+  held, or measured by its swing (below).
 - c follows the mean of the measured feet's c_f: ``c += (mean_f c_f - c) * min(1, dt / tau)``, ``tau =
   fusion_tau_s``. Averaging the two feet's held estimates, rather than following whichever foot stands, keeps
   the small constant difference between their anchors from pulling the root sideways at every step (it did:
   the real walks' root path was 50 % longer than its start-to-end distance). A foot counts once a trusted stance
-  has measured it since its anchor: one that is only anchored holds the c of its anchoring, which says nothing
+  or its swing has measured it since its anchor: one that is only anchored holds the c of its anchoring, which says nothing
   of the regressor's error since, and would halve the first foot's correction until its own next stance (at a
   start, and after every re-anchoring: on the 1 s held-out runs drift 9.3 -> 8.8 %, the walks unchanged).
   With no foot measured c holds. The regressor fills what no foot measures (running flight before a foot's first
@@ -33,12 +33,16 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
   value it held at lift-off to that measurement: c_f = c_lift + w (m_f - R - b_f - c_lift). Why: with one foot
   in the air, the mean above held that foot at its last stance, half a step behind: the regressor's error
   built up since was followed at half weight. Measured (w = 0 / 0.5 / 1): drift on the validation walks 2.55 /
-  2.45 / 2.45 % (MRPE 6.34 / 6.19 / 6.27 cm), on the held-out synthetic walks 1.32 / 1.17 / 1.11 %; the real
+  2.45 / 2.45 % (MRPE 6.34 / 6.18 / 6.27 cm), on the held-out synthetic walks 1.32 / 1.17 / 1.11 %; the real
   walks' fused path sways (path over start-to-end distance, mean of three) 2.4 / 2.0 / 2.7 %: 0.5 was chosen on
   the validation walks and the real walks (docs/results/ablation.md, Session 30). Only while it
   integrates: within ``max_swing_s`` of the foot's last fixed frame, its position moving (the odometry holds
   a foot's position, bit for bit, wherever it stops integrating: a gap, an invalid sample, an over-long
-  swing or contact).
+  swing or contact; a contact over-long after its quietest sample first steps back to that sample, which the
+  frame count keeps out). A swing after an untrusted stance (a foot's first) measures too: its start velocity is
+  known, only its frame's offset is not, and the anchor takes that. What a swing whose landing the odometry then
+  rejects has pulled stays: a causal filter cannot take it back (w and tau bound it). After a frame without a
+  finite pose or regressor root, or a ``restart()``, no swing is measured before the foot's next fixed frame.
 - Speed scale (``fusion_speed_scale``): the regressor's horizontal steps are scaled by s before the above, so R is
   the scaled path. Why: the regressor's error is mostly a speed bias along the track (held-out walks read 1-6 %
   short, runs 4-5 % long), and c only removes what has built up by the next stance; between stances, and after
@@ -85,7 +89,7 @@ class RootFusion:
         """Forget the correction and the feet's anchors."""
         self._c = np.zeros(2)  # correction, m, added to the regressor's root (x, y)
         self._anchor: list[np.ndarray | None] = [None, None]  # per foot b_f, m
-        self._foot_c = [np.zeros(2), np.zeros(2)]  # per foot c_f, m (held between its stances)
+        self._foot_c = [np.zeros(2), np.zeros(2)]  # per foot c_f, m (held or swing-measured between its stances)
         self._epoch = [-1, -1]  # per foot: the odometry epoch its anchor belongs to
         self._measured = [False, False]  # per foot: a trusted stance has measured c_f since its anchor
         self._scale = 1.0  # speed scale s of the regressor's horizontal steps
@@ -143,8 +147,6 @@ class RootFusion:
         w = self.cfg.fusion_swing_weight
         if w <= 0.0 or anchor is None or epoch != self._epoch[f] or not moving or self._swing_frames[f] > self.max_swing_frames:
             return
-        if not np.all(np.isfinite(offset)):  # a non-finite odometry position measures nothing
-            return
         if self._lift_c[f] is None:
             self._lift_c[f] = self._foot_c[f].copy()
         self._foot_c[f] = self._lift_c[f] + w * (offset - anchor - self._lift_c[f])
@@ -173,10 +175,12 @@ class RootFusion:
                 m_f = pos - rel
                 offset = m_f - fused[:2]  # m_f - R
                 anchor, epoch = self._anchor[f], math.floor(float(feet[f, IX_TRACK_EPOCH]))
-                last_pos, self._last_pos[f] = self._last_pos[f], pos
-                if feet[f, IX_TRACK_FIXED] < 0.5:
+                last_pos, finite = self._last_pos[f], bool(np.all(np.isfinite(pos)))
+                if finite:  # a non-finite position neither measures nor makes the next one look moved
+                    self._last_pos[f] = pos
+                if feet[f, IX_TRACK_FIXED] < 0.5 or not finite:  # in the air (or no position: measured as not moving)
                     self._was_fixed[f] = False
-                    self._measure_swing(f, offset, epoch, last_pos is not None and bool(np.any(pos != last_pos)))
+                    self._measure_swing(f, offset, epoch, finite and last_pos is not None and bool(np.any(pos != last_pos)))
                     continue
                 self._swing_frames[f], self._lift_c[f] = 0, None
                 trusted = feet[f, IX_TRACK_TRUSTED] >= 0.5
@@ -195,5 +199,6 @@ class RootFusion:
                 self._c += (np.mean(measured, axis=0) - self._c) * self.gain
         else:
             self._last_root = None  # a frame without a root: the next step is not a step of the regressor's
+            self._restart_swing()  # nor is the swing's frame count, or the lift-off value, known across it
         fused[:2] += self._c
         return fused

@@ -438,6 +438,42 @@ def test_a_swing_is_measured_only_while_its_odometry_integrates() -> None:
         return np.array(out)
 
     np.testing.assert_array_equal(run(1.0), run(-3.0))
+    # ... while the swing's last frame within it (9 frames after the fixed one, 0.3 s) still measures
+    fusion_a, fusion_b = RootFusion(short, 30.0), RootFusion(short, 30.0)
+    for k, (root, joints, feet) in enumerate(frames[: lift + 9]):
+        feet_b = feet.copy()
+        if k >= lift:
+            feet[0, IX_TRACK_FIXED] = feet[0, IX_TRACK_TRUSTED] = feet_b[0, IX_TRACK_FIXED] = feet_b[0, IX_TRACK_TRUSTED] = 0.0
+            feet_b[0, SL_FOOT_POS][0] = feet[0, SL_FOOT_POS][0] + (0.5 if k == lift + 8 else 0.0)
+        a, b = fusion_a.update(root, joints, feet), fusion_b.update(root, joints, feet_b)
+    assert abs(a[0] - b[0]) > 1e-3
+
+
+def test_swing_weight_zero_holds_each_foot_at_its_last_stance() -> None:
+    """w = 0: the swing's odometry, wherever it goes, changes nothing (the fusion before session 30)."""
+    frames = _gait(300, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
+
+    def wander(k: int, feet: np.ndarray, joints: np.ndarray) -> None:
+        for f in (0, 1):
+            if feet[f, IX_TRACK_FIXED] < 0.5:
+                feet[f, SL_FOOT_POS][:2] += (0.01 * k, -0.02 * k)
+
+    np.testing.assert_array_equal(_drifting_fusion(0.0, frames, wander), _drifting_fusion(0.0, frames))
+    assert np.abs(_drifting_fusion(0.5, frames, wander) - _drifting_fusion(0.5, frames)).max() > 0.05
+
+
+def test_a_swing_after_an_untrusted_stance_measures_too() -> None:
+    """The swing's start velocity is known after any zero-velocity stance; only its frame's offset is not, and the
+    anchor takes that. With every stance untrusted (each re-anchors) the swings alone pull the root."""
+    frames = _gait(300)
+
+    def untrusted(k: int, feet: np.ndarray, joints: np.ndarray) -> None:
+        feet[:, IX_TRACK_TRUSTED] = 0.0
+
+    off, on = _drifting_fusion(0.0, frames, untrusted), _drifting_fusion(0.5, frames, untrusted)
+    drift = np.array([0.1 * k / 30.0 for k in range(300)])
+    np.testing.assert_allclose(off[:, 0], drift, atol=1e-9)  # nothing pulls: the regressor's own drift
+    assert on[-1, 0] < 0.9 * drift[-1]  # measured 0.81 of it: each swing takes back half of its own drift
 
 
 def test_a_non_finite_swing_position_measures_nothing() -> None:
@@ -450,6 +486,43 @@ def test_a_non_finite_swing_position_measures_nothing() -> None:
     errors = _drifting_fusion(0.5, frames, nan_swing)
     assert np.all(np.isfinite(errors))
     assert np.abs(errors[250:, 0]).max() < 0.1  # the stances still pull
+
+    # a position held across a non-finite one has not moved: frames 0 and 2 of a swing held, 1 NaN, while the
+    # pose's foot reaches on
+    swing = [k for k in range(1, 300) if frames[k][2][0, IX_TRACK_FIXED] < 0.5 <= frames[k - 1][2][0, IX_TRACK_FIXED]]
+    lift = swing[2]
+
+    def held_around_nan(reach_m: float):
+        def move(k: int, feet: np.ndarray, joints: np.ndarray) -> None:
+            if lift <= k < lift + 3:
+                feet[0, SL_FOOT_POS] = frames[lift - 1][2][0, SL_FOOT_POS]
+                feet[0, SL_FOOT_POS][0] = np.nan if k == lift + 1 else feet[0, SL_FOOT_POS][0]
+                joints[[JOINT_INDEX["LeftFoot"], JOINT_INDEX["LeftToeBase"]], 0] += reach_m
+
+        return move
+
+    a, b = _drifting_fusion(0.5, frames, held_around_nan(0.0)), _drifting_fusion(0.5, frames, held_around_nan(0.5))
+    np.testing.assert_array_equal(a[: lift + 3], b[: lift + 3])
+
+
+def test_no_swing_is_measured_after_a_frame_without_a_pose_before_its_foots_next_fixed_frame() -> None:
+    """A frame with a non-finite pose skips the feet: the swing's frame count and lift-off value are not known
+    across it, so the rest of that swing waits for the foot's next stance."""
+    frames = _gait(300, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
+    assert frames[150][2][0, IX_TRACK_FIXED] < 0.5  # the left foot swings at frame 150
+
+    def run(shift_m: float) -> np.ndarray:
+        fusion, out = RootFusion(dataclasses.replace(CFG, fusion_speed_scale=False), 30.0), []
+        for k, (root, joints, feet) in enumerate(frames):
+            feet, joints = feet.copy(), joints.copy()
+            if k == 150:
+                joints[0, 0] = np.nan
+            if 150 < k and not any(f[2][0, IX_TRACK_FIXED] >= 0.5 for f in frames[150 : k + 1]):
+                feet[0, SL_FOOT_POS][0] += shift_m * (k - 149)
+            out.append(fusion.update(root, joints, feet)[:2])
+        return np.array(out)
+
+    np.testing.assert_array_equal(run(0.0), run(0.05))
 
 
 def test_no_swing_is_measured_after_a_restart_before_its_foots_next_fixed_frame() -> None:
