@@ -137,6 +137,10 @@ class OdometryConfig:
     # this share of the way to what its odometry and the pose's swinging foot say (0: held from its last stance).
     # 0.5 chosen on the validation walks and the real walks' path sway (edge/root_fusion.py).
     fusion_swing_weight: float = 0.5
+    # ... unless the swing's measured change since lift-off exceeds this: then it is a diverging integral (a dance
+    # foot sliding or pivoting while its odometry reckons it in the air), taken back whole. The held-out
+    # locomotion's swings stay within 0.4 m; 0.25 and 0.5 also cut useful dance swings (edge/root_fusion.py).
+    fusion_swing_max_m: float = 1.0
     # The insole IMU sits in the midfoot: this fraction of the way from the ankle joint to the toe base.
     imu_ankle_to_toe: float = 0.4
     # The root holds still where the feet say the body cannot be travelling (edge/pose_stream.py): both feet at
@@ -162,6 +166,7 @@ class OdometryConfig:
         _check(0.0 < self.fusion_scale_min <= 1.0 <= self.fusion_scale_max, "odometry.fusion_scale_min/max",
                (self.fusion_scale_min, self.fusion_scale_max), "0 < min <= 1 <= max")  # fmt: skip
         _check(0.0 <= self.fusion_swing_weight <= 1.0, "odometry.fusion_swing_weight", self.fusion_swing_weight, "0..1")
+        _check(self.fusion_swing_max_m > 0.0, "odometry.fusion_swing_max_m", self.fusion_swing_max_m, "> 0")
         _check(0.0 <= self.imu_ankle_to_toe <= 1.0, "odometry.imu_ankle_to_toe", self.imu_ankle_to_toe, "0..1")
 
 

@@ -444,7 +444,7 @@ def test_a_swing_is_measured_only_while_its_odometry_integrates() -> None:
         feet_b = feet.copy()
         if k >= lift:
             feet[0, IX_TRACK_FIXED] = feet[0, IX_TRACK_TRUSTED] = feet_b[0, IX_TRACK_FIXED] = feet_b[0, IX_TRACK_TRUSTED] = 0.0
-            feet_b[0, SL_FOOT_POS][0] = feet[0, SL_FOOT_POS][0] + (0.5 if k == lift + 8 else 0.0)
+            feet_b[0, SL_FOOT_POS][0] = feet[0, SL_FOOT_POS][0] + (0.1 if k == lift + 8 else 0.0)
         a, b = fusion_a.update(root, joints, feet), fusion_b.update(root, joints, feet_b)
     assert abs(a[0] - b[0]) > 1e-3
 
@@ -456,7 +456,7 @@ def test_swing_weight_zero_holds_each_foot_at_its_last_stance() -> None:
     def wander(k: int, feet: np.ndarray, joints: np.ndarray) -> None:
         for f in (0, 1):
             if feet[f, IX_TRACK_FIXED] < 0.5:
-                feet[f, SL_FOOT_POS][:2] += (0.01 * k, -0.02 * k)
+                feet[f, SL_FOOT_POS][:2] += (0.005 * k, -0.01 * k)  # within fusion_swing_max_m of each lift-off
 
     np.testing.assert_array_equal(_drifting_fusion(0.0, frames, wander), _drifting_fusion(0.0, frames))
     assert np.abs(_drifting_fusion(0.5, frames, wander) - _drifting_fusion(0.5, frames)).max() > 0.05
@@ -503,6 +503,34 @@ def test_a_non_finite_swing_position_measures_nothing() -> None:
 
     a, b = _drifting_fusion(0.5, frames, held_around_nan(0.0)), _drifting_fusion(0.5, frames, held_around_nan(0.5))
     np.testing.assert_array_equal(a[: lift + 3], b[: lift + 3])
+
+
+def test_a_swing_that_strays_past_its_limit_is_taken_back_whole() -> None:
+    """A diverging swing integral (a dance foot sliding or turning in the air ran one away by metres on
+    synth_v12) must not pull the root: past fusion_swing_max_m its foot reverts to its lift-off value, and
+    nothing later in that swing counts, however far it runs. Without the limit the runaway pulls."""
+    frames = _gait(300, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
+    swing = [k for k in range(1, 300) if frames[k][2][0, IX_TRACK_FIXED] < 0.5 <= frames[k - 1][2][0, IX_TRACK_FIXED]]
+    lift = swing[2]  # the left foot's third lift-off: both feet measured by then
+    assert all(frames[k][2][0, IX_TRACK_FIXED] < 0.5 for k in range(lift, lift + 8))
+
+    def run(jump_m: float, max_m: float) -> np.ndarray:
+        cfg = dataclasses.replace(CFG, fusion_speed_scale=False, fusion_swing_max_m=max_m)
+        fusion, out = RootFusion(cfg, 30.0), []
+        for k, (root, joints, feet) in enumerate(frames):
+            feet = feet.copy()
+            if lift + 3 <= k < lift + 8:  # from the swing's 4th frame its odometry runs away
+                feet[0, SL_FOOT_POS][0] += jump_m * (k - lift - 2)
+            out.append(fusion.update(root + [0.1 * k / 30.0, 0.0, 0.0], joints, feet)[:2])
+        return np.array(out)
+
+    limit = CFG.fusion_swing_max_m
+    gated, clean = run(2.0 * limit, limit), run(0.0, limit)
+    np.testing.assert_array_equal(gated, run(-3.0 * limit, limit))  # past the limit, where it runs says nothing
+    np.testing.assert_array_equal(gated[: lift + 3], clean[: lift + 3])
+    # what the rest of the swing would have measured of the drifting regressor is lost: under a centimetre here
+    assert np.abs(gated - clean).max() < 0.01
+    assert np.abs(run(2.0 * limit, 1e9) - clean).max() > 0.1  # without the limit the runaway drags the root
 
 
 def test_no_swing_is_measured_after_a_frame_without_a_pose_before_its_foots_next_fixed_frame() -> None:
@@ -726,6 +754,7 @@ def test_odometry_config_rejects_nonsense() -> None:
     from edge.errors import ConfigError
 
     for key, value in (("stance_acc_g", 0.0), ("still_settle_s", -1.0), ("fusion_tau_s", 0.0), ("imu_ankle_to_toe", 2.0),
-                       ("contact_gyro_dps", 0.0), ("contact_min_s", -0.1), ("fix_hold_s", 0.0)):  # fmt: skip
+                       ("contact_gyro_dps", 0.0), ("contact_min_s", -0.1), ("fix_hold_s", 0.0),
+                       ("fusion_swing_weight", 1.5), ("fusion_swing_max_m", 0.0)):  # fmt: skip
         with pytest.raises(ConfigError, match=f"odometry.{key}"):
             dataclasses.replace(CFG, **{key: value})
