@@ -134,8 +134,9 @@ class OdometryConfig:
     fusion_scale_min: float = 0.8
     fusion_scale_max: float = 1.25
     # A foot in the air, still dead-reckoned from its last stance, moves its estimate of the regressor's error
-    # this share of the way to what its odometry and the pose's swinging foot say (0: held from its last stance).
-    # 0.5 chosen on the validation walks and the real walks' path sway (edge/root_fusion.py).
+    # this share of the way to what its odometry and the pose's swinging foot say (0: held from its last stance),
+    # on its unloaded frames only. 0.5 chosen on the validation walks and the real walks' path sway
+    # (edge/root_fusion.py).
     fusion_swing_weight: float = 0.5
     # ... unless the swing's measured change since lift-off exceeds this: then it is a diverging integral (a dance
     # foot sliding or pivoting while its odometry reckons it in the air), taken back whole. The held-out

@@ -35,8 +35,14 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
   built up since was followed at half weight. Measured (w = 0 / 0.5 / 1): drift on the validation walks 2.55 /
   2.45 / 2.45 % (MRPE 6.34 / 6.18 / 6.27 cm), on the held-out synthetic walks 1.32 / 1.17 / 1.11 %; the real
   walks' fused path sways (path over start-to-end distance, mean of three) 2.4 / 2.0 / 2.7 %: 0.5 was chosen on
-  the validation walks and the real walks (docs/results/ablation.md, Session 30). Only while it
-  integrates: within ``max_swing_s`` of the foot's last fixed frame, its position moving (the odometry holds
+  the validation walks and the real walks (docs/results/ablation.md, Session 30). Only while the foot is
+  unloaded (its contact flag off): a foot loaded but not fixed is rolling off its toes, or has landed and not
+  yet settled to zero velocity, or slides; through the roll and the impacts its integral is least sure, and
+  those frames hold c_f at what the unloaded ones measured (session 31: validation walks 2.45 -> 2.37 %, MRPE
+  6.18 -> 5.96 cm; held-out walks 1.17 -> 1.09 %; the runs, whose contacts are all loaded, +0.02 %; with it
+  validation would take a larger w, 0.5 / 0.75 / 1: 2.37 / 2.32 / 2.29 %, but the real walks sway 2.0 / 2.3 /
+  2.8 %, so 0.5 stays). Only while
+  it integrates: within ``max_swing_s`` of the foot's last fixed frame, its position moving (the odometry holds
   a foot's position, bit for bit, wherever it stops integrating: a gap, an invalid sample, an over-long
   swing or contact; a contact over-long after its quietest sample first steps back to that sample, which the
   frame count keeps out). A swing after an untrusted stance (a foot's first) measures too: its start velocity is
@@ -46,7 +52,8 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
   synth_v12 dance take such swings ran away by metres, drift 5.6 -> 20.7 %): its c_f and measured flag go back to
   their lift-off values and the rest of that swing measures nothing. 1 m never fires on the held-out
   locomotion or validation walks (their swings stay within 0.4 m); 0.25 and 0.5 m also cut dance swings that
-  helped (test dance MRPE 30.8 -> 32.1 / 31.2 cm on synth_v10, 1 m: 30.1). What a swing pulled before that, or
+  helped (measured before the unloaded rule: test dance MRPE 30.8 -> 32.1 / 31.2 cm on synth_v10, 1 m: 30.1;
+  with it the synth_v12 dance still needs the limit: 39.8 -> 37.6 cm). What a swing pulled before that, or
   before a landing the odometry then rejects, stays: a causal filter cannot take it back (w, tau and the limit
   bound it). After a frame without a finite pose or regressor root, or a ``restart()``, no swing is measured
   before the foot's next fixed frame.
@@ -76,7 +83,7 @@ import numpy as np
 
 from edge.config import OdometryConfig
 from edge.skeleton import JOINT_INDEX
-from edge.window import IX_TRACK_EPOCH, IX_TRACK_FIXED, IX_TRACK_TRUSTED, SL_FOOT_POS
+from edge.window import IX_CONTACT, IX_TRACK_EPOCH, IX_TRACK_FIXED, IX_TRACK_TRUSTED, SL_FOOT_POS
 
 # (ankle, toe base) joint indices per foot, left then right (the feet's order in edge.window).
 _MIN_STRIDE_M = 0.2  # shorter regressor strides (shuffling, turning on the spot) say nothing of a speed bias
@@ -148,13 +155,14 @@ class RootFusion:
                 self._scale = float(np.clip(s, self.cfg.fusion_scale_min, self.cfg.fusion_scale_max))
         self._last_fixed[f] = (m_f, root, epoch)
 
-    def _measure_swing(self, f: int, offset: np.ndarray, epoch: int, moving: bool) -> None:
-        """Foot f in the air with m_f - R = ``offset`` (m): c_f moves ``fusion_swing_weight`` of the way from its
-        lift-off value to the swing's measurement, while its odometry integrates (module doc)."""
+    def _measure_swing(self, f: int, offset: np.ndarray, epoch: int, moving: bool, loaded: bool) -> None:
+        """Foot f not fixed, with m_f - R = ``offset`` (m): while it is unloaded and its odometry integrates,
+        c_f moves ``fusion_swing_weight`` of the way from its lift-off value to the swing's measurement (module
+        doc); ``loaded``: the frame's contact flag (a foot rolling off, or landed but not yet fixed)."""
         self._swing_frames[f] += 1
         anchor = self._anchor[f]
         w = self.cfg.fusion_swing_weight
-        if (w <= 0.0 or anchor is None or epoch != self._epoch[f] or not moving or self._swing_rejected[f]
+        if (w <= 0.0 or anchor is None or epoch != self._epoch[f] or not moving or loaded or self._swing_rejected[f]
                 or self._swing_frames[f] > self.max_swing_frames):  # fmt: skip
             return
         if self._lift[f] is None:
@@ -196,7 +204,8 @@ class RootFusion:
                     self._last_pos[f] = pos
                 if feet[f, IX_TRACK_FIXED] < 0.5 or not finite:  # in the air (or no position: measured as not moving)
                     self._was_fixed[f] = False
-                    self._measure_swing(f, offset, epoch, finite and last_pos is not None and bool(np.any(pos != last_pos)))
+                    moving = finite and last_pos is not None and bool(np.any(pos != last_pos))
+                    self._measure_swing(f, offset, epoch, moving, feet[f, IX_CONTACT] >= 0.5)
                     continue
                 self._swing_frames[f], self._lift[f], self._swing_rejected[f] = 0, None, False
                 trusted = feet[f, IX_TRACK_TRUSTED] >= 0.5

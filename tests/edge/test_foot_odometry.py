@@ -19,7 +19,14 @@ from edge.config import OdometryConfig
 from edge.foot_odometry import FootIntegrator, is_still
 from edge.root_fusion import RootFusion
 from edge.skeleton import JOINT_INDEX
-from edge.window import FOOT_VECTOR_SIZE, IX_TRACK_EPOCH, IX_TRACK_FIXED, IX_TRACK_TRUSTED, SL_FOOT_POS
+from edge.window import (
+    FOOT_VECTOR_SIZE,
+    IX_CONTACT,
+    IX_TRACK_EPOCH,
+    IX_TRACK_FIXED,
+    IX_TRACK_TRUSTED,
+    SL_FOOT_POS,
+)
 
 G = 9.80665
 RATE_HZ = 100.0
@@ -503,6 +510,30 @@ def test_a_non_finite_swing_position_measures_nothing() -> None:
 
     a, b = _drifting_fusion(0.5, frames, held_around_nan(0.0)), _drifting_fusion(0.5, frames, held_around_nan(0.5))
     np.testing.assert_array_equal(a[: lift + 3], b[: lift + 3])
+
+
+def test_a_swing_measures_only_while_its_foot_is_unloaded() -> None:
+    """A foot loaded but not fixed (rolling off its toes, or landed and not yet at zero velocity, or sliding) is
+    still dead-reckoned, but through the impacts and the roll its integral is least sure: those frames hold c_f at
+    what the unloaded ones measured. Here the left foot's swing is loaded for its first and last 3 frames, and
+    its odometry there is shifted: nothing changes; shifted while unloaded, the root moves."""
+    frames = _gait(300, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
+    swing = [k for k in range(1, 300) if frames[k][2][0, IX_TRACK_FIXED] < 0.5 <= frames[k - 1][2][0, IX_TRACK_FIXED]]
+    lift = swing[2]
+    land = next(k for k in range(lift, 300) if frames[k][2][0, IX_TRACK_FIXED] >= 0.5)
+    loaded = set(range(lift, lift + 3)) | set(range(land - 3, land))
+
+    def run(shift_m: float, shifted: set) -> np.ndarray:
+        def move(k: int, feet: np.ndarray, joints: np.ndarray) -> None:
+            feet[0, IX_CONTACT] = 1.0 if k in loaded or feet[0, IX_TRACK_FIXED] >= 0.5 else 0.0
+            if k in shifted:
+                feet[0, SL_FOOT_POS][0] += shift_m
+
+        return _drifting_fusion(0.5, frames, move)
+
+    np.testing.assert_array_equal(run(0.0, loaded), run(0.2, loaded))
+    unloaded = set(range(lift + 3, land - 3))
+    assert np.abs(run(0.2, unloaded) - run(0.0, unloaded)).max() > 0.005
 
 
 def test_a_swing_that_strays_past_its_limit_is_taken_back_whole() -> None:
