@@ -41,8 +41,8 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
   those frames hold c_f at what the unloaded ones measured (session 31: validation walks 2.45 -> 2.37 %, MRPE
   6.18 -> 5.96 cm; held-out walks 1.17 -> 1.09 %; the runs, whose contacts are all loaded, +0.02 %; with it
   validation would take a larger w, 0.5 / 0.75 / 1: 2.37 / 2.32 / 2.29 %, but the real walks sway 2.0 / 2.3 /
-  2.8 %, so 0.5 stays). Only while
-  it integrates: within ``max_swing_s`` of the foot's last fixed frame, its position moving (the odometry holds
+  2.8 %, so 0.5 stays; the cost: the estimate steps at the stance's first fixed frame instead of through the
+  landing, the raw stream's contact-foot skating 40.1 -> 40.8 cm/s). Only while it integrates: within ``max_swing_s`` of the foot's last fixed frame, its position moving (the odometry holds
   a foot's position, bit for bit, wherever it stops integrating: a gap, an invalid sample, an over-long
   swing or contact; a contact over-long after its quietest sample first steps back to that sample, which the
   frame count keeps out). A swing after an untrusted stance (a foot's first) measures too: its start velocity is
@@ -53,8 +53,8 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
   their lift-off values and the rest of that swing measures nothing. 1 m never fires on the held-out
   locomotion or validation walks (their swings stay within 0.4 m); 0.25 and 0.5 m also cut dance swings that
   helped (measured before the unloaded rule: test dance MRPE 30.8 -> 32.1 / 31.2 cm on synth_v10, 1 m: 30.1;
-  with it the synth_v12 dance still needs the limit: 39.8 -> 37.6 cm). What a swing pulled before that, or
-  before a landing the odometry then rejects, stays: a causal filter cannot take it back (w, tau and the limit
+  with it the synth_v12 dance still needs the limit: 39.8 -> 37.6 cm). What a swing within the limit pulled
+  before a landing the odometry then rejects stays: a causal filter cannot take it back (w, tau and the limit
   bound it). After a frame without a finite pose or regressor root, or a ``restart()``, no swing is measured
   before the foot's next fixed frame.
 - Speed scale (``fusion_speed_scale``): the regressor's horizontal steps are scaled by s before the above, so R is
