@@ -25,7 +25,7 @@ Model, per frame, horizontal (X, Y) only (the height comes from the floor, edge.
   of the regressor's error since, and would halve the first foot's correction until its own next stance (at a
   start, and after every re-anchoring: on the 1 s held-out runs drift 9.3 -> 8.8 %, the walks unchanged).
   With no foot measured c holds. The regressor fills what no foot measures (running flight before a foot's first
-  contact, jumps, a foot whose integration stopped).
+  contact, a foot whose integration stopped; in a jump within ``max_swing_s`` both feet's swings still measure).
 - Swing (``fusion_swing_weight`` w): a foot in the air after a fixed frame is still dead-reckoned from that
   frame's known zero velocity, in the same epoch, so its odometry and the pose's swinging foot measure c_f too,
   less well (the AHRS's tilt error under swing accelerations leaks gravity into the integral until the landing
@@ -104,14 +104,14 @@ class RootFusion:
         self._c = np.zeros(2)  # correction, m, added to the regressor's root (x, y)
         self._anchor: list[np.ndarray | None] = [None, None]  # per foot b_f, m
         self._foot_c = [np.zeros(2), np.zeros(2)]  # per foot c_f, m (held or swing-measured between its stances)
-        self._epoch = [-1, -1]  # per foot: the odometry epoch its anchor belongs to
-        self._measured = [False, False]  # per foot: a trusted stance has measured c_f since its anchor
+        self._epoch: list[int | None] = [-1, -1]  # per foot: the odometry epoch its anchor belongs to
+        self._measured = [False, False]  # per foot: a trusted stance or its swing has measured c_f since its anchor
         self._scale = 1.0  # speed scale s of the regressor's horizontal steps
         self._scale_sums = np.zeros(2)  # forgotten sums of (Δm·ΔR, |ΔR|²) over strides, m²
         self._scaled_m = np.zeros(2)  # (s - 1) x the regressor's steps so far, m: the scaling's part
         self._last_root: np.ndarray | None = None  # the regressor's previous horizontal root, m
         # per foot: (m_f, regressor root, epoch) at its last stance's first fixed frame; was the previous frame fixed
-        self._last_fixed: list[tuple[np.ndarray, np.ndarray, int] | None] = [None, None]
+        self._last_fixed: list[tuple[np.ndarray, np.ndarray, int | None] | None] = [None, None]
         self._was_fixed = [False, False]
         self._restart_swing()
 
@@ -140,13 +140,13 @@ class RootFusion:
         """The speed scale s now applied to the regressor's horizontal steps."""
         return self._scale
 
-    def _measure_stride(self, f: int, m_f: np.ndarray, root: np.ndarray, epoch: int, trusted: bool) -> None:
+    def _measure_stride(self, f: int, m_f: np.ndarray, root: np.ndarray, epoch: int | None, trusted: bool) -> None:
         """Foot f fixed at m_f (its root estimate, m) with the unscaled regressor root at ``root``: at the first
         fixed frame of a stance, one stride of the speed scale, from the first fixed frame of its last stance."""
         if self._was_fixed[f]:
             return
         last = self._last_fixed[f]
-        if trusted and last is not None and last[2] == epoch:
+        if trusted and epoch is not None and last is not None and last[2] == epoch:
             dm, dr = m_f - last[0], root - last[1]
             if float(dr @ dr) >= _MIN_STRIDE_M**2:
                 self._scale_sums = self._scale_sums * self.cfg.fusion_scale_forget + [float(dm @ dr), float(dr @ dr)]
@@ -155,7 +155,7 @@ class RootFusion:
                 self._scale = float(np.clip(s, self.cfg.fusion_scale_min, self.cfg.fusion_scale_max))
         self._last_fixed[f] = (m_f, root, epoch)
 
-    def _measure_swing(self, f: int, offset: np.ndarray, epoch: int, moving: bool, loaded: bool) -> None:
+    def _measure_swing(self, f: int, offset: np.ndarray, epoch: int | None, moving: bool, loaded: bool) -> None:
         """Foot f not fixed, with m_f - R = ``offset`` (m): while it is unloaded and its odometry integrates,
         c_f moves ``fusion_swing_weight`` of the way from its lift-off value to the swing's measurement (module
         doc); ``loaded``: the frame's contact flag (a foot rolling off, or landed but not yet fixed)."""
@@ -198,20 +198,25 @@ class RootFusion:
                 pos = feet[f, SL_FOOT_POS][:2].astype(np.float64)
                 m_f = pos - rel
                 offset = m_f - fused[:2]  # m_f - R
-                anchor, epoch = self._anchor[f], math.floor(float(feet[f, IX_TRACK_EPOCH]))
-                last_pos, finite = self._last_pos[f], bool(np.all(np.isfinite(pos)))
+                raw_epoch = float(feet[f, IX_TRACK_EPOCH])
+                epoch = math.floor(raw_epoch) if math.isfinite(raw_epoch) else None  # None: unknown, matches none
+                anchor, last_pos, finite = self._anchor[f], self._last_pos[f], bool(np.all(np.isfinite(pos)))
                 if finite:  # a non-finite position neither measures nor makes the next one look moved
                     self._last_pos[f] = pos
-                if feet[f, IX_TRACK_FIXED] < 0.5 or not finite:  # in the air (or no position: measured as not moving)
+                # a flag that is not a number reads as the safe side: not fixed, loaded (nothing measured)
+                fixed, loaded = bool(feet[f, IX_TRACK_FIXED] >= 0.5), not bool(feet[f, IX_CONTACT] < 0.5)
+                if fixed and not finite:  # a stance frame without a position: it measures nothing, the stance goes on
+                    continue
+                if not fixed:  # in the air
                     self._was_fixed[f] = False
                     moving = finite and last_pos is not None and bool(np.any(pos != last_pos))
-                    self._measure_swing(f, offset, epoch, moving, feet[f, IX_CONTACT] >= 0.5)
+                    self._measure_swing(f, offset, epoch, moving, loaded)
                     continue
                 self._swing_frames[f], self._lift[f], self._swing_rejected[f] = 0, None, False
                 trusted = feet[f, IX_TRACK_TRUSTED] >= 0.5
                 self._measure_stride(f, m_f, root, epoch, trusted)
                 self._was_fixed[f] = True
-                if not trusted or anchor is None or epoch != self._epoch[f]:
+                if not trusted or anchor is None or epoch is None or epoch != self._epoch[f]:
                     self._epoch[f] = epoch
                     self._anchor[f] = offset - self._c
                     self._foot_c[f] = self._c.copy()

@@ -564,6 +564,135 @@ def test_a_swing_that_strays_past_its_limit_is_taken_back_whole() -> None:
     assert np.abs(run(2.0 * limit, 1e9) - clean).max() > 0.1  # without the limit the runaway drags the root
 
 
+def _left_swing(frames: list, nth: int = 2) -> tuple[int, int]:
+    """(lift, land): the left foot's nth lift-off frame and its next fixed frame."""
+    fixed = [f[2][0, IX_TRACK_FIXED] >= 0.5 for f in frames]
+    lift = [k for k in range(1, len(frames)) if fixed[k - 1] and not fixed[k]][nth]
+    return lift, next(k for k in range(lift, len(frames)) if fixed[k])
+
+
+def _run_fusion(frames: list, move, cfg: OdometryConfig | None = None) -> tuple[np.ndarray, RootFusion]:
+    """(F, 2) fused root xy under a regressor drifting 10 cm/s forward (no speed scale unless ``cfg`` says), with
+    ``move(k, feet)`` changing frame k's feet vectors first; and the fusion after the last frame."""
+    fusion = RootFusion(cfg or dataclasses.replace(CFG, fusion_speed_scale=False), 30.0)
+    out = []
+    for k, (root, joints, feet) in enumerate(frames):
+        feet = feet.copy()
+        move(k, feet)
+        out.append(fusion.update(root + [0.1 * k / 30.0, 0.0, 0.0], joints, feet)[:2])
+    return np.array(out), fusion
+
+
+def test_a_creeping_runaway_is_taken_back_and_the_next_swing_measures_again() -> None:
+    """A runaway that creeps past the limit (0.3 m a frame) was measured on its way: the revert takes that back.
+    Coming back inside the limit later in the same swing it still counts for nothing, and the foot's next swing
+    measures again."""
+    frames = _gait(300, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
+    lift, land = _left_swing(frames)
+    assert land - lift >= 12
+
+    def creep(back: bool):
+        def move(k: int, feet: np.ndarray) -> None:
+            n = k - lift - 2
+            if 1 <= n <= 5:  # 0.3, 0.6, ... 1.5 m: past the limit at the 4th
+                feet[0, SL_FOOT_POS][0] += 0.3 * n
+            elif back and 6 <= n and k < land:  # then back to 5 cm off for the rest of the swing
+                feet[0, SL_FOOT_POS][0] += 0.05
+
+        return move
+
+    clean, _ = _run_fusion(frames, lambda k, feet: None)
+    gated, _ = _run_fusion(frames, creep(False))
+    returned, _ = _run_fusion(frames, creep(True))
+    ungated, _ = _run_fusion(frames, creep(False), dataclasses.replace(CFG, fusion_speed_scale=False, fusion_swing_max_m=1e9))
+    np.testing.assert_array_equal(gated, returned)  # back inside the limit: still nothing
+    assert np.abs(ungated - clean).max() > 0.1
+    # the revert sets the foot back: from the limit's frame the gated root moves back toward the clean one
+    k_limit = lift + 2 + 4
+    assert np.abs(gated[k_limit + 5] - clean[k_limit + 5]).max() < np.abs(gated[k_limit - 1] - clean[k_limit - 1]).max()
+    assert np.abs(gated - clean)[land + 60 :].max() < 0.01
+    # the next swing of that foot measures: a shift there moves the root
+    lift2, land2 = _left_swing(frames, 3)
+
+    def shift_next(k: int, feet: np.ndarray) -> None:
+        creep(False)(k, feet)
+        if lift2 + 3 <= k < land2:
+            feet[0, SL_FOOT_POS][0] += 0.2
+
+    shifted, _ = _run_fusion(frames, shift_next)
+    assert np.abs(shifted[lift2:land2] - gated[lift2:land2]).max() > 0.005
+
+
+def test_a_swing_frame_of_another_epoch_measures_nothing() -> None:
+    """The odometry's epoch changed mid-swing (its frame re-based): the swing's positions no longer share the
+    anchor's frame."""
+    frames = _gait(300, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
+    lift, land = _left_swing(frames)
+
+    def rebased(shift_m: float):
+        def move(k: int, feet: np.ndarray) -> None:
+            if lift + 3 <= k < land:
+                feet[0, IX_TRACK_EPOCH] += 1.0
+                feet[0, SL_FOOT_POS][0] += shift_m * (k - lift - 2)
+
+        return move
+
+    np.testing.assert_array_equal(_run_fusion(frames, rebased(0.0))[0][:land], _run_fusion(frames, rebased(0.05))[0][:land])
+
+
+def test_non_numbers_in_a_feet_vector_measure_nothing_and_split_no_stance() -> None:
+    """A position that is not a number on a stance frame skips that frame: the stance goes on (no extra stride of
+    the speed scale). A fixed or contact flag that is not a number reads as the safe side (not fixed, loaded), an
+    epoch that is not a number as unknown: nothing is measured, nothing crashes."""
+    frames = _gait(300, odo_offset=((1.0, -2.0), (-3.0, 0.5)))
+    fixed = [f[2][0, IX_TRACK_FIXED] >= 0.5 for f in frames]
+    mid = next(k for k in range(120, 300) if all(fixed[k - 6 : k + 7]))
+    scaled = dataclasses.replace(CFG, fusion_speed_scale=True)
+
+    def scales(move) -> list:
+        fusion, out = RootFusion(scaled, 30.0), []
+        for k, (root, joints, feet) in enumerate(frames):
+            feet = feet.copy()
+            move(k, feet)
+            fused = fusion.update(root * [0.9, 0.9, 1.0], joints, feet)  # a regressor 10 % slow
+            assert np.all(np.isfinite(fused))
+            out.append(fusion.speed_scale)
+        return out
+
+    def nan_at(ix):
+        def move(k: int, feet: np.ndarray) -> None:
+            if k == mid:
+                feet[0, ix] = np.nan
+
+        return move
+
+    clean = scales(lambda k, feet: None)
+    assert clean[-1] > 1.05  # strides were measured
+    assert scales(nan_at(SL_FOOT_POS.start)) == clean  # the same strides, at the same frames
+    lift, land = _left_swing(frames)
+    clean_root, _ = _run_fusion(frames, lambda k, feet: None)
+    for ix in (IX_TRACK_FIXED, IX_CONTACT, IX_TRACK_EPOCH):
+
+        def in_swing(k: int, feet: np.ndarray, ix=ix) -> None:
+            if lift + 3 <= k < land:
+                feet[0, ix] = np.nan
+
+        root, _ = _run_fusion(frames, in_swing)
+        assert np.all(np.isfinite(root))
+        if ix == IX_TRACK_FIXED:  # read as not fixed: the swing it is
+            np.testing.assert_array_equal(root, clean_root)
+    # a NaN contact flag on swing frames: loaded, so a shifted position there changes nothing
+    def nan_contact(shift_m: float):
+        def move(k: int, feet: np.ndarray) -> None:
+            if lift + 3 <= k < land:
+                feet[0, IX_CONTACT] = np.nan
+                feet[0, SL_FOOT_POS][0] += shift_m
+
+        return move
+
+    np.testing.assert_array_equal(_run_fusion(frames, nan_contact(0.0))[0], _run_fusion(frames, nan_contact(0.2))[0])
+
+
 def test_no_swing_is_measured_after_a_frame_without_a_pose_before_its_foots_next_fixed_frame() -> None:
     """A frame with a non-finite pose skips the feet: the swing's frame count and lift-off value are not known
     across it, so the rest of that swing waits for the foot's next stance."""
