@@ -412,3 +412,61 @@ def test_torch_reconstruction_keeps_the_root_at_the_origin_as_the_runtime_does(t
     r = recon.reconstruct([synthetic_split(1, 20, 3).insole])[0]
     assert r.joints_m[:, 0].tolist() == [[0.0, 0.0, 0.0]] * 20
     assert np.abs(r.joints_m[:, 1:]).max() > 0.0
+
+
+def test_odometry_variant_rows_are_the_root_fusion_with_those_overrides(tmp_path: Path, capsys) -> None:
+    """s2m-eval --odometry-variant KEY=V,...: one more row of each exported model, its root fused with those
+    [odometry] overrides (typed and checked as edge-run's --set), paired against the first row."""
+    from edge.window import (
+        IX_TRACK_EPOCH,
+        IX_TRACK_FIXED,
+        IX_TRACK_TRUSTED,
+        MODEL_CHANNELS_PER_FOOT,
+        SL_FOOT_POS,
+        SL_ODOMETRY,
+    )
+
+    bundled = Path(__file__).resolve().parents[2] / "models" / "default"
+    takes = split_takes(synthetic_split(2, 90, 4), None)
+    for t in takes:  # each foot "stands" where it is loaded, at a point riding 0.8x the true root path
+        track = np.zeros((len(t["insole"]), 2, SL_ODOMETRY.stop - SL_ODOMETRY.start), np.float32)
+        root = np.cumsum(t["root_disp"], axis=0)
+        for f in (0, 1):
+            loaded = t["insole"][:, f * MODEL_CHANNELS_PER_FOOT + 22] > 30.0
+            track[:, f, SL_FOOT_POS.start - SL_ODOMETRY.start :][:, :3] = 0.8 * root + [0.0, 0.1 - 0.2 * f, 0.0]
+            track[:, f, IX_TRACK_FIXED - SL_ODOMETRY.start] = loaded
+            track[:, f, IX_TRACK_TRUSTED - SL_ODOMETRY.start] = loaded
+            track[:, f, IX_TRACK_EPOCH - SL_ODOMETRY.start] = 0.0
+        t["foot_track"] = track
+    args = ev.build_parser().parse_args([str(bundled), "--root-fusion", "both", "--odometry-variant", "fusion=false",
+                                         "--odometry-variant", "fusion_tau_s=3,fusion_speed_scale=false"])  # fmt: skip
+    fused, unfused, off, slow = ev._results([str(bundled)], args, takes)
+    assert off["label"] == unfused["label"] + " odometry fusion=false"
+    assert slow["label"] == fused["label"] + " odometry fusion_tau_s=3,fusion_speed_scale=false"
+    mrpe = [[p["mrpe_cm"] for p in r["per_take"]] for r in (fused, unfused, off, slow)]
+    assert mrpe[2] == mrpe[1] and mrpe[0] != mrpe[1] and mrpe[3] != mrpe[0]  # the track pulls; the variant is it
+    with pytest.raises(SystemExit):
+        ev.build_parser().parse_args([str(bundled), "--odometry-variant", "fusion_tau_s=-1"])
+    assert "odometry.fusion_tau_s" in capsys.readouterr().err
+    run = str(write_run(tmp_path / "r"))  # a training run has no runtime fusion to vary
+    with pytest.raises(ev.EvaluationError, match="no exported model"):
+        ev._results([run], ev.build_parser().parse_args([run, "--odometry-variant", "fusion=false"]), takes)
+
+
+def test_paired_table_splits_by_category_with_drift_to_two_decimals() -> None:
+    from s2m.eval_report import take_subsets
+
+    def result(label: str, drift: list[float]) -> dict:
+        cats = [("locomotion", "walk"), ("locomotion", "walk"), ("locomotion", "run"), ("dance", "dance")]
+        per = [{"name": f"t{i}", "group": g, "category": c, "frames": 9, "mpjpe_cm": 1.0, "mpjpe_legs_cm": 1.0,
+                "mpjve_legs_cm_s": 1.0, "mrpe_cm": 1.0, "drift_pct": d} for i, ((g, c), d) in enumerate(zip(cats, drift))]  # fmt: skip
+        return {"label": label, "per_take": per}
+
+    ref, other = result("a", [1.0, 1.0, 3.0, 2.0]), result("b", [0.96, 0.94, 3.02, 2.0])
+    assert [n for n, _ in take_subsets(ref["per_take"])] == ["all", "dance", "locomotion", "locomotion: run",
+                                                           "locomotion: walk"]  # fmt: skip
+    table = paired_table([ref, other]).splitlines()
+    walk = next(line for line in table if line.startswith("| locomotion: walk (2) | b |"))
+    assert walk.endswith("| -0.05 +- 0.02; 0/2 |")  # mean of -0.04, -0.06; 1.96 x sd / sqrt(2) = 0.0196
+    assert any(line.startswith("| all (4) | b |") for line in table)
+    assert len(take_subsets(ref["per_take"][:2])) == 1  # one category: all takes, no repeat

@@ -82,8 +82,10 @@ def markdown_table(results: list[dict[str, Any]], columns: tuple[tuple[str, str]
     )
 
 
-PAIRED_METRICS = (("mpjpe_cm", "MPJPE (cm)"), ("mpjpe_legs_cm", "MPJPE_legs (cm)"),
-                  ("mpjve_legs_cm_s", "MPJVE_legs (cm/s)"), ("mrpe_cm", "MRPE (cm)"))  # fmt: skip
+# (per-take key, header, decimals): a drift change of a root-fusion rule is a few hundredths of a percent
+PAIRED_METRICS = (("mpjpe_cm", "MPJPE (cm)", 1), ("mpjpe_legs_cm", "MPJPE_legs (cm)", 1),
+                  ("mpjve_legs_cm_s", "MPJVE_legs (cm/s)", 1), ("mrpe_cm", "MRPE (cm)", 1),
+                  ("drift_pct", "drift (%)", 2))  # fmt: skip
 
 
 def paired_differences(ref: dict[str, Any], other: dict[str, Any]) -> dict[str, dict[str, float]]:
@@ -95,7 +97,7 @@ def paired_differences(ref: dict[str, Any], other: dict[str, Any]) -> dict[str, 
     """
     theirs = {p["name"]: p for p in other["per_take"]}
     out: dict[str, dict[str, float]] = {}
-    for key, _ in PAIRED_METRICS:
+    for key, _, _ in PAIRED_METRICS:
         pairs = [(p.get(key, np.nan), theirs[p["name"]].get(key, np.nan)) for p in ref["per_take"]
                  if p["name"] in theirs]  # fmt: skip
         d = np.array([b - a for a, b in pairs if np.isfinite(a) and np.isfinite(b)], dtype=np.float64)
@@ -106,20 +108,39 @@ def paired_differences(ref: dict[str, Any], other: dict[str, Any]) -> dict[str, 
     return out
 
 
+def take_subsets(per_take: list[dict[str, Any]]) -> list[tuple[str, set[str]]]:
+    """(name, take names): all takes, then each category group, and each category of a group of several (as
+    :func:`category_table`); a subset that is all takes again is left out."""
+    groups: dict[str, set[str]] = {}
+    cats: dict[str, dict[str, set[str]]] = {}
+    for p in per_take:
+        groups.setdefault(p["group"], set()).add(p["name"])
+        cats.setdefault(p["group"], {}).setdefault(p.get("category", p["group"]), set()).add(p["name"])
+    everything = {p["name"] for p in per_take}
+    out = [("all", everything)]
+    for g in sorted(groups):
+        parts = cats[g]
+        out += [(g, groups[g])] + ([(f"{g}: {c}", parts[c]) for c in sorted(parts)] if len(parts) > 1 else [])
+    return [out[0]] + [(n, names) for n, names in out[1:] if names != everything]
+
+
 def paired_table(results: list[dict[str, Any]]) -> str:
-    """Every model against the first, take by take (:func:`paired_differences`); empty with one model."""
+    """Every model against the first, take by take (:func:`paired_differences`), over all takes and over each
+    category (:func:`take_subsets`); empty with one model."""
     if len(results) < 2:
         return ""
     ref = results[0]
     title = (f"**Paired against {ref['label']} (same takes): other - first, mean +- 95 % interval; takes where the "
              "first is better**")
-    lines = [title, "", "| model | " + " | ".join(h for _, h in PAIRED_METRICS) + " |",
-             "|" + "---|" * (len(PAIRED_METRICS) + 1)]  # fmt: skip
-    for r in results[1:]:
-        diff = paired_differences(ref, r)
-        cells = [f"{d['mean']:+.1f} +- {d['ci95']:.1f}; {d['ref_wins']}/{d['n']}" if (d := diff.get(k)) else "n/a"
-                 for k, _ in PAIRED_METRICS]  # fmt: skip
-        lines.append("| " + " | ".join([r["label"], *cells]) + " |")
+    lines = [title, "", "| takes | model | " + " | ".join(h for _, h, _ in PAIRED_METRICS) + " |",
+             "|" + "---|" * (len(PAIRED_METRICS) + 2)]  # fmt: skip
+    for subset, names in take_subsets(ref["per_take"]):
+        only = [{**r, "per_take": [p for p in r["per_take"] if p["name"] in names]} for r in (ref, *results[1:])]
+        for r in only[1:]:
+            diff = paired_differences(only[0], r)
+            cells = [f"{d['mean']:+.{n}f} +- {d['ci95']:.{n}f}; {d['ref_wins']}/{d['n']}" if (d := diff.get(k))
+                     else "n/a" for k, _, n in PAIRED_METRICS]  # fmt: skip
+            lines.append("| " + " | ".join([f"{subset} ({len(names)})", r["label"], *cells]) + " |")
     return "\n".join(lines)
 
 

@@ -471,6 +471,18 @@ def _results(paths: list[str], args: argparse.Namespace, takes: list[dict[str, A
             ref["cost"].update(steps=recon.steps, history=recon.history)
             ref.pop("recs")
             results.append(ref)
+    for p, (text, odometry) in itertools.product(paths, args.odometry_variant):
+        if not (Path(p) / "manifest.json").is_file():
+            raise EvaluationError(f"--odometry-variant {text!r}: {p} is no exported model (manifest.json)")
+        from edge.config import EdgeConfig
+
+        recon = StreamingReconstructor.from_dir(p, args.steps, finish=EdgeConfig() if args.finish else None,
+                                                odometry=odometry)  # fmt: skip
+        recon.label += f" odometry {text}"
+        res = evaluate_takes(recon, takes)
+        res["cost"].update(steps=recon.steps, history=recon.history)
+        results.append(res)
+        log.info("%s: %s", recon.label, {k: str(v) for k, v in res["summary"].items()})
     return results
 
 
@@ -533,7 +545,23 @@ def build_parser() -> argparse.ArgumentParser:
                          "last frame (off), or each model both ways")  # fmt: skip
     ap.add_argument("--finish", action="store_true",
                     help="exported models: also run edge-run's output chain (smoothing, foot lock) on the poses")  # fmt: skip
+    ap.add_argument("--odometry-variant", action="append", default=[], type=_odometry_variant, metavar="KEY=V,...",
+                    help="exported models: one more row, root fused with these [odometry] overrides (e.g. "
+                         "fusion_swing_weight=0); paired against the first row, over all takes and per category "
+                         "(repeatable)")  # fmt: skip
     return ap
+
+
+def _odometry_variant(text: str) -> tuple[str, Any]:
+    """``fusion_swing_weight=0,fusion_tau_s=0.5`` -> (text, edge-run's OdometryConfig with those overrides), typed
+    and checked as edge-run's --set checks them."""
+    from edge.config import load_config
+    from edge.errors import ConfigError
+
+    try:
+        return text, load_config(None, [f"odometry.{item.strip()}" for item in text.split(",")]).odometry
+    except ConfigError as e:
+        raise argparse.ArgumentTypeError(str(e)) from e
 
 
 def main(argv: list[str] | None = None) -> int:
