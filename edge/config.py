@@ -228,6 +228,13 @@ class ModelConfig:
     # test runs (all 20 shorter than the window): MPJPE_legs 4.74 -> 4.18 cm, MPJVE_legs 52.0 -> 43.0 cm/s
     # (docs/results/ablation.md, session 29).
     short_stream_periodic: bool = True
+    # A stream's end (finish(): the last window also emits its last lookahead_frames frames, the newest with no
+    # future): where that window's forces keep a gait (the cold start's test above), those frames read its
+    # periodic continuation as their future instead of the window's edge: the window moves on by
+    # lookahead_frames frames, the last of them copied one stride back (edge/pose_stream.py). Paired, the shipped
+    # model: validation walks MPJVE_legs -0.49 +- 0.16 cm/s, drift -0.07 +- 0.06 %; held-out walks MPJVE_legs
+    # -0.42 +- 0.12 cm/s, drift +0.02 +- 0.04 % (docs/results/ablation.md, session 32).
+    stream_end_periodic: bool = True
     # Mirror average (edge/model_frame.py, edge/pose_stream.py): each window is also read as its left/right
     # mirror image and the two answers, the second mirrored back, averaged. The root's (mirror_root) costs one
     # more displacement pass (~0.6 ms). The pose's (mirror_pose) costs a second encoder + denoiser pass: on a

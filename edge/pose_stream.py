@@ -62,6 +62,18 @@ synth_v10 runs (all 20 shorter than the window): MPJPE_legs 4.74 -> 4.18 cm, MPJ
 the first 45 frames of the test walks 3.48 -> 3.04 cm, 22.5 -> 18.3 cm/s; validation's 6 short takes 4.16 ->
 4.04 cm, 27.5 -> 26.0 cm/s, and its walks' first 45 frames 5.02 -> 4.76 cm (docs/results/ablation.md, session 29).
 
+Stream end in a gait (``model.stream_end_periodic``): :meth:`StreamingPoseEstimator.finish` emits the last
+window's last L frames too, each with the future the window has (the newest with none), where inside the stream
+every frame had L frames of it. Where that window's forces keep a gait (:func:`gait_period_frames`, the cold
+start's test), both models read it moved on by L frames instead: its frames from L on, then L frames of their
+continuation, frame t >= W reading t - P (:func:`periodic_extension_index`). The first H - L rows are the
+history, as in any window; the last frames then sit where every frame of the stream was read, L from the
+window's edge. It needs L <= H (a stream's only window has no history to move past) and costs nothing: the same
+one pass. Shipped model, int8, K = 2, synth_v10, paired over takes: validation walks MPJVE_legs 27.04 -> 26.55
+cm/s (-0.49 +- 0.16, 95 %), drift 2.37 -> 2.30 % (-0.07 +- 0.06); held-out walks MPJPE_legs 3.09 -> 3.05 cm,
+MPJVE_legs 18.11 -> 17.69 cm/s (40/46 takes better), drift 1.09 -> 1.11 % (+0.02 +- 0.04); synth_v12 alike
+(docs/results/ablation.md, session 32). A walk that stops at its end keeps no gait and reads as before.
+
 Device clock reset (a bridge reboot: the aligner starts a new time base and the window buffer empties): edge.run
 ends the old base as it ends a stream, with :meth:`StreamingPoseEstimator.finish` on its newest frames (up to W),
 so its last L frames (and the part hop after its last window) get poses too; the next window is then always a new
@@ -263,7 +275,8 @@ class StreamingPoseEstimator:
     window time went back, or that followed :meth:`finish`: a clock reset, never a gap or windows the worker dropped
     while it caught up),
     ``periodic_starts`` (the passes without history that found a gait period and ran with a periodic past: cold
-    starts, and short streams read inside their gait).
+    starts, and short streams read inside their gait), ``periodic_ends`` (the stream ends read with their gait's
+    continuation).
     """
 
     def __init__(self, model: PoseModel, odometry: OdometryConfig | None = None) -> None:
@@ -317,6 +330,7 @@ class StreamingPoseEstimator:
         self.restarts = 0
         self.clock_restarts = 0
         self.periodic_starts = 0
+        self.periodic_ends = 0
         # The last update() was the start-up: a pass with no history (the stream's start, or a restart), or the
         # one after a periodic cold start, which finishes the frames that start left. All but the last hop of its
         # poses are old data: the start-up backlog, which edge.pose_worker keeps from the live sinks.
@@ -385,15 +399,24 @@ class StreamingPoseEstimator:
         elif self._prev_x0 is not None and abs(t_s[-1] - self._prev_t_s[-1]) < 0.5 / self.rate_hz:
             return []
         H, known_x0 = self._history(t_s)
+        end_period = None
+        Lf = self.lookahead_frames
+        if final and self.model.cfg.stream_end_periodic and 0 < Lf <= H:
+            end_period = gait_period_frames(window.model_channels()[:, _FORCE], self.rate_hz,
+                                            self.model.cfg.cold_start_min_corr)  # fmt: skip
         # a stream's start (after reset()) only, see the module doc; a final window emits all of itself at once
-        return self._run(window, t_s, H, known_x0, W - L, cold_start=H == 0 and self.windows_run == 0 and not final)
+        return self._run(window, t_s, H, known_x0, W - L, cold_start=H == 0 and self.windows_run == 0 and not final,
+                         end_period=end_period)  # fmt: skip
 
     def _run(self, window: InsoleWindow, t_s: np.ndarray, H: int, known_x0: np.ndarray, stop: int,
-             cold_start: bool, short_period: int | None = None) -> list[PoseFrame]:  # fmt: skip
+             cold_start: bool, short_period: int | None = None, end_period: int | None = None) -> list[PoseFrame]:  # fmt: skip
         """One pass over ``window`` (W frames) with its first H frames known (known_x0); emits its frames from
         the first not emitted yet up to ``stop`` (exclusive). ``cold_start``: may run a periodic cold start.
         ``short_period``: ``window`` is a short stream's ``stop`` frames padded (:meth:`_finish_short`), whose
-        denoiser pass reads them inside their own gait of this stride period, frames, instead."""
+        denoiser pass reads them inside their own gait of this stride period, frames, instead. ``end_period``: a
+        stream's last window (stop = W, H >= lookahead_frames) whose frames keep a gait of this stride period:
+        both models read it moved on by lookahead_frames frames of that gait's continuation (stream end in a
+        gait, module doc)."""
         W = self.window_frames
         L = W - stop  # the frames after stop are only future
         if H == 0 and self.windows_run and self.fusion is not None:
@@ -423,6 +446,17 @@ class StreamingPoseEstimator:
             x0, disp_m = np.zeros_like(x0_past), np.zeros_like(disp_past)  # rows W - n.. are never emitted
             x0[: W - n], disp_m[: W - n] = x0_past[n:], disp_past[n:]
             stop = W - n - L
+        elif end_period is not None:
+            # [the window's frames from Lf on, Lf frames of their gait's continuation]: the newest frames get the
+            # future a window inside the stream gives them; the first Lf frames are history, emitted already
+            Lf = self.lookahead_frames
+            ext = periodic_extension_index(W, W + Lf, end_period, 0)[Lf:]
+            self.periodic_ends += 1
+            known_end = np.zeros_like(known_x0)
+            known_end[: W - Lf] = known_x0[Lf:]
+            x0_end, disp_end = self._pass(channels[ext], quat[ext], H - Lf, known_end)
+            x0, disp_m = known_x0.copy(), np.zeros((W, 3))
+            x0[Lf:], disp_m[Lf:] = x0_end[: W - Lf], disp_end[: W - Lf]
         else:
             x0, disp_m = self._pass(channels, quat, H, known_x0)
         # The root fusion reads this window's own estimate of the standing feet (it has the most future); the
@@ -446,7 +480,9 @@ class StreamingPoseEstimator:
         not emitted yet, up to its last frame (``update(window, final=True)``). The last L of them are read with
         less future than the stream's (the newest with none), which the model knows from every window's edge;
         held-out test walks, against holding the last frame for their future: MPJVE_legs -0.3 cm/s, drift
-        -0.09 % of distance (docs/results/ablation.md, session 25).
+        -0.09 % of distance (docs/results/ablation.md, session 25). Where its forces keep a gait
+        (``model.stream_end_periodic``), they read the gait's continuation as their future (module doc, Stream end
+        in a gait).
 
         The stream may go on: the next window is then a new time base's (edge.run ends the old one this way at a
         device clock reset; module doc). Its history restarts, counted as a clock restart, while the root and the

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every results file of the shipped model (models/default) in one command, no training: the held-out tables
 # and figures (docs/results/eval.md: test split, fused and unfused root; docs/results/mirror/{test,val}: with
-# and without the mirror average; docs/results/short_stream: short takes read inside their gait and padded), the
+# and without the mirror average; docs/results/short_stream: short takes read inside their gait and padded; docs/results/stream_end/{test,val}:
+# the takes' last frames read with their gait's continuation and at the window's edge), the
 # real Moticon walks (docs/results/moticon: cadence against the files' step events, BVH of each reconstruction;
 # also through the output chain, checked for pass, not written), the real-data odometry report (docs/odometry.md)
 # and the two streaming sweeps (docs/results/streaming.md, docs/results/foot_lock.md). The baselines and
@@ -35,6 +36,8 @@ step eval "$BIN/s2m-eval" "$MODEL" --split test --data "$DATA" --threads 1 --roo
 step mirror_test "$BIN/s2m-eval" "$MODEL" --split test --data "$DATA" --threads 1 --mirror both --out docs/results/mirror/test
 step mirror_val "$BIN/s2m-eval" "$MODEL" --split val --data "$DATA" --threads 1 --mirror both --out docs/results/mirror/val
 step short_stream "$BIN/s2m-eval" "$MODEL" --split test --data "$DATA" --threads 1 --short-stream both --out docs/results/short_stream
+step stream_end_test "$BIN/s2m-eval" "$MODEL" --split test --data "$DATA" --threads 1 --stream-end both --out docs/results/stream_end/test
+step stream_end_val "$BIN/s2m-eval" "$MODEL" --split val --data "$DATA" --threads 1 --stream-end both --out docs/results/stream_end/val
 WALKS=("$SHARED"/data/insole/moticon_opengo/*.txt)
 step moticon "$BIN/s2m-eval" --moticon "${WALKS[@]}" --model "$MODEL" --out docs/results  # -> docs/results/moticon/
 step moticon_finish "$BIN/s2m-eval" --moticon "${WALKS[@]}" --model "$MODEL" --finish --out "$LOGS"

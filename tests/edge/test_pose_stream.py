@@ -702,6 +702,84 @@ def test_cold_start_on_a_gait_runs_a_periodic_past_first(tiny_model_dir: Path) -
     assert len(_stream(noise, _frames(noise.model, W))) == W - L and noise.periodic_starts == 0
 
 
+def test_a_stream_that_ends_in_a_gait_reads_its_last_frames_with_the_gaits_continuation(
+        tiny_model_dir: Path) -> None:  # noqa: F811
+    """finish() on a window whose forces keep a gait: both models read it moved on by L frames, the last L a
+    copy of the frames one stride back; its first H - L rows are the history, and each pose is the pass's row
+    for its frame. Off, without a gait, or with no history (the stream's only window): the window as it is."""
+    from edge.pose_stream import periodic_extension_index
+    from edge.window import IX_FORCE
+
+    W, L, hop, period = TINY_WINDOW, TINY_RUN.lookahead_frames, TINY_RUN.hop_frames, 13
+    run = dataclasses.replace(ONE_PASS, cold_start_past_frames=0, crossfade_hops=False)  # poses = the pass's rows
+    n = W + 2 * hop + 1  # the last hop is one frame in: the final window emits 1 + L frames
+
+    def gait_frames(model: PoseModel) -> list[AlignedFrame]:
+        frames = _frames(model, n)
+        for f, row in zip(frames, _gait_forces(n, period), strict=True):
+            f.feet[:, IX_FORCE] = row
+        return frames
+
+    outs: list[np.ndarray] = []  # the regressor's outputs, the last estimator's
+
+    def spied(cfg: Any) -> tuple[StreamingPoseEstimator, list[tuple[np.ndarray, ...]], list[np.ndarray]]:
+        est = StreamingPoseEstimator(PoseModel(load_manifest(tiny_model_dir, rate_hz=RATE_HZ), cfg, WINDOW))
+        calls: list[tuple[np.ndarray, ...]] = []
+        disps: list[np.ndarray] = []
+        sample, displacement = est.model.sample, est.model.displacement
+
+        def spy_sample(ins: np.ndarray, known: np.ndarray, known_x0: np.ndarray) -> np.ndarray:
+            out = sample(ins, known, known_x0)
+            calls.append((ins.copy(), known.copy(), known_x0.copy(), out))
+            return out
+
+        est.model.sample = spy_sample  # type: ignore[method-assign]
+        def spy_disp(ins: np.ndarray) -> np.ndarray:
+            disps.append(ins.copy())
+            outs.append(displacement(ins))
+            return outs[-1]
+
+        est.model.displacement = spy_disp  # type: ignore[method-assign]
+        return est, calls, disps
+
+    est, calls, disps = spied(run)
+    frames = gait_frames(est.model)
+    poses = _to_the_end(est, frames)
+    assert [p.index for p in poses] == list(range(n)) and est.periodic_ends == 1
+    window = np.stack([f.feet[:, :25].reshape(-1) for f in frames[n - W :]])  # the final window's channels
+    norm = est.model.norm
+    ext = periodic_extension_index(W, W + L, period, 0)[L:]
+    np.testing.assert_array_equal(ext[-L:], np.arange(W, W + L) - period)  # one stride back
+    ins, known, known_x0, x0 = calls[-1]
+    np.testing.assert_allclose(ins, norm.norm_insole(window[ext]), atol=1e-6)
+    np.testing.assert_allclose(disps[-1], norm.norm_insole(window[ext]), atol=1e-6)  # the regressor's read too
+    H = W - 1 - L  # the frames of the final window the hops emitted
+    assert known.sum() == H - L and known[: H - L].all()
+    _, _, _, x0_before = calls[-2]  # the window before started one frame earlier (the last hop is one frame in)
+    np.testing.assert_array_equal(known_x0[: H - L], x0_before[1 + L : 1 + H])
+    rel = norm.denorm_joints(x0)[H - L : W - L]  # the pass's rows for the frames it emits, H.. of the window
+    tail = poses[n - (W - H) :]
+    assert len(tail) == W - H == 1 + L
+    for p, r in zip(tail, rel, strict=True):
+        np.testing.assert_allclose(p.joints_m[1:] - p.joints_m[0], r[1:], atol=1e-5)
+    steps = norm.denorm_disp(outs[-1])[H - L : W - L]  # the root's steps, from the same rows
+    roots = np.stack([p.root_m for p in poses[n - (W - H) - 1 :]]).astype(np.float64)
+    np.testing.assert_allclose(np.diff(roots[:, :2], axis=0), steps[:, :2], atol=1e-5)
+    # off; a stream without a gait; a stream whose only window is its last (no history to move past)
+    off, off_calls, _ = spied(dataclasses.replace(run, stream_end_periodic=False))
+    assert len(_to_the_end(off, gait_frames(off.model))) == n and off.periodic_ends == 0
+    np.testing.assert_allclose(off_calls[-1][0], norm.norm_insole(window), atol=1e-6)
+    noise, _, _ = spied(run)
+    assert len(_to_the_end(noise, _frames(noise.model, n))) == n and noise.periodic_ends == 0
+    single, single_calls, _ = spied(run)
+    buf = WindowBuffer(WINDOW)
+    for f in gait_frames(single.model)[:W]:
+        buf.append(f)
+    last = buf.latest()
+    assert last is not None and len(single.finish(last)) == W and single.periodic_ends == 0
+    np.testing.assert_allclose(single_calls[-1][0], norm.norm_insole(last.model_channels()), atol=1e-6)
+
+
 def test_mirror_pose_plan_uses_a_second_cpu_or_stays_off_on_one() -> None:
     from edge.pose_stream import mirror_pose_plan
 

@@ -392,6 +392,18 @@ def test_exported_model_cold_start_can_be_turned_off_for_a_paired_row() -> None:
     assert ev.build_parser().parse_args(["x", "--cold-start", "both"]).cold_start == "both"
 
 
+def test_exported_model_stream_end_gait_can_be_turned_off_for_a_paired_row() -> None:
+    """s2m-eval --stream-end off|both: a take's last frames read at the window's edge instead of with their
+    gait's continuation (edge ModelConfig.stream_end_periodic), said in the label."""
+    bundled = Path(__file__).resolve().parents[2] / "models" / "default"
+    on = ev.open_reconstructor(bundled, None, None, 0, "best")
+    off = ev.open_reconstructor(bundled, None, None, 0, "best", stream_end=False)
+    assert isinstance(on, ev.StreamingReconstructor) and isinstance(off, ev.StreamingReconstructor)
+    assert on.model.cfg.stream_end_periodic and not off.model.cfg.stream_end_periodic
+    assert off.label == on.label + ", stream ends at the window edge"
+    assert ev.build_parser().parse_args(["x", "--stream-end", "both"]).stream_end == "both"
+
+
 def test_exported_model_short_stream_gait_can_be_turned_off_for_a_paired_row() -> None:
     """s2m-eval --short-stream off|both: a short take padded with its last frame instead of read inside its gait
     (edge ModelConfig.short_stream_periodic), said in the label."""

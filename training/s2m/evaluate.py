@@ -313,6 +313,7 @@ class StreamingReconstructor:
                  f"{', no periodic cold start' if cfg.cold_start_past_frames == 0 else ''}"
                  f"{', no hop cross-fade' if not cfg.crossfade_hops else ''}"
                  f"{', short streams padded' if not cfg.short_stream_periodic else ''}"
+                 f"{', stream ends at the window edge' if not cfg.stream_end_periodic else ''}"
                  f"{mirror_label(cfg)}")  # fmt: skip
         return cls(PoseModel.from_config(cfg, WindowConfig()), label, finish, odometry)
 
@@ -403,13 +404,15 @@ def finish_label(finish: Any) -> str:
 
 def open_reconstructor(path: str | Path, steps: int | None, history: int | None, seed: int, checkpoint: str,
                        finish: bool = False, fusion: bool = True, cold_start: bool = True,
-                       mirror: bool = True, short_stream: bool = True) -> TakeReconstructor:  # fmt: skip
+                       mirror: bool = True, short_stream: bool = True,
+                       stream_end: bool = True) -> TakeReconstructor:  # fmt: skip
     """A training run dir (torch) or an exported model dir (manifest.json: ONNX via edge.pose_stream, its root
     fused with the feet's odometry as edge-run does unless ``fusion`` is False, its cold starts with a periodic
     past (``edge.config.ModelConfig.cold_start_past_frames``) unless ``cold_start`` is False, each window also
     read mirrored for pose and root (``mirror_pose``, ``mirror_root``) unless ``mirror`` is False, a take shorter
-    than the window that keeps a gait read inside it (``short_stream_periodic``) unless ``short_stream`` is False;
-    with ``finish``, then through edge-run's default output chain: smoothing and foot lock)."""
+    than the window that keeps a gait read inside it (``short_stream_periodic``) unless ``short_stream`` is False,
+    a take's last frames read with its gait's continuation as their future (``stream_end_periodic``) unless
+    ``stream_end`` is False; with ``finish``, then through edge-run's default output chain: smoothing and foot lock)."""
     from edge.config import EdgeConfig, OdometryConfig
 
     p = Path(path)
@@ -418,7 +421,8 @@ def open_reconstructor(path: str | Path, steps: int | None, history: int | None,
                                                odometry=OdometryConfig(fusion=fusion),
                                                **({} if cold_start else {"cold_start_past_frames": 0}),
                                                **({} if mirror else {"mirror_pose": "off", "mirror_root": False}),
-                                               **({} if short_stream else {"short_stream_periodic": False}))  # fmt: skip
+                                               **({} if short_stream else {"short_stream_periodic": False}),
+                                               **({} if stream_end else {"stream_end_periodic": False}))  # fmt: skip
     return TorchReconstructor(p, steps, history, seed, checkpoint)
 
 
@@ -445,10 +449,11 @@ def _results(paths: list[str], args: argparse.Namespace, takes: list[dict[str, A
     """Few-step results of every model, plus the K = T reference rows over the first ``--reference`` takes."""
     results = []
     ways = {"on": (True,), "off": (False,), "both": (True, False)}
-    for p, fusion, cold, mirror, short in itertools.product(paths, ways[args.root_fusion], ways[args.cold_start],
-                                                            ways[args.mirror], ways[args.short_stream]):  # fmt: skip
+    for p, fusion, cold, mirror, short, end in itertools.product(paths, ways[args.root_fusion], ways[args.cold_start],
+                                                                 ways[args.mirror], ways[args.short_stream],
+                                                                 ways[args.stream_end]):  # fmt: skip
         recon = open_reconstructor(p, args.steps, args.history, args.seed, args.checkpoint, args.finish, fusion,
-                                   cold, mirror, short)  # fmt: skip
+                                   cold, mirror, short, end)  # fmt: skip
         res = evaluate_takes(recon, takes)
         res["cost"].update(steps=getattr(recon, "steps", None), history=getattr(recon, "history", None))
         res["meta"] = {
@@ -543,6 +548,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="exported models: a take shorter than the window whose feet keep a gait is read inside it "
                          "as edge-run does (on, edge.config.ModelConfig.short_stream_periodic), padded with its "
                          "last frame (off), or each model both ways")  # fmt: skip
+    ap.add_argument("--stream-end", choices=("on", "off", "both"), default="on",
+                    help="exported models: a take's last frames, where its feet keep a gait, read with the gait's "
+                         "continuation as their future as edge-run does (on, edge.config.ModelConfig."
+                         "stream_end_periodic), at the window's edge (off), or each model both ways")  # fmt: skip
     ap.add_argument("--finish", action="store_true",
                     help="exported models: also run edge-run's output chain (smoothing, foot lock) on the poses")  # fmt: skip
     ap.add_argument("--odometry-variant", action="append", default=[], type=_odometry_variant, metavar="KEY=V,...",
@@ -578,7 +587,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise EvaluationError("--clip / --moticon need --model RUN_DIR|MODEL_DIR")
             recon = open_reconstructor(args.model, args.steps, args.history, args.seed, args.checkpoint, args.finish,
                                        args.root_fusion != "off", args.cold_start != "off",
-                                       args.mirror != "off", args.short_stream != "off")  # fmt: skip
+                                       args.mirror != "off", args.short_stream != "off",
+                                       args.stream_end != "off")  # fmt: skip
             if args.clip is not None:
                 result: dict[str, Any] = reconstruct_clip(args.clip, recon, args.seed)
             else:
