@@ -212,7 +212,7 @@ class ModelConfig:
     # the window's foot forces repeat with a stride period (autocorrelation >= cold_start_min_corr at a lag of
     # 0.4-1.5 s), its first frames are first reconstructed with cold_start_past_frames frames of that
     # periodic gait copied before them as their past (edge/pose_stream.py; at most window_frames -
-    # lookahead_frames - 1); 0 = off.
+    # lookahead_frames - hop_frames - 1, so that the next window still has the frames it emits as history); 0 = off.
     cold_start_past_frames: int = 25
     cold_start_min_corr: float = 0.7
     # A stream that ends before its first full window (a short replay or take, or the end after a device clock

@@ -65,11 +65,12 @@ the first 45 frames of the test walks 3.48 -> 3.04 cm, 22.5 -> 18.3 cm/s; valida
 Stream end in a gait (``model.stream_end_periodic``): :meth:`StreamingPoseEstimator.finish` emits the last
 window's last L frames too, each with the future the window has (the newest with none), where inside the stream
 every frame had L frames of it. Where that window's forces keep a gait (:func:`gait_period_frames`, the cold
-start's test), both models read it moved on by L frames instead: its frames from L on, then L frames of their
-continuation, frame t >= W reading t - P (:func:`periodic_extension_index`). The first H - L rows are the
-history, as in any window; the last frames then sit where every frame of the stream was read, L from the
-window's edge. It needs L <= H (a stream's only window has no history to move past) and costs nothing: the same
-one pass. Shipped model, int8, K = 2, synth_v10, paired over takes: validation walks MPJVE_legs 27.04 -> 26.55
+start's test), and still repeat one stride back over its last L frames (:func:`gait_goes_on`: a walk that
+stops there is no gait to continue), both models read it moved on by L frames instead: its frames from L on,
+then L frames of their continuation, frame t >= W reading t - P (:func:`periodic_extension_index`). The first
+H - L rows are the history, as in any window; the last frames then sit where every frame of the stream was read,
+L from the window's edge. It needs H - L >= hop_frames known frames (a stream's only window has none to move
+past; after the worker dropped windows there may be few) and costs nothing: the same one pass. Shipped model, int8, K = 2, synth_v10, paired over takes: validation walks MPJVE_legs 27.04 -> 26.55
 cm/s (-0.49 +- 0.16, 95 %), drift 2.37 -> 2.30 % (-0.07 +- 0.06); held-out walks MPJPE_legs 3.09 -> 3.05 cm,
 MPJVE_legs 18.11 -> 17.69 cm/s (40/46 takes better), drift 1.09 -> 1.11 % (+0.02 +- 0.04); synth_v12 alike
 (docs/results/ablation.md, session 32). A walk that stops at its end keeps no gait and reads as before.
@@ -168,6 +169,32 @@ def gait_fills(force_n: np.ndarray, period: int) -> bool:
         return False
     starts = list(range(len(force_n) - period, -1, -period)) + [0]
     return all(np.all(np.ptp(force_n[s : s + period], axis=0) >= 0.5 * span) for s in starts)
+
+
+# A stream's end goes on in its gait (gait_goes_on) where each foot's force over its last frames differs from one
+# stride before by at most this share of its range, on average: over their last 5 frames the held-out synth_v10
+# walks read 0.10 / 0.14 (test / validation median) and 0.31 at most (a validation walk of 1.4 s strides); a walk
+# whose feet stand still at half the range from 4 of those 5 frames on reads more; the Indian dance's stamping
+# ends read 0.55. And some foot's force still moves over those frames and the one before, by this share of its
+# range (the held-out walks: 0.07 at least; feet standing still, or a force held, do not).
+GAIT_END_MATCH = 0.35
+GAIT_END_MOVING = 0.05
+
+
+def gait_goes_on(force_n: np.ndarray, period: int, frames: int) -> bool:
+    """The last ``frames`` frames of a gait of this stride period (frames; force_n (F, 2) N) still repeat the
+    frames one stride before them (:data:`GAIT_END_MATCH`), and some foot's force still moves over them
+    (:data:`GAIT_END_MOVING`): the gait has not stopped at the window's end, however well the window as a whole
+    repeats (:func:`gait_period_frames`)."""
+    F = len(force_n)
+    if not 0 < frames <= F - period:
+        return False
+    span = np.ptp(force_n, axis=0)  # (2,) N
+    if np.any(span < 1e-6) or not np.isfinite(force_n).all():
+        return False
+    diff = np.abs(force_n[F - frames :] - force_n[F - frames - period : F - period]).mean(axis=0)  # (2,) N
+    moving = np.ptp(force_n[F - frames - 1 :], axis=0) >= GAIT_END_MOVING * span  # (2,)
+    return bool(np.all(diff <= GAIT_END_MATCH * span) and moving.any())
 
 
 # A short stream's gait (short_stream_period_frames): a foot strikes when its total force rises above
@@ -401,9 +428,12 @@ class StreamingPoseEstimator:
         H, known_x0 = self._history(t_s)
         end_period = None
         Lf = self.lookahead_frames
-        if final and self.model.cfg.stream_end_periodic and 0 < Lf <= H:
-            end_period = gait_period_frames(window.model_channels()[:, _FORCE], self.rate_hz,
-                                            self.model.cfg.cold_start_min_corr)  # fmt: skip
+        # the end pass keeps H - Lf known frames: at least a hop's (the worker may have dropped the windows before)
+        if final and self.model.cfg.stream_end_periodic and Lf > 0 and H - Lf >= self.hop_frames:
+            force_n = window.model_channels()[:, _FORCE]
+            end_period = gait_period_frames(force_n, self.rate_hz, self.model.cfg.cold_start_min_corr)
+            if end_period is not None and not gait_goes_on(force_n, end_period, Lf):
+                end_period = None  # the gait stopped in the window's last frames: nothing to continue
         # a stream's start (after reset()) only, see the module doc; a final window emits all of itself at once
         return self._run(window, t_s, H, known_x0, W - L, cold_start=H == 0 and self.windows_run == 0 and not final,
                          end_period=end_period)  # fmt: skip
@@ -424,7 +454,9 @@ class StreamingPoseEstimator:
         self.last_start_up, self._periodic_pending = H == 0 or self._periodic_pending, False
         channels = window.model_channels()  # (W, 50)
         quat = window.feet[:, :, SL_QUAT]  # (W, 2, 4)
-        n = min(self.model.cfg.cold_start_past_frames, W - L - 1)  # the real window keeps >= 1 frame of its own
+        # the pass emits W - n - L frames: more than a hop's, so the next window (a hop on) still has them as its
+        # history (with fewer it had none, and the frames between were never emitted)
+        n = min(self.model.cfg.cold_start_past_frames, W - L - self.hop_frames - 1)
         period = None
         if cold_start and H == 0 and n > 0:
             period = gait_period_frames(channels[:, _FORCE], self.rate_hz, self.model.cfg.cold_start_min_corr)

@@ -780,6 +780,88 @@ def test_a_stream_that_ends_in_a_gait_reads_its_last_frames_with_the_gaits_conti
     np.testing.assert_allclose(single_calls[-1][0], norm.norm_insole(last.model_channels()), atol=1e-6)
 
 
+def test_a_gait_goes_on_at_the_end_only_while_its_last_frames_repeat_the_stride_before() -> None:
+    """gait_goes_on: a steady gait does; feet that stand still, or forces held, over the last frames do not,
+    however well the window as a whole repeats (gait_period_frames still finds the stride)."""
+    from edge.pose_stream import gait_goes_on, gait_period_frames
+
+    for period in (20, 33, 40):
+        walk = _gait_forces(60, period)
+        assert gait_period_frames(walk, RATE_HZ, 0.7) == period and gait_goes_on(walk, period, 5)
+        standing = walk.copy()
+        standing[-4:] = 400.0  # both feet down at half the range from 4 of the last 5 frames on
+        assert gait_period_frames(standing, RATE_HZ, 0.7) is not None and not gait_goes_on(standing, period, 5)
+        held = _gait_forces(60, period, stop_at=54)  # each foot's force held from frame 54 on
+        assert not gait_goes_on(held, period, 5)
+        noisy = walk + np.random.default_rng(period).normal(0.0, 20.0, walk.shape)  # 2.5 % of the range
+        assert gait_goes_on(noisy, period, 5)
+    assert not gait_goes_on(_gait_forces(60, 33), 33, 28)  # no stride before the frames: nothing to compare
+    lost = _gait_forces(60, 33)
+    lost[-1, 0] = np.nan
+    assert not gait_goes_on(lost, 33, 5)
+
+
+@pytest.mark.parametrize("case", ["stops", "windows dropped", "on a hop, then a new time base"])
+def test_a_stream_end_reads_its_gaits_continuation_only_where_it_goes_on(tiny_model_dir: Path,  # noqa: F811
+                                                                        case: str) -> None:  # fmt: skip
+    """The stream end in a gait, with the shipped settings (mirror average, cross-fade): the walk that stops in
+    its last frames, and the final window that keeps less than a hop of history once the worker dropped the
+    windows before it, read the window as it is; a stream that ends exactly on a hop reads its continuation, and
+    a new time base after it goes on, its indices after the first's, and ends in its gait too."""
+    from edge.window import IX_FORCE
+
+    W, L, hop, period = TINY_WINDOW, TINY_RUN.lookahead_frames, TINY_RUN.hop_frames, 13
+    est = StreamingPoseEstimator(PoseModel(load_manifest(tiny_model_dir, rate_hz=RATE_HZ),
+                                           dataclasses.replace(TINY_RUN, mirror_pose="on", cold_start_past_frames=0),
+                                           WINDOW))  # fmt: skip
+    known: list[int] = []  # the known frames of each denoiser pass (the mirror's pass too)
+    sample = est.model.sample
+    est.model.sample = lambda ins, k, x0: known.append(int(k.sum())) or sample(ins, k, x0)  # type: ignore[method-assign]
+    n = W + 3 * hop if case != "windows dropped" else W + 17  # the last hop on the last frame / 17 frames on
+    frames = _frames(est.model, n)
+    forces = _gait_forces(n, period, stop_at=n - 4 if case == "stops" else None)
+    for f, row in zip(frames, forces, strict=True):
+        f.feet[:, IX_FORCE] = row
+    if case == "windows dropped":
+        buf, wins = WindowBuffer(WINDOW), {}
+        for f in frames:
+            buf.append(f)
+            wins[f.index] = buf.latest()
+        first = est.update(wins[W - 1])  # emits frames 0..W - L - 1
+        tail = est.finish(wins[n - 1])  # the hops between never ran: the final window starts at frame n - W
+        H = W - L - (n - W)
+        assert 0 < H - L < hop and est.periodic_ends == 0 and known[-1] == H
+        assert [p.index for p in first + tail] == list(range(n))
+        return
+    poses = _to_the_end(est, frames)
+    assert [p.index for p in poses] == list(range(n))
+    assert all(np.isfinite(p.joints_m).all() and np.isfinite(p.root_m).all() for p in poses)
+    if case == "stops":
+        assert est.periodic_ends == 0 and known[-1] == W - L  # the plain pass: H = W - L frames emitted before
+        return
+    assert est.periodic_ends == 1 and known[-1] == W - 2 * L  # H = W - L emitted, L of them moved past
+    later = [AlignedFrame(f.index, f.t_s - 5.0, f.feet.copy(), f.stale.copy()) for f in frames]  # clock reset
+    more = _to_the_end(est, later)
+    assert [p.index for p in more] == list(range(n, 2 * n)) and est.periodic_ends == 2 and est.clock_restarts == 1
+
+
+def test_a_cold_start_with_a_long_periodic_past_still_emits_every_frame(tiny_model_dir: Path) -> None:  # noqa: F811
+    """cold_start_past_frames above what the window can spare (the tiny model's 24-frame window, the default 25):
+    the periodic past is cut so that its pass emits more than a hop's frames, which the next window takes as its
+    history; with fewer the next window had none and the frames between were never emitted."""
+    from edge.window import IX_FORCE
+
+    W = TINY_WINDOW
+    est = _estimator(tiny_model_dir, run=dataclasses.replace(ONE_PASS, cold_start_past_frames=W))
+    n = W + 3 * TINY_RUN.hop_frames
+    frames = _frames(est.model, n)
+    for f, row in zip(frames, _gait_forces(n, 13), strict=True):
+        f.feet[:, IX_FORCE] = row
+    poses = _to_the_end(est, frames)
+    assert est.periodic_starts == 1 and est.restarts == 0
+    assert [p.index for p in poses] == list(range(n))
+
+
 def test_mirror_pose_plan_uses_a_second_cpu_or_stays_off_on_one() -> None:
     from edge.pose_stream import mirror_pose_plan
 
