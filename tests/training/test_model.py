@@ -323,6 +323,30 @@ def test_history_mask_is_a_prefix_of_bounded_length() -> None:
     assert not history_mask(64, W, 0.0, 5, g).any()
 
 
+def test_heading_jitter_turns_each_training_window_within_its_bound_and_never_validation() -> None:
+    """data.heading_jitter_deg: each training window (a generator given) is turned by up to that many degrees
+    beyond its heading frame, each its own angle; validation and export (no generator) are not; the bound is
+    checked."""
+    split = synthetic_split(2, 40, 6)
+    assert split.foot_heading is not None
+    one = {"insole": torch.from_numpy(split.insole[None, :W]), "joints": torch.from_numpy(split.joints[None, :W]),
+           "root_disp": torch.from_numpy(split.root_disp[None, :W]),
+           "foot_heading": torch.from_numpy(split.foot_heading[None, :W])}  # fmt: skip
+    batch = {k: v.repeat(64, *([1] * (v.dim() - 1))) for k, v in one.items()}  # one window, 64 times
+    plain = to_model_frame(batch, DataConfig(source="synthetic", canonical_heading=True), None)
+    cfg = DataConfig(source="synthetic", canonical_heading=True, heading_jitter_deg=10.0)
+    torch.testing.assert_close(to_model_frame(batch, cfg, None)["root_disp"], plain["root_disp"])  # validation
+    seen = to_model_frame(batch, cfg, torch.Generator().manual_seed(0))
+    a, b = plain["root_disp"][:, :, :2].sum(1), seen["root_disp"][:, :, :2].sum(1)  # (64, 2) the window's travel
+    turn = torch.rad2deg(torch.atan2(b[:, 1], b[:, 0]) - torch.atan2(a[:, 1], a[:, 0]))
+    turn = (turn + 180.0) % 360.0 - 180.0
+    assert turn.abs().max() <= 10.0 + 1e-3 and turn.abs().max() > 5.0 and turn.std() > 2.0  # spread, bounded
+    torch.testing.assert_close(seen["joints"][..., 2], plain["joints"][..., 2])  # a turn about Z only
+    for bad in (-1.0, 181.0):
+        with pytest.raises(ConfigError, match="heading_jitter_deg"):
+            DataConfig(source="synthetic", heading_jitter_deg=bad)
+
+
 def test_heading_frame_batches_do_not_depend_on_the_world_yaw() -> None:
     """data.canonical_heading: a window and the same window turned by any yaw reach the model identically."""
     split = synthetic_split(2, 40, 6)

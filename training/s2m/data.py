@@ -70,6 +70,11 @@ class DataConfig:
     # ... that heading over each foot's loaded frames only (edge.model_frame: a running foot in swing points
     # backward); all frames if no foot is loaded in the window.
     heading_from_contact: bool = False
+    # ... plus a random turn of up to this many degrees per training window (uniform, either way; training only):
+    # a model that cannot take the feet's heading for the direction of travel must read it from the feet's
+    # accelerations. A displacement regressor with 10 deg (5000 steps, against the same run without): held-out
+    # runs' drift 3.7 -> 3.1 %, walks 1.3 -> 1.5 %, validation walks a draw (docs/results/ablation.md, session 32).
+    heading_jitter_deg: float = 0.0
     # Takes shorter than the window (89 of the 112 train-subject run takes: 60 % of the running) are trained on
     # too: one window each, padded past the take's end with its last frame as s2m-eval pads a short held-out
     # take, the padded frames out of the loss, repeated window / stride times so that their frames weigh as
@@ -91,6 +96,8 @@ class DataConfig:
                 raise ConfigError(f"data.oversample.{prefix!r} = {n}: expected a category prefix and n >= 1")
         if self.fps <= 0.0:
             raise ConfigError(f"data.fps = {self.fps}: expected > 0")
+        if not 0.0 <= self.heading_jitter_deg <= 180.0:
+            raise ConfigError(f"data.heading_jitter_deg = {self.heading_jitter_deg}: expected 0..180")
 
 
 @dataclass(frozen=True)
@@ -350,7 +357,11 @@ def to_model_frame(batch: dict[str, Tensor], cfg: DataConfig, g: torch.Generator
                               "with s2m-dataset")  # fmt: skip
         channels = batch["insole"].cpu().numpy() if cfg.heading_from_contact else None  # raw: force in N
         heading = window_heading_rad(batch["foot_heading"].cpu().numpy(), channels)  # (B,)
-        return yaw_rotate(batch, torch.from_numpy(-heading).float().to(batch["insole"].device))
+        turn = torch.from_numpy(-heading).float().to(batch["insole"].device)
+        if g is not None and cfg.heading_jitter_deg > 0.0:
+            u = torch.rand(turn.shape[0], generator=g, device=g.device).to(turn.device) * 2.0 - 1.0
+            turn = turn + u * math.radians(cfg.heading_jitter_deg)
+        return yaw_rotate(batch, turn)
     if g is not None and cfg.yaw_augment:
         B = batch["insole"].shape[0]
         return yaw_rotate(batch, torch.rand(B, generator=g, device=g.device) * (2 * math.pi))
