@@ -632,6 +632,28 @@ def test_a_short_stream_that_keeps_a_gait_is_read_inside_it(tiny_model_dir: Path
     np.testing.assert_allclose(seen[0], norm.norm_insole(pad_frames(channels, W)), atol=1e-6)
 
 
+def _spy_passes(est: StreamingPoseEstimator) -> tuple[list[tuple[np.ndarray, ...]], list[np.ndarray], list[np.ndarray]]:
+    """Record est's model passes: (ins, known, known_x0, x0) of every denoiser pass, and the displacement
+    regressor's inputs and outputs."""
+    calls: list[tuple[np.ndarray, ...]] = []
+    disp_in: list[np.ndarray] = []
+    disp_out: list[np.ndarray] = []
+    sample, displacement = est.model.sample, est.model.displacement
+
+    def spy_sample(ins: np.ndarray, known: np.ndarray, known_x0: np.ndarray) -> np.ndarray:
+        out = sample(ins, known, known_x0)
+        calls.append((ins.copy(), known.copy(), known_x0.copy(), out))
+        return out
+
+    def spy_disp(ins: np.ndarray) -> np.ndarray:
+        disp_in.append(ins.copy())
+        disp_out.append(displacement(ins))
+        return disp_out[-1]
+
+    est.model.sample, est.model.displacement = spy_sample, spy_disp  # type: ignore[method-assign]
+    return calls, disp_in, disp_out
+
+
 def test_cold_start_on_a_gait_runs_a_periodic_past_first(tiny_model_dir: Path) -> None:  # noqa: F811
     """The first window of a periodic gait runs once, over [periodic past, its first W - n frames], and emits
     their first W - n - L frames; the next window takes them as its history and emits the rest."""
@@ -646,21 +668,7 @@ def test_cold_start_on_a_gait_runs_a_periodic_past_first(tiny_model_dir: Path) -
     force = _gait_forces(W + hop, period)
     for f, row in zip(frames, force, strict=True):
         f.feet[:, IX_FORCE] = row
-    calls: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
-    disps: list[np.ndarray] = []
-    sample, displacement = est.model.sample, est.model.displacement
-
-    def spy_sample(ins: np.ndarray, known: np.ndarray, known_x0: np.ndarray) -> np.ndarray:
-        out = sample(ins, known, known_x0)
-        calls.append((ins.copy(), known.copy(), known_x0.copy(), out))
-        return out
-
-    def spy_disp(ins: np.ndarray) -> np.ndarray:
-        out = displacement(ins)
-        disps.append(out)
-        return out
-
-    est.model.sample, est.model.displacement = spy_sample, spy_disp  # type: ignore[method-assign]
+    calls, _, disps = _spy_passes(est)
     buf = WindowBuffer(WINDOW)
     for f in frames[:W]:
         buf.append(f)
@@ -720,29 +728,12 @@ def test_a_stream_that_ends_in_a_gait_reads_its_last_frames_with_the_gaits_conti
             f.feet[:, IX_FORCE] = row
         return frames
 
-    outs: list[np.ndarray] = []  # the regressor's outputs, the last estimator's
-
-    def spied(cfg: Any) -> tuple[StreamingPoseEstimator, list[tuple[np.ndarray, ...]], list[np.ndarray]]:
+    def spied(cfg: Any) -> tuple[StreamingPoseEstimator, list[tuple[np.ndarray, ...]], list[np.ndarray],
+                                 list[np.ndarray]]:  # fmt: skip
         est = StreamingPoseEstimator(PoseModel(load_manifest(tiny_model_dir, rate_hz=RATE_HZ), cfg, WINDOW))
-        calls: list[tuple[np.ndarray, ...]] = []
-        disps: list[np.ndarray] = []
-        sample, displacement = est.model.sample, est.model.displacement
+        return (est, *_spy_passes(est))
 
-        def spy_sample(ins: np.ndarray, known: np.ndarray, known_x0: np.ndarray) -> np.ndarray:
-            out = sample(ins, known, known_x0)
-            calls.append((ins.copy(), known.copy(), known_x0.copy(), out))
-            return out
-
-        est.model.sample = spy_sample  # type: ignore[method-assign]
-        def spy_disp(ins: np.ndarray) -> np.ndarray:
-            disps.append(ins.copy())
-            outs.append(displacement(ins))
-            return outs[-1]
-
-        est.model.displacement = spy_disp  # type: ignore[method-assign]
-        return est, calls, disps
-
-    est, calls, disps = spied(run)
+    est, calls, disps, outs = spied(run)
     frames = gait_frames(est.model)
     poses = _to_the_end(est, frames)
     assert [p.index for p in poses] == list(range(n)) and est.periodic_ends == 1
@@ -766,12 +757,12 @@ def test_a_stream_that_ends_in_a_gait_reads_its_last_frames_with_the_gaits_conti
     roots = np.stack([p.root_m for p in poses[n - (W - H) - 1 :]]).astype(np.float64)
     np.testing.assert_allclose(np.diff(roots[:, :2], axis=0), steps[:, :2], atol=1e-5)
     # off; a stream without a gait; a stream whose only window is its last (no history to move past)
-    off, off_calls, _ = spied(dataclasses.replace(run, stream_end_periodic=False))
+    off, off_calls, _, _ = spied(dataclasses.replace(run, stream_end_periodic=False))
     assert len(_to_the_end(off, gait_frames(off.model))) == n and off.periodic_ends == 0
     np.testing.assert_allclose(off_calls[-1][0], norm.norm_insole(window), atol=1e-6)
-    noise, _, _ = spied(run)
+    noise, _, _, _ = spied(run)
     assert len(_to_the_end(noise, _frames(noise.model, n))) == n and noise.periodic_ends == 0
-    single, single_calls, _ = spied(run)
+    single, single_calls, _, _ = spied(run)
     buf = WindowBuffer(WINDOW)
     for f in gait_frames(single.model)[:W]:
         buf.append(f)

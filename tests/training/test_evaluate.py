@@ -392,28 +392,22 @@ def test_exported_model_cold_start_can_be_turned_off_for_a_paired_row() -> None:
     assert ev.build_parser().parse_args(["x", "--cold-start", "both"]).cold_start == "both"
 
 
-def test_exported_model_stream_end_gait_can_be_turned_off_for_a_paired_row() -> None:
-    """s2m-eval --stream-end off|both: a take's last frames read at the window's edge instead of with their
-    gait's continuation (edge ModelConfig.stream_end_periodic), said in the label."""
+@pytest.mark.parametrize(("switch", "field", "said"), [
+    ("short_stream", "short_stream_periodic", ", short streams padded"),
+    ("stream_end", "stream_end_periodic", ", stream ends at the window edge"),
+])
+def test_exported_model_gait_readings_can_be_turned_off_for_a_paired_row(switch: str, field: str, said: str) -> None:
+    """s2m-eval --short-stream / --stream-end off|both: a short take padded with its last frame instead of read
+    inside its gait (edge ModelConfig.short_stream_periodic); a take's last frames read at the window's edge
+    instead of with their gait's continuation (stream_end_periodic); each said in the label."""
     bundled = Path(__file__).resolve().parents[2] / "models" / "default"
     on = ev.open_reconstructor(bundled, None, None, 0, "best")
-    off = ev.open_reconstructor(bundled, None, None, 0, "best", stream_end=False)
+    off = ev.open_reconstructor(bundled, None, None, 0, "best", **{switch: False})
     assert isinstance(on, ev.StreamingReconstructor) and isinstance(off, ev.StreamingReconstructor)
-    assert on.model.cfg.stream_end_periodic and not off.model.cfg.stream_end_periodic
-    assert off.label == on.label + ", stream ends at the window edge"
-    assert ev.build_parser().parse_args(["x", "--stream-end", "both"]).stream_end == "both"
-
-
-def test_exported_model_short_stream_gait_can_be_turned_off_for_a_paired_row() -> None:
-    """s2m-eval --short-stream off|both: a short take padded with its last frame instead of read inside its gait
-    (edge ModelConfig.short_stream_periodic), said in the label."""
-    bundled = Path(__file__).resolve().parents[2] / "models" / "default"
-    on = ev.open_reconstructor(bundled, None, None, 0, "best")
-    off = ev.open_reconstructor(bundled, None, None, 0, "best", short_stream=False)
-    assert isinstance(on, ev.StreamingReconstructor) and isinstance(off, ev.StreamingReconstructor)
-    assert on.model.cfg.short_stream_periodic and not off.model.cfg.short_stream_periodic
-    assert off.label == on.label + ", short streams padded"
-    assert ev.build_parser().parse_args(["x", "--short-stream", "both"]).short_stream == "both"
+    assert getattr(on.model.cfg, field) and not getattr(off.model.cfg, field)
+    assert off.label == on.label + said
+    option = "--" + switch.replace("_", "-")
+    assert getattr(ev.build_parser().parse_args(["x", option, "both"]), switch) == "both"
 
 
 def test_torch_reconstruction_keeps_the_root_at_the_origin_as_the_runtime_does(tmp_path: Path) -> None:
