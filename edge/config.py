@@ -229,9 +229,10 @@ class ModelConfig:
     # (docs/results/ablation.md, session 29).
     short_stream_periodic: bool = True
     # A stream's end (finish(): the last window also emits its last lookahead_frames frames, the newest with no
-    # future): where that window's forces keep a gait (the cold start's test above), those frames read its
-    # periodic continuation as their future instead of the window's edge: the window moves on by
-    # lookahead_frames frames, the last of them copied one stride back (edge/pose_stream.py). Paired, the shipped
+    # future): where that window's forces keep a gait (the cold start's test above) that goes on through those
+    # frames (they repeat the stride before them, some foot's force still moving), and it keeps at least a hop of
+    # history past them, those frames read the gait's continuation as their future instead of the window's edge:
+    # the window moves on by lookahead_frames frames, the last of them copied one stride back (edge/pose_stream.py). Paired, the shipped
     # model: validation walks MPJVE_legs -0.49 +- 0.16 cm/s, drift -0.07 +- 0.06 %; held-out walks MPJVE_legs
     # -0.42 +- 0.12 cm/s, drift +0.02 +- 0.04 % (docs/results/ablation.md, session 32).
     stream_end_periodic: bool = True

@@ -174,8 +174,8 @@ def gait_fills(force_n: np.ndarray, period: int) -> bool:
 # A stream's end goes on in its gait (gait_goes_on) where each foot's force over its last frames differs from one
 # stride before by at most this share of its range, on average: over their last 5 frames the held-out synth_v10
 # walks read 0.10 / 0.14 (test / validation median) and 0.31 at most (a validation walk of 1.4 s strides); a walk
-# whose feet stand still at half the range from 4 of those 5 frames on reads more; the Indian dance's stamping
-# ends read 0.55. And some foot's force still moves over those frames and the one before, by this share of its
+# whose feet stand still at half the range from 4 of those 5 frames on reads 0.40 on one foot at least (the test's
+# 20-40 frame strides); the Indian dance's stamping ends read 0.55. And some foot's force still moves over those frames and the one before, by this share of its
 # range (the held-out walks: 0.07 at least; feet standing still, or a force held, do not).
 GAIT_END_MATCH = 0.35
 GAIT_END_MOVING = 0.05
@@ -187,7 +187,7 @@ def gait_goes_on(force_n: np.ndarray, period: int, frames: int) -> bool:
     (:data:`GAIT_END_MOVING`): the gait has not stopped at the window's end, however well the window as a whole
     repeats (:func:`gait_period_frames`)."""
     F = len(force_n)
-    if not 0 < frames <= F - period:
+    if period < 1 or not 0 < frames <= F - period:
         return False
     span = np.ptp(force_n, axis=0)  # (2,) N
     if np.any(span < 1e-6) or not np.isfinite(force_n).all():
@@ -431,7 +431,8 @@ class StreamingPoseEstimator:
         # the end pass keeps H - Lf known frames: at least a hop's (the worker may have dropped the windows before)
         if final and self.model.cfg.stream_end_periodic and Lf > 0 and H - Lf >= self.hop_frames:
             force_n = window.model_channels()[:, _FORCE]
-            end_period = gait_period_frames(force_n, self.rate_hz, self.model.cfg.cold_start_min_corr)
+            if np.isfinite(force_n).all():  # a lost sample is no gait to continue (and would warn in the statistics)
+                end_period = gait_period_frames(force_n, self.rate_hz, self.model.cfg.cold_start_min_corr)
             if end_period is not None and not gait_goes_on(force_n, end_period, Lf):
                 end_period = None  # the gait stopped in the window's last frames: nothing to continue
         # a stream's start (after reset()) only, see the module doc; a final window emits all of itself at once
@@ -444,7 +445,8 @@ class StreamingPoseEstimator:
         the first not emitted yet up to ``stop`` (exclusive). ``cold_start``: may run a periodic cold start.
         ``short_period``: ``window`` is a short stream's ``stop`` frames padded (:meth:`_finish_short`), whose
         denoiser pass reads them inside their own gait of this stride period, frames, instead. ``end_period``: a
-        stream's last window (stop = W, H >= lookahead_frames) whose frames keep a gait of this stride period:
+        stream's last window (stop = W, H - lookahead_frames >= hop_frames) whose frames keep a gait of this stride
+        period that goes on through its last lookahead_frames frames (:func:`gait_goes_on`):
         both models read it moved on by lookahead_frames frames of that gait's continuation (stream end in a
         gait, module doc)."""
         W = self.window_frames

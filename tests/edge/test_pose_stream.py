@@ -792,12 +792,13 @@ def test_a_gait_goes_on_at_the_end_only_while_its_last_frames_repeat_the_stride_
     assert not gait_goes_on(lost, 33, 5)
 
 
-@pytest.mark.parametrize("case", ["stops", "windows dropped", "on a hop, then a new time base"])
+@pytest.mark.parametrize("case", ["stops", "windows dropped", "windows dropped, a hop left", "on a hop, then a new time base"])
 def test_a_stream_end_reads_its_gaits_continuation_only_where_it_goes_on(tiny_model_dir: Path,  # noqa: F811
                                                                         case: str) -> None:  # fmt: skip
     """The stream end in a gait, with the shipped settings (mirror average, cross-fade): the walk that stops in
     its last frames, and the final window that keeps less than a hop of history once the worker dropped the
-    windows before it, read the window as it is; a stream that ends exactly on a hop reads its continuation, and
+    windows before it, read the window as it is (with a hop of it left, the continuation); a stream that ends
+    exactly on a hop reads its continuation, and
     a new time base after it goes on, its indices after the first's, and ends in its gait too."""
     from edge.window import IX_FORCE
 
@@ -808,12 +809,13 @@ def test_a_stream_end_reads_its_gaits_continuation_only_where_it_goes_on(tiny_mo
     known: list[int] = []  # the known frames of each denoiser pass (the mirror's pass too)
     sample = est.model.sample
     est.model.sample = lambda ins, k, x0: known.append(int(k.sum())) or sample(ins, k, x0)  # type: ignore[method-assign]
-    n = W + 3 * hop if case != "windows dropped" else W + 17  # the last hop on the last frame / 17 frames on
+    # the last hop on the last frame; or the final window 17 / 16 frames on from the first, the hops between lost
+    n = {"windows dropped": W + 17, "windows dropped, a hop left": W + 16}.get(case, W + 3 * hop)
     frames = _frames(est.model, n)
     forces = _gait_forces(n, period, stop_at=n - 4 if case == "stops" else None)
     for f, row in zip(frames, forces, strict=True):
         f.feet[:, IX_FORCE] = row
-    if case == "windows dropped":
+    if case.startswith("windows dropped"):
         buf, wins = WindowBuffer(WINDOW), {}
         for f in frames:
             buf.append(f)
@@ -821,7 +823,10 @@ def test_a_stream_end_reads_its_gaits_continuation_only_where_it_goes_on(tiny_mo
         first = est.update(wins[W - 1])  # emits frames 0..W - L - 1
         tail = est.finish(wins[n - 1])  # the hops between never ran: the final window starts at frame n - W
         H = W - L - (n - W)
-        assert 0 < H - L < hop and est.periodic_ends == 0 and known[-1] == H
+        if case == "windows dropped":
+            assert 0 < H - L < hop and est.periodic_ends == 0 and known[-1] == H
+        else:
+            assert H - L == hop and est.periodic_ends == 1 and known[-1] == H - L
         assert [p.index for p in first + tail] == list(range(n))
         return
     poses = _to_the_end(est, frames)

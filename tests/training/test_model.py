@@ -341,10 +341,13 @@ def test_heading_jitter_turns_each_training_window_within_its_bound_and_never_va
     turn = torch.rad2deg(torch.atan2(b[:, 1], b[:, 0]) - torch.atan2(a[:, 1], a[:, 0]))
     turn = (turn + 180.0) % 360.0 - 180.0
     assert turn.abs().max() <= 10.0 + 1e-3 and turn.abs().max() > 5.0 and turn.std() > 2.0  # spread, bounded
-    torch.testing.assert_close(seen["joints"][..., 2], plain["joints"][..., 2])  # a turn about Z only
+    again = to_model_frame(batch, cfg, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(again["root_disp"], seen["root_disp"], atol=0, rtol=0)  # the seed decides
     for bad in (-1.0, 181.0):
         with pytest.raises(ConfigError, match="heading_jitter_deg"):
-            DataConfig(source="synthetic", heading_jitter_deg=bad)
+            DataConfig(source="synthetic", canonical_heading=True, heading_jitter_deg=bad)
+    with pytest.raises(ConfigError, match="canonical_heading"):
+        DataConfig(source="synthetic", heading_jitter_deg=10.0)
 
 
 def test_heading_frame_batches_do_not_depend_on_the_world_yaw() -> None:

@@ -70,7 +70,8 @@ class DataConfig:
     # ... that heading over each foot's loaded frames only (edge.model_frame: a running foot in swing points
     # backward); all frames if no foot is loaded in the window.
     heading_from_contact: bool = False
-    # ... plus a random turn of up to this many degrees per training window (uniform, either way; training only):
+    # ... plus a random turn of up to this many degrees per training window (uniform, either way; training only;
+    # drawn from the step's generator, so the step's later draws move too):
     # a model that cannot take the feet's heading for the direction of travel must read it from the feet's
     # accelerations. A displacement regressor with 10 deg (5000 steps, against the same run without): held-out
     # runs' drift 3.7 -> 3.1 %, walks 1.3 -> 1.5 %, validation walks a draw (docs/results/ablation.md, session 32).
@@ -98,6 +99,9 @@ class DataConfig:
             raise ConfigError(f"data.fps = {self.fps}: expected > 0")
         if not 0.0 <= self.heading_jitter_deg <= 180.0:
             raise ConfigError(f"data.heading_jitter_deg = {self.heading_jitter_deg}: expected 0..180")
+        if self.heading_jitter_deg > 0.0 and not self.canonical_heading:
+            raise ConfigError(f"data.heading_jitter_deg = {self.heading_jitter_deg} turns the heading frame: it needs "
+                              "data.canonical_heading = true (without it data.yaw_augment turns every window)")
 
 
 @dataclass(frozen=True)
