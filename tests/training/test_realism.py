@@ -7,7 +7,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 from s2m import gait_cycles as gc
-from s2m.realism import compare, hits, main, played_at, real_feet, real_walks, synth_feet
+from s2m.realism import (
+    Walk,
+    ceilings,
+    compare,
+    hits,
+    main,
+    margins,
+    played_at,
+    real_feet,
+    real_walks,
+    synth_feet,
+)
 from s2m.synth import LAYOUT_RELPATH, SynthConfig, synthesize
 
 from edge.moticon_export import read_moticon_export
@@ -126,6 +137,44 @@ def test_compare_reads_each_figure_from_its_own_set() -> None:
                          "acc_z": False, "stance": False, "peak_force": False, "cells": False}  # fmt: skip
 
 
+def test_margins_are_the_distance_inside_each_target() -> None:
+    """margins() >= 0 exactly where hits() holds, in each figure's own unit."""
+    fig = {"force_bw_corr": 0.95, "cop_x_corr": 0.80, "gyro_y_corr": 0.85, "acc_x_corr": 0.70, "acc_y_corr": 0.69,
+           "acc_z_corr": 0.0, "stance_syn": 0.65, "stance_real": 0.62, "peak_bw_syn": 1.20, "peak_bw_real": 1.0,
+           "cells_within": 11}  # fmt: skip
+    m = margins(fig)
+    assert m["force"] == pytest.approx(0.05) and m["cop_x"] == pytest.approx(-0.05)
+    assert m["stance"] == pytest.approx(1.0) and m["peak_force"] == pytest.approx(-0.05) and m["cells"] == -1.0
+    assert hits(fig) == {k: v >= 0.0 for k, v in m.items()}
+    assert hits(fig) == {"force": True, "cop_x": False, "gyro_pitch": True, "acc_x": True, "acc_y": False,
+                         "acc_z": False, "stance": True, "peak_force": False, "cells": False}  # fmt: skip
+
+
+def test_ceilings_read_the_best_single_take_and_the_same_subjects_other_walks() -> None:
+    """Two real walks of one subject (60 % and 70 % stance, same cadence) and two takes: the take equal to the
+    first real walk is its best take on every target; the other real walk misses stance (68 % at the 7 % BW
+    threshold against 58 %)."""
+    rng = np.random.default_rng(1)
+
+    def walk(name: str, stance: float, force_scale: float = 1.0) -> Walk:
+        series = _series(force_scale * _gait_force(1.1, stance, 8))
+        series.channels[:, 16:22] = np.sin(np.linspace(0, 8 * 2 * np.pi, series.channels.shape[0]))[:, None]
+        series.channels[:, 16:22] += rng.normal(0, 0.01, (series.channels.shape[0], 6))
+        return Walk(name, gc.cycle_set([series], 700.0, 49.0), 700.0)
+
+    a, b = walk("a", 0.6), walk("b", 0.7)
+    twin, strong = Walk("twin", a.cycles, 700.0), walk("strong", 0.6, 1.4)
+    out = ceilings({"a": a, "b": b}, [strong, twin])
+    assert set(out) == {"a", "b"} and set(out["a"]["same_subject"]) == {"b"}
+    best = out["a"]["best_take"]
+    assert all(v["hit"] for v in best.values()) and best["force"]["value"] == pytest.approx(1.0)
+    assert best["peak_force"]["take"] == best["acc_x"]["take"] == "twin"  # 1.4x the peak; IMU noise of its own
+    same = out["a"]["same_subject"]["b"]
+    assert same["values"]["stance"] == pytest.approx(0.68, abs=0.01) and not same["hits"]["stance"]
+    assert same["hits"]["cop_x"] and same["hits"]["peak_force"]
+    assert out["b"]["best_take"]["stance"]["hit"] is False  # no take has 70 % stance
+
+
 def test_contact_runs_merge_only_short_swings_and_drop_only_short_contacts() -> None:
     """The debounce limits: a swing under 0.1 s is flicker inside one contact, one of 0.12 s separates two
     contacts; a contact under 0.15 s is dropped, one of 0.2 s is a contact."""
@@ -206,6 +255,8 @@ def test_evaluate_and_report_on_three_walks(shared_dir: Path, tmp_path: Path) ->
     write_report(result, out, shared_dir)
     text = out.read_text(encoding="utf-8")
     assert "## Acceptance figures" in text and "| force/BW waveform corr |" in text
+    assert "## The ceiling: what recordings reach" in text and "misses of the pooled synthesis" in text
+    assert set(result["ceiling"]["fast"]["same_subject"]) == {"normal", "slow"}
     fpa = result["synthetic"]["foot_progression_deg"]
     assert fpa["feet"] == 6 and fpa["q1"] <= fpa["median"] <= fpa["q3"]
     assert "**Toe-out is not in the mocap.**" in text

@@ -193,20 +193,58 @@ def cell_share(cycles: gc.CycleSet) -> np.ndarray:
     return mean / max(float(mean.sum()), 1e-9)
 
 
-def hits(fig: dict[str, float]) -> dict[str, bool]:
-    """Which acceptance targets one comparison meets."""
+# Each acceptance target: (its name in :func:`hits`, the figure of :func:`compare` it reads).
+FIGURES = (("force", "force_bw_corr"), ("cop_x", "cop_x_corr"), ("gyro_pitch", "gyro_y_corr"),
+           ("acc_x", "acc_x_corr"), ("acc_y", "acc_y_corr"), ("acc_z", "acc_z_corr"),
+           ("stance", "stance_syn"), ("peak_force", "peak_bw_syn"), ("cells", "cells_within"))  # fmt: skip
+
+
+def margins(fig: dict[str, float]) -> dict[str, float]:
+    """How far each figure of one comparison lies inside its acceptance target (>= 0: met; correlations in
+    correlation, stance in percentage points, peak force as a fraction of the real peak, cells in cells)."""
     t = TARGETS
     return {
-        "force": fig["force_bw_corr"] >= t["force_corr"],
-        "cop_x": fig["cop_x_corr"] >= t["cop_x_corr"],
-        "gyro_pitch": fig["gyro_y_corr"] >= t["gyro_pitch_corr"],
-        "acc_x": fig["acc_x_corr"] >= t["acc_corr"],
-        "acc_y": fig["acc_y_corr"] >= t["acc_corr"],
-        "acc_z": fig["acc_z_corr"] >= t["acc_corr"],
-        "stance": abs(fig["stance_syn"] - fig["stance_real"]) * 100 <= t["stance_pp"],
-        "peak_force": abs(fig["peak_bw_syn"] / fig["peak_bw_real"] - 1.0) <= t["peak_rel"],
-        "cells": fig["cells_within"] == 12,
+        "force": fig["force_bw_corr"] - t["force_corr"],
+        "cop_x": fig["cop_x_corr"] - t["cop_x_corr"],
+        "gyro_pitch": fig["gyro_y_corr"] - t["gyro_pitch_corr"],
+        "acc_x": fig["acc_x_corr"] - t["acc_corr"],
+        "acc_y": fig["acc_y_corr"] - t["acc_corr"],
+        "acc_z": fig["acc_z_corr"] - t["acc_corr"],
+        "stance": t["stance_pp"] - abs(fig["stance_syn"] - fig["stance_real"]) * 100,
+        "peak_force": t["peak_rel"] - abs(fig["peak_bw_syn"] / fig["peak_bw_real"] - 1.0),
+        "cells": float(fig["cells_within"] - 12),
     }
+
+
+def hits(fig: dict[str, float]) -> dict[str, bool]:
+    """Which acceptance targets one comparison meets."""
+    return {k: m >= 0.0 for k, m in margins(fig).items()}
+
+
+def ceilings(reals: dict[str, Walk], synth: list[Walk]) -> dict[str, dict[str, object]]:
+    """What each real walk's targets allow, read off recordings rather than the synthesis: per real walk,
+
+    - ``best_take``: per target, the best single cadence-matched synthetic take (its figure, take and whether it
+      meets the target alone): the pooled synthesis of these takes is their mean, so a target that no take
+      meets asks for a gait the mocap does not hold;
+    - ``same_subject``: per other real walk (the same person at another speed, standing in for the synthesis),
+      its figures and hits: how much of a target is the subject's own change of gait with speed.
+    """
+    out: dict[str, dict[str, object]] = {}
+    for tag, walk in reals.items():
+        matched, _ = match_cadence(walk, synth)
+        figs = [(w.name, compare(walk.cycles, w.cycles)) for w in matched]
+        best = {}
+        for target, key in FIGURES:
+            name, fig = max(figs, key=lambda nf: margins(nf[1])[target])
+            best[target] = {"take": name, "value": fig[key], "hit": margins(fig)[target] >= 0.0}
+        same = {}
+        for other, w in reals.items():
+            if other != tag:
+                fig = compare(walk.cycles, w.cycles)
+                same[other] = {"values": {t: fig[k] for t, k in FIGURES}, "hits": hits(fig)}
+        out[tag] = {"best_take": best, "same_subject": same}
+    return out
 
 
 def match_cadence(real: Walk, synth: list[Walk]) -> tuple[list[Walk], bool]:
@@ -256,7 +294,7 @@ def evaluate(clips: list[MotionClip], shared: Path, cfg: SynthConfig) -> dict[st
         "speed_m_s": [round(w.speed_m_s or 0.0, 2) for w in synth],
         "foot_progression_deg": foot_progression_summary(clips),
     }  # fmt: skip
-    result["real_vs_real"] = real_vs_real(reals)
+    result["ceiling"] = ceilings(reals, synth)
     turned = cfg.foot_progression_offset_deg
     result["config"] = (
         f"mass {cfg.mass_kg:.0f} kg, insole size {cfg.insole_size or 'fitted to the foot'}, seed {cfg.seed}"
@@ -277,20 +315,6 @@ def foot_progression_summary(clips: list[MotionClip]) -> dict[str, float]:
         return {"feet": 0}
     q1, med, q3 = np.percentile(angles, [25, 50, 75])
     return {"feet": int(angles.size), "median": float(med), "q1": float(q1), "q3": float(q3)}
-
-
-def real_vs_real(reals: dict[str, Walk]) -> dict[str, dict[str, float]]:
-    """Waveform correlations between the real walks themselves (the ceiling to read the targets against)."""
-    out = {}
-    tags = list(reals)
-    for i, a in enumerate(tags):
-        for b in tags[i + 1 :]:
-            ca, cb = reals[a].cycles, reals[b].cycles
-            ma, mb = ca.cycle.mean(0), cb.cycle.mean(0)
-            row = {n: gc.correlation(ma[:, c], mb[:, c]) for n, c in WAVE_CHANNELS.items()}
-            row["cop_x"] = gc.correlation(ca.stance_cop_x.mean(0), cb.stance_cop_x.mean(0))
-            out[f"{a}-{b}"] = row
-    return out
 
 
 def walk_clips(mocap_dir: Path, category: str = "walk") -> tuple[list[MotionClip], dict[str, str]]:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from s2m import gait_cycles as gc
-from s2m.realism import TARGETS, Walk, cell_share
+from s2m.realism import FIGURES, TARGETS, Walk, cell_share
 from s2m.realism_plots import plot_cadence_speed, plot_cell_share, plot_waveforms
 
 log = logging.getLogger(__name__)
@@ -129,6 +129,20 @@ def channel_stats(feet: list[gc.FootSeries]) -> tuple[np.ndarray, np.ndarray]:
     return both.mean(axis=0), both.std(axis=0)
 
 
+# Each acceptance target's row: label, the real walk's own figure shown beside the synthetic one, target text.
+_ROWS = {
+    "force": ("force/BW waveform corr", None, f"≥ {TARGETS['force_corr']}"),
+    "cop_x": ("CoP X (stance) corr", None, f"≥ {TARGETS['cop_x_corr']}"),
+    "gyro_pitch": ("gyro Y (pitch) corr", None, f"≥ {TARGETS['gyro_pitch_corr']}"),
+    "acc_x": ("acc X corr", None, f"≥ {TARGETS['acc_corr']}"),
+    "acc_y": ("acc Y corr", None, f"≥ {TARGETS['acc_corr']}"),
+    "acc_z": ("acc Z corr", None, f"≥ {TARGETS['acc_corr']}"),
+    "stance": ("stance fraction", "stance_real", "±4 pp"),
+    "peak_force": ("peak force / BW", "peak_bw_real", "±15 %"),
+    "cells": ("cells within ±30 % (top 12)", None, "12"),
+}
+
+
 def _fmt(v: object) -> str:
     if isinstance(v, bool):
         return "**hit**" if v else "miss"
@@ -138,25 +152,58 @@ def _fmt(v: object) -> str:
 
 
 def _acceptance_table(walks: dict[str, dict]) -> list[str]:
-    rows = [("force/BW waveform corr", "force_bw_corr", None, f"≥ {TARGETS['force_corr']}", "force"),
-            ("CoP X (stance) corr", "cop_x_corr", None, f"≥ {TARGETS['cop_x_corr']}", "cop_x"),
-            ("gyro Y (pitch) corr", "gyro_y_corr", None, f"≥ {TARGETS['gyro_pitch_corr']}", "gyro_pitch"),
-            ("acc X corr", "acc_x_corr", None, f"≥ {TARGETS['acc_corr']}", "acc_x"),
-            ("acc Y corr", "acc_y_corr", None, f"≥ {TARGETS['acc_corr']}", "acc_y"),
-            ("acc Z corr", "acc_z_corr", None, f"≥ {TARGETS['acc_corr']}", "acc_z"),
-            ("stance fraction", "stance_syn", "stance_real", "±4 pp", "stance"),
-            ("peak force / BW", "peak_bw_syn", "peak_bw_real", "±15 %", "peak_force"),
-            ("cells within ±30 % (top 12)", "cells_within", None, "12", "cells")]  # fmt: skip
     tags = list(walks)
     out = ["| figure | target | " + " | ".join(f"{t}: synthetic (real)" for t in tags) + " |",
            "|---|---|" + "---|" * len(tags)]  # fmt: skip
-    for label, key, real_key, target, hit in rows:
+    for hit, key in FIGURES:
+        label, real_key, target = _ROWS[hit]
         cells = []
         for t in tags:
             w = walks[t]
             value = _fmt(w[key]) + (f" ({_fmt(w[real_key])})" if real_key else "")
             cells.append(f"{value} {_fmt(w['hits'][hit])}")
         out.append(f"| {label} | {target} | " + " | ".join(cells) + " |")
+    return out
+
+
+def _ceiling_lines(walks: dict[str, dict], ceiling: dict[str, dict]) -> list[str]:
+    """The ceiling table (:func:`s2m.realism.ceilings`) and which misses no recording meets either."""
+    tags = list(walks)
+    labels = {hit: row[0] for hit, row in _ROWS.items()}
+    out = [
+        (
+            "Each real walk against one cadence-matched synthetic take at a time (the best take per figure), and "
+            "against the same subject's other real walks standing in for the synthesis."
+        ),
+        "",
+        "| figure | " + " | ".join(f"{t}: best single take | {t}: same subject" for t in tags) + " |",
+        "|---|" + "---|---|" * len(tags),
+    ]
+    for target, _ in FIGURES:
+        cells = []
+        for t in tags:
+            best = ceiling[t]["best_take"][target]
+            cells.append(f"{_fmt(best['value'])} {_fmt(best['hit'])} ({best['take']})")
+            same = ceiling[t]["same_subject"]
+            cells.append(", ".join(f"{o} {_fmt(v['values'][target])} {_fmt(v['hits'][target])}"
+                                   for o, v in same.items()))  # fmt: skip
+        out.append(f"| {labels[target]} | " + " | ".join(cells) + " |")
+    misses = [(t, k) for t in tags for k, ok in walks[t]["hits"].items() if not ok]
+    no_take = [(t, k) for t, k in misses if not ceiling[t]["best_take"][k]["hit"]]
+    no_real = [(t, k) for t, k in misses if not any(v["hits"][k] for v in ceiling[t]["same_subject"].values())]
+    both = [m for m in no_take if m in no_real]
+
+    def named(ms: list[tuple[str, str]]) -> str:
+        return ", ".join(f"{t} {labels[k]}" for t, k in ms) or "none"
+
+    out += [
+        "",
+        (
+            f"Of the {len(misses)} misses of the pooled synthesis, {len(no_take)} are missed by every single "
+            f"matched take as well ({named(no_take)}); {len(no_real)} are missed by each of the same subject's "
+            f"other walks ({named(no_real)}); {len(both)} by both ({named(both)})."
+        ),
+    ]
     return out
 
 
@@ -264,13 +311,9 @@ def write_report(result: dict, out_md: Path, shared: Path) -> None:
         "",
         *_acceptance_table(walks),
         "",
-        "Real walks among themselves (the ceiling): "
-        + "; ".join(
-            f"{k}: force {v['force_bw']:.2f}, CoP X {v['cop_x']:.2f}, gyro Y {v['gyro_y']:.2f}, "
-            f"acc X/Y/Z {v['acc_x']:.2f}/{v['acc_y']:.2f}/{v['acc_z']:.2f}"
-            for k, v in result["real_vs_real"].items()
-        )
-        + ".",
+        "## The ceiling: what recordings reach",
+        "",
+        *_ceiling_lines(walks, result["ceiling"]),
         "",
         f"![waveforms]({rel}/waveforms.png)",
         "",
