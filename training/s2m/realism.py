@@ -25,6 +25,7 @@ from edge.cli import INPUT_ERRORS, fail, file_problem
 from edge.moticon_export import read_moticon_export
 from edge.samples import Side
 from s2m import gait_cycles as gc
+from s2m.imu_paired import evaluate_paired
 from s2m.motion import MotionClip
 from s2m.synth import DEFAULT_SHARED, LAYOUT_RELPATH, SynthConfig, SynthRecording, flag_error, synthesize
 from s2m.synth_force import ContactParams
@@ -295,6 +296,7 @@ def evaluate(clips: list[MotionClip], shared: Path, cfg: SynthConfig) -> dict[st
         "foot_progression_deg": foot_progression_summary(clips),
     }  # fmt: skip
     result["ceiling"] = ceilings(reals, synth)
+    result["imu_paired"] = evaluate_paired(shared, cfg.foot_cutoff_hz, cfg.imu)
     turned = cfg.foot_progression_offset_deg
     result["config"] = (
         f"mass {cfg.mass_kg:.0f} kg, insole size {cfg.insole_size or 'fitted to the foot'}, seed {cfg.seed}"

@@ -20,6 +20,21 @@ _CHANNEL_NAMES = [*(f"pressure_{i}" for i in range(1, 17)), "acc_x", "acc_y", "a
 _LIMITS = """\
 ## What limits realism
 
+- **The IMU chain is checked on paired real data, and it is not what limits the IMU figures.** With the
+  kinematics known (gaitmap: markers and a real IMU on the same shoes, section above) the chain reads mean-cycle
+  acc X / Y / Z and gyro Y corr 0.98 / 0.83 / 0.94 and 1.00 (both feet), far above what the Moticon comparison
+  reaches through other subjects' gaits (normal walk 0.91 / 0.58 / 0.79 and 0.97). What limits those is the
+  mocap's gait and foot model: which CMU walk, the foot's roll and toe-out, the timing of swing against the
+  force threshold (the fast walk's synthetic acc X / Z and gyro Y read best 3 % of the cycle earlier), not the
+  differentiation. The gaitmap sensor sits on the shoe's lateral side, not in an insole, and is one subject: it
+  tests the chain, not the in-shoe mounting. Its one choice this data can check is the Savitzky-Golay window of
+  the two derivatives: every window wider than a central difference (3) agrees less (table above), so the window
+  is 3 since session 33 (it was 7: acc X / Y / Z 0.95 / 0.72 / 0.87). On the Moticon walks the change moves
+  figures by up to 0.05 and hits and misses the same targets: normal acc Y 0.57 -> 0.58 and acc Z 0.77 -> 0.79,
+  fast acc Z 0.69 -> 0.65 (sharper swing peaks, but late), slow acc Y 0.77 -> 0.72. The synthetic swing's acc
+  content above 15 Hz rises from 0.05 g to 0.14 g; the real walks' is 0.13-0.31 g. The 16 Hz foot low-pass
+  stays: the paired data would take 25 Hz (acc Y +0.03), but CMU's markers are noisier, and 25 Hz costs the
+  Moticon slow walk acc Y 0.72 -> 0.66, a new miss.
 - **The heel strike is now where the force first crosses 7 % BW, and the synthetic strikes no longer pulse.**
   The cycle detection used to drop contacts shorter than 0.15 s before merging swings shorter than 0.1 s, so a
   dip early in a contact moved that contact's heel strike to after the dip (and the stance CoP ended on the
@@ -207,6 +222,45 @@ def _ceiling_lines(walks: dict[str, dict], ceiling: dict[str, dict]) -> list[str
     return out
 
 
+def _paired_lines(paired: dict) -> list[str]:
+    """The gaitmap check (:func:`s2m.imu_paired.evaluate_paired`): per axis and foot, and the window sweep."""
+    feet = ("left", "right")
+    out = [
+        (
+            "gaitmap's example walk has three optical markers and a real IMU on each shoe (`s2m.imu_paired`). The "
+            f"markers go through the synthesis's own chain (foot low-pass {paired['foot_cutoff_hz']:g} Hz, "
+            f"Savitzky-Golay window {paired['savgol_window']}, stance velocity hold) and are compared with the real "
+            "IMU of the same steps: this tests the chain alone, with the kinematics known. Per foot, the IMU's "
+            "mounting and its position from the heel marker are fitted once over the walk (least squares)."
+        ),
+        "",
+        "| axis | " + " | ".join(f"{f}: mean-cycle corr | {f}: per-sample corr | {f}: RMS" for f in feet) + " |",
+        "|---|" + "---|---|---|" * len(feet),
+    ]
+    for axis in ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z"):
+        unit = "g" if axis.startswith("acc") else "deg/s"
+        cells = [f"{paired[f][f'{axis}_cycle_corr']:.3f} | {paired[f][f'{axis}_sample_corr']:.3f} | "
+                 f"{paired[f][f'{axis}_rms']:.2f} {unit}" for f in feet]  # fmt: skip
+        out.append(f"| {axis} | " + " | ".join(cells) + " |")
+    arms = "; ".join(
+        f"{f} {paired[f]['lever_x_cm']:+.1f} / {paired[f]['lever_y_cm']:+.1f} / {paired[f]['lever_z_cm']:+.1f} cm "
+        f"(mounting {paired[f]['mount_deg']:.0f} deg)"
+        for f in feet
+    )
+    sweep = "; ".join(
+        f"{w}: " + " / ".join(f"{v:.3f}" for v in corr.values()) for w, corr in paired["window_sweep"].items()
+    )
+    out += [
+        "",
+        (
+            f"Fitted IMU position from the heel marker (toes / left / up): {arms}; "
+            f"{int(paired['left']['cycles'])} / {int(paired['right']['cycles'])} cycles. Mean-cycle acc X / Y / Z "
+            f"corr (both feet) by Savitzky-Golay window: {sweep}."
+        ),
+    ]
+    return out
+
+
 def _progression_text(fpa: dict) -> str:
     """The "What limits realism" item on toe-out, with this run's mocap foot progression angles."""
     if not fpa.get("feet"):
@@ -329,6 +383,10 @@ def write_report(result: dict, out_md: Path, shared: Path) -> None:
         ),
         "",
         f"![cadence vs speed]({rel}/cadence_speed.png) ![cell share]({rel}/cell_share.png)",
+        "",
+        "## The IMU chain on paired real data (gaitmap)",
+        "",
+        *_paired_lines(result["imu_paired"]),
         "",
         _LIMITS + _progression_text(result["synthetic"].get("foot_progression_deg", {})),
         "",

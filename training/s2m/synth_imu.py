@@ -57,6 +57,10 @@ class ImuParams:
             ~0.5-1.2 mm rms second difference at 120 Hz in stance, i.e. 1-3 g if differentiated raw).
             Swing speeds are 1-5 m/s, heel and toe rockers ~0.3 m/s at the sensor.
         savgol_window, savgol_order: Savitzky-Golay window (samples) and polynomial order of each derivative.
+            3 (a central difference: the foot low-pass before it is the smoothing) is chosen on paired real data,
+            gaitmap's shoe markers through this chain against its shoe IMUs (:mod:`s2m.imu_paired`): each wider
+            window agrees less, mean-cycle acc X / Y / Z corr 0.98 / 0.83 / 0.94 at 3, 0.95 / 0.72 / 0.87 at 7 (the
+            window until session 33), 0.93 / 0.69 / 0.82 at 9.
     """
 
     tilt_deg: float = 11.0
@@ -72,7 +76,7 @@ class ImuParams:
     impact_transmission: float = 0.25
     still_m_s: float = 0.1
     moving_m_s: float = 0.4
-    savgol_window: int = 7
+    savgol_window: int = 3
     savgol_order: int = 2
 
 
@@ -89,12 +93,8 @@ def ideal_imu(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Noise-free IMU in the right-handed foot frame, at the sensor's point on the sole.
 
-    The sensor point (``IMU_XY_NORM`` on the insole, placed by :func:`s2m.synth_force.sole_points`: lever arm
-    from the ankle, toes hinged at the MTP) is differentiated twice with Savitzky-Golay derivatives. Between the
-    two, its velocity is scaled by ``1 - w``, w = :func:`still_weight` of its speed: a sole point standing on the
-    floor has zero velocity (the zero-velocity condition of foot-mounted inertial navigation, Foxlin 2005,
-    Skog et al. 2010), so stance reads gravity only instead of differentiated mocap noise, while swing and
-    the rockers keep their kinematics.
+    The sensor point is ``IMU_XY_NORM`` on the insole, placed by :func:`s2m.synth_force.sole_points` (lever arm
+    from the ankle, toes hinged at the MTP); :func:`imu_at_point` differentiates it.
 
     Args:
         params: sensor model (derivative window, stance speed band); None uses :class:`ImuParams` defaults.
@@ -102,15 +102,36 @@ def ideal_imu(
         acc_g: (T, 3) specific force R^T (a - g_vec), g, foot axes; +1 g on Z when flat at rest.
         gyro_dps: (T, 3) angular rate, deg/s, foot axes.
     """
-    p = params or ImuParams()
     imu_pos = sole_points(foot, layout, np.array([IMU_XY_NORM]))[:, 0, :]  # (T, 3) world m
-    vel = smooth_derivative(imu_pos, rate_hz, p.savgol_window, p.savgol_order)  # (T, 3) m/s
+    return imu_at_point(imu_pos, foot.rotation, rate_hz, params)
+
+
+def imu_at_point(
+    point_m: np.ndarray, rotation: np.ndarray, rate_hz: float, params: ImuParams | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free IMU of a body point: what a sensor fixed to the body, aligned with its axes, reads.
+
+    The point is differentiated twice with Savitzky-Golay derivatives. Between the two, its velocity is scaled
+    by ``1 - w``, w = :func:`still_weight` of its speed: a sole point standing on the floor has zero velocity
+    (the zero-velocity condition of foot-mounted inertial navigation, Foxlin 2005, Skog et al. 2010), so stance
+    reads gravity only instead of differentiated mocap noise, while swing and the rockers keep their kinematics.
+
+    Args:
+        point_m: (T, 3) world position of the sensor, m, Y up.
+        rotation: (T, 3, 3) world-from-body rotations.
+        params: sensor model (derivative window, stance speed band); None uses :class:`ImuParams` defaults.
+    Returns:
+        acc_g: (T, 3) specific force R^T (a - g_vec), g, body axes; +1 g on the body axis that points up at rest.
+        gyro_dps: (T, 3) angular rate, deg/s, body axes.
+    """
+    p = params or ImuParams()
+    vel = smooth_derivative(point_m, rate_hz, p.savgol_window, p.savgol_order)  # (T, 3) m/s
     still = still_weight(np.linalg.norm(vel, axis=1), p.still_m_s, p.moving_m_s)
     vel = vel * (1.0 - still)[:, None]
     accel = smooth_derivative(vel, rate_hz, p.savgol_window, p.savgol_order)  # (T, 3) m/s^2
     specific = accel + np.array([0.0, GRAVITY_M_S2, 0.0])
-    acc = np.einsum("tji,tj->ti", foot.rotation, specific) / GRAVITY_M_S2
-    gyro = np.degrees(angular_rate_body(foot.rotation, rate_hz))
+    acc = np.einsum("tji,tj->ti", rotation, specific) / GRAVITY_M_S2
+    gyro = np.degrees(angular_rate_body(rotation, rate_hz))
     return acc, gyro
 
 
