@@ -320,6 +320,7 @@ def test_gait_check_on_a_real_walk_writes_bvh_and_reports(tmp_path: Path) -> Non
     res = ev.gait_check(MOTICON, recon, tmp_path)
     assert res["strikes_ref"] == 10 and res["cadence_ref_spm"] > 100.0  # the file's heel strikes (11, 21)
     assert isinstance(res["pass"], bool) and Path(res["bvh"]).stat().st_size > 0
+    assert res["jitter_m_s3"] > 0.0  # the pose's jerk on real input (an untrained model still moves)
 
 
 def test_moticon_mode_without_recordings_is_an_error_not_a_pass(tmp_path: Path, monkeypatch, caplog) -> None:

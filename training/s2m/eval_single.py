@@ -19,7 +19,15 @@ from edge.config import EdgeConfig
 from edge.errors import EdgeError
 from edge.model_frame import foot_heading_rad
 from edge.window import IX_FORCE, SL_ODOMETRY, SL_QUAT
-from s2m.metrics import cadence_spm, heel_strikes_s, match_offsets_s, step_times_s, take_metrics
+from s2m.metrics import (
+    cadence_spm,
+    global_joints_m,
+    heel_strikes_s,
+    jitter_m_s3,
+    match_offsets_s,
+    step_times_s,
+    take_metrics,
+)
 
 if TYPE_CHECKING:
     from s2m.evaluate import Reconstruction, TakeReconstructor
@@ -122,17 +130,21 @@ def gait_check(path: Path, recon: TakeReconstructor, out: Path, tolerance: float
             "cadence_ref_spm": round(cad_ref, 2), "cadence_det_spm": round(cad_det, 2), "cadence_err_pct": round(100 * cad_err, 2),
             "step_time_ref_s": round(st_ref, 4), "step_time_det_s": round(st_det, 4), "step_time_err_pct": round(100 * st_err, 2),
             "matched": int(offs.size), "median_offset_s": round(float(np.median(offs)), 3) if offs.size else None,
+            "jitter_m_s3": round(jitter_m_s3(global_joints_m(r.joints_m, _root_disp(r)), recon.fps), 1),  # no truth
             "pass": bool(ok), "bvh": str(bvh)}  # fmt: skip
+
+
+def _root_disp(r: Reconstruction) -> np.ndarray:
+    """(F, 3) the reconstruction's root displacement per frame, m; zeros when it has none."""
+    return r.root_disp_m if r.root_disp_m is not None else np.zeros((len(r.joints_m), 3), np.float32)
 
 
 def write_reconstruction_bvh(r: Reconstruction, fps: float, path: Path, name: str) -> None:
     """A reconstruction as a canonical-skeleton BVH (Y up); the lower foot joints rest ~2 cm above y = 0."""
     from s2m.bvh import clip_to_bvh, write_bvh
-    from s2m.metrics import global_joints_m
     from s2m.motion import MotionClip
 
-    disp = r.root_disp_m if r.root_disp_m is not None else np.zeros((len(r.joints_m), 3), np.float32)
-    world = global_joints_m(r.joints_m, disp)
+    world = global_joints_m(r.joints_m, _root_disp(r))
     world[..., 2] -= np.percentile(world[:, [4, 8], 2].min(axis=1), 5) - 0.02
     pos = world[..., [1, 2, 0]].astype(np.float32)  # mocap (x, y, z) = world (y, z, x)
     write_bvh(clip_to_bvh(MotionClip(name, "moticon", "walk", fps, pos, name)), path)
