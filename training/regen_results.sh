@@ -7,13 +7,13 @@
 # also through the output chain, checked for pass, not written), the real-data odometry report (docs/odometry.md)
 # and the two streaming sweeps (docs/results/streaming.md, docs/results/foot_lock.md). The baselines and
 # ablations of the paper's Tables 1-3 are training/run_ablation.sh (it trains them: ~3.5 h).
-# Needs the synthetic dataset (s2m-dataset; DATA=DIR, default datasets/synth_v10) and the shared data (SHARED=DIR,
+# Needs the synthetic dataset (s2m-dataset; DATA=DIR, default datasets/synth_v13) and the shared data (SHARED=DIR,
 # default ../shared). About 25 min on a 2-core CPU; each command's log goes to LOGS (default a temporary dir).
 # Usage: [DATA=DIR] [SHARED=DIR] [MODEL=models/default] [LOGS=DIR] training/regen_results.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${BIN:-.venv/bin}
-DATA=${DATA:-datasets/synth_v10}
+DATA=${DATA:-datasets/synth_v13}
 SHARED=${SHARED:-../shared}
 MODEL=${MODEL:-models/default}
 LOGS=${LOGS:-$(mktemp -d)}

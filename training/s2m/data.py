@@ -48,8 +48,10 @@ INSOLE_CHANNELS = 2 * MODEL_CHANNELS_PER_FOOT
 # 442684f): before each foot's odometry was stored (foot_track; every other array equals synth_v7's exactly);
 # synth_v8 (commit e68a402): before running contacts got a late zero-velocity update (foot_track's 7th channel,
 # "fixed"; every other array equals synth_v8's exactly); synth_v9 (commit d177e1e): before the joints stayed in
-# the AHRS's world frame (s2m.dataset.align_take: no turn by the all-frames heading offset); synth_v10: this code.
-DEFAULT_DATASET_DIR = "datasets/synth_v10"
+# the AHRS's world frame (s2m.dataset.align_take: no turn by the all-frames heading offset); synth_v10 (commit
+# 746cacf): before the COM's low-pass went 14 -> 8 Hz (session 27; synth_v12 is that code, built to measure) and
+# the IMU chain's derivative window 7 -> 3 (session 33, s2m.imu_paired); synth_v13: this code.
+DEFAULT_DATASET_DIR = "datasets/synth_v13"
 _STD_FLOOR = 1e-6  # channels with (near) zero spread, e.g. the root joint, get std 1
 
 
