@@ -6,9 +6,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from s2m.imu_paired import SWEEP_WINDOWS, cycle_waveforms, evaluate_paired, fit_lever_arm, marker_body_frames
+from s2m.imu_paired import (
+    GAITMAP_RELPATH,
+    SWEEP_WINDOWS,
+    cycle_waveforms,
+    evaluate_paired,
+    fit_lever_arm,
+    marker_body_frames,
+    paired_feet,
+)
 from s2m.synth_imu import ImuParams, imu_at_point
 from s2m.synth_kinematics import angular_rate_body
+
+from edge.samples import Side
 
 RATE = 100.0
 
@@ -64,6 +74,9 @@ def test_paired_gaitmap_walk_reads_like_its_real_imu(shared_dir: Path) -> None:
     1.00 / 1.00 (left / right); the IMU 6-7 cm in front of the heel marker on the shoe's lateral side. The
     window sweep is the evidence behind the default window: every acc axis agrees less as the window grows."""
     out = evaluate_paired(shared_dir, 16.0, ImuParams())
+    feet = paired_feet(shared_dir / GAITMAP_RELPATH, 16.0)  # cycles cut at gaitmap's initial contacts, in rows
+    assert list(feet[Side.LEFT].initial_contacts[:2]) == [321, 428]
+    assert list(feet[Side.RIGHT].initial_contacts[:2]) == [268, 373]
     for foot, side in (("left", 1.0), ("right", -1.0)):
         fig = out[foot]
         assert fig["cycles"] >= 25 and fig["gyro_y_cycle_corr"] > 0.99 and fig["gyro_y_sample_corr"] > 0.99

@@ -9,7 +9,6 @@ import pytest
 from s2m import gait_cycles as gc
 from s2m.realism import (
     Walk,
-    ceilings,
     compare,
     hits,
     main,
@@ -17,6 +16,7 @@ from s2m.realism import (
     played_at,
     real_feet,
     real_walks,
+    reference_points,
     synth_feet,
 )
 from s2m.synth import LAYOUT_RELPATH, SynthConfig, synthesize
@@ -150,7 +150,7 @@ def test_margins_are_the_distance_inside_each_target() -> None:
                          "acc_z": False, "stance": True, "peak_force": False, "cells": False}  # fmt: skip
 
 
-def test_ceilings_read_the_best_single_take_and_the_same_subjects_other_walks() -> None:
+def test_reference_points_read_the_best_single_take_and_the_same_subjects_other_walks() -> None:
     """Two real walks of one subject (60 % and 70 % stance, same cadence) and two takes: the take equal to the
     first real walk is its best take on every target; the other real walk misses stance (68 % at the 7 % BW
     threshold against 58 %)."""
@@ -164,7 +164,7 @@ def test_ceilings_read_the_best_single_take_and_the_same_subjects_other_walks() 
 
     a, b = walk("a", 0.6), walk("b", 0.7)
     twin, strong = Walk("twin", a.cycles, 700.0), walk("strong", 0.6, 1.4)
-    out = ceilings({"a": a, "b": b}, [strong, twin])
+    out = reference_points({"a": a, "b": b}, [strong, twin])
     assert set(out) == {"a", "b"} and set(out["a"]["same_subject"]) == {"b"}
     best = out["a"]["best_take"]
     assert all(v["hit"] for v in best.values()) and best["force"]["value"] == pytest.approx(1.0)
@@ -173,6 +173,20 @@ def test_ceilings_read_the_best_single_take_and_the_same_subjects_other_walks() 
     assert same["values"]["stance"] == pytest.approx(0.68, abs=0.01) and not same["hits"]["stance"]
     assert same["hits"]["cop_x"] and same["hits"]["peak_force"]
     assert out["b"]["best_take"]["stance"]["hit"] is False  # no take has 70 % stance
+
+
+def test_reference_points_a_nan_take_never_wins_wherever_it_stands() -> None:
+    """A take whose waveform is constant reads a NaN correlation; the best take is the one with a number, first
+    in the list or last (max() keeps a NaN it started with: it only replaces on >)."""
+    series = _series(_gait_force(1.1, 0.6, 8))
+    series.channels[:, 16:22] = np.sin(np.linspace(0, 8 * 2 * np.pi, series.channels.shape[0]))[:, None]
+    real = Walk("real", gc.cycle_set([series], 700.0, 49.0), 700.0)
+    flat = _series(_gait_force(1.1, 0.6, 8))  # its IMU channels stay 0: NaN acc / gyro correlations
+    takes = [Walk("flat", gc.cycle_set([flat], 700.0, 49.0), 700.0), Walk("twin", real.cycles, 700.0)]
+    for order in (takes, takes[::-1]):
+        best = reference_points({"real": real}, order)["real"]["best_take"]
+        assert best["acc_x"]["take"] == "twin" and best["acc_x"]["hit"], order
+    assert reference_points({"real": real}, takes)["real"]["same_subject"] == {}
 
 
 def test_contact_runs_merge_only_short_swings_and_drop_only_short_contacts() -> None:
@@ -255,8 +269,9 @@ def test_evaluate_and_report_on_three_walks(shared_dir: Path, tmp_path: Path) ->
     write_report(result, out, shared_dir)
     text = out.read_text(encoding="utf-8")
     assert "## Acceptance figures" in text and "| force/BW waveform corr |" in text
-    assert "## The ceiling: what recordings reach" in text and "misses of the pooled synthesis" in text
-    assert set(result["ceiling"]["fast"]["same_subject"]) == {"normal", "slow"}
+    assert "## Reference points: single takes and the subject's other walks" in text
+    assert "misses of the pooled synthesis" in text and "that no single take meets" in text
+    assert set(result["reference"]["fast"]["same_subject"]) == {"normal", "slow"}
     fpa = result["synthetic"]["foot_progression_deg"]
     assert fpa["feet"] == 6 and fpa["q1"] <= fpa["median"] <= fpa["q3"]
     assert "**Toe-out is not in the mocap.**" in text

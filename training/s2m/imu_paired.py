@@ -49,7 +49,8 @@ class PairedFoot:
         synthetic_acc_g, synthetic_gyro_dps: (T, 3) the chain's IMU at the fitted point, body (marker foot) axes.
         real_acc_g, real_gyro_dps: (T, 3) the real IMU in the same axes (fitted mounting applied).
         lever_arm_m: (3,) fitted IMU position from the heel marker, body axes (X toes, Y left, Z up), m.
-        mount_deg: angle of the fitted mounting rotation (the file's IMU axes are pre-aligned to the shoe).
+        mount_deg: angle of the fitted mounting rotation, IMU axes -> marker foot axes (gaitmap pre-rotated its
+            IMU to a nominal shoe frame; the marker plane and the sensor still differ by 26-30 deg, mostly roll).
         initial_contacts: (K,) rows of gaitmap's mocap initial contacts.
     """
 

@@ -222,29 +222,31 @@ def hits(fig: dict[str, float]) -> dict[str, bool]:
     return {k: m >= 0.0 for k, m in margins(fig).items()}
 
 
-def ceilings(reals: dict[str, Walk], synth: list[Walk]) -> dict[str, dict[str, object]]:
-    """What each real walk's targets allow, read off recordings rather than the synthesis: per real walk,
+def reference_points(reals: dict[str, Walk], synth: list[Walk]) -> dict[str, dict[str, object]]:
+    """Each real walk's targets read against single recordings instead of the pooled synthesis: per real walk,
 
     - ``best_take``: per target, the best single cadence-matched synthetic take (its figure, take and whether it
-      meets the target alone): the pooled synthesis of these takes is their mean, so a target that no take
-      meets asks for a gait the mocap does not hold;
+      meets the target alone; ``cadence_matched`` False where no take is within the cadence band and the 3
+      nearest stand in). Not a bound on the pooled figure: pooling averages out each take's own deviations, so
+      the pool can beat every take (and takes on either side of a band can average into it);
     - ``same_subject``: per other real walk (the same person at another speed, standing in for the synthesis),
       its figures and hits: how much of a target is the subject's own change of gait with speed.
     """
     out: dict[str, dict[str, object]] = {}
     for tag, walk in reals.items():
-        matched, _ = match_cadence(walk, synth)
+        matched, in_band = match_cadence(walk, synth)
         figs = [(w.name, compare(walk.cycles, w.cycles)) for w in matched]
         best = {}
         for target, key in FIGURES:
-            name, fig = max(figs, key=lambda nf: margins(nf[1])[target])
+            # a NaN margin (a constant waveform) must lose to any number, wherever it stands in the list
+            name, fig = max(figs, key=lambda nf: float(np.nan_to_num(margins(nf[1])[target], nan=-np.inf)))
             best[target] = {"take": name, "value": fig[key], "hit": margins(fig)[target] >= 0.0}
         same = {}
         for other, w in reals.items():
             if other != tag:
                 fig = compare(walk.cycles, w.cycles)
                 same[other] = {"values": {t: fig[k] for t, k in FIGURES}, "hits": hits(fig)}
-        out[tag] = {"best_take": best, "same_subject": same}
+        out[tag] = {"best_take": best, "cadence_matched": in_band, "same_subject": same}
     return out
 
 
@@ -295,7 +297,7 @@ def evaluate(clips: list[MotionClip], shared: Path, cfg: SynthConfig) -> dict[st
         "speed_m_s": [round(w.speed_m_s or 0.0, 2) for w in synth],
         "foot_progression_deg": foot_progression_summary(clips),
     }  # fmt: skip
-    result["ceiling"] = ceilings(reals, synth)
+    result["reference"] = reference_points(reals, synth)
     result["imu_paired"] = evaluate_paired(shared, cfg.foot_cutoff_hz, cfg.imu)
     turned = cfg.foot_progression_offset_deg
     result["config"] = (

@@ -181,14 +181,16 @@ def _acceptance_table(walks: dict[str, dict]) -> list[str]:
     return out
 
 
-def _ceiling_lines(walks: dict[str, dict], ceiling: dict[str, dict]) -> list[str]:
-    """The ceiling table (:func:`s2m.realism.ceilings`) and which misses no recording meets either."""
+def _reference_lines(walks: dict[str, dict], reference: dict[str, dict]) -> list[str]:
+    """The reference table (:func:`s2m.realism.reference_points`) and which misses no single recording meets."""
     tags = list(walks)
     labels = {hit: row[0] for hit, row in _ROWS.items()}
     out = [
         (
             "Each real walk against one cadence-matched synthetic take at a time (the best take per figure), and "
-            "against the same subject's other real walks standing in for the synthesis."
+            "against the same subject's other real walks standing in for the synthesis. These are reference "
+            "points, not bounds: the pooled synthesis averages out each take's own deviations and can beat "
+            "every single take."
         ),
         "",
         "| figure | " + " | ".join(f"{t}: best single take | {t}: same subject" for t in tags) + " |",
@@ -197,26 +199,30 @@ def _ceiling_lines(walks: dict[str, dict], ceiling: dict[str, dict]) -> list[str
     for target, _ in FIGURES:
         cells = []
         for t in tags:
-            best = ceiling[t]["best_take"][target]
+            best = reference[t]["best_take"][target]
             cells.append(f"{_fmt(best['value'])} {_fmt(best['hit'])} ({best['take']})")
-            same = ceiling[t]["same_subject"]
+            same = reference[t]["same_subject"]
             cells.append(", ".join(f"{o} {_fmt(v['values'][target])} {_fmt(v['hits'][target])}"
                                    for o, v in same.items()))  # fmt: skip
         out.append(f"| {labels[target]} | " + " | ".join(cells) + " |")
     misses = [(t, k) for t in tags for k, ok in walks[t]["hits"].items() if not ok]
-    no_take = [(t, k) for t, k in misses if not ceiling[t]["best_take"][k]["hit"]]
-    no_real = [(t, k) for t, k in misses if not any(v["hits"][k] for v in ceiling[t]["same_subject"].values())]
+    no_take = [(t, k) for t, k in misses if not reference[t]["best_take"][k]["hit"]]
+    no_real = [(t, k) for t, k in misses
+               if reference[t]["same_subject"] and not any(v["hits"][k] for v in reference[t]["same_subject"].values())]  # fmt: skip
     both = [m for m in no_take if m in no_real]
 
     def named(ms: list[tuple[str, str]]) -> str:
         return ", ".join(f"{t} {labels[k]}" for t, k in ms) or "none"
 
+    pooled_only = [(t, k) for t in tags for k, ok in walks[t]["hits"].items()
+                   if ok and not reference[t]["best_take"][k]["hit"]]  # fmt: skip
     out += [
         "",
         (
             f"Of the {len(misses)} misses of the pooled synthesis, {len(no_take)} are missed by every single "
             f"matched take as well ({named(no_take)}); {len(no_real)} are missed by each of the same subject's "
-            f"other walks ({named(no_real)}); {len(both)} by both ({named(both)})."
+            f"other walks ({named(no_real)}); {len(both)} by both ({named(both)}). The pooled synthesis meets "
+            f"{len(pooled_only)} targets that no single take meets ({named(pooled_only)})."
         ),
     ]
     return out
@@ -365,9 +371,9 @@ def write_report(result: dict, out_md: Path, shared: Path) -> None:
         "",
         *_acceptance_table(walks),
         "",
-        "## The ceiling: what recordings reach",
+        "## Reference points: single takes and the subject's other walks",
         "",
-        *_ceiling_lines(walks, result["ceiling"]),
+        *_reference_lines(walks, result["reference"]),
         "",
         f"![waveforms]({rel}/waveforms.png)",
         "",
